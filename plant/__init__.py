@@ -12,9 +12,13 @@ Conventions (body x fwd / y right / z down, earth NED, motor numbering and
 spin) are in ``plant.params`` and ``docs/plant.md``.
 """
 
-from plant import events, params
-from plant.events import AngularAcceleration, BodyAcceleration, RotorEffectiveness, Wind
-from plant.hexacopter import SENSOR_CHANNELS, Hexacopter, Truth
+import accel as _accel
+
+_accel.enable()  # the compiled build of the hot modules, when it matches the sources
+
+from plant import events, params  # noqa: E402 (after enabling the compiled build)
+from plant.events import AngularAcceleration, BodyAcceleration, RotorEffectiveness, Wind  # noqa: E402
+from plant.hexacopter import SENSOR_CHANNELS, Hexacopter, Truth  # noqa: E402
 
 __all__ = [
     "AngularAcceleration",
