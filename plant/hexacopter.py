@@ -215,7 +215,7 @@ class Hexacopter:
                 * params.gravity_m_s2
                 / (len(params.leg_feet_m) * params.ground_stiffness_n_per_m)
             )
-            pos = (0.0, 0.0, -feet_z + sag)
+            pos: tuple[float, ...] = (0.0, 0.0, -feet_z + sag)
         else:
             pos = tuple(float(c) for c in initial_position_m)
             if len(pos) != 3 or not all(math.isfinite(c) for c in pos):
@@ -240,6 +240,8 @@ class Hexacopter:
             params.arm_length_m + params.rotor_radius_m,
         )
         self._k1: list[float] | None = None
+        self._rate_dots: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        """Body angular accelerations [rad/s^2] at the start of the step (set by ``_prepare``)."""
         self._arms = params.rotor_positions_m()
         self._on_ground = True
         self._feet_in_contact = [False] * len(params.leg_feet_m)
@@ -428,6 +430,7 @@ class Hexacopter:
         if k1 is None:
             self._prepare()
             k1 = self._k1
+            assert k1 is not None  # _prepare sets it
         om_ss = self._om_ss
         # exact motor lag (2.17) at the middle and the end of the step
         a_mid, a_end, inv_tau = self._decay_mid, self._decay_end, self._inv_tau
