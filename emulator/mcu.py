@@ -484,7 +484,7 @@ class Mcu:
             return
         if y is SLEEP or y.__class__ is WakeOn:
             self._main_state = _ST_SLEEP
-            self._wake_mask = -1 if y is SLEEP else y.mask
+            self._wake_mask = -1 if y is SLEEP else y.mask  # type: ignore[union-attr]
             self._main_done = _INF
             self._main_piece = 0
             self._sleep_since = now

@@ -123,6 +123,8 @@ class Rig:
         if F_CPU % plant_rate_hz:
             raise ValueError(f"plant_rate_hz must divide {F_CPU} (got {plant_rate_hz})")
         self.seed = seed
+        self.strict = True
+        """Every interrupt dispatched individually (the only mode)."""
         if not sensor_noise:
             params = dataclasses.replace(
                 params,

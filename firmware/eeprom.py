@@ -26,7 +26,7 @@ Only bytes that differ are written (the EEPROM has a limited write endurance).
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import crcmod.predefined
 
@@ -59,6 +59,10 @@ class Settings:
     def __init__(self, values: dict[str, int]) -> None:
         for name in SETTINGS_FIELDS:
             setattr(self, name, int(values[name]))
+
+    if TYPE_CHECKING:  # for the type checker (and mypyc): every field is an int
+
+        def __getattr__(self, name: str) -> int: ...
 
     def as_dict(self) -> dict[str, int]:
         return {name: getattr(self, name) for name in SETTINGS_FIELDS}

@@ -64,13 +64,8 @@ from firmware.timing import Timing
 from firmware.uart import Uart
 from protocol.messages import build_payload
 
-try:  # the control law (next issue); until it is linked in, motors stay inhibited
-    from firmware.law import law_reset, law_step  # type: ignore[attr-defined]
-    from firmware.law.structs import LawInputs
-except ImportError:  # pragma: no cover - depends on the law being present
-    law_step = None
-    law_reset = None
-    LawInputs = None
+from firmware.law import law_reset, law_step
+from firmware.law.structs import LawInputs
 
 TIMER3_OCR = 19530
 """TIMER3 CTC, prescaler 8: (19530 + 1) * 8 = 156,248 cycles = 128.0016 Hz."""
@@ -143,7 +138,7 @@ class Firmware:
         self.pressure_ok = True
         self.cells = 0
         self.reset_cause = ""
-        self.law_linked = bool(self.options.link_law and law_step is not None)
+        self.law_linked = bool(self.options.link_law)
         self.law_state: Any = law_reset() if self.law_linked else None
         self.law_out: Any = None
         self.law_hook: Any = None

@@ -18,7 +18,6 @@ default; ``sensor_noise`` is passed on when the rig accepts it.
 
 from __future__ import annotations
 
-import inspect
 import math
 from collections.abc import Callable
 from typing import Any
@@ -62,22 +61,14 @@ class RigBackend:
         pty: bool = False,
         **rig_kwargs: Any,
     ) -> None:
-        accepted = inspect.signature(rig_mod.Rig).parameters
-        for name, value in (("sensor_noise", sensor_noise), ("strict", strict)):
-            if value is None:  # strict None: the rig's default (its fastest exact mode)
-                continue
-            if name in accepted:
-                rig_kwargs[name] = value
-            elif value is not True:
-                raise ValueError(f"this rig has no {name}={value!r} option")
-        self.rig = rig_mod.Rig(seed=seed, **rig_kwargs)
-        self.strict = bool(getattr(self.rig, "strict", True))
+        if strict is not None:  # None: the rig's default (its fastest exact mode)
+            rig_kwargs["strict"] = strict
+        self.rig = rig_mod.Rig(seed=seed, sensor_noise=sensor_noise, **rig_kwargs)
+        self.strict = bool(self.rig.strict)
         """Whether every interrupt is dispatched individually (the rig's only mode so far)."""
         self.f_cpu = rig_mod.F_CPU
         self._law_fns: list[Callable[..., None]] = []
-        # the rig's law hook (named on_law_step; law_hook in its first version)
         self.rig.on_law_step = self._law
-        self.rig.law_hook = self._law
         self.bridge: Any = PtyBridge(self.rig.mcu.usart0) if pty else None
 
     @property

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import struct
 from dataclasses import dataclass
-from typing import Annotated, Any, ClassVar, TypeVar, get_type_hints
+from typing import Annotated, Any, ClassVar, TypeVar, dataclass_transform, get_type_hints
 
 C_TYPES: dict[str, tuple[str, int, int]] = {
     "int8_t": ("b", -0x80, 0x7F),
@@ -42,6 +42,7 @@ I32 = Annotated[int, "int32_t"]
 _T = TypeVar("_T")
 
 
+@dataclass_transform()
 def law_struct(cls: type[_T]) -> type[_T]:
     """Make ``cls`` a slotted dataclass and derive ``FIELDS`` and its byte codec."""
     hints = get_type_hints(cls, include_extras=True)
