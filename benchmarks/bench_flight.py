@@ -5,7 +5,12 @@ BL-Ctrls on TWI, the plant at its real step, the vision computer at its plan rat
 The figure is emulated seconds / wall seconds of 60 s of the ``hover`` scenario's
 trial (plus its boot, arming and take-off), one round, on this machine.
 
-Run: python3 -m pytest benchmarks/bench_flight.py --benchmark-enable -s
+The figure is for the build in use (``accel.status()``: the mypyc build of
+``docs/accel.md`` when it is up to date, else the interpreted sources); it is
+printed and stored in the benchmark's extra_info. For the interpreted figure:
+HEXAMAC_INTERPRETED=1 python3 -m pytest benchmarks/bench_flight.py --benchmark-enable -s
+
+Run: OPENBLAS_NUM_THREADS=1 python3 -m pytest benchmarks/bench_flight.py --benchmark-enable -s
 Profile: python3 -m cProfile -s cumtime -m emulator fly --scenario hover --strict --quiet
 (``docs/flight.md`` says where the time goes).
 """
@@ -14,6 +19,7 @@ from __future__ import annotations
 
 import pytest
 
+import accel
 from emulator.flight import runner
 from emulator.flight.scenarios import get
 
@@ -34,5 +40,9 @@ def test_bench_hover_strict_real_time_factor(benchmark):
     rtf = summary["sim_seconds"] / benchmark.stats.stats.mean
     benchmark.extra_info["rtf"] = round(rtf, 2)
     benchmark.extra_info["sim_seconds"] = summary["sim_seconds"]
-    print(f"\nhover strict: {summary['sim_seconds']:.1f} emulated s, real-time factor {rtf:.1f}x")
+    benchmark.extra_info["build"] = str(accel.status())
+    print(
+        f"\nhover strict: {summary['sim_seconds']:.1f} emulated s, real-time factor {rtf:.1f}x"
+        f" ({accel.status()})"
+    )
     assert summary["sim_seconds"] == pytest.approx(sc.default_seconds)

@@ -2,10 +2,15 @@
 
 from __future__ import annotations
 
+import os
 import sys
 from collections.abc import Sequence
 
-from protocol.cli_support import run_cli
+# One core: numpy's BLAS would otherwise start worker threads that spin beside the
+# (single-threaded) emulation. Set before numpy is imported; a user's value wins.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+from protocol.cli_support import run_cli  # noqa: E402 (after the environment)
 
 DESCRIPTION = """\
 The emulated MikroKopter FlightCtrl v2.1 of the Hexamac testbed: an

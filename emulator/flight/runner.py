@@ -29,6 +29,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+import accel
 from emulator.flight.pilot import PilotSticks
 from emulator.flight.recording import LawTraceRecorder, TrajectoryRecorder, write_raw_capture
 from emulator.flight.scenarios import PlantEventSpec, Scenario
@@ -251,6 +252,8 @@ def fly(
             "plant_crashed_at_s": fl.crashed_at_s,
             "crash_reason": getattr(backend, "crash_reason", lambda: "")(),
             "strict": bool(getattr(backend, "strict", True)),
+            "build": accel.status().mode,
+            "build_reason": accel.status().reason,
         },
     )
     summary = summarize(scenario, traj, counters, plant_crashed=backend.plant_crashed())

@@ -204,7 +204,8 @@ def format_summary(summary: Mapping[str, Any]) -> str:
         f"scenario {summary['scenario']}"
         + (f" (figure {summary['figure']})" if summary.get("figure") else ""),
         f"  emulated {f('sim_seconds', '.1f', ' s')} in {f('wall_seconds', '.1f', ' s')}"
-        f" wall: {f('rtf', '.1f', 'x')} real time",
+        f" wall: {f('rtf', '.1f', 'x')} real time"
+        + (f" ({summary['build']} build)" if summary.get("build") else ""),
         f"  max tilt {f('max_tilt_deg', '.2f', ' deg')}, max position error"
         f" {f('max_position_error_m', '.3f', ' m')}, max altitude error"
         f" {f('max_altitude_error_m', '.3f', ' m')}",
