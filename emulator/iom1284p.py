@@ -7,11 +7,13 @@ follow the datasheet (RESET = 1); a lower number has higher priority.
 
 from __future__ import annotations
 
-F_CPU: int = 20_000_000
+from typing import Final
+
+F_CPU: Final = 20_000_000
 """CPU clock of the FlightCtrl v2.1 in Hz (20 MHz crystal)."""
 
 # --- interrupt vectors (datasheet numbering, RESET = 1) ---------------------------------
-VECTORS: dict[str, int] = {
+VECTORS: Final[dict[str, int]] = {
     "RESET": 1,
     "INT0": 2,
     "INT1": 3,
@@ -48,112 +50,249 @@ VECTORS: dict[str, int] = {
     "TIMER3_COMPB": 34,
     "TIMER3_OVF": 35,
 }
-VECTOR_NAMES: dict[int, str] = {v: k for k, v in VECTORS.items()}
-N_VECTORS: int = 36
+VECTOR_NAMES: Final[dict[int, str]] = {v: k for k, v in VECTORS.items()}
+N_VECTORS: Final = 36
 """Size of a table indexed by vector number (index 0 unused)."""
 
 # --- SREG / MCUSR / WDTCSR --------------------------------------------------------------
-SREG_I = 7
-JTRF, WDRF, BORF, EXTRF, PORF = 4, 3, 2, 1, 0
-WDIF, WDIE, WDP3, WDCE, WDE, WDP2, WDP1, WDP0 = 7, 6, 5, 4, 3, 2, 1, 0
+SREG_I: Final = 7
+JTRF: Final = 4
+WDRF: Final = 3
+BORF: Final = 2
+EXTRF: Final = 1
+PORF: Final = 0
+WDIF: Final = 7
+WDIE: Final = 6
+WDP3: Final = 5
+WDCE: Final = 4
+WDE: Final = 3
+WDP2: Final = 2
+WDP1: Final = 1
+WDP0: Final = 0
 
 # --- timers -----------------------------------------------------------------------------
 # TCCRnA
-COM0A1, COM0A0, COM0B1, COM0B0, WGM01, WGM00 = 7, 6, 5, 4, 1, 0
-COM1A1, COM1A0, COM1B1, COM1B0, WGM11, WGM10 = 7, 6, 5, 4, 1, 0
-COM2A1, COM2A0, COM2B1, COM2B0, WGM21, WGM20 = 7, 6, 5, 4, 1, 0
-COM3A1, COM3A0, COM3B1, COM3B0, WGM31, WGM30 = 7, 6, 5, 4, 1, 0
+COM0A1: Final = 7
+COM0A0: Final = 6
+COM0B1: Final = 5
+COM0B0: Final = 4
+WGM01: Final = 1
+WGM00: Final = 0
+COM1A1: Final = 7
+COM1A0: Final = 6
+COM1B1: Final = 5
+COM1B0: Final = 4
+WGM11: Final = 1
+WGM10: Final = 0
+COM2A1: Final = 7
+COM2A0: Final = 6
+COM2B1: Final = 5
+COM2B0: Final = 4
+WGM21: Final = 1
+WGM20: Final = 0
+COM3A1: Final = 7
+COM3A0: Final = 6
+COM3B1: Final = 5
+COM3B0: Final = 4
+WGM31: Final = 1
+WGM30: Final = 0
 # TCCRnB
-FOC0A, FOC0B, WGM02, CS02, CS01, CS00 = 7, 6, 3, 2, 1, 0
-ICNC1, ICES1, WGM13, WGM12, CS12, CS11, CS10 = 7, 6, 4, 3, 2, 1, 0
-FOC2A, FOC2B, WGM22, CS22, CS21, CS20 = 7, 6, 3, 2, 1, 0
-ICNC3, ICES3, WGM33, WGM32, CS32, CS31, CS30 = 7, 6, 4, 3, 2, 1, 0
-FOC1A, FOC1B = 7, 6
+FOC0A: Final = 7
+FOC0B: Final = 6
+WGM02: Final = 3
+CS02: Final = 2
+CS01: Final = 1
+CS00: Final = 0
+ICNC1: Final = 7
+ICES1: Final = 6
+WGM13: Final = 4
+WGM12: Final = 3
+CS12: Final = 2
+CS11: Final = 1
+CS10: Final = 0
+FOC2A: Final = 7
+FOC2B: Final = 6
+WGM22: Final = 3
+CS22: Final = 2
+CS21: Final = 1
+CS20: Final = 0
+ICNC3: Final = 7
+ICES3: Final = 6
+WGM33: Final = 4
+WGM32: Final = 3
+CS32: Final = 2
+CS31: Final = 1
+CS30: Final = 0
+FOC1A: Final = 7
+FOC1B: Final = 6
 # TIMSKn / TIFRn
-OCIE0B, OCIE0A, TOIE0 = 2, 1, 0
-OCF0B, OCF0A, TOV0 = 2, 1, 0
-ICIE1, OCIE1B, OCIE1A, TOIE1 = 5, 2, 1, 0
-ICF1, OCF1B, OCF1A, TOV1 = 5, 2, 1, 0
-OCIE2B, OCIE2A, TOIE2 = 2, 1, 0
-OCF2B, OCF2A, TOV2 = 2, 1, 0
-ICIE3, OCIE3B, OCIE3A, TOIE3 = 5, 2, 1, 0
-ICF3, OCF3B, OCF3A, TOV3 = 5, 2, 1, 0
+OCIE0B: Final = 2
+OCIE0A: Final = 1
+TOIE0: Final = 0
+OCF0B: Final = 2
+OCF0A: Final = 1
+TOV0: Final = 0
+ICIE1: Final = 5
+OCIE1B: Final = 2
+OCIE1A: Final = 1
+TOIE1: Final = 0
+ICF1: Final = 5
+OCF1B: Final = 2
+OCF1A: Final = 1
+TOV1: Final = 0
+OCIE2B: Final = 2
+OCIE2A: Final = 1
+TOIE2: Final = 0
+OCF2B: Final = 2
+OCF2A: Final = 1
+TOV2: Final = 0
+ICIE3: Final = 5
+OCIE3B: Final = 2
+OCIE3A: Final = 1
+TOIE3: Final = 0
+ICF3: Final = 5
+OCF3B: Final = 2
+OCF3A: Final = 1
+TOV3: Final = 0
 
-TIMER01_PRESCALERS: tuple[int, ...] = (0, 1, 8, 64, 256, 1024, 0, 0)
+TIMER01_PRESCALERS: Final[tuple[int, ...]] = (0, 1, 8, 64, 256, 1024, 0, 0)
 """Clock-select (CSn2:0) to prescaler for TIMER0/1/3; 0 = stopped (6, 7 = external T pin)."""
-TIMER2_PRESCALERS: tuple[int, ...] = (0, 1, 8, 32, 64, 128, 256, 1024)
+TIMER2_PRESCALERS: Final[tuple[int, ...]] = (0, 1, 8, 32, 64, 128, 256, 1024)
 """Clock-select (CS22:0) to prescaler for TIMER2; 0 = stopped."""
 
 # --- ADC --------------------------------------------------------------------------------
-REFS1, REFS0, ADLAR = 7, 6, 5
-ADEN, ADSC, ADATE, ADIF, ADIE, ADPS2, ADPS1, ADPS0 = 7, 6, 5, 4, 3, 2, 1, 0
-ACME, ADTS2, ADTS1, ADTS0 = 6, 2, 1, 0
-ADC_PRESCALERS: tuple[int, ...] = (2, 2, 4, 8, 16, 32, 64, 128)
+REFS1: Final = 7
+REFS0: Final = 6
+ADLAR: Final = 5
+ADEN: Final = 7
+ADSC: Final = 6
+ADATE: Final = 5
+ADIF: Final = 4
+ADIE: Final = 3
+ADPS2: Final = 2
+ADPS1: Final = 1
+ADPS0: Final = 0
+ACME: Final = 6
+ADTS2: Final = 2
+ADTS1: Final = 1
+ADTS0: Final = 0
+ADC_PRESCALERS: Final[tuple[int, ...]] = (2, 2, 4, 8, 16, 32, 64, 128)
 """ADPS2:0 to ADC clock division factor."""
-ADC_CONVERSION_CLOCKS: int = 13
+ADC_CONVERSION_CLOCKS: Final = 13
 """ADC clocks per normal conversion."""
-ADC_FIRST_CONVERSION_CLOCKS: int = 25
+ADC_FIRST_CONVERSION_CLOCKS: Final = 25
 """ADC clocks for the first conversion after ADEN is set (analog circuitry start-up)."""
 
 # --- USART n (same bits for 0 and 1) ----------------------------------------------------
-RXC, TXC, UDRE, FE, DOR, UPE, U2X, MPCM = 7, 6, 5, 4, 3, 2, 1, 0
-RXCIE, TXCIE, UDRIE, RXEN, TXEN, UCSZ2, RXB8, TXB8 = 7, 6, 5, 4, 3, 2, 1, 0
-UMSEL1, UMSEL0, UPM1, UPM0, USBS, UCSZ1, UCSZ0, UCPOL = 7, 6, 5, 4, 3, 2, 1, 0
+RXC: Final = 7
+TXC: Final = 6
+UDRE: Final = 5
+FE: Final = 4
+DOR: Final = 3
+UPE: Final = 2
+U2X: Final = 1
+MPCM: Final = 0
+RXCIE: Final = 7
+TXCIE: Final = 6
+UDRIE: Final = 5
+RXEN: Final = 4
+TXEN: Final = 3
+UCSZ2: Final = 2
+RXB8: Final = 1
+TXB8: Final = 0
+UMSEL1: Final = 7
+UMSEL0: Final = 6
+UPM1: Final = 5
+UPM0: Final = 4
+USBS: Final = 3
+UCSZ1: Final = 2
+UCSZ0: Final = 1
+UCPOL: Final = 0
 # per-USART aliases the firmware may use
-RXC0 = RXC1 = RXC
-TXC0 = TXC1 = TXC
-UDRE0 = UDRE1 = UDRE
-FE0 = FE1 = FE
-DOR0 = DOR1 = DOR
-UPE0 = UPE1 = UPE
-U2X0 = U2X1 = U2X
-RXCIE0 = RXCIE1 = RXCIE
-TXCIE0 = TXCIE1 = TXCIE
-UDRIE0 = UDRIE1 = UDRIE
-RXEN0 = RXEN1 = RXEN
-TXEN0 = TXEN1 = TXEN
-UCSZ02 = UCSZ12 = UCSZ2
-UPM01 = UPM11 = UPM1
-UPM00 = UPM10 = UPM0
-USBS0 = USBS1 = USBS
-UCSZ01 = UCSZ11 = UCSZ1
-UCSZ00 = UCSZ10 = UCSZ0
+RXC0: Final = RXC
+RXC1: Final = RXC
+TXC0: Final = TXC
+TXC1: Final = TXC
+UDRE0: Final = UDRE
+UDRE1: Final = UDRE
+FE0: Final = FE
+FE1: Final = FE
+DOR0: Final = DOR
+DOR1: Final = DOR
+UPE0: Final = UPE
+UPE1: Final = UPE
+U2X0: Final = U2X
+U2X1: Final = U2X
+RXCIE0: Final = RXCIE
+RXCIE1: Final = RXCIE
+TXCIE0: Final = TXCIE
+TXCIE1: Final = TXCIE
+UDRIE0: Final = UDRIE
+UDRIE1: Final = UDRIE
+RXEN0: Final = RXEN
+RXEN1: Final = RXEN
+TXEN0: Final = TXEN
+TXEN1: Final = TXEN
+UCSZ02: Final = UCSZ2
+UCSZ12: Final = UCSZ2
+UPM01: Final = UPM1
+UPM11: Final = UPM1
+UPM00: Final = UPM0
+UPM10: Final = UPM0
+USBS0: Final = USBS
+USBS1: Final = USBS
+UCSZ01: Final = UCSZ1
+UCSZ11: Final = UCSZ1
+UCSZ00: Final = UCSZ0
+UCSZ10: Final = UCSZ0
 
 # --- TWI --------------------------------------------------------------------------------
-TWINT, TWEA, TWSTA, TWSTO, TWWC, TWEN, TWIE = 7, 6, 5, 4, 3, 2, 0
-TWPS1, TWPS0 = 1, 0
+TWINT: Final = 7
+TWEA: Final = 6
+TWSTA: Final = 5
+TWSTO: Final = 4
+TWWC: Final = 3
+TWEN: Final = 2
+TWIE: Final = 0
+TWPS1: Final = 1
+TWPS0: Final = 0
 # master status codes (TWSR & 0xF8)
-TW_START = 0x08
-TW_REP_START = 0x10
-TW_MT_SLA_ACK = 0x18
-TW_MT_SLA_NACK = 0x20
-TW_MT_DATA_ACK = 0x28
-TW_MT_DATA_NACK = 0x30
-TW_MT_ARB_LOST = 0x38
-TW_MR_SLA_ACK = 0x40
-TW_MR_SLA_NACK = 0x48
-TW_MR_DATA_ACK = 0x50
-TW_MR_DATA_NACK = 0x58
-TW_NO_INFO = 0xF8
-TW_STATUS_MASK = 0xF8
+TW_START: Final = 0x08
+TW_REP_START: Final = 0x10
+TW_MT_SLA_ACK: Final = 0x18
+TW_MT_SLA_NACK: Final = 0x20
+TW_MT_DATA_ACK: Final = 0x28
+TW_MT_DATA_NACK: Final = 0x30
+TW_MT_ARB_LOST: Final = 0x38
+TW_MR_SLA_ACK: Final = 0x40
+TW_MR_SLA_NACK: Final = 0x48
+TW_MR_DATA_ACK: Final = 0x50
+TW_MR_DATA_NACK: Final = 0x58
+TW_NO_INFO: Final = 0xF8
+TW_STATUS_MASK: Final = 0xF8
 """TWSR bits holding the status code (the rest are TWPS1:0)."""
-TW_BUS_ERROR = 0x00
+TW_BUS_ERROR: Final = 0x00
 
 # --- EEPROM -----------------------------------------------------------------------------
-EEPM1, EEPM0, EERIE, EEMPE, EEPE, EERE = 5, 4, 3, 2, 1, 0
-EEPROM_SIZE: int = 4096
+EEPM1: Final = 5
+EEPM0: Final = 4
+EERIE: Final = 3
+EEMPE: Final = 2
+EEPE: Final = 1
+EERE: Final = 0
+EEPROM_SIZE: Final = 4096
 """ATmega1284p EEPROM size in bytes."""
-EEPROM_WRITE_CYCLES: int = 68_000
+EEPROM_WRITE_CYCLES: Final = 68_000
 """Erase+write time, 3.4 ms (datasheet typical), in CPU cycles at F_CPU."""
 
 # --- interrupt timing (datasheet "Interrupt Response Time") ----------------------------
-INT_RESPONSE_CYCLES: int = 5
+INT_RESPONSE_CYCLES: Final = 5
 """Cycles from interrupt acceptance to the vector (PC pushed, 3-byte PC devices: 5)."""
-VECTOR_JMP_CYCLES: int = 3
+VECTOR_JMP_CYCLES: Final = 3
 """The JMP in the vector table to the handler."""
-RETI_CYCLES: int = 5
+RETI_CYCLES: Final = 5
 """RETI: PC popped, I set."""
-SLEEP_WAKE_EXTRA_CYCLES: int = 5
+SLEEP_WAKE_EXTRA_CYCLES: Final = 5
 """Extra response time when the interrupt wakes the CPU from (idle) sleep."""
-MIN_MAIN_CYCLES_AFTER_RETI: int = 1
+MIN_MAIN_CYCLES_AFTER_RETI: Final = 1
 """The AVR always executes one more main-program instruction after RETI (1 cycle minimum)."""

@@ -13,72 +13,167 @@ provides on the real toolchain.
 
 from __future__ import annotations
 
-F_CPU = 20_000_000
+from typing import Final
+
+F_CPU: Final = 20_000_000
 """CPU clock of the FlightCtrl v2.1 crystal, Hz."""
 
 # SREG
-SREG_I = 7
+SREG_I: Final = 7
 
 # MCUSR
-WDRF, BORF, EXTRF, PORF = 3, 2, 1, 0
+WDRF: Final = 3
+BORF: Final = 2
+EXTRF: Final = 1
+PORF: Final = 0
 
 # WDTCSR
-WDIF, WDIE, WDP3, WDCE, WDE, WDP2, WDP1, WDP0 = 7, 6, 5, 4, 3, 2, 1, 0
+WDIF: Final = 7
+WDIE: Final = 6
+WDP3: Final = 5
+WDCE: Final = 4
+WDE: Final = 3
+WDP2: Final = 2
+WDP1: Final = 1
+WDP0: Final = 0
 
 # TIMER0 (pressure-bias PWM on OC0A / OC0B)
-COM0A1, COM0A0, COM0B1, COM0B0, WGM01, WGM00 = 7, 6, 5, 4, 1, 0
-WGM02, CS02, CS01, CS00 = 3, 2, 1, 0
+COM0A1: Final = 7
+COM0A0: Final = 6
+COM0B1: Final = 5
+COM0B0: Final = 4
+WGM01: Final = 1
+WGM00: Final = 0
+WGM02: Final = 3
+CS02: Final = 2
+CS01: Final = 1
+CS00: Final = 0
 
 # TIMER1 (PPM input capture)
-ICNC1, ICES1, WGM13, WGM12, CS12, CS11, CS10 = 7, 6, 4, 3, 2, 1, 0
-ICIE1, OCIE1B, OCIE1A, TOIE1 = 5, 2, 1, 0
-ICF1, OCF1B, OCF1A, TOV1 = 5, 2, 1, 0
+ICNC1: Final = 7
+ICES1: Final = 6
+WGM13: Final = 4
+WGM12: Final = 3
+CS12: Final = 2
+CS11: Final = 1
+CS10: Final = 0
+ICIE1: Final = 5
+OCIE1B: Final = 2
+OCIE1A: Final = 1
+TOIE1: Final = 0
+ICF1: Final = 5
+OCF1B: Final = 2
+OCF1A: Final = 1
+TOV1: Final = 0
 
 # TIMER2 (10 kHz tick)
-WGM21, WGM20 = 1, 0
-WGM22, CS22, CS21, CS20 = 3, 2, 1, 0
-OCIE2B, OCIE2A, TOIE2 = 2, 1, 0
-OCF2B, OCF2A, TOV2 = 2, 1, 0
+WGM21: Final = 1
+WGM20: Final = 0
+WGM22: Final = 3
+CS22: Final = 2
+CS21: Final = 1
+CS20: Final = 0
+OCIE2B: Final = 2
+OCIE2A: Final = 1
+TOIE2: Final = 0
+OCF2B: Final = 2
+OCF2A: Final = 1
+TOV2: Final = 0
 
 # TIMER3 (128 Hz tick)
-WGM33, WGM32, CS32, CS31, CS30 = 4, 3, 2, 1, 0
-OCIE3A = 1
-OCF3A = 1
+WGM33: Final = 4
+WGM32: Final = 3
+CS32: Final = 2
+CS31: Final = 1
+CS30: Final = 0
+OCIE3A: Final = 1
+OCF3A: Final = 1
 
 # ADC
-REFS1, REFS0, ADLAR = 7, 6, 5
-ADEN, ADSC, ADATE, ADIF, ADIE, ADPS2, ADPS1, ADPS0 = 7, 6, 5, 4, 3, 2, 1, 0
-ADTS2, ADTS1, ADTS0 = 2, 1, 0
+REFS1: Final = 7
+REFS0: Final = 6
+ADLAR: Final = 5
+ADEN: Final = 7
+ADSC: Final = 6
+ADATE: Final = 5
+ADIF: Final = 4
+ADIE: Final = 3
+ADPS2: Final = 2
+ADPS1: Final = 1
+ADPS0: Final = 0
+ADTS2: Final = 2
+ADTS1: Final = 1
+ADTS0: Final = 0
 
 # USART0 / USART1
-RXC0, TXC0, UDRE0, FE0, DOR0, UPE0, U2X0 = 7, 6, 5, 4, 3, 2, 1
-RXCIE0, TXCIE0, UDRIE0, RXEN0, TXEN0 = 7, 6, 5, 4, 3
-UPM01, UPM00, USBS0, UCSZ01, UCSZ00 = 5, 4, 3, 2, 1
-RXC1, TXC1, UDRE1, FE1, DOR1, UPE1, U2X1 = 7, 6, 5, 4, 3, 2, 1
-RXCIE1, TXCIE1, UDRIE1, RXEN1, TXEN1 = 7, 6, 5, 4, 3
-UPM11, UPM10, USBS1, UCSZ11, UCSZ10 = 5, 4, 3, 2, 1
+RXC0: Final = 7
+TXC0: Final = 6
+UDRE0: Final = 5
+FE0: Final = 4
+DOR0: Final = 3
+UPE0: Final = 2
+U2X0: Final = 1
+RXCIE0: Final = 7
+TXCIE0: Final = 6
+UDRIE0: Final = 5
+RXEN0: Final = 4
+TXEN0: Final = 3
+UPM01: Final = 5
+UPM00: Final = 4
+USBS0: Final = 3
+UCSZ01: Final = 2
+UCSZ00: Final = 1
+RXC1: Final = 7
+TXC1: Final = 6
+UDRE1: Final = 5
+FE1: Final = 4
+DOR1: Final = 3
+UPE1: Final = 2
+U2X1: Final = 1
+RXCIE1: Final = 7
+TXCIE1: Final = 6
+UDRIE1: Final = 5
+RXEN1: Final = 4
+TXEN1: Final = 3
+UPM11: Final = 5
+UPM10: Final = 4
+USBS1: Final = 3
+UCSZ11: Final = 2
+UCSZ10: Final = 1
 
 # TWI
-TWINT, TWEA, TWSTA, TWSTO, TWWC, TWEN, TWIE = 7, 6, 5, 4, 3, 2, 0
-TWPS1, TWPS0 = 1, 0
+TWINT: Final = 7
+TWEA: Final = 6
+TWSTA: Final = 5
+TWSTO: Final = 4
+TWWC: Final = 3
+TWEN: Final = 2
+TWIE: Final = 0
+TWPS1: Final = 1
+TWPS0: Final = 0
 
 # EEPROM
-EEPM1, EEPM0, EERIE, EEMPE, EEPE, EERE = 5, 4, 3, 2, 1, 0
+EEPM1: Final = 5
+EEPM0: Final = 4
+EERIE: Final = 3
+EEMPE: Final = 2
+EEPE: Final = 1
+EERE: Final = 0
 
 # TWI master status codes (TWSR & 0xF8), <util/twi.h>
-TW_BUS_ERROR = 0x00
-TW_START = 0x08
-TW_REP_START = 0x10
-TW_MT_SLA_ACK = 0x18
-TW_MT_SLA_NACK = 0x20
-TW_MT_DATA_ACK = 0x28
-TW_MT_DATA_NACK = 0x30
-TW_MT_ARB_LOST = 0x38
-TW_MR_SLA_ACK = 0x40
-TW_MR_SLA_NACK = 0x48
-TW_MR_DATA_ACK = 0x50
-TW_MR_DATA_NACK = 0x58
-TW_STATUS_MASK = 0xF8
+TW_BUS_ERROR: Final = 0x00
+TW_START: Final = 0x08
+TW_REP_START: Final = 0x10
+TW_MT_SLA_ACK: Final = 0x18
+TW_MT_SLA_NACK: Final = 0x20
+TW_MT_DATA_ACK: Final = 0x28
+TW_MT_DATA_NACK: Final = 0x30
+TW_MT_ARB_LOST: Final = 0x38
+TW_MR_SLA_ACK: Final = 0x40
+TW_MR_SLA_NACK: Final = 0x48
+TW_MR_DATA_ACK: Final = 0x50
+TW_MR_DATA_NACK: Final = 0x58
+TW_STATUS_MASK: Final = 0xF8
 
 
 def bv(bit: int) -> int:
