@@ -25,9 +25,9 @@ auto-trigger sources.
 
 from __future__ import annotations
 
+import heapq
 from collections.abc import Callable
-from heapq import heappush
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Final
 
 from emulator import iom1284p as io
 from emulator.timers import UnsupportedMode
@@ -35,21 +35,26 @@ from emulator.timers import UnsupportedMode
 if TYPE_CHECKING:
     from emulator.mcu import Mcu
 
+_heappush: Final = heapq.heappush
+"""``Final``: mypyc keeps it in a C static (a plain import is a module-dict lookup per call)."""
+
 VoltsSource = Callable[[int, int], float]
 """``volts(channel, cycle) -> V``: the analog input of ADC channel 0..7 at a CPU cycle."""
 
-INTERNAL_BANDGAP_V = 1.1
+INTERNAL_BANDGAP_V: Final = 1.1
 """Internal 1.1 V reference and MUX = 0b11110 input (datasheet nominal), volts."""
-INTERNAL_2V56_V = 2.56
+INTERNAL_2V56_V: Final = 2.56
 """Internal 2.56 V reference, volts."""
-_ADSC_BIT = 1 << io.ADSC
-_ADEN_BIT = 1 << io.ADEN
-_CONV_CYCLES = tuple(io.ADC_CONVERSION_CLOCKS * d for d in io.ADC_PRESCALERS)
+_ADSC_BIT: Final = 1 << io.ADSC
+_ADEN_BIT: Final = 1 << io.ADEN
+_CONV_CYCLES: Final[tuple[int, ...]] = tuple(
+    io.ADC_CONVERSION_CLOCKS * d for d in io.ADC_PRESCALERS
+)
 """CPU cycles of a normal conversion for each ADPS2:0 value."""
-_ADTS_TIMER1_COMPB = 5
+_ADTS_TIMER1_COMPB: Final = 5
 """ADCSRB ADTS2:0 for the TIMER1 compare match B trigger."""
-_MUX_BANDGAP = 0x1E
-_MUX_GND = 0x1F
+_MUX_BANDGAP: Final = 0x1E
+_MUX_GND: Final = 0x1F
 
 
 def _zero(_channel: int, _cycle: int) -> float:
@@ -78,6 +83,8 @@ class Adc:
         "on_conversion",
         "_aden_at",
         "_trig_ev",
+        "_done_cb",
+        "_trig_start_cb",
     )
 
     def __init__(self, mcu: Mcu, aref_volts: float = 3.0, avcc_volts: float = 5.0) -> None:
@@ -88,6 +95,10 @@ class Adc:
         self._vbit = 1 << io.VECTORS["ADC"]
         self.conversions = 0
         self.on_conversion: Callable[[int, int, int], None] | None = None
+        # event callbacks bound once (a bound method made per event is a generic attribute
+        # lookup and an allocation in compiled code)
+        self._done_cb: Callable[[int], None] = self._done
+        self._trig_start_cb: Callable[[int], None] = self._trig_start
         self.reset()
 
     def reset(self) -> None:
@@ -154,7 +165,7 @@ class Adc:
         seq = m._seq + 1
         m._seq = seq
         self._ev = seq
-        heappush(m._heap, (now + n, seq, self._done))
+        _heappush(m._heap, (now + n, seq, self._done_cb))
         if self.on_conversion is not None:
             self.on_conversion(now, mux, code)
 
@@ -240,7 +251,7 @@ class Adc:
         seq = m._seq + 1
         m._seq = seq
         self._trig_ev = seq
-        heappush(m._heap, (t, seq, self._trig_start))
+        _heappush(m._heap, (t, seq, self._trig_start_cb))
 
     def _trig_start(self, seq: int) -> None:
         if seq != self._trig_ev:

@@ -20,16 +20,16 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Final
 
 from emulator import iom1284p as io
 
 if TYPE_CHECKING:
     from emulator.mcu import Mcu
 
-EEPROM_ERASE_OR_WRITE_ONLY_CYCLES = 36_000
+EEPROM_ERASE_OR_WRITE_ONLY_CYCLES: Final = 36_000
 """Erase-only or write-only time, 1.8 ms, in CPU cycles."""
-EEMPE_WINDOW_CYCLES = 4
+EEMPE_WINDOW_CYCLES: Final = 4
 """EEPE must be written within 4 cycles of EEMPE."""
 
 

@@ -29,7 +29,7 @@ import heapq
 from collections.abc import Callable, Generator
 from operator import attrgetter
 from pathlib import Path
-from typing import Any
+from typing import Any, Final
 
 from emulator import iom1284p as io
 from emulator.adc import Adc
@@ -39,8 +39,13 @@ from emulator.timers import Timer
 from emulator.twi import Twi
 from emulator.usart import Usart
 
-_INF = 1 << 62
-_heappush = heapq.heappush
+_INF: Final = 1 << 61
+"""Time of an event that never comes. Below 2**62 so that mypyc keeps it (and every time
+compared with it) a native short int; 2**61 cycles are 3,600 years at 20 MHz."""
+_heappush: Final = heapq.heappush
+_heappop: Final = heapq.heappop
+"""Module constants are ``Final``: mypyc then inlines them (or keeps them in a C static)
+instead of looking them up in the module dict at every use."""
 
 
 class McuError(Exception):
@@ -75,7 +80,10 @@ class WakeOn:
         return f"WakeOn{self.names}"
 
 
-_ST_NONE, _ST_RUN, _ST_SLEEP, _ST_ENDED = 0, 1, 2, 3
+_ST_NONE: Final = 0
+_ST_RUN: Final = 1
+_ST_SLEEP: Final = 2
+_ST_ENDED: Final = 3
 
 # Vectors whose flag the hardware clears when the interrupt is taken (datasheet: "cleared
 # by hardware when executing the corresponding interrupt handling vector").
@@ -106,10 +114,10 @@ _AUTOCLEAR_VECTORS = (
     "TIMER3_COMPB",
     "TIMER3_OVF",
 )
-AUTOCLEAR_MASK: int = sum(1 << io.VECTORS[n] for n in _AUTOCLEAR_VECTORS)
+AUTOCLEAR_MASK: Final[int] = sum(1 << io.VECTORS[n] for n in _AUTOCLEAR_VECTORS)
 """Bit mask (bit = vector number) of flags cleared by hardware on interrupt entry."""
 
-IRQ_OVERHEAD_CYCLES: int = io.INT_RESPONSE_CYCLES + io.VECTOR_JMP_CYCLES + io.RETI_CYCLES
+IRQ_OVERHEAD_CYCLES: Final[int] = io.INT_RESPONSE_CYCLES + io.VECTOR_JMP_CYCLES + io.RETI_CYCLES
 """CPU cycles an interrupt costs in addition to its handler body (13)."""
 
 Handler = Callable[[], int]
@@ -279,7 +287,7 @@ class Mcu:
         # The hot loop: heap events, interrupt dispatch, RETI and main-piece completion
         # are all handled inline here (no per-event method calls besides the callbacks).
         heap = self._heap
-        pop = heapq.heappop
+        pop = _heappop
         inf = _INF
         handlers = self._handlers
         stats = self.stats
@@ -645,6 +653,146 @@ class Mcu:
         elif w & (1 << io.WDE):
             self.reset(io.WDRF)
 
+    # === hot registers ===============================================================
+    # The registers a handler touches thousands of times per emulated second are
+    # properties of the class body, which mypyc compiles to native getters and setters;
+    # the rest are installed by ``_def`` below (same behaviour, one Python-level
+    # property object and lambda per register).
+    @property
+    def ADC(self) -> int:  # noqa: N802 (datasheet names, here and below)
+        """ADC register (ADCH:ADCL), read-only."""
+        return self.adc.result
+
+    @ADC.setter
+    def ADC(self, v: int) -> None:  # noqa: N802
+        _ro(self, v)
+
+    @property
+    def ADMUX(self) -> int:  # noqa: N802
+        """ADMUX register"""
+        return self.adc.admux
+
+    @ADMUX.setter
+    def ADMUX(self, v: int) -> None:  # noqa: N802
+        self.adc.admux = v & 0xFF
+
+    @property
+    def OCR1B(self) -> int:  # noqa: N802
+        """OCR1B register (the ADC pacing writes it ~10,000 times per emulated second)"""
+        return self.timer1.ocrb
+
+    @OCR1B.setter
+    def OCR1B(self, v: int) -> None:  # noqa: N802
+        self.timer1.write_ocrb(v)
+
+    @property
+    def TIFR1(self) -> int:  # noqa: N802
+        """TIFR1 register"""
+        return self.timer1.read_tifr()
+
+    @TIFR1.setter
+    def TIFR1(self, v: int) -> None:  # noqa: N802
+        self.timer1.write_tifr(v)
+
+    @property
+    def TCNT1(self) -> int:  # noqa: N802
+        """TCNT1 register"""
+        return self.timer1.count()
+
+    @TCNT1.setter
+    def TCNT1(self, v: int) -> None:  # noqa: N802
+        self.timer1.write_tcnt(v)
+
+    @property
+    def ICR1(self) -> int:  # noqa: N802
+        """ICR1 register"""
+        return self.timer1.icr
+
+    @ICR1.setter
+    def ICR1(self, v: int) -> None:  # noqa: N802
+        self.timer1.write_icr(v)
+
+    @property
+    def TCNT3(self) -> int:  # noqa: N802
+        """TCNT3 register"""
+        return self.timer3.count()
+
+    @TCNT3.setter
+    def TCNT3(self, v: int) -> None:  # noqa: N802
+        self.timer3.write_tcnt(v)
+
+    @property
+    def TWSR(self) -> int:  # noqa: N802
+        """TWSR register"""
+        return self.twi.read_twsr()
+
+    @TWSR.setter
+    def TWSR(self, v: int) -> None:  # noqa: N802
+        self.twi.write_twsr(v)
+
+    @property
+    def TWDR(self) -> int:  # noqa: N802
+        """TWDR register"""
+        return self.twi.twdr
+
+    @TWDR.setter
+    def TWDR(self, v: int) -> None:  # noqa: N802
+        self.twi.write_twdr(v)
+
+    @property
+    def TWCR(self) -> int:  # noqa: N802
+        """TWCR register"""
+        return self.twi.read_twcr()
+
+    @TWCR.setter
+    def TWCR(self, v: int) -> None:  # noqa: N802
+        self.twi.write_twcr(v)
+
+    @property
+    def UCSR0A(self) -> int:  # noqa: N802
+        """UCSR0A register"""
+        return self.usart0.read_ucsra()
+
+    @UCSR0A.setter
+    def UCSR0A(self, v: int) -> None:  # noqa: N802
+        self.usart0.write_ucsra(v)
+
+    @property
+    def UCSR0B(self) -> int:  # noqa: N802
+        """UCSR0B register"""
+        return self.usart0.ucsrb
+
+    @UCSR0B.setter
+    def UCSR0B(self, v: int) -> None:  # noqa: N802
+        self.usart0.write_ucsrb(v)
+
+    @property
+    def UDR0(self) -> int:  # noqa: N802
+        """UDR0 register"""
+        return self.usart0.read_udr()
+
+    @UDR0.setter
+    def UDR0(self, v: int) -> None:  # noqa: N802
+        self.usart0.write_udr(v)
+
+    @property
+    def UCSR1A(self) -> int:  # noqa: N802
+        """UCSR1A register"""
+        return self.usart1.read_ucsra()
+
+    @UCSR1A.setter
+    def UCSR1A(self, v: int) -> None:  # noqa: N802
+        self.usart1.write_ucsra(v)
+
+    @property
+    def UDR1(self) -> int:  # noqa: N802
+        """UDR1 register"""
+        return self.usart1.read_udr()
+
+    @UDR1.setter
+    def UDR1(self, v: int) -> None:  # noqa: N802
+        self.usart1.write_udr(v)
+
     # === services ======================================================================
     def log(self, message: str) -> None:
         """A line on the emulator log, stamped with the current cycle."""
@@ -655,7 +803,10 @@ class Mcu:
 
 # --- register attributes (datasheet names) ---------------------------------------------
 def _def(name: str, getter: Callable[[Mcu], int], setter: Callable[[Mcu, int], None]) -> None:
-    setattr(Mcu, name, property(getter, setter, doc=f"{name} register"))
+    """Install register ``name`` as a property, unless the class body defines it (the
+    hot registers above)."""
+    if name not in vars(Mcu):
+        setattr(Mcu, name, property(getter, setter, doc=f"{name} register"))
 
 
 def _ro(_m: Mcu, _v: int) -> None:
@@ -725,10 +876,6 @@ for _n in "01":
 del _c, _n
 
 
-def _set_admux(m: Mcu, v: int) -> None:
-    m.adc.admux = v & 0xFF
-
-
 def _set_didr0(m: Mcu, v: int) -> None:
     m.adc.didr0 = v & 0xFF
 
@@ -749,31 +896,14 @@ def _set_eedr(m: Mcu, v: int) -> None:
     m.eeprom.eedr = v & 0xFF
 
 
-# the ADC pacing's registers, written ~10,000 times per emulated second: direct setters
-# (the generic ones above go through a lambda and an attrgetter)
-def _set_ocr1b(m: Mcu, v: int) -> None:
-    m.timer1.write_ocrb(v)
-
-
-def _set_tifr1(m: Mcu, v: int) -> None:
-    m.timer1.write_tifr(v)
-
-
-_def("OCR1B", attrgetter("timer1.ocrb"), _set_ocr1b)
-_def("TIFR1", lambda m: m.timer1.read_tifr(), _set_tifr1)
-_def("ADMUX", attrgetter("adc.admux"), _set_admux)
 _def("ADCSRA", lambda m: m.adc.read_adcsra(), lambda m, v: m.adc.write_adcsra(v))
 _def("ADCSRB", attrgetter("adc.adcsrb"), lambda m, v: m.adc.write_adcsrb(v))
-_def("ADC", attrgetter("adc.result"), _ro)
 _def("ADCW", attrgetter("adc.result"), _ro)
 _def("ADCL", lambda m: m.adc.result & 0xFF, _ro)
 _def("ADCH", lambda m: m.adc.result >> 8, _ro)
 _def("DIDR0", attrgetter("adc.didr0"), _set_didr0)
 _def("TWBR", attrgetter("twi.twbr"), _set_twbr)
-_def("TWSR", lambda m: m.twi.read_twsr(), lambda m, v: m.twi.write_twsr(v))
 _def("TWAR", attrgetter("twi.twar"), _set_twar)
-_def("TWDR", attrgetter("twi.twdr"), lambda m, v: m.twi.write_twdr(v))
-_def("TWCR", lambda m: m.twi.read_twcr(), lambda m, v: m.twi.write_twcr(v))
 _def("EEAR", attrgetter("eeprom.eear"), _set_eear)
 _def(
     "EEARL",

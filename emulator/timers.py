@@ -20,22 +20,30 @@ CPU cycles.
 
 from __future__ import annotations
 
+import heapq
 from collections.abc import Callable
-from heapq import heappush
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Final
 
 from emulator import iom1284p as io
 
 if TYPE_CHECKING:
     from emulator.mcu import Mcu
 
-_INF = 1 << 62
-_SRC_OVF, _SRC_COMPA, _SRC_COMPB = 0, 1, 2  # equal to the TIFR bit numbers
-ICNC_DELAY_CYCLES = 4
+_heappush: Final = heapq.heappush
+"""``Final``: mypyc keeps it in a C static (a plain import is a module-dict lookup per call)."""
+
+_INF: Final = 1 << 61
+"""Time of an event that never comes. Below 2**62 so that mypyc keeps it (and every time
+compared with it) a native short int; 2**61 cycles are 3,600 years at 20 MHz."""
+# equal to the TIFR bit numbers
+_SRC_OVF: Final = 0
+_SRC_COMPA: Final = 1
+_SRC_COMPB: Final = 2
+ICNC_DELAY_CYCLES: Final = 4
 """Input-capture noise canceller: the edge must be stable for 4 samples (4 CPU cycles)."""
 
 
-STALE_BATCH = 64
+STALE_BATCH: Final = 64
 """Replaced compare-B events dropped from the scheduler heap in one batch (the ADC
 pacing replaces one per sample; each batch is one pass over the heap)."""
 
@@ -113,6 +121,8 @@ class Timer:
             for v in range(64)
         )
         self._handlers = (self._ev_ovf, self._ev_compa, self._ev_compb)
+        """The event callbacks per source, bound once (a bound method made per event is a
+        generic attribute lookup and an allocation in compiled code)."""
         self.on_config_change: Callable[[], None] | None = None
         self.compb_listener: Callable[[bool], None] | None = None
         self._forced = 0
@@ -295,7 +305,7 @@ class Timer:
             seq = m._seq + 1
             m._seq = seq
             self._ev[1] = seq
-            heappush(m._heap, (t, seq, self._ev_compa))
+            _heappush(m._heap, (t, seq, self._handlers[1]))
         else:
             self._next[1] = _INF
             self._ev[1] = -1
@@ -318,7 +328,7 @@ class Timer:
             seq = m._seq + 1
             m._seq = seq
             self._ev[2] = seq
-            heappush(m._heap, (t, seq, self._ev_compb))
+            _heappush(m._heap, (t, seq, self._handlers[2]))
         else:
             self._next[2] = _INF
             self._ev[2] = -1
@@ -409,7 +419,7 @@ class Timer:
             seq = m._seq + 1
             m._seq = seq
             self._ev[2] = seq
-            heappush(m._heap, (t if t > now else now, seq, self._ev_compb))
+            _heappush(m._heap, (t if t > now else now, seq, self._handlers[2]))
         else:
             self._ev[2] = -1
         if self.on_config_change is not None:
@@ -446,7 +456,7 @@ class Timer:
             seq = m._seq + 1
             m._seq = seq
             self._ev[s] = seq
-            heappush(m._heap, (t if t > now else now, seq, self._handlers[s]))
+            _heappush(m._heap, (t if t > now else now, seq, self._handlers[s]))
         if self.on_config_change is not None:
             self.on_config_change()
 

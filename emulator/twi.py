@@ -19,21 +19,24 @@ modelled (the FlightCtrl is the only master on its bus).
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Protocol
+from typing import TYPE_CHECKING, Final, Protocol
 
 from emulator import iom1284p as io
 
 if TYPE_CHECKING:
     from emulator.mcu import Mcu
 
-_IDLE, _ADDR, _MT, _MR = 0, 1, 2, 3
-_TWINT = 1 << io.TWINT
-_TWEA = 1 << io.TWEA
-_TWSTA = 1 << io.TWSTA
-_TWSTO = 1 << io.TWSTO
-_TWWC = 1 << io.TWWC
-_TWEN = 1 << io.TWEN
-_TWIE = 1 << io.TWIE
+_IDLE: Final = 0
+_ADDR: Final = 1
+_MT: Final = 2
+_MR: Final = 3
+_TWINT: Final = 1 << io.TWINT
+_TWEA: Final = 1 << io.TWEA
+_TWSTA: Final = 1 << io.TWSTA
+_TWSTO: Final = 1 << io.TWSTO
+_TWWC: Final = 1 << io.TWWC
+_TWEN: Final = 1 << io.TWEN
+_TWIE: Final = 1 << io.TWIE
 
 TwiListener = Callable[[int, str, int, bool], None]
 """``listener(cycle, kind, value, ack)``; kind is "start", "stop", "addr", "write", "read"."""
@@ -79,6 +82,9 @@ class Twi:
         "_vbit",
         "devices",
         "listeners",
+        "_byte_done_cb",
+        "_start_done_cb",
+        "_stop_done_cb",
     )
 
     def __init__(self, mcu: Mcu) -> None:
@@ -86,6 +92,11 @@ class Twi:
         self._vbit = 1 << io.VECTORS["TWI"]
         self.devices: dict[int, TwiDevice] = {}
         self.listeners: list[TwiListener] = []
+        # event callbacks bound once (a bound method made per event is a generic attribute
+        # lookup and an allocation in compiled code)
+        self._byte_done_cb: Callable[[int], None] = self._byte_done
+        self._start_done_cb: Callable[[int], None] = self._start_done
+        self._stop_done_cb: Callable[[int], None] = self._stop_done
         self.reset()
 
     def reset(self) -> None:
@@ -163,11 +174,12 @@ class Twi:
     def _begin(self) -> None:
         m = self._mcu
         now = m._now
-        per = 16 + 2 * self.twbr * (4**self.twps)  # scl_period_cycles()
+        # scl_period_cycles(), with 4**TWPS as a shift (mypyc makes ** a generic call)
+        per = 16 + 2 * self.twbr * (1 << 2 * self.twps)
         if self.twcr & _TWSTO:
-            self._ev = m.schedule(now + per, self._stop_done)
+            self._ev = m.schedule(now + per, self._stop_done_cb)
         elif self.twcr & _TWSTA:
-            self._ev = m.schedule(now + per, self._start_done)
+            self._ev = m.schedule(now + per, self._start_done_cb)
         elif self._state == _IDLE:
             self._ev = -1  # nothing to do without a START: TWINT stays low
         else:
@@ -175,7 +187,7 @@ class Twi:
                 dev = self._dev
                 ack = bool(self.twcr & _TWEA)
                 self.twdr = dev.twi_read(ack, now) & 0xFF if dev is not None else 0xFF
-            self._ev = m.schedule(now + 9 * per, self._byte_done)
+            self._ev = m.schedule(now + 9 * per, self._byte_done_cb)
 
     def _notify(self, kind: str, value: int, ack: bool) -> None:
         now = self._mcu._now
@@ -215,7 +227,7 @@ class Twi:
             self._notify("stop", 0, True)
         if self.twcr & (1 << io.TWSTA):  # STOP followed by START
             self._ev = self._mcu.schedule(
-                self._mcu._now + self.scl_period_cycles(), self._start_done
+                self._mcu._now + self.scl_period_cycles(), self._start_done_cb
             )
 
     def _byte_done(self, seq: int) -> None:

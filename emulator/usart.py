@@ -29,16 +29,19 @@ multi-processor communication mode.
 
 from __future__ import annotations
 
+import heapq
 from collections import deque
 from collections.abc import Callable
-from heapq import heappush
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Final
 
 from emulator import iom1284p as io
 from emulator.timers import UnsupportedMode
 
 if TYPE_CHECKING:
     from emulator.mcu import Mcu
+
+_heappush: Final = heapq.heappush
+"""``Final``: mypyc keeps it in a C static (a plain import is a module-dict lookup per call)."""
 
 TxSink = Callable[[int], None]
 """Called with each transmitted byte at the cycle its last stop bit ends."""
@@ -65,8 +68,8 @@ def frame_bits(byte: int, data_bits: int, parity: str, stop_bits: int) -> tuple[
     return tuple(bits)
 
 
-_UCSZ2_BIT = 1 << io.UCSZ2
-SAMPLE_MEMO_MAX = 4096
+_UCSZ2_BIT: Final = 1 << io.UCSZ2
+SAMPLE_MEMO_MAX: Final = 4096
 """Bound on a receiver's memo of sampled frames (garbage on the line cannot grow it further)."""
 
 
@@ -104,6 +107,7 @@ class Usart:
         "bytes_received",
         "overruns",
         "_geom",
+        "_tx_done_cb",
     )
 
     def __init__(self, mcu: Mcu, n: int) -> None:
@@ -123,6 +127,9 @@ class Usart:
         self.bytes_sent = 0
         self.bytes_received = 0
         self.overruns = 0
+        self._tx_done_cb: Callable[[int], None] = self._tx_done
+        """Bound once (a bound method made per byte is a generic lookup and an allocation
+        in compiled code)."""
         self.reset()
 
     def reset(self) -> None:
@@ -204,7 +211,7 @@ class Usart:
         seq = m._seq + 1
         m._seq = seq
         self._tx_ev = seq
-        heappush(m._heap, (m._now + nbits * bc, seq, self._tx_done))
+        _heappush(m._heap, (m._now + nbits * bc, seq, self._tx_done_cb))
         if self.tx_frame_listeners:
             bits = frame_bits(v, nd, par, sb)
             for fn in self.tx_frame_listeners:

@@ -27,13 +27,14 @@ what the controller drives its motor with.
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Final
 
-BLCTRL_BASE_WRITE_ADDRESS = 0x52
+BLCTRL_BASE_WRITE_ADDRESS: Final = 0x52
 """TWI write address (8-bit form) of motor 0."""
-N_MOTORS = 6
-PARAM_MARKER = 0xC5
+N_MOTORS: Final = 6
+PARAM_MARKER: Final = 0xC5
 """Second byte of a write transfer that starts a parameter block."""
-PARAM_BLOCK_BYTES = 6
+PARAM_BLOCK_BYTES: Final = 6
 """Marker, four parameters, checksum."""
 
 Telemetry = Callable[[int, int], tuple[float, float]]

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 from bisect import bisect_right
 from collections.abc import Callable, Sequence
-from typing import TYPE_CHECKING, Protocol
+from typing import TYPE_CHECKING, Final, Protocol
 
 from emulator import iom1284p as io
 from emulator.usart import frame_bits
@@ -34,23 +34,23 @@ from emulator.usart import frame_bits
 if TYPE_CHECKING:
     from emulator.mcu import Mcu
 
-RC_US_MIN = 800
-RC_US_MAX = 2200
+RC_US_MIN: Final = 800
+RC_US_MAX: Final = 2200
 """Accepted stick values in microseconds (outside: ValueError)."""
-RC_US_CENTER = 1500
-SBUS_CHANNELS = 16
-SBUS_FRAME_PERIOD_S = 0.014
-SBUS_FRAME_BYTES = 25
-SBUS_BAUD = 100_000
-SBUS_HEADER = 0x0F
-SBUS_FOOTER = 0x00
-SBUS_FLAG_FRAME_LOST = 0x04
-SBUS_FLAG_FAILSAFE = 0x08
-SBUS_US_OFFSET = 880.0
-SBUS_US_PER_COUNT = 0.625
-PPM_CHANNELS = 8
-PPM_FRAME_S = 0.0225
-PPM_PULSE_S = 0.0004
+RC_US_CENTER: Final = 1500
+SBUS_CHANNELS: Final = 16
+SBUS_FRAME_PERIOD_S: Final = 0.014
+SBUS_FRAME_BYTES: Final = 25
+SBUS_BAUD: Final = 100_000
+SBUS_HEADER: Final = 0x0F
+SBUS_FOOTER: Final = 0x00
+SBUS_FLAG_FRAME_LOST: Final = 0x04
+SBUS_FLAG_FAILSAFE: Final = 0x08
+SBUS_US_OFFSET: Final = 880.0
+SBUS_US_PER_COUNT: Final = 0.625
+PPM_CHANNELS: Final = 8
+PPM_FRAME_S: Final = 0.0225
+PPM_PULSE_S: Final = 0.0004
 
 
 class StickSource(Protocol):
