@@ -31,11 +31,14 @@ three, so every channel's sum is on the same 12-sample scale (ADC counts x 12).
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any, Final
 
 from firmware import board, costs
 from firmware.cint import wrapu8, wrapu16
 from firmware.iom1284p import ADATE, ADEN, ADIE, ADPS0, ADPS1, ADPS2, ADTS0, ADTS2, OCF1B, bv
+
+if TYPE_CHECKING:
+    from firmware.timing import Timing
 
 HIGH_PRIORITY_CHANNELS = (
     board.ADC_GYRO_ROLL,
@@ -46,10 +49,10 @@ HIGH_PRIORITY_CHANNELS = (
     board.ADC_PRESSURE,
 )
 LOW_PRIORITY_CHANNELS = (board.ADC_ACC_Z, board.ADC_BATTERY)
-HIGH_RING_SIZE = 12
-LOW_RING_SIZE = 4
-SUM_SCALE = HIGH_RING_SIZE
-LOW_RING_SCALE = 3
+HIGH_RING_SIZE: Final = 12
+LOW_RING_SIZE: Final = 4
+SUM_SCALE: Final = HIGH_RING_SIZE
+LOW_RING_SCALE: Final = 3
 """Factor bringing a 4-sample sum to the 12-sample scale."""
 """Every reported sum is in units of ADC counts x 12 (one 12-sample ring)."""
 
@@ -66,26 +69,29 @@ def _schedule() -> tuple[int, ...]:
     return tuple(out)
 
 
-SCHEDULE = _schedule()
+SCHEDULE: Final[tuple[int, ...]] = _schedule()
 """Channel converted at each of the 80 positions of one full refresh."""
-SAMPLES_PER_REFRESH = len(SCHEDULE)
-ADC_PRESCALER_BITS = bv(ADPS2) | bv(ADPS1) | bv(ADPS0)
+SAMPLES_PER_REFRESH: Final[int] = len(SCHEDULE)
+ADC_PRESCALER_BITS: Final[int] = bv(ADPS2) | bv(ADPS1) | bv(ADPS0)
 """Prescaler 128: 20 MHz / 128 = 156.25 kHz ADC clock."""
-ADC_TRIGGER_TICKS = 244
+ADC_TRIGGER_TICKS: Final = 244
 """TIMER1 ticks (0.4 us, prescaler 8) between conversions: 1,952 CPU cycles, 10.25 kHz."""
-OCF1B_MASK = bv(OCF1B)
-ADCSRA_RUN = bv(ADEN) | bv(ADATE) | bv(ADIE) | ADC_PRESCALER_BITS
-RING_SIZE = tuple(
+OCF1B_MASK: Final[int] = bv(OCF1B)
+ADCSRA_RUN: Final[int] = bv(ADEN) | bv(ADATE) | bv(ADIE) | ADC_PRESCALER_BITS
+RING_SIZE: Final[tuple[int, ...]] = tuple(
     HIGH_RING_SIZE if ch in HIGH_PRIORITY_CHANNELS else LOW_RING_SIZE
     for ch in range(board.N_ADC_CHANNELS)
 )
 """Ring length of each channel (index = ADC channel)."""
+_COST_ISR_ADC: Final[int] = costs.COST_ISR_ADC
+"""Module constants are ``Final`` (mypyc keeps them in C statics instead of looking them
+up in a module dict), the handler's cost too."""
 
 
 class Adc:
     """Ring arrays, running sums and the conversion-complete handler."""
 
-    def __init__(self, mcu: Any, timing: Any) -> None:
+    def __init__(self, mcu: Any, timing: Timing) -> None:
         self.mcu = mcu
         self.timing = timing
         self.rings: list[list[int]] = [[0] * RING_SIZE[ch] for ch in range(board.N_ADC_CHANNELS)]
@@ -137,8 +143,8 @@ class Adc:
         self.trigger = trigger
         m.OCR1B = trigger
         m.TIFR1 = OCF1B_MASK
-        self.timing.isr_cycles += costs.COST_ISR_ADC
-        return costs.COST_ISR_ADC
+        self.timing.isr_cycles += _COST_ISR_ADC
+        return _COST_ISR_ADC
 
     def scaled_sums(self) -> list[int]:
         """Step 3 copy: the 8 ring sums on the 12-sample scale (ADC counts x 12), index = channel.

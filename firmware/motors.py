@@ -30,7 +30,7 @@ takes only the first byte of a write (the setpoint) and ignores the rest.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any, Final
 
 from firmware import board, costs
 from firmware.cint import wrapu8, wrapu16
@@ -56,19 +56,26 @@ from firmware.iom1284p import (
     bv,
 )
 
-TWBR_VALUE = 17
+if TYPE_CHECKING:
+    from firmware.timing import Timing
+
+TWBR_VALUE: Final = 17
 """SCL = 20 MHz / (16 + 2 * 17 * 1) = 400 kHz."""
-TELEMETRY_BYTES = 3
-PARAM_MARKER = 0xC5
-N_MOTORS = board.N_MOTORS
-ALL_MOTORS_MASK = (1 << N_MOTORS) - 1
+TELEMETRY_BYTES: Final = 3
+PARAM_MARKER: Final = 0xC5
+N_MOTORS: Final[int] = board.N_MOTORS
+ALL_MOTORS_MASK: Final[int] = (1 << N_MOTORS) - 1
 
-_GO = bv(TWINT) | bv(TWEN) | bv(TWIE)
-_START = _GO | bv(TWSTA)
-_STOP = bv(TWINT) | bv(TWEN) | bv(TWSTO)
+_GO: Final[int] = bv(TWINT) | bv(TWEN) | bv(TWIE)
+_START: Final[int] = _GO | bv(TWSTA)
+_STOP: Final[int] = bv(TWINT) | bv(TWEN) | bv(TWSTO)
+_GO_ACK: Final[int] = _GO | bv(TWEA)
+_COST_TWI: Final[int] = costs.COST_ISR_TWI
+_COST_TWI_END: Final[int] = costs.COST_ISR_TWI_END
+"""Module constants are ``Final`` (C statics when compiled by mypyc), the handler's costs too."""
 
-ROUND_SETPOINTS = 0
-ROUND_PARAMS = 1
+ROUND_SETPOINTS: Final = 0
+ROUND_PARAMS: Final = 1
 
 
 def param_block(
@@ -87,7 +94,7 @@ def param_block(
 class Motors:
     """TWI master state and BL-Ctrl bookkeeping."""
 
-    def __init__(self, mcu: Any, timing: Any) -> None:
+    def __init__(self, mcu: Any, timing: Timing) -> None:
         self.mcu = mcu
         self.timing = timing
         self.setpoints: list[int] = [0] * N_MOTORS
@@ -178,7 +185,7 @@ class Motors:
         else:
             m.TWCR = _STOP
             self._finish()
-        return costs.COST_ISR_TWI_END
+        return _COST_TWI_END
 
     def _finish(self) -> None:
         self.busy = False
@@ -193,7 +200,7 @@ class Motors:
         m = self.mcu
         status = m.TWSR & TW_STATUS_MASK
         i = self._motor
-        cost = costs.COST_ISR_TWI
+        cost = _COST_TWI
         if status in (TW_START, TW_REP_START):
             addr = board.blctrl_write_address(i)
             m.TWDR = addr | 1 if self._reading else addr
@@ -210,11 +217,11 @@ class Motors:
             self.no_answer = wrapu16(self.no_answer + 1)
             cost = self._next_motor()
         elif status == TW_MR_SLA_ACK:
-            m.TWCR = _GO | bv(TWEA)
+            m.TWCR = _GO_ACK
         elif status == TW_MR_DATA_ACK:
             self._rx[self._rx_pos] = m.TWDR
             self._rx_pos += 1
-            m.TWCR = _GO | bv(TWEA) if self._rx_pos < TELEMETRY_BYTES - 1 else _GO
+            m.TWCR = _GO_ACK if self._rx_pos < TELEMETRY_BYTES - 1 else _GO
         elif status == TW_MR_DATA_NACK:
             self._rx[self._rx_pos] = m.TWDR
             self.current_da[i] = self._rx[0]
@@ -230,7 +237,7 @@ class Motors:
             self.bus_errors = wrapu16(self.bus_errors + 1)
             m.TWCR = _STOP
             self._finish()
-            cost = costs.COST_ISR_TWI_END
+            cost = _COST_TWI_END
         self.timing.isr_cycles += cost
         return cost
 

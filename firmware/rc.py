@@ -30,7 +30,7 @@ roll, pitch and yaw, ``throttle`` 0..1000, switches as -1000..1000.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any, Final
 
 from firmware import costs
 from firmware.cint import clamp, div, wrapu8, wrapu16
@@ -51,39 +51,46 @@ from firmware.iom1284p import (
     bv,
 )
 
-N_CHANNELS = 16
-STICK_MAX = 1000
+if TYPE_CHECKING:
+    from firmware.timing import Timing
+
+N_CHANNELS: Final = 16
+STICK_MAX: Final = 1000
 """Full stick deflection in stick units (the law's R/C input scale)."""
 
 # PPM (TIMER1 ticks of 0.4 us)
-PPM_TICKS_PER_MS = 2500
-PPM_SYNC_MIN_TICKS = 3 * PPM_TICKS_PER_MS
-PPM_WIDTH_MIN_TICKS = 2000
+PPM_TICKS_PER_MS: Final = 2500
+PPM_SYNC_MIN_TICKS: Final = 3 * PPM_TICKS_PER_MS
+PPM_WIDTH_MIN_TICKS: Final = 2000
 """0.8 ms: shortest accepted channel period."""
-PPM_WIDTH_MAX_TICKS = 5500
+PPM_WIDTH_MAX_TICKS: Final = 5500
 """2.2 ms: longest accepted channel period."""
-PPM_CENTRE_TICKS = 3750
+PPM_CENTRE_TICKS: Final = 3750
 """1.5 ms: stick centre."""
-PPM_HALF_RANGE_TICKS = 1250
+PPM_HALF_RANGE_TICKS: Final = 1250
 """0.5 ms: full deflection either way."""
-PPM_MIN_CHANNELS = 4
+PPM_MIN_CHANNELS: Final = 4
 """A PPM frame with fewer channels than this is not used."""
 
 # S.Bus (USART1)
-SBUS_UBRR = 24
+SBUS_UBRR: Final = 24
 """UBRR1 with U2X1: 20 MHz / (8 * (24 + 1)) = 100,000 baud exactly."""
-SBUS_FRAME_BYTES = 25
-SBUS_START = 0x0F
-SBUS_END = 0x00
-SBUS_GAP_MS = 2
-SBUS_FLAG_FRAME_LOST = 0x04
-SBUS_FLAG_FAILSAFE = 0x08
-SBUS_CENTRE = 992
-SBUS_HALF_RANGE = 800
+SBUS_FRAME_BYTES: Final = 25
+SBUS_START: Final = 0x0F
+SBUS_END: Final = 0x00
+SBUS_GAP_MS: Final = 2
+SBUS_FLAG_FRAME_LOST: Final = 0x04
+SBUS_FLAG_FAILSAFE: Final = 0x08
+SBUS_CENTRE: Final = 992
+SBUS_HALF_RANGE: Final = 800
 """Counts of full deflection: 0.5 ms at 0.625 us per count."""
 
-RECEIVER_PPM = 0
-RECEIVER_SBUS = 1
+RECEIVER_PPM: Final = 0
+RECEIVER_SBUS: Final = 1
+_FE1_UPE1_MASK: Final[int] = bv(FE1) | bv(UPE1)
+_COST_CAPT: Final[int] = costs.COST_ISR_TIMER1_CAPT
+_COST_USART1_RX: Final[int] = costs.COST_ISR_USART1_RX
+"""Module constants are ``Final`` (C statics when compiled by mypyc), the handlers' costs too."""
 
 
 def sbus_unpack_channels(frame: bytes | list[int]) -> list[int]:
@@ -120,7 +127,7 @@ def ppm_to_stick(width_ticks: int) -> int:
 class Rc:
     """Both receivers' state: PPM capture, S.Bus buffer, the decoded channels."""
 
-    def __init__(self, mcu: Any, timing: Any) -> None:
+    def __init__(self, mcu: Any, timing: Timing) -> None:
         self.mcu = mcu
         self.timing = timing
         # PPM (written by the capture handler)
@@ -190,8 +197,8 @@ class Rc:
             else:
                 self.ppm_errors = wrapu16(self.ppm_errors + 1)
                 self.ppm_index = 0xFF
-        self.timing.isr_cycles += costs.COST_ISR_TIMER1_CAPT
-        return costs.COST_ISR_TIMER1_CAPT
+        self.timing.isr_cycles += _COST_CAPT
+        return _COST_CAPT
 
     def isr_serial_rx(self) -> int:
         """USART1_RX: store an S.Bus byte; flag the frame at its 25th byte."""
@@ -203,7 +210,7 @@ class Rc:
             self.sbus_pos = 0
             self.sbus_bad = False
         self.sbus_last_byte_ms = now
-        if status & (bv(FE1) | bv(UPE1)):
+        if status & _FE1_UPE1_MASK:
             self.sbus_bad = True
         pos = self.sbus_pos
         if pos < SBUS_FRAME_BYTES:
@@ -220,8 +227,8 @@ class Rc:
                     self.sbus_flagged = True
                 else:
                     self.sbus_errors = wrapu16(self.sbus_errors + 1)
-        self.timing.isr_cycles += costs.COST_ISR_USART1_RX
-        return costs.COST_ISR_USART1_RX
+        self.timing.isr_cycles += _COST_USART1_RX
+        return _COST_USART1_RX
 
     # --- main-loop step 2 --------------------------------------------------------
     def process(self, receiver: int) -> int:

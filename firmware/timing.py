@@ -17,16 +17,19 @@ difference, so they work across the wrap as long as they are shorter than
 from __future__ import annotations
 
 from collections.abc import Generator
-from typing import Any
+from typing import Any, Final
 
 from firmware import costs
 from firmware.cint import wrapu16
 from firmware.iom1284p import CS21, OCIE2A, WGM21, bv
 
-TIMER2_PRESCALER = 8
-TIMER2_OCR = 249
+TIMER2_PRESCALER: Final = 8
+TIMER2_OCR: Final = 249
 """Compare value: period = (249 + 1) * 8 = 2000 cycles = 100 us."""
-TICKS_PER_MS = 10
+TICKS_PER_MS: Final = 10
+_COST_TICK: Final[int] = costs.COST_ISR_TIMER2_TICK
+_COST_MS: Final[int] = costs.COST_ISR_TIMER2_MS
+"""The handler's costs as ``Final`` module constants (C statics when compiled by mypyc)."""
 
 
 class Timing:
@@ -56,11 +59,11 @@ class Timing:
         if t >= TICKS_PER_MS:
             self.ticks = 0
             self.ms = wrapu16(self.ms + 1)
-            self.isr_cycles += costs.COST_ISR_TIMER2_MS
-            return costs.COST_ISR_TIMER2_MS
+            self.isr_cycles += _COST_MS
+            return _COST_MS
         self.ticks = t
-        self.isr_cycles += costs.COST_ISR_TIMER2_TICK
-        return costs.COST_ISR_TIMER2_TICK
+        self.isr_cycles += _COST_TICK
+        return _COST_TICK
 
     def set_delay(self, ms: int) -> int:
         """Deadline ``ms`` milliseconds from now (uint16_t), for :meth:`check_delay`."""

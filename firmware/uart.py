@@ -24,26 +24,36 @@ left it disables its own interrupt.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any, Final
 
 from firmware import costs
 from firmware.cint import wrapu16
 from firmware.iom1284p import RXCIE0, RXEN0, TXEN0, U2X0, UCSZ00, UCSZ01, UDRIE0, bv
 
-UBRR0_VALUE = 42
+if TYPE_CHECKING:
+    from firmware.timing import Timing
+
+UBRR0_VALUE: Final = 42
 """With U2X0: 20 MHz / (8 * (42 + 1)) = 58,140 baud."""
-RX_RING_SIZE = 256
-RX_FRAME_MAX = 80
+RX_RING_SIZE: Final = 256
+RX_FRAME_MAX: Final = 80
 """Longest frame accepted, bytes on the wire: the largest request (the 26-byte vision
 estimate, 42 bytes on the wire) with room to spare."""
-START = 0x23
-END = 0x0D
+START: Final = 0x23
+END: Final = 0x0D
+_UDRIE0_MASK: Final[int] = bv(UDRIE0)
+_COST_RX: Final[int] = costs.COST_ISR_USART0_RX
+_COST_RX_EOF: Final[int] = costs.COST_ISR_USART0_RX_EOF
+_COST_RX_DROP: Final[int] = costs.COST_ISR_USART0_RX_DROP
+_COST_UDRE: Final[int] = costs.COST_ISR_USART0_UDRE
+_COST_UDRE_NEXT: Final[int] = costs.COST_ISR_USART0_UDRE_NEXT
+"""The handlers' costs as ``Final`` module constants (C statics when compiled by mypyc)."""
 
 
 class Uart:
     """USART0: receive ring of whole frames and the two transmit slots."""
 
-    def __init__(self, mcu: Any, timing: Any) -> None:
+    def __init__(self, mcu: Any, timing: Timing) -> None:
         self.mcu = mcu
         self.timing = timing
         self.ring: list[int] = [0] * RX_RING_SIZE
@@ -85,7 +95,7 @@ class Uart:
     def isr_rx(self) -> int:
         """USART0_RX: store the byte; flag a frame on '\\r'."""
         b = self.mcu.UDR0
-        cost = costs.COST_ISR_USART0_RX
+        cost = _COST_RX
         if b == START:
             if self.in_frame:
                 self.truncated = wrapu16(self.truncated + 1)
@@ -95,19 +105,19 @@ class Uart:
             self.frame_len = 0
         elif not self.in_frame:
             self.garbage = wrapu16(self.garbage + 1)
-            self.timing.isr_cycles += costs.COST_ISR_USART0_RX_DROP
-            return costs.COST_ISR_USART0_RX_DROP
+            self.timing.isr_cycles += _COST_RX_DROP
+            return _COST_RX_DROP
         nxt = (self.head + 1) & (RX_RING_SIZE - 1)
         if nxt == self.tail:
             self.overflow = wrapu16(self.overflow + 1)
             self.head = self.frame_start
             self.in_frame = False
-            cost = costs.COST_ISR_USART0_RX_DROP
+            cost = _COST_RX_DROP
         elif self.frame_len >= RX_FRAME_MAX:
             self.overlong = wrapu16(self.overlong + 1)
             self.head = self.frame_start
             self.in_frame = False
-            cost = costs.COST_ISR_USART0_RX_DROP
+            cost = _COST_RX_DROP
         else:
             self.ring[self.head] = b
             self.head = nxt
@@ -116,7 +126,7 @@ class Uart:
                 self.in_frame = False
                 self.committed = nxt
                 self.frames_flagged = wrapu16(self.frames_flagged + 1)
-                cost = costs.COST_ISR_USART0_RX_EOF
+                cost = _COST_RX_EOF
         self.timing.isr_cycles += cost
         return cost
 
@@ -160,8 +170,8 @@ class Uart:
         if self.tx_pos < len(self.tx_frame):
             m.UDR0 = self.tx_frame[self.tx_pos]
             self.tx_pos += 1
-            self.timing.isr_cycles += costs.COST_ISR_USART0_UDRE
-            return costs.COST_ISR_USART0_UDRE
+            self.timing.isr_cycles += _COST_UDRE
+            return _COST_UDRE
         self.tx_frames = wrapu16(self.tx_frames + 1)
         if self.tx_next:
             self.tx_frame = self.tx_next
@@ -172,9 +182,9 @@ class Uart:
             self.tx_frame = b""
             self.tx_pos = 0
             self.tx_active = False
-            m.UCSR0B = m.UCSR0B & ~bv(UDRIE0) & 0xFF
-        self.timing.isr_cycles += costs.COST_ISR_USART0_UDRE_NEXT
-        return costs.COST_ISR_USART0_UDRE_NEXT
+            m.UCSR0B = m.UCSR0B & ~_UDRIE0_MASK & 0xFF
+        self.timing.isr_cycles += _COST_UDRE_NEXT
+        return _COST_UDRE_NEXT
 
     def rx_errors(self) -> int:
         """All receive-side drops of the byte level, uint16_t."""
