@@ -88,13 +88,14 @@ COMPILED: tuple[str, ...] = (
     "plant.rotor",
     "plant.motor",
     "plant.battery",
-    "plant.events",
 )
 """The modules compiled (dotted names; sources are ``ROOT/<name with / >.py``).
 
 Chosen from the profile of the strict-mode hover (``docs/accel.md``): the
 modules whose code runs per event. Package ``__init__`` modules, the command
-line, the flight harness and the ground station stay interpreted."""
+line, the flight harness, the ground station and ``plant.events`` stay interpreted
+(the events are few, and their constructors accept any sequence of numbers, which a
+compiled ``tuple[float, float, float]`` field would refuse with a TypeError)."""
 
 
 @dataclass(frozen=True)

@@ -67,6 +67,9 @@ def _compile_stage(stage_dir: Path, gen_dir: Path) -> None:
             *paths,
         ],
         opt_level="3",
+        # one C file per module: the C compiler works on them in parallel, and
+        # one file of the whole group takes gcc far longer than its parts
+        multi_file=True,
         target_dir=str(stage_dir / "c"),
         group_name=accel.GROUP_NAME,
     )

@@ -175,8 +175,9 @@ def test_unrolled_rk4_step_equals_the_textbook_formula():
     s = list(rng.normal(0, 1, 12))
     dt = 0.01
     om_mid, om_end = [0.3] * 6, [0.7] * 6
+    omd, h = [0.0] * 6, [0.0] * 30  # unused by f; typed lists as the plant passes them
     k1 = f(s, [0.0] * 6, None, None)
-    got = RK4_STEP(f, s, k1, om_mid, None, om_end, None, None, dt)
+    got = RK4_STEP(f, s, k1, om_mid, omd, om_end, omd, h, dt)
     x = np.array(s)
     k1 = np.array(k1)
     k2 = np.array(f(list(x + dt / 2 * k1), om_mid, None, None))
