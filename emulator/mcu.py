@@ -29,7 +29,7 @@ import heapq
 from collections.abc import Callable, Generator
 from operator import attrgetter
 from pathlib import Path
-from typing import Any, Final
+from typing import Any, Final, cast
 
 from emulator import iom1284p as io
 from emulator.adc import Adc
@@ -372,13 +372,17 @@ class Mcu:
                 if h is None:
                     self._no_handler(v)
                 self._in_handler = True
-                cost = h()  # type: ignore[misc]
-                if cost.__class__ is not int or cost < 0:
+                ret: object = h()  # type: ignore[misc]
+                if ret.__class__ is not int:
+                    self._bad_cost(v, ret)
+                cost = cast(int, ret)  # typed: the sums below are native int arithmetic
+                if cost < 0:
                     self._bad_cost(v, cost)
                 total = overhead + extra + cost
                 he = ti + total
-                count[v] += 1
-                cycles[v] += total
+                # not ``count[v] += 1``: mypyc compiles an augmented item assignment generically
+                count[v] = count[v] + 1
+                cycles[v] = cycles[v] + total
                 if self.on_dispatch is not None:
                     self.on_dispatch(v, ti, he)
                 if he <= end and (not heap or heap[0][0] > he):

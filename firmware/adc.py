@@ -121,7 +121,7 @@ class Adc:
     def isr_complete(self) -> int:
         """ADC: store the sample, select the next channel, arm the trigger of the next conversion."""
         m = self.mcu
-        value = m.ADC
+        value: int = m.ADC  # typed: native arithmetic below when compiled
         pos = self.sched_pos
         ch = SCHEDULE[pos]
         ring = self.rings[ch]

@@ -198,7 +198,8 @@ class Motors:
     def isr_twi(self) -> int:
         """TWI: one step of the master state machine, by status code."""
         m = self.mcu
-        status = m.TWSR & TW_STATUS_MASK
+        twsr: int = m.TWSR  # typed: native comparisons below when compiled
+        status = twsr & TW_STATUS_MASK
         i = self._motor
         cost = _COST_TWI
         if status in (TW_START, TW_REP_START):

@@ -181,7 +181,7 @@ class Rc:
     # --- handlers ---------------------------------------------------------------
     def isr_ppm_capture(self) -> int:
         """TIMER1_CAPT: period since the previous rising edge -> next channel."""
-        edge = self.mcu.ICR1
+        edge: int = self.mcu.ICR1  # typed: native arithmetic below when compiled
         width = wrapu16(edge - self.ppm_last_edge)
         self.ppm_last_edge = edge
         if width >= PPM_SYNC_MIN_TICKS:
@@ -203,8 +203,8 @@ class Rc:
     def isr_serial_rx(self) -> int:
         """USART1_RX: store an S.Bus byte; flag the frame at its 25th byte."""
         m = self.mcu
-        status = m.UCSR1A
-        byte = m.UDR1
+        status: int = m.UCSR1A  # typed: native arithmetic below when compiled
+        byte: int = m.UDR1
         now = self.timing.ms
         if self.timing.stopwatch_ms(self.sbus_last_byte_ms) >= SBUS_GAP_MS:
             self.sbus_pos = 0

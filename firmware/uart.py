@@ -94,7 +94,7 @@ class Uart:
     # --- receive -----------------------------------------------------------------
     def isr_rx(self) -> int:
         """USART0_RX: store the byte; flag a frame on '\\r'."""
-        b = self.mcu.UDR0
+        b: int = self.mcu.UDR0  # typed: native comparisons below when compiled
         cost = _COST_RX
         if b == START:
             if self.in_frame:
