@@ -23,14 +23,17 @@ def python_source(constants: Sequence[Constant]) -> str:
         "",
         f"# {HEADER_LINE}",
         "",
+        "from typing import Final",
+        "",
     ]
+    # Final: the compiled build (docs/accel.md) inlines the integers into law_step
     for c in constants:
         if isinstance(c.value, tuple):
-            lines.append(f"{c.name} = (")
+            lines.append(f"{c.name}: Final = (")
             lines += [f"    {v}," for v in c.value]
             lines.append(")")
         else:
-            lines.append(f"{c.name} = {c.value}")
+            lines.append(f"{c.name}: Final = {c.value}")
         lines.append(f'"""{c.doc}"""')
     return "\n".join(lines) + "\n"
 
