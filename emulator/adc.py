@@ -138,10 +138,11 @@ class Adc:
             return INTERNAL_BANDGAP_V
         return INTERNAL_2V56_V
 
-    def _start(self) -> None:
+    def _start(self, now: int) -> None:
+        """Start a conversion at cycle ``now`` (the current cycle, or a later one that
+        ``Mcu.quiet_through`` has shown nothing can happen before)."""
         mux = self.admux & 0x1F
         m = self._mcu
-        now = m._now
         if mux < 8:
             v = self.volts_source(mux, now)
         elif mux == _MUX_BANDGAP:
@@ -179,7 +180,7 @@ class Adc:
         m._flags |= self._vbit
         m._pending = m._flags & m._enables
         if self.adcsra & (1 << io.ADATE) and not self.adcsrb & 7:  # free running
-            self._start()
+            self._start(m._now)
         else:
             self._busy = False
             self._ev = -1
@@ -197,7 +198,7 @@ class Adc:
         v &= 0xFF
         if (v & ~_ADSC_BIT) == self.adcsra:  # hot path: same configuration, (re)start only
             if v & _ADSC_BIT and not self._busy:
-                self._start()
+                self._start(self._mcu._now)
             return
         m = self._mcu
         if v & (1 << io.ADIF):  # writing 1 clears the flag
@@ -221,7 +222,7 @@ class Adc:
             self._aden_at = m._now
         self._configure_trigger()
         if v & (1 << io.ADSC) and not self._busy:
-            self._start()
+            self._start(m._now)
 
     def write_adcsrb(self, v: int) -> None:
         self.adcsrb = v & 0x47
@@ -247,7 +248,17 @@ class Adc:
         div = io.ADC_PRESCALERS[self.adcsra & 7]
         now = m._now
         k = (now - self._aden_at) // div + 1
-        t = self._aden_at + k * div  # > now: m.schedule(t, self._trig_start) inlined
+        t = self._aden_at + k * div  # > now
+        if m.quiet_through(t):
+            # Nothing can run in the MCU before t (no event, interrupt, RETI or main piece
+            # and the plant only changes in events): the start at t is done now, as of t,
+            # with the same result; this saves one event per conversion. The ADC's state is
+            # unobservable until t, as nothing runs to observe it. (_busy is False and
+            # ADEN is set: checked above / by the configured trigger.)
+            if self.adcsra & _ADEN_BIT:
+                self._start(t)
+            return
+        # m.schedule(t, self._trig_start) inlined
         seq = m._seq + 1
         m._seq = seq
         self._trig_ev = seq
@@ -258,4 +269,4 @@ class Adc:
             return
         self._trig_ev = -1
         if not self._busy and self.adcsra & _ADEN_BIT:
-            self._start()
+            self._start(self._mcu._now)

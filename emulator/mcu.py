@@ -172,7 +172,7 @@ class Mcu:
         "log_sink", "on_dispatch", "on_main_piece", "on_iflag", "ports", "_pa", "_pb", "_pc", "_pd",
         "timer0", "timer1", "timer2", "timer3", "adc", "usart0", "usart1", "twi", "eeprom",
         "_peripherals", "_mcusr", "_wdtcsr", "_wd_change_enabled", "_wd_ev",
-        "_wd_timeout_reset", "_wake_mask", "_cur_vec", "_wake_cache",
+        "_wd_timeout_reset", "_wake_mask", "_cur_vec", "_wake_cache", "_run_end",
     )  # fmt: skip
 
     def __init__(self, eeprom_path: Path | str | None = None) -> None:
@@ -180,6 +180,8 @@ class Mcu:
         self._now = 0
         self._heap: list[tuple[int, int, Callable[[int], None]]] = []
         self._seq = 0
+        self._run_end = -1
+        """The ``end`` of the ``run_until`` in progress (-1 outside one)."""
         self._flags = 0
         self._enables = 0
         self._pending = 0
@@ -281,6 +283,27 @@ class Mcu:
         heap[:] = [e for e in heap if e[1] not in seqs]
         heapq.heapify(heap)
 
+    def quiet_through(self, t: int) -> bool:
+        """Whether nothing can run in the MCU after the current event up to and including
+        cycle ``t`` (>= now) of the ``run_until`` in progress: no other event due by ``t``,
+        no interrupt pending, no RETI and no main piece due by ``t``.
+
+        For a peripheral's event callback: when it holds, work the peripheral would
+        schedule for ``t`` can be done at once, as of ``t``, with the same effects, since
+        nothing runs in between that could observe or change the difference (the plant and
+        the other devices only change in events). False outside ``run_until``.
+        """
+        if t > self._run_end:
+            return False
+        heap = self._heap
+        if heap and heap[0][0] <= t:
+            return False
+        if self._pending:
+            return False
+        if self._in_handler:
+            return self._handler_end > t
+        return self._main_done > t
+
     def run_until(self, end: int) -> None:
         """Advance emulated time to cycle ``end``, running every event, handler and main
         piece due up to and including it."""
@@ -299,6 +322,7 @@ class Mcu:
         st_sleep = _ST_SLEEP
         wake_extra = io.SLEEP_WAKE_EXTRA_CYCLES
         after_reti = io.MIN_MAIN_CYCLES_AFTER_RETI
+        self._run_end = end
         while True:
             th = heap[0][0] if heap else inf
             if self._in_handler:
@@ -403,6 +427,7 @@ class Mcu:
                 else:
                     self._handler_end = he
                     self._cur_vec = v
+        self._run_end = -1
         if end > self._now:
             self._now = end
 

@@ -120,3 +120,97 @@ def test_auto_trigger_needs_the_flag_cleared_between_matches():
     m.TCCR1B = 1  # overflow period 65,536 cycles
     m.run_for(3 * 65536)
     assert m.adc.conversions == 1  # OCF1B never cleared: only the first edge triggers
+
+
+def _auto_triggered_run(
+    quiet: bool, busy_main: bool
+) -> tuple[list[tuple[int, int, int]], list[int]]:
+    """Compare-B paced conversions under a timer interrupt load (and optionally a busy main
+    program) that change the channel, so that anything running between a trigger and its
+    start shows in the started channel; returns every start and ADC ISR entry."""
+    m = Mcu()
+    m.adc.volts_source = lambda ch, cycle: 0.5 + (cycle % 997) / 997.0  # time-dependent input
+    if not quiet:
+        m.quiet_through = lambda t: False  # type: ignore[method-assign]  # always schedule
+    starts: list[tuple[int, int, int]] = []
+    entries: list[int] = []
+    m.adc.on_conversion = lambda cycle, mux, code: starts.append((cycle, mux, code))
+
+    def adc_isr() -> int:
+        entries.append(m.cycles)
+        m.ADMUX = (m.ADMUX + 1) & 7
+        m.OCR1B = (m.OCR1B + 244) & 0xFFFF
+        m.TIFR1 = 1 << io.OCF1B
+        return 60
+
+    def tick_isr() -> int:
+        m.ADMUX ^= 4  # an interrupt in the trigger-to-start window changes the channel
+        return 45
+
+    m.set_vector("ADC", adc_isr)
+    m.set_vector("TIMER2_COMPA", tick_isr)
+    m.sei()
+    m.OCR2A = 37
+    m.TCCR2A = 2  # CTC
+    m.TIMSK2 = 1 << io.OCIE2A
+    m.TCCR2B = 2  # /8: a tick every 304 cycles, sometimes inside a (<= 64-cycle) trigger window
+    m.ADCSRB = 0b101
+    m.ADCSRA = (1 << io.ADEN) | (1 << io.ADATE) | (1 << io.ADIE) | 6
+    m.OCR1B = 243
+    m.TCCR1B = 2
+    if busy_main:
+
+        def main():
+            while True:
+                m.ADMUX ^= 2  # so does main code that runs in the window
+                yield 151
+
+        m.run_main(main())
+    for _ in range(200):  # many run_until ends, some inside a trigger window
+        m.run_for(977)
+    return starts, entries
+
+
+@pytest.mark.parametrize("busy_main", [False, True])
+def test_starting_at_once_when_nothing_can_run_before_the_adc_clock_edge_changes_nothing(
+    busy_main: bool,
+):
+    fast = _auto_triggered_run(quiet=True, busy_main=busy_main)
+    slow = _auto_triggered_run(quiet=False, busy_main=busy_main)
+    assert len(fast[0]) > 90
+    assert fast == slow
+
+
+def test_quiet_through_is_false_outside_run_until_and_when_anything_is_due():
+    m = Mcu()
+    assert not m.quiet_through(m.cycles + 10)  # not inside run_until
+    seen: list[tuple[bool, bool, bool]] = []
+
+    def probe(_seq: int) -> None:
+        now = m.cycles
+        seen.append(
+            (m.quiet_through(now + 50), m.quiet_through(now + 100), m.quiet_through(now + 5000))
+        )
+
+    m.schedule(1000, probe)
+    m.schedule(1100, lambda _s: None)  # another event 100 cycles after the probe
+    m.run_until(3000)
+    # 50 cycles: quiet; 100: the other event is due then; 5000: beyond this run_until's end
+    assert seen == [(True, False, False)]
+
+
+def test_quiet_through_is_false_while_an_interrupt_is_pending():
+    m = Mcu()
+    seen: list[bool] = []
+    m.set_vector("ADC", lambda: 10)
+
+    def probe(_seq: int) -> None:
+        m._flags |= 1 << io.VECTORS["ADC"]
+        m._enables |= 1 << io.VECTORS["ADC"]
+        m._pending = m._flags & m._enables
+        seen.append(m.quiet_through(m.cycles + 20))
+        m._flags = m._enables = m._pending = 0
+
+    m.schedule(500, probe)
+    m.run_until(2000)
+    assert seen == [False]
