@@ -21,7 +21,9 @@ Units and Q-formats of every field are given in the class docstrings and in
 from __future__ import annotations
 
 import struct
+from collections.abc import Callable
 from dataclasses import dataclass
+from operator import attrgetter
 from typing import Annotated, Any, ClassVar, TypeVar, dataclass_transform, get_type_hints
 
 C_TYPES: dict[str, tuple[str, int, int]] = {
@@ -55,6 +57,12 @@ def law_struct(cls: type[_T]) -> type[_T]:
         pairs.append((name, meta[0]))
     dc: Any = dataclass(slots=True)(cls)
     dc.FIELDS = tuple(pairs)
+    names = [name for name, _ in pairs]
+    # the field values as a tuple in FIELDS order, in one C call (an attrgetter is no
+    # descriptor, so it stays a plain callable as a class attribute)
+    if len(names) < 2:
+        raise TypeError(f"{cls.__name__}: a law record needs at least two C-typed fields")
+    dc._VALUES = attrgetter(*names)
     dc._FORMAT = struct.Struct("<" + "".join(C_TYPES[t][0] for _, t in pairs))
     dc.SIZE = dc._FORMAT.size
     return dc
@@ -65,12 +73,13 @@ class _Codec:
 
     __slots__ = ()
     FIELDS: ClassVar[tuple[tuple[str, str], ...]]
+    _VALUES: ClassVar[Callable[[Any], tuple[int, ...]]]
     SIZE: ClassVar[int]
     _FORMAT: ClassVar[struct.Struct]
 
     def values(self) -> tuple[int, ...]:
         """The field values in ``FIELDS`` order (one trace row)."""
-        return tuple(getattr(self, name) for name, _ in self.FIELDS)
+        return self._VALUES(self)
 
     def check(self) -> None:
         """Raise ``ValueError`` if a field is not an int in the range of its C type."""
@@ -101,7 +110,7 @@ class _Codec:
 
     def copy(self) -> Any:
         """A field-by-field copy."""
-        return type(self)(*self.values())
+        return type(self)(*self._VALUES(self))
 
 
 @law_struct
