@@ -28,6 +28,8 @@ from construct import (
     Int8ul,
     Int16sl,
     Int16ul,
+    ListContainer,
+    Renamed,
     Struct,
 )
 
@@ -37,6 +39,7 @@ __all__ = [
     "FROM_FC",
     "TO_FC",
     "DEBUG_CHANNELS",
+    "FAST_BUILD_COMMANDS",
     "LABEL_CHARS",
     "MESSAGES",
     "Message",
@@ -338,15 +341,31 @@ def _plain(obj: Any) -> Any:
     return obj
 
 
-def build_payload(command: str, fields: Mapping[str, Any] | None = None, **kw: Any) -> bytes:
-    """Payload bytes of ``command`` from its fields (a mapping and/or keywords)."""
-    spec = spec_for(command)
+def _build_with_construct(spec: MessageSpec, fields: Any, kw: dict[str, Any]) -> bytes:
+    """The reference build: plain copies of ``fields``, overridden by ``kw``, through construct."""
     values = dict(_plain(fields or {}))
     values.update(kw)
     try:
         return spec.layout.build(values)
     except Exception as exc:  # construct raises many kinds; report one
-        raise MessageError(f"cannot build {spec.name} ('{command}'): {exc}") from exc
+        raise MessageError(f"cannot build {spec.name} ('{spec.command}'): {exc}") from exc
+
+
+def build_payload(command: str, fields: Mapping[str, Any] | None = None, **kw: Any) -> bytes:
+    """Payload bytes of ``command`` from its fields (a mapping and/or keywords; keywords win).
+
+    Layouts of plain integers and integer arrays are packed by a precomputed
+    :class:`struct.Struct` (see :data:`FAST_BUILD_COMMANDS`); any input that
+    path does not take as ordinary (missing field, wrong array length or type,
+    a value :mod:`struct` refuses, an unusual ``fields`` type) goes through
+    construct, so results and :class:`MessageError` messages are construct's.
+    """
+    plan = _FAST_PLANS.get(command)
+    if plan is not None:
+        payload = _fast_pack(plan, fields, kw)
+        if payload is not None:
+            return payload
+    return _build_with_construct(spec_for(command), fields, kw)
 
 
 def build_frame(
@@ -396,6 +415,105 @@ def fast_unpacker(command: str) -> struct.Struct:
     """
     return struct.Struct("<" + _format_of(spec_for(command).layout))
 
+
+#: struct byte-order prefixes of construct FormatFields the fast build path takes (no native "@").
+_FAST_BYTE_ORDERS = frozenset("<>=!")
+#: struct codes of integer FormatFields (these refuse floats, just as construct's build does).
+_FAST_INT_CODES = frozenset("bBhHiIlLqQ")
+_MISSING: Any = object()
+#: Types :func:`_plain` rewrites; a value from ``fields`` of these types goes through construct.
+_PLAINED = (Mapping, list, tuple)
+
+
+@dataclass(frozen=True)
+class _FastPlan:
+    """A layout of integer fields as one :class:`struct.Struct` and its fields in order.
+
+    ``fields`` holds (name, None) for a scalar and (name, count) for a fixed-count array.
+    """
+
+    packer: struct.Struct
+    fields: tuple[tuple[str, int | None], ...]
+
+
+def _fast_plan(layout: Construct) -> _FastPlan | None:
+    """The fast build plan of ``layout``, or None if it holds anything but named integers/arrays.
+
+    Accepted: a :class:`Struct` whose subcons are all named (not ``_``-prefixed)
+    integer :class:`FormatField` s or :class:`Array` s of a fixed int count of
+    them, all of one byte order. The format comes from :func:`_format_of`.
+    """
+    if type(layout) is not Struct:
+        return None
+    orders: set[str] = set()
+    fields: list[tuple[str, int | None]] = []
+    for sc in layout.subcons:
+        name = sc.name if type(sc) is Renamed else None
+        if type(name) is not str or not name or name.startswith("_"):
+            return None
+        inner, count = sc.subcon, None
+        if type(inner) is Array:
+            if type(inner.count) is not int or inner.count < 0:
+                return None
+            inner, count = inner.subcon, inner.count
+        if type(inner) is not FormatField:
+            return None
+        order, code = inner.fmtstr[:1], inner.fmtstr[1:]
+        if order not in _FAST_BYTE_ORDERS or code not in _FAST_INT_CODES:
+            return None
+        orders.add(order)
+        fields.append((name, count))
+    if len(orders) > 1:
+        return None
+    order = orders.pop() if orders else "<"
+    return _FastPlan(struct.Struct(order + _format_of(layout)), tuple(fields))
+
+
+def _fast_pack(plan: _FastPlan, fields: Any, kw: dict[str, Any]) -> bytes | None:
+    """``plan`` packed from ``kw`` over ``fields``; None when construct must decide.
+
+    Mirrors :func:`_build_with_construct` exactly for what it accepts: ``fields``
+    None, a dict or a construct Container (its ``_io`` and other ``_`` keys are
+    never looked up); arrays a list, tuple or ListContainer of the right length.
+    Values from ``fields`` that :func:`_plain` would rewrite (mappings, lists,
+    tuples where an integer belongs) are left to construct.
+    """
+    if fields is not None and type(fields) is not dict and type(fields) is not Container:
+        return None
+    args: list[Any] = []
+    for name, count in plan.fields:
+        value = kw.get(name, _MISSING)
+        from_fields = value is _MISSING
+        if from_fields:
+            if fields is None:
+                return None
+            value = fields.get(name, _MISSING)
+            if value is _MISSING:
+                return None
+        if count is None:
+            if from_fields and type(value) is not int and isinstance(value, _PLAINED):
+                return None
+            args.append(value)
+            continue
+        kind = type(value)
+        if not (kind is list or kind is tuple or kind is ListContainer) or len(value) != count:
+            return None
+        if from_fields:
+            for item in value:
+                if type(item) is not int and isinstance(item, _PLAINED):
+                    return None
+        args.extend(value)
+    try:
+        return plan.packer.pack(*args)
+    except Exception:  # struct.error, or whatever a value's __index__ raises
+        return None
+
+
+_FAST_PLANS: dict[str, _FastPlan] = {
+    s.command: plan for s in _SPECS if (plan := _fast_plan(s.layout)) is not None
+}
+#: Commands whose payloads :func:`build_payload` packs with :mod:`struct` instead of construct.
+FAST_BUILD_COMMANDS: frozenset[str] = frozenset(_FAST_PLANS)
 
 _DEBUG_OUT = fast_unpacker("D")
 
