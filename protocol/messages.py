@@ -13,9 +13,11 @@ rejects anything else with :class:`MessageError`.
 
 from __future__ import annotations
 
+import io
 import struct
 from collections.abc import Mapping
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any
 
 from construct import (
@@ -271,10 +273,10 @@ class MessageSpec:
     name: str
     layout: Construct
 
-    @property
+    @cached_property
     def size(self) -> int:
         """Payload bytes of the layout (before framing pads to a multiple of 3)."""
-        return self.layout.sizeof()
+        return int(self.layout.sizeof())
 
     @property
     def doc(self) -> str:
@@ -387,8 +389,12 @@ def parse_frame(frame: Frame, direction: str | None = None) -> Message:
     n = len(frame.payload)
     if not size <= n < size + 3:
         raise MessageError(f"{spec.name} ('{spec.command}') needs {size} payload bytes, got {n}")
+    data = frame.payload[:size]
+    plan = _FAST_PLANS.get(spec.command)
+    if plan is not None:
+        return Message(spec.name, spec.command, frame.address, _fast_unpack(plan, data))
     try:
-        fields = spec.layout.parse(frame.payload[:size])
+        fields = spec.layout.parse(data)
     except Exception as exc:
         raise MessageError(f"cannot parse {spec.name}: {exc}") from exc
     return Message(spec.name, spec.command, frame.address, fields)
@@ -507,6 +513,26 @@ def _fast_pack(plan: _FastPlan, fields: Any, kw: dict[str, Any]) -> bytes | None
         return plan.packer.pack(*args)
     except Exception:  # struct.error, or whatever a value's __index__ raises
         return None
+
+
+def _fast_unpack(plan: _FastPlan, data: bytes) -> Container:
+    """What ``layout.parse(data)`` returns, for a layout with a fast plan and ``len(data)``
+    equal to its size: a Container of the fields in order (arrays as ListContainers),
+    whose ``_io`` is the consumed stream, as construct leaves it."""
+    values = plan.packer.unpack(data)
+    out = Container()
+    stream = io.BytesIO(data)
+    stream.seek(len(data))
+    out._io = stream
+    i = 0
+    for name, count in plan.fields:
+        if count is None:
+            out[name] = values[i]
+            i += 1
+        else:
+            out[name] = ListContainer(values[i : i + count])
+            i += count
+    return out
 
 
 _FAST_PLANS: dict[str, _FastPlan] = {

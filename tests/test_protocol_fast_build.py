@@ -188,3 +188,34 @@ def test_unusual_inputs_give_the_construct_result(command, fields, kw):
 def test_unknown_command_still_raises_message_error():
     with pytest.raises(MessageError, match="unknown command 'Z'"):
         build_payload("Z", interval=1)
+
+
+@pytest.mark.parametrize("command", FAST)
+@given(data=st.data())
+def test_fast_parse_gives_what_construct_parse_gives(command: str, data: st.DataObject) -> None:
+    """parse_frame's struct path: same keys in the same order (``_io`` first), same values
+    and types (arrays as ListContainers), and an ``_io`` stream holding the same bytes at
+    the same position as construct's own parse leaves."""
+    spec = spec_for(command)
+    payload = data.draw(st.binary(min_size=spec.size, max_size=spec.size))
+    pad = data.draw(st.binary(max_size=(-spec.size) % 3))  # the framing's zero padding
+    ours = parse_frame(Frame(1, command, payload + pad)).fields
+    ref = spec.layout.parse(payload)
+    assert list(ours.keys()) == list(ref.keys())
+    for key in ref:
+        if key == "_io":
+            assert ours._io.getvalue() == ref._io.getvalue()
+            assert ours._io.tell() == ref._io.tell()
+        else:
+            assert type(ours[key]) is type(ref[key])
+            assert ours[key] == ref[key]
+    assert ours == ref
+
+
+def test_parse_keeps_construct_for_the_layouts_without_a_fast_plan() -> None:
+    for command in sorted(ALL_COMMANDS - FAST_BUILD_COMMANDS):
+        spec = spec_for(command)
+        payload = bytes(range(1, spec.size + 1))
+        if command in ("A", "S"):  # text fields: printable ASCII
+            payload = bytes([spec.size % 26]) + b"x" * (spec.size - 1)
+        assert parse_frame(Frame(1, command, payload)).fields == spec.layout.parse(payload)
