@@ -88,14 +88,24 @@ COMPILED: tuple[str, ...] = (
     "plant.rotor",
     "plant.motor",
     "plant.battery",
+    # flight harness: the callbacks the emulator loop calls during ``fcemu fly``
+    # (tick schedule, TX capture, law trace, stick source, vision frames)
+    "emulator.flight.runner",
+    "emulator.flight.backend",
+    "emulator.flight.pilot",
+    "emulator.flight.vision",
+    "emulator.flight.recording",
 )
 """The modules compiled (dotted names; sources are ``ROOT/<name with / >.py``).
 
 Chosen from the profile of the strict-mode hover (``docs/accel.md``): the
-modules whose code runs per event. Package ``__init__`` modules, the command
-line, the flight harness, the ground station and ``plant.events`` stay interpreted
-(the events are few, and their constructors accept any sequence of numbers, which a
-compiled ``tuple[float, float, float]`` field would refuse with a TypeError)."""
+modules whose code runs per event, and the flight harness's modules whose
+callbacks run inside the emulator loop (a profile put them at about 15 % of an
+interpreted flight's wall time). Package ``__init__`` modules, the command line,
+the flight harness's scenarios, summary and plots (run once per flight), the
+ground station and ``plant.events`` stay interpreted (the events are few, and
+their constructors accept any sequence of numbers, which a compiled
+``tuple[float, float, float]`` field would refuse with a TypeError)."""
 
 
 @dataclass(frozen=True)

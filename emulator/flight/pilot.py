@@ -26,8 +26,9 @@ thresholds used here (:data:`ARM_HOLD_S`) are checked against
 from __future__ import annotations
 
 import bisect
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
+from typing import TypedDict, Unpack
 
 from protocol.messages import SETTINGS_DEFAULTS
 
@@ -81,7 +82,7 @@ class Keyframe:
 class PilotTimeline:
     """A piecewise constant / linear stick timeline (see the module docstring)."""
 
-    def __init__(self, keyframes: list[Keyframe]) -> None:
+    def __init__(self, keyframes: Sequence[Keyframe]) -> None:
         if not keyframes:
             raise ValueError("a pilot timeline needs at least one keyframe")
         times = [k.t_s for k in keyframes]
@@ -137,6 +138,19 @@ class PilotTimeline:
         return self._times[-1]
 
 
+class StickChange(TypedDict, total=False):
+    """The keywords of :meth:`PilotBuilder.set`: a keyframe label, a ramp time (s), stick fields."""
+
+    label: str
+    ramp_s: float
+    roll: int
+    pitch: int
+    yaw: int
+    throttle: int
+    alt_hold: bool
+    pos_hold: bool
+
+
 class PilotBuilder:
     """Writes a timeline manoeuvre by manoeuvre, keeping the clock (s since reset)."""
 
@@ -145,9 +159,18 @@ class PilotBuilder:
         self.sticks = sticks or Sticks()
         self._keys: list[Keyframe] = [Keyframe(start_s, self.sticks, label="boot")]
 
-    def set(self, label: str = "", ramp_s: float = 0.0, **changes: int | bool) -> PilotBuilder:
-        """Change sticks now (``ramp_s`` > 0: linearly over that time, clock advances)."""
-        new = replace(self.sticks, **changes)  # type: ignore[arg-type]
+    def set(self, **changes: Unpack[StickChange]) -> PilotBuilder:
+        """Change sticks now (``ramp_s`` > 0: linearly over that time, s; the clock advances).
+
+        Keywords only (:class:`StickChange`): ``label`` (default ''), ``ramp_s``
+        (default 0: a step) and the :class:`Sticks` fields to change. ``label``
+        and ``ramp_s`` are read from ``**changes`` rather than declared as
+        parameters with defaults: mypyc cannot write the text signature of a
+        function with defaults followed by ``**kwargs`` (its build fails).
+        """
+        label = changes.pop("label", "")
+        ramp_s = changes.pop("ramp_s", 0.0)
+        new = replace(self.sticks, **changes)  # type: ignore[misc]  # label, ramp_s popped
         if ramp_s > 0:
             if self._keys[-1].t_s < self.t_s:  # the ramp starts now, not at the last keyframe
                 self._keys.append(Keyframe(self.t_s, self.sticks))

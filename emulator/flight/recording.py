@@ -25,11 +25,11 @@ from __future__ import annotations
 
 import hashlib
 import struct
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from operator import attrgetter
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, ClassVar, Protocol
 
 import numpy as np
 
@@ -86,8 +86,12 @@ class TrajectoryRecorder:
         self.columns = dict(columns or TRAJECTORY_COLUMNS)
         self._rows: dict[str, list[Any]] = {k: [] for k in self.columns}
 
-    def append(self, **values: float | Sequence[float]) -> None:
-        """One row; columns not given are NaN. Unknown columns are an error."""
+    def append(self, **values: Any) -> None:
+        """One row; columns not given (or None) are NaN. Unknown columns are an error.
+
+        Values are numbers (width-1 columns) or sequences of numbers; they are
+        typed ``Any`` so that compiled code accepts any numeric type (numpy scalars, tuples, lists).
+        """
         for key in values:
             if key not in self.columns:
                 raise KeyError(f"unknown trajectory column {key!r}")
@@ -126,7 +130,7 @@ def _values_getter(fields: tuple[tuple[str, str], ...]) -> Callable[[Any], tuple
 class LawTraceRecorder:
     """Collects one row per law step (see the module docstring for the file's layout)."""
 
-    STRUCTS = ("LawInputs", "LawState", "LawOutputs", "LawStateNext")
+    STRUCTS: ClassVar[tuple[str, ...]] = ("LawInputs", "LawState", "LawOutputs", "LawStateNext")
 
     def __init__(self) -> None:
         self._fields: dict[str, tuple[tuple[str, str], ...]] = {}
@@ -181,8 +185,9 @@ class LawTraceRecorder:
 
 def save_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
     """``np.savez`` to ``path`` exactly (no ``.npz`` appended)."""
+    named: Any = arrays  # np.savez's stubs type **kwds like its keyword arguments (allow_pickle)
     with open(path, "wb") as fh:
-        np.savez(fh, **arrays)
+        np.savez(fh, **named)
 
 
 @dataclass

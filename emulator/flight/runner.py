@@ -100,6 +100,45 @@ class FlightResult:
     files: dict[str, Path] = field(default_factory=dict)
 
 
+class _Periodic:
+    """A scheduled callback that calls ``fn(t_s)`` at ``phase_s + k * period_s`` for k = 0, 1, ...
+
+    Each call schedules the next one on the backend's cycle clock at
+    ``round((phase_s + k * period_s) * f_cpu)`` (computed from k, so there is no
+    drift), until that cycle would pass ``end_cycle``. ``t_s`` is the emulated
+    time of the call, s (the backend's cycle count / ``f_cpu``).
+    """
+
+    def __init__(
+        self,
+        backend: Backend,
+        end_cycle: int,
+        period_s: float,
+        phase_s: float,
+        fn: Callable[[float], None],
+    ) -> None:
+        self.b = backend
+        self.f_cpu: int = backend.f_cpu
+        self.end_cycle = end_cycle
+        self.period_s = period_s
+        self.phase_s = phase_s
+        self.fn = fn
+        self.k = 0
+        """Index of the call that is scheduled next."""
+
+    def start(self) -> None:
+        """Schedule call k = 0, at ``phase_s``."""
+        self.b.schedule(round(self.phase_s * self.f_cpu), self)
+
+    def __call__(self, _seq: int) -> None:
+        f = self.f_cpu
+        self.fn(self.b.cycles / f)
+        self.k += 1
+        nxt = round((self.phase_s + self.k * self.period_s) * f)
+        if nxt <= self.end_cycle:
+            self.b.schedule(nxt, self)
+
+
 class _Flight:
     """The per-run state the scheduled callbacks share."""
 
@@ -122,17 +161,7 @@ class _Flight:
     # --- scheduled work ---------------------------------------------------------
     def _every(self, period_s: float, fn: Callable[[float], None], phase_s: float = 0.0) -> None:
         """Call ``fn(t_s)`` at phase + k * period (cycle-exact, no drift)."""
-        f = self.f_cpu
-        k0 = 0
-
-        def tick(_seq: int, k: int = k0) -> None:
-            t_s = self.b.cycles / f
-            fn(t_s)
-            nxt = round((phase_s + (k + 1) * period_s) * f)
-            if nxt <= self.end_cycle:
-                self.b.schedule(nxt, lambda s, k=k + 1: tick(s, k))
-
-        self.b.schedule(round(phase_s * f), tick)
+        _Periodic(self.b, self.end_cycle, period_s, phase_s, fn).start()
 
     def vision_tick(self, t_s: float) -> None:
         assert self.vision is not None
