@@ -6,7 +6,10 @@ Time is the integer CPU cycle count at ``F_CPU`` = 20 MHz. Every peripheral even
 callback in one heap of ``(cycle, seq, callback)`` (the pattern of simavr's cycle
 timers); nothing polls. ``seq`` is unique and increasing: it breaks ties in scheduling
 order and is passed to the callback, which compares it with the event it expects so that
-cancelling an event is just forgetting its ``seq``.
+cancelling an event is just forgetting its ``seq``. One replaceable event lives beside
+the heap, in a slot (``schedule_slot``): TIMER1's compare match B, which the ADC pacing
+moves 10,000 times a second; it takes part in the same ``(cycle, seq)`` order, and a
+new one replaces the pending one instead of leaving a cancelled entry in the heap.
 
 Interrupts follow the datasheet: one flag per vector (kept as one bit per vector number
 in ``_flags``), an enable bit (``_enables``), the global I flag. When the CPU is free, I is
@@ -173,6 +176,7 @@ class Mcu:
         "timer0", "timer1", "timer2", "timer3", "adc", "usart0", "usart1", "twi", "eeprom",
         "_peripherals", "_mcusr", "_wdtcsr", "_wd_change_enabled", "_wd_ev",
         "_wd_timeout_reset", "_wake_mask", "_cur_vec", "_wake_cache", "_run_end",
+        "_slot_t", "_slot_seq", "_slot_fn",
     )  # fmt: skip
 
     def __init__(self, eeprom_path: Path | str | None = None) -> None:
@@ -182,6 +186,10 @@ class Mcu:
         self._seq = 0
         self._run_end = -1
         """The ``end`` of the ``run_until`` in progress (-1 outside one)."""
+        self._slot_t = _INF
+        """The replaceable event (``schedule_slot``): its cycle (_INF: none), seq, callback."""
+        self._slot_seq = 0
+        self._slot_fn: Callable[[int], None] = _no_event
         self._flags = 0
         self._enables = 0
         self._pending = 0
@@ -230,6 +238,7 @@ class Mcu:
             self, "TIMER3", True, io.TIMER01_PRESCALERS,
             v["TIMER3_OVF"], v["TIMER3_COMPA"], v["TIMER3_COMPB"], v["TIMER3_CAPT"],
         )  # fmt: skip
+        self.timer1.use_event_slot()  # OCR1B paces the ADC: its event is replaced 10,000/s
         self.adc = Adc(self)
         self.usart0 = Usart(self, 0)
         self.usart1 = Usart(self, 1)
@@ -270,6 +279,29 @@ class Mcu:
         _heappush(self._heap, (cycle if cycle > now else now, s, callback))
         return s
 
+    def schedule_slot(self, cycle: int, callback: Callable[[int], None]) -> int:
+        """``schedule`` for the owner of the MCU's one replaceable event (TIMER1's compare
+        match B, which the ADC's pacing moves about 10,000 times a second): the event
+        replaces the slot's pending one, which its owner has cancelled by then (the owner
+        keeps one live event; the one replaced is one its callback would ignore). Order
+        among all events is still (cycle, seq): the slot takes part in it like a heap
+        entry. Returns the seq, as ``schedule`` does.
+        """
+        s = self._seq + 1
+        self._seq = s
+        now = self._now
+        self._slot_t = cycle if cycle > now else now
+        self._slot_seq = s
+        self._slot_fn = callback
+        return s
+
+    def _next_event(self) -> int:
+        """Cycle of the next event, heap or slot (_INF: none)."""
+        heap = self._heap
+        th = heap[0][0] if heap else _INF
+        ts = self._slot_t
+        return ts if ts < th else th
+
     def drop_events(self, seqs: set[int]) -> None:
         """Remove the heap events whose ``seq`` is in ``seqs``: events their owners have
         cancelled (the callback would ignore them), so the heap stays small.
@@ -295,8 +327,7 @@ class Mcu:
         """
         if t > self._run_end:
             return False
-        heap = self._heap
-        if heap and heap[0][0] <= t:
+        if self._next_event() <= t:
             return False
         if self._pending:
             return False
@@ -324,14 +355,29 @@ class Mcu:
         after_reti = io.MIN_MAIN_CYCLES_AFTER_RETI
         self._run_end = end
         while True:
-            th = heap[0][0] if heap else inf
+            # the next event: the heap's first or the slot's, whichever is first in
+            # (cycle, seq) order
+            ts = self._slot_t
+            if heap:
+                th = heap[0][0]
+                slot = ts < th or (ts == th and self._slot_seq < heap[0][1])
+                if slot:
+                    th = ts
+            else:
+                th = ts
+                slot = True
             if self._in_handler:
                 tc = self._handler_end
                 if th <= tc:
                     if th > end:
                         break
                     self._now = th
-                    _, seq, fn = pop(heap)
+                    if slot:
+                        fn = self._slot_fn
+                        seq = self._slot_seq
+                        self._slot_t = inf
+                    else:
+                        _, seq, fn = pop(heap)
                     fn(seq)
                     continue
                 if tc > end:
@@ -363,7 +409,12 @@ class Mcu:
                 if th > end:
                     break
                 self._now = th
-                _, seq, fn = pop(heap)
+                if slot:
+                    fn = self._slot_fn
+                    seq = self._slot_seq
+                    self._slot_t = inf
+                else:
+                    _, seq, fn = pop(heap)
                 fn(seq)
             elif tc <= ti:
                 if tc > end:
@@ -409,7 +460,7 @@ class Mcu:
                 cycles[v] = cycles[v] + total
                 if self.on_dispatch is not None:
                     self.on_dispatch(v, ti, he)
-                if he <= end and (not heap or heap[0][0] > he):
+                if he <= end and (not heap or heap[0][0] > he) and self._slot_t > he:
                     # nothing happens before the handler ends: RETI now (same as above)
                     self._now = he
                     self._in_handler = False
@@ -831,6 +882,10 @@ class Mcu:
 
 
 # --- register attributes (datasheet names) ---------------------------------------------
+def _no_event(_seq: int) -> None:
+    """The empty slot's callback (never called: the empty slot's cycle is _INF)."""
+
+
 def _def(name: str, getter: Callable[[Mcu], int], setter: Callable[[Mcu, int], None]) -> None:
     """Install register ``name`` as a property, unless the class body defines it (the
     hot registers above)."""

@@ -93,6 +93,7 @@ class Timer:
         "_top_is_ocra",
         "_tifr_clear",
         "_stale_b",
+        "_b_slot",
     )
 
     def __init__(
@@ -129,7 +130,22 @@ class Timer:
         self._ev = [-1, -1, -1]
         self._stale_b: list[int] = []
         """Seqs of compare-B events replaced by an OCRnB write (still in the heap)."""
+        self._b_slot = False
+        """Compare-B events go to the MCU's replaceable event slot (``use_event_slot``)."""
         self.reset()
+
+    def use_event_slot(self) -> None:
+        """Schedule this timer's compare-B events in the MCU's one replaceable event slot
+        (``Mcu.schedule_slot``) instead of its heap: an OCRnB write then replaces the
+        pending event instead of leaving a cancelled one in the heap (TIMER1, whose
+        OCR1B the ADC pacing rewrites at 10 kHz)."""
+        self._b_slot = True
+
+    def _sched(self, s: int, t: int) -> int:
+        """``Mcu.schedule`` of source ``s``'s event at ``t`` (compare B: maybe the slot)."""
+        if s == 2 and self._b_slot:
+            return self._mcu.schedule_slot(t, self._handlers[2])
+        return self._mcu.schedule(t, self._handlers[s])
 
     def reset(self) -> None:
         """Power-on / watchdog reset state: all registers 0, stopped, events invalidated."""
@@ -224,7 +240,6 @@ class Timer:
     def _rebase(self, c: int, t_c: int) -> None:
         """Recompute wrap and flag times given count ``c`` starting at cycle ``t_c``."""
         p = self._p
-        m = self._mcu
         for s in range(3):
             if self._ev[s] >= 0:
                 self._ev[s] = -1
@@ -249,7 +264,7 @@ class Timer:
             self._next[s] = t
             self._period[s] = n if value <= top else 0
             if (self.timsk | self._forced) & (1 << s) and t < _INF:
-                self._ev[s] = m.schedule(t, self._handlers[s])
+                self._ev[s] = self._sched(s, t)
 
     def _reconfigure(self, keep_phase: bool = True) -> None:
         c = self.count()
@@ -283,7 +298,7 @@ class Timer:
         if per:
             t = self._next[s] + per
             self._next[s] = t
-            self._ev[s] = m.schedule(t, self._handlers[s])
+            self._ev[s] = self._sched(s, t)
         else:
             self._next[s] = _INF
             self._ev[s] = -1
@@ -325,10 +340,13 @@ class Timer:
         if per:
             t = self._next[2] + per
             self._next[2] = t
-            seq = m._seq + 1
-            m._seq = seq
-            self._ev[2] = seq
-            _heappush(m._heap, (t, seq, self._handlers[2]))
+            if self._b_slot:
+                self._ev[2] = m.schedule_slot(t, self._handlers[2])
+            else:
+                seq = m._seq + 1
+                m._seq = seq
+                self._ev[2] = seq
+                _heappush(m._heap, (t, seq, self._handlers[2]))
         else:
             self._next[2] = _INF
             self._ev[2] = -1
@@ -409,6 +427,14 @@ class Timer:
         nx[2] = t
         self._period[2] = (top + 1) * p if v <= top else 0
         old = self._ev[2]
+        if self._b_slot:
+            if (self.timsk | self._forced) & 4 and t < _INF:  # 4: 1 << _SRC_COMPB
+                self._ev[2] = m.schedule_slot(t, self._handlers[2])  # replaces the old one
+            else:
+                self._ev[2] = -1
+            if self.on_config_change is not None:
+                self.on_config_change()
+            return
         if old >= 0:  # the replaced event stays in the heap until dropped in a batch
             stale = self._stale_b
             stale.append(old)
@@ -452,11 +478,14 @@ class Timer:
         self._period[s] = (top + 1) * p if value <= top else 0
         self._ev[s] = -1
         if (self.timsk | self._forced) & (1 << s) and t < _INF:
-            # m.schedule(t, ...) inlined (t > now here: a compare match is in the future)
-            seq = m._seq + 1
-            m._seq = seq
-            self._ev[s] = seq
-            _heappush(m._heap, (t if t > now else now, seq, self._handlers[s]))
+            if s == 2 and self._b_slot:
+                self._ev[2] = m.schedule_slot(t, self._handlers[2])
+            else:
+                # m.schedule(t, ...) inlined (t > now here: a compare match is in the future)
+                seq = m._seq + 1
+                m._seq = seq
+                self._ev[s] = seq
+                _heappush(m._heap, (t if t > now else now, seq, self._handlers[s]))
         if self.on_config_change is not None:
             self.on_config_change()
 
