@@ -38,6 +38,7 @@ from firmware.cint import wrapu8, wrapu16
 from firmware.iom1284p import ADATE, ADEN, ADIE, ADPS0, ADPS1, ADPS2, ADTS0, ADTS2, OCF1B, bv
 
 if TYPE_CHECKING:
+    from emulator.mcu import Mcu  # typing only: the chip (docs/architecture.md)
     from firmware.timing import Timing
 
 HIGH_PRIORITY_CHANNELS = (
@@ -120,7 +121,7 @@ class Adc:
 
     def isr_complete(self) -> int:
         """ADC: store the sample, select the next channel, arm the trigger of the next conversion."""
-        m = self.mcu
+        m: Mcu = self.mcu  # typed: the register accesses are native calls when compiled
         value: int = m.ADC  # typed: native arithmetic below when compiled
         pos = self.sched_pos
         ch = SCHEDULE[pos]

@@ -57,6 +57,7 @@ from firmware.iom1284p import (
 )
 
 if TYPE_CHECKING:
+    from emulator.mcu import Mcu  # typing only: the chip (docs/architecture.md)
     from firmware.timing import Timing
 
 TWBR_VALUE: Final = 17
@@ -197,7 +198,7 @@ class Motors:
 
     def isr_twi(self) -> int:
         """TWI: one step of the master state machine, by status code."""
-        m = self.mcu
+        m: Mcu = self.mcu  # typed: the register accesses are native calls when compiled
         twsr: int = m.TWSR  # typed: native comparisons below when compiled
         status = twsr & TW_STATUS_MASK
         i = self._motor

@@ -52,6 +52,7 @@ from firmware.iom1284p import (
 )
 
 if TYPE_CHECKING:
+    from emulator.mcu import Mcu  # typing only: the chip (docs/architecture.md)
     from firmware.timing import Timing
 
 N_CHANNELS: Final = 16
@@ -202,7 +203,7 @@ class Rc:
 
     def isr_serial_rx(self) -> int:
         """USART1_RX: store an S.Bus byte; flag the frame at its 25th byte."""
-        m = self.mcu
+        m: Mcu = self.mcu  # typed: the register accesses are native calls when compiled
         status: int = m.UCSR1A  # typed: native arithmetic below when compiled
         byte: int = m.UDR1
         now = self.timing.ms

@@ -31,6 +31,7 @@ from firmware.cint import wrapu16
 from firmware.iom1284p import RXCIE0, RXEN0, TXEN0, U2X0, UCSZ00, UCSZ01, UDRIE0, bv
 
 if TYPE_CHECKING:
+    from emulator.mcu import Mcu  # typing only: the chip (docs/architecture.md)
     from firmware.timing import Timing
 
 UBRR0_VALUE: Final = 42
@@ -166,7 +167,7 @@ class Uart:
 
     def isr_udre(self) -> int:
         """USART0_UDRE: next byte; at the end of a frame the next prepared frame, or stop."""
-        m = self.mcu
+        m: Mcu = self.mcu  # typed: the register accesses are native calls when compiled
         if self.tx_pos < len(self.tx_frame):
             m.UDR0 = self.tx_frame[self.tx_pos]
             self.tx_pos += 1
