@@ -3,7 +3,8 @@
 Strict mode: every interrupt dispatched individually; debug stream on (50 Hz), six
 BL-Ctrls on TWI, the plant at its real step, the vision computer at its plan rate.
 The figure is emulated seconds / wall seconds of 60 s of the ``hover`` scenario's
-trial (plus its boot, arming and take-off), one round, on this machine.
+trial (plus its boot, arming and take-off), best, median and worst of ``ROUNDS``
+flights, on this machine.
 
 The figure is for the build in use (``accel.status()``: the mypyc build of
 ``docs/accel.md`` when it is up to date, else the interpreted sources); it is
@@ -26,6 +27,12 @@ from emulator.flight.scenarios import get
 backend_mod = pytest.importorskip("emulator.flight.backend", reason="needs the rig")
 
 
+ROUNDS = 3
+"""Flights per run: the machines are shared, so one flight's wall time can be off by
+tens of per cent; the best of three is the figure for an unloaded core, the median
+and worst say how noisy the run was."""
+
+
 def test_bench_hover_strict_real_time_factor(benchmark):
     sc = get("hover")
 
@@ -36,13 +43,19 @@ def test_bench_hover_strict_real_time_factor(benchmark):
         finally:
             be.close()
 
-    summary = benchmark.pedantic(flight, rounds=1, iterations=1)
-    rtf = summary["sim_seconds"] / benchmark.stats.stats.mean
-    benchmark.extra_info["rtf"] = round(rtf, 2)
+    summary = benchmark.pedantic(flight, rounds=ROUNDS, iterations=1)
+    st = benchmark.stats.stats
+    best = summary["sim_seconds"] / st.min
+    median = summary["sim_seconds"] / st.median
+    worst = summary["sim_seconds"] / st.max
+    benchmark.extra_info["rtf"] = round(best, 2)
+    benchmark.extra_info["rtf_median"] = round(median, 2)
+    benchmark.extra_info["rtf_worst"] = round(worst, 2)
     benchmark.extra_info["sim_seconds"] = summary["sim_seconds"]
     benchmark.extra_info["build"] = str(accel.status())
     print(
-        f"\nhover strict: {summary['sim_seconds']:.1f} emulated s, real-time factor {rtf:.1f}x"
+        f"\nhover strict: {summary['sim_seconds']:.1f} emulated s, real-time factor"
+        f" {best:.1f}x best, {median:.1f}x median, {worst:.1f}x worst of {ROUNDS} rounds"
         f" ({accel.status()})"
     )
     assert summary["sim_seconds"] == pytest.approx(sc.default_seconds)
