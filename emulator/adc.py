@@ -45,6 +45,8 @@ INTERNAL_BANDGAP_V: Final = 1.1
 """Internal 1.1 V reference and MUX = 0b11110 input (datasheet nominal), volts."""
 INTERNAL_2V56_V: Final = 2.56
 """Internal 2.56 V reference, volts."""
+_PRESCALERS: Final = io.ADC_PRESCALERS
+"""ADPS2:0 -> division factor, in a C static when compiled (``io`` is a module lookup)."""
 _ADSC_BIT: Final = 1 << io.ADSC
 _ADEN_BIT: Final = 1 << io.ADEN
 _CONV_CYCLES: Final[tuple[int, ...]] = tuple(
@@ -245,7 +247,7 @@ class Adc:
         if not rising or self._busy or self._trig_ev >= 0:
             return
         m = self._mcu
-        div = io.ADC_PRESCALERS[self.adcsra & 7]
+        div = _PRESCALERS[self.adcsra & 7]
         now = m._now
         k = (now - self._aden_at) // div + 1
         t = self._aden_at + k * div  # > now

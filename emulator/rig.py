@@ -152,11 +152,12 @@ class Rig:
             m, sticks=self.sticks, rc=rc_receiver, motors_present=tuple(blctrl_present)
         )
 
-        one = plant.sensor_volts_channel  # == sensor_volts(t)[k], same noise draws
         order = tuple(idx[ch] for ch in range(len(idx)))  # ADC channel -> plant index
 
         def volts(ch: int, cycle: int) -> float:
-            return one(order[ch], cycle / F_CPU)
+            # == sensor_volts(t)[k], same noise draws; called on the typed plant (not
+            # through a bound-method object) so that the compiled call is direct
+            return plant.sensor_volts_channel(order[ch], cycle / F_CPU)
 
         self.board.adc_source = volts
         self.board.on_bias_volts = self._on_bias
