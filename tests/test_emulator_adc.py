@@ -131,7 +131,13 @@ def _auto_triggered_run(
     m = Mcu()
     m.adc.volts_source = lambda ch, cycle: 0.5 + (cycle % 997) / 997.0  # time-dependent input
     if not quiet:
-        m.quiet_through = lambda t: False  # type: ignore[method-assign]  # always schedule
+        # a no-op event every 16 cycles: every trigger-to-start window (<= 64 cycles)
+        # holds an event, so Mcu.quiet_through is never true and every start is scheduled
+        # (no-op events change nothing else: see Mcu.drop_events)
+        def busy(_seq: int) -> None:
+            m.schedule(m.cycles + 16, busy)
+
+        m.schedule(16, busy)
     starts: list[tuple[int, int, int]] = []
     entries: list[int] = []
     m.adc.on_conversion = lambda cycle, mux, code: starts.append((cycle, mux, code))

@@ -97,7 +97,7 @@ def test_a_slot_event_due_inside_a_handler_runs_before_the_woken_main_program():
 
     def main():
         while True:
-            yield Mcu.SLEEP
+            yield m.SLEEP  # the instance's (a native class's attribute, compiled)
             log.append(("main", m.cycles))
             m._enables = m._pending = 0
 
