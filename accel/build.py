@@ -50,6 +50,67 @@ def _source_hashes() -> dict[str, str]:
     return {m: accel.sha256_file(accel.source_path(m)) for m in accel.COMPILED}
 
 
+_LOW_OPT_SOURCES: frozenset[str] = frozenset({"__native_firmware___law___step.c"})
+"""C files compiled at ``_LOW_OPT_FLAG`` instead of mypyc's -O3: the law's one long
+function (``law_step``, 3 MB of C) takes gcc about 20 minutes at -O2 or -O3 on the 2-core
+machines here and one at -O1, while the law is under 5 % of a flight's time."""
+_LOW_OPT_FLAG = "-O1"
+
+
+def _parallel_build_ext() -> type:
+    """setuptools' ``build_ext`` with the C files of one extension compiled in parallel.
+
+    mypyc makes one extension (the group's shared library) of some forty C files, and
+    ``build_ext --parallel`` only spreads *extensions* over processes, so gcc would run
+    one file at a time. This runs one gcc per CPU, the largest files first (the law's
+    file alone is a quarter of the work). The commands are exactly the ones the serial
+    compile would run (the compiler's own ``_setup_compile``, ``_get_cc_args`` and
+    ``_compile``), so the objects are the same.
+    """
+    from concurrent.futures import ThreadPoolExecutor
+
+    from setuptools.command.build_ext import build_ext
+
+    jobs = os.cpu_count() or 1
+
+    class ParallelBuildExt(build_ext):  # type: ignore[misc]
+        def build_extension(self, ext: object) -> None:
+            cc = self.compiler
+
+            def compile_all(
+                sources: list[str],
+                output_dir: str | None = None,
+                macros: list[object] | None = None,
+                include_dirs: list[str] | None = None,
+                debug: bool = False,
+                extra_preargs: list[str] | None = None,
+                extra_postargs: list[str] | None = None,
+                depends: list[str] | None = None,
+            ) -> list[str]:
+                macros, objects, extra_postargs, pp_opts, build = cc._setup_compile(
+                    output_dir, macros, include_dirs, sources, depends, extra_postargs
+                )
+                cc_args = cc._get_cc_args(pp_opts, debug, extra_preargs)
+
+                def one(obj: str) -> None:
+                    src, src_ext = build[obj]
+                    post = list(extra_postargs or [])
+                    if os.path.basename(src) in _LOW_OPT_SOURCES:
+                        post.append(_LOW_OPT_FLAG)  # the last -O wins
+                    cc._compile(obj, src, src_ext, cc_args, post, pp_opts)
+
+                todo = sorted(build, key=lambda o: -os.path.getsize(build[o][0]))
+                with ThreadPoolExecutor(jobs) as pool:
+                    for _ in pool.map(one, todo):  # re-raises the first failure
+                        pass
+                return list(objects)
+
+            cc.compile = compile_all
+            super().build_extension(ext)
+
+    return ParallelBuildExt
+
+
 def _compile_stage(stage_dir: Path, gen_dir: Path) -> None:
     """Run mypyc and the C compiler (in a child process, output to the log)."""
     from mypyc.build import mypycify
@@ -76,14 +137,13 @@ def _compile_stage(stage_dir: Path, gen_dir: Path) -> None:
     setup(
         name="hexamac-accel",
         ext_modules=ext_modules,
+        cmdclass={"build_ext": _parallel_build_ext()},
         script_args=[
             "build_ext",
             "--build-lib",
             str(stage_dir / "lib"),
             "--build-temp",
             str(stage_dir / "tmp"),
-            "--parallel",
-            str(os.cpu_count() or 1),
         ],
     )
 
