@@ -182,7 +182,10 @@ class Mcu:
     def __init__(self, eeprom_path: Path | str | None = None) -> None:
         """``eeprom_path``: the EEPROM image file (None: in memory, erased)."""
         self._now = 0
-        self._heap: list[tuple[int, int, Callable[[int], None]]] = []
+        self._heap: list[tuple[int, Any, Callable[[Any], None]]] = []
+        """Events ``(cycle, seq, callback)``. The seq is typed ``Any`` so that compiled code
+        passes the tuple's int object straight to the callback (an ``int`` would be unboxed
+        from the tuple and boxed again, an allocation per event)."""
         self._seq = 0
         self._run_end = -1
         """The ``end`` of the ``run_until`` in progress (-1 outside one)."""
@@ -353,6 +356,8 @@ class Mcu:
         st_sleep = _ST_SLEEP
         wake_extra = io.SLEEP_WAKE_EXTRA_CYCLES
         after_reti = io.MIN_MAIN_CYCLES_AFTER_RETI
+        seq: Any  # the heap's int object, passed to the callback as it is (see _heap)
+        fn: Callable[[Any], None]
         self._run_end = end
         while True:
             # the next event: the heap's first or the slot's, whichever is first in
@@ -448,7 +453,7 @@ class Mcu:
                     self._no_handler(v)
                 self._in_handler = True
                 ret: object = h()  # type: ignore[misc]
-                if ret.__class__ is not int:
+                if type(ret) is not int:  # not ``__class__``: a generic attribute lookup
                     self._bad_cost(v, ret)
                 cost = cast(int, ret)  # typed: the sums below are native int arithmetic
                 if cost < 0:
@@ -570,7 +575,7 @@ class Mcu:
             self._main_done = _INF
             self._main_piece = 0
             return
-        if y is SLEEP or y.__class__ is WakeOn:
+        if y is SLEEP or type(y) is WakeOn:
             self._main_state = _ST_SLEEP
             self._wake_mask = -1 if y is SLEEP else y.mask  # type: ignore[union-attr]
             self._main_done = _INF
@@ -578,7 +583,7 @@ class Mcu:
             self._sleep_since = now
             if self.on_main_piece is not None:
                 self.on_main_piece(now, 0)
-        elif y.__class__ is int and y > 0:
+        elif type(y) is int and y > 0:
             self._main_done = now + y
             self._main_piece = y
             if self.on_main_piece is not None:

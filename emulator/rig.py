@@ -32,7 +32,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, Final
 
 from emulator import board
 from emulator import iom1284p as io
@@ -42,7 +42,7 @@ from firmware import main as fw_main
 from plant.hexacopter import Hexacopter
 from plant.params import HEXA_XL, HexacopterParams
 
-F_CPU = io.F_CPU
+F_CPU: Final = io.F_CPU
 N_CHANNELS = 16
 RC_US_CENTRE = 1500
 """Pulse width of a centred stick, us (full deflection +-500 us)."""

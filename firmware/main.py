@@ -56,6 +56,8 @@ from firmware.iom1284p import (
     WGM32,
     bv,
 )
+from firmware.law import law_reset, law_step
+from firmware.law.structs import LawInputs
 from firmware.mk_serial import MkSerial
 from firmware.modes import Modes
 from firmware.motors import Motors, param_block
@@ -63,9 +65,6 @@ from firmware.rc import Rc
 from firmware.timing import Timing
 from firmware.uart import Uart
 from protocol.messages import build_payload
-
-from firmware.law import law_reset, law_step
-from firmware.law.structs import LawInputs
 
 TIMER3_OCR = 19530
 """TIMER3 CTC, prescaler 8: (19530 + 1) * 8 = 156,248 cycles = 128.0016 Hz."""

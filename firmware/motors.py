@@ -178,7 +178,7 @@ class Motors:
     # --- the handler --------------------------------------------------------------
     def _next_motor(self) -> int:
         """Go on with the next motor (REPEATED START) or end the round (STOP)."""
-        m = self.mcu
+        m: Mcu = self.mcu  # typed: the register writes are native calls when compiled
         if self._motor < self._last_motor:
             self._motor += 1
             self._load_motor()

@@ -95,7 +95,8 @@ class Uart:
     # --- receive -----------------------------------------------------------------
     def isr_rx(self) -> int:
         """USART0_RX: store the byte; flag a frame on '\\r'."""
-        b: int = self.mcu.UDR0  # typed: native comparisons below when compiled
+        m: Mcu = self.mcu  # typed: the register read is a native call when compiled
+        b: int = m.UDR0  # typed: native comparisons below when compiled
         cost = _COST_RX
         if b == START:
             if self.in_frame:

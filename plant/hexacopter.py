@@ -434,10 +434,21 @@ class Hexacopter:
         om_ss = self._om_ss
         # exact motor lag (2.17) at the middle and the end of the step
         a_mid, a_end, inv_tau = self._decay_mid, self._decay_end, self._inv_tau
-        om_mid = [ss + (o - ss) * a_mid for o, ss in zip(om0, om_ss, strict=False)]
-        om_end = [ss + (o - ss) * a_end for o, ss in zip(om0, om_ss, strict=False)]
-        omd_mid = [(ss - o) * inv_tau for o, ss in zip(om_mid, om_ss, strict=False)]
-        omd_end = [(ss - o) * inv_tau for o, ss in zip(om_end, om_ss, strict=False)]
+        # (index loops, not zip comprehensions: native float arithmetic when compiled)
+        n = len(om_ss)
+        om_mid = [0.0] * n
+        om_end = [0.0] * n
+        omd_mid = [0.0] * n
+        omd_end = [0.0] * n
+        for i in range(n):
+            ss = om_ss[i]
+            o = om0[i]
+            m = ss + (o - ss) * a_mid
+            e = ss + (o - ss) * a_end
+            om_mid[i] = m
+            om_end[i] = e
+            omd_mid[i] = (ss - m) * inv_tau
+            omd_end[i] = (ss - e) * inv_tau
         if self._on_ground and self._at_rest(s, k1):
             pass  # resting on the legs: the body state is an equilibrium, skip the integration
         else:
@@ -833,7 +844,9 @@ class Hexacopter:
                 v = self._acc_neutral[2] + ka * (self._sf[2] + self._vib_z * vib + an * n[i + 5])
             return alo if v < alo else ahi if v > ahi else v
         if channel == 6:
-            (site, p_ref, kpa_m, v_kpa, v_off, pn, gain, k_coarse, k_fine, plo, phi_) = sc[10:21]
+            # indexed one by one: a slice would box the whole constant tuple first
+            site, p_ref, kpa_m, v_kpa, v_off, pn = sc[10], sc[11], sc[12], sc[13], sc[14], sc[15]
+            gain, k_coarse, k_fine, plo, phi_ = sc[16], sc[17], sc[18], sc[19], sc[20]
             altitude = site - (self._z_base + self._zdot * dt)
             vs = v_kpa * (p_ref - kpa_m * altitude) + v_off + pn * n[i + 6]
             coarse, fine = self._pressure_bias
