@@ -87,6 +87,7 @@ class Adc:
         "_trig_ev",
         "_done_cb",
         "_trig_start_cb",
+        "_slot",
     )
 
     def __init__(self, mcu: Mcu, aref_volts: float = 3.0, avcc_volts: float = 5.0) -> None:
@@ -101,7 +102,15 @@ class Adc:
         # lookup and an allocation in compiled code)
         self._done_cb: Callable[[int], None] = self._done
         self._trig_start_cb: Callable[[int], None] = self._trig_start
+        self._slot = -1
+        """The MCU event slot of the conversion-end events (``use_event_slot``), -1: heap."""
         self.reset()
+
+    def use_event_slot(self) -> None:
+        """Schedule conversion ends in an MCU event slot (``Mcu.claim_event_slot``), if one
+        is free, instead of the heap: one conversion runs at a time, so there is one live
+        conversion-end event (``_ev``), as a slot requires; ~10,000 per second here."""
+        self._slot = self._mcu.claim_event_slot()
 
     def reset(self) -> None:
         """Reset state: disabled, registers 0, any conversion abandoned."""
@@ -165,10 +174,14 @@ class Adc:
         else:
             n = _CONV_CYCLES[self.adcsra & 7]
         self._busy = True
-        seq = m._seq + 1
-        m._seq = seq
-        self._ev = seq
-        _heappush(m._heap, (now + n, seq, self._done_cb))
+        k = self._slot
+        if k >= 0:
+            self._ev = m.schedule_slot(k, now + n, self._done_cb)
+        else:
+            seq = m._seq + 1
+            m._seq = seq
+            self._ev = seq
+            _heappush(m._heap, (now + n, seq, self._done_cb))
         if self.on_conversion is not None:
             self.on_conversion(now, mux, code)
 

@@ -6,10 +6,12 @@ Time is the integer CPU cycle count at ``F_CPU`` = 20 MHz. Every peripheral even
 callback in one heap of ``(cycle, seq, callback)`` (the pattern of simavr's cycle
 timers); nothing polls. ``seq`` is unique and increasing: it breaks ties in scheduling
 order and is passed to the callback, which compares it with the event it expects so that
-cancelling an event is just forgetting its ``seq``. One replaceable event lives beside
-the heap, in a slot (``schedule_slot``): TIMER1's compare match B, which the ADC pacing
-moves 10,000 times a second; it takes part in the same ``(cycle, seq)`` order, and a
-new one replaces the pending one instead of leaving a cancelled entry in the heap.
+cancelling an event is just forgetting its ``seq``. Beside the heap are ``N_EVENT_SLOTS``
+event slots (``claim_event_slot``, ``schedule_slot``), each holding the one live event of
+a source that fires thousands of times a second (TIMER1 compare B, which the ADC pacing
+moves; the TIMER2 tick; the ADC's conversion end; the TWI): a slot's event takes part in
+the same ``(cycle, seq)`` order, and a new one replaces the pending one, so these events
+cost no heap push, pop or tuple, and a moved one leaves no cancelled entry behind.
 
 Interrupts follow the datasheet: one flag per vector (kept as one bit per vector number
 in ``_flags``), an enable bit (``_enables``), the global I flag. When the CPU is free, I is
@@ -120,6 +122,9 @@ _AUTOCLEAR_VECTORS = (
 AUTOCLEAR_MASK: Final[int] = sum(1 << io.VECTORS[n] for n in _AUTOCLEAR_VECTORS)
 """Bit mask (bit = vector number) of flags cleared by hardware on interrupt entry."""
 
+N_EVENT_SLOTS: Final = 4
+"""Event slots beside the heap (``Mcu.claim_event_slot``)."""
+
 IRQ_OVERHEAD_CYCLES: Final[int] = io.INT_RESPONSE_CYCLES + io.VECTOR_JMP_CYCLES + io.RETI_CYCLES
 """CPU cycles an interrupt costs in addition to its handler body (13)."""
 
@@ -176,11 +181,14 @@ class Mcu:
         "timer0", "timer1", "timer2", "timer3", "adc", "usart0", "usart1", "twi", "eeprom",
         "_peripherals", "_mcusr", "_wdtcsr", "_wd_change_enabled", "_wd_ev",
         "_wd_timeout_reset", "_wake_mask", "_cur_vec", "_wake_cache", "_run_end",
-        "_slot_t", "_slot_seq", "_slot_fn",
+        "_slot_t", "_slot_seq", "_slot_fn", "_slot_k", "_slots_claimed",
+        "_s0_t", "_s0_seq", "_s0_fn", "_s1_t", "_s1_seq", "_s1_fn",
+        "_s2_t", "_s2_seq", "_s2_fn", "_s3_t", "_s3_seq", "_s3_fn",
     )  # fmt: skip
 
-    def __init__(self, eeprom_path: Path | str | None = None) -> None:
-        """``eeprom_path``: the EEPROM image file (None: in memory, erased)."""
+    def __init__(self, eeprom_path: Path | str | None = None, event_slots: bool = True) -> None:
+        """``eeprom_path``: the EEPROM image file (None: in memory, erased).
+        ``event_slots``: False puts every event in the heap (for tests that compare)."""
         self._now = 0
         self._heap: list[tuple[int, Any, Callable[[Any], None]]] = []
         """Events ``(cycle, seq, callback)``. The seq is typed ``Any`` so that compiled code
@@ -189,10 +197,21 @@ class Mcu:
         self._seq = 0
         self._run_end = -1
         """The ``end`` of the ``run_until`` in progress (-1 outside one)."""
+        # the event slots (schedule_slot): slot k's event is _sk_t (_INF: none), _sk_seq,
+        # _sk_fn; separate attributes, not lists, so that compiled code keeps them native
+        self._s0_t = self._s1_t = self._s2_t = self._s3_t = _INF
+        self._s0_seq = self._s1_seq = self._s2_seq = self._s3_seq = 0
+        self._s0_fn: Callable[[int], None] = _no_event
+        self._s1_fn: Callable[[int], None] = _no_event
+        self._s2_fn: Callable[[int], None] = _no_event
+        self._s3_fn: Callable[[int], None] = _no_event
+        self._slots_claimed = 0 if event_slots else N_EVENT_SLOTS
         self._slot_t = _INF
-        """The replaceable event (``schedule_slot``): its cycle (_INF: none), seq, callback."""
+        """The first slot event in (cycle, seq) order: its cycle (_INF: none), seq, callback
+        and slot; the loop compares only it with the heap's first."""
         self._slot_seq = 0
         self._slot_fn: Callable[[int], None] = _no_event
+        self._slot_k = 0
         self._flags = 0
         self._enables = 0
         self._pending = 0
@@ -241,11 +260,17 @@ class Mcu:
             self, "TIMER3", True, io.TIMER01_PRESCALERS,
             v["TIMER3_OVF"], v["TIMER3_COMPA"], v["TIMER3_COMPB"], v["TIMER3_CAPT"],
         )  # fmt: skip
-        self.timer1.use_event_slot()  # OCR1B paces the ADC: its event is replaced 10,000/s
+        # the four sources that fire most (about 10,000/s each; the TWI ~6,000/s) get the
+        # event slots: OCR1B paces the ADC (its event moves at every conversion), the
+        # TIMER2 tick, the ADC's conversion end (below) and the TWI (below)
+        self.timer1.use_event_slot(2)  # compare B
+        self.timer2.use_event_slot(1)  # compare A
         self.adc = Adc(self)
         self.usart0 = Usart(self, 0)
         self.usart1 = Usart(self, 1)
         self.twi = Twi(self)
+        self.adc.use_event_slot()
+        self.twi.use_event_slot()
         self.eeprom = Eeprom(self, eeprom_path)
         self._peripherals: list[Any] = [
             self.timer0,
@@ -282,21 +307,99 @@ class Mcu:
         _heappush(self._heap, (cycle if cycle > now else now, s, callback))
         return s
 
-    def schedule_slot(self, cycle: int, callback: Callable[[int], None]) -> int:
-        """``schedule`` for the owner of the MCU's one replaceable event (TIMER1's compare
-        match B, which the ADC's pacing moves about 10,000 times a second): the event
-        replaces the slot's pending one, which its owner has cancelled by then (the owner
-        keeps one live event; the one replaced is one its callback would ignore). Order
-        among all events is still (cycle, seq): the slot takes part in it like a heap
-        entry. Returns the seq, as ``schedule`` does.
+    def claim_event_slot(self) -> int:
+        """Reserve one of the ``N_EVENT_SLOTS`` event slots for a source that keeps at most
+        one live event (each new one cancels the one before it): returns the slot number
+        for ``schedule_slot``, or -1 when all are taken (the source then uses ``schedule``;
+        both give the same order and effects)."""
+        k = self._slots_claimed
+        if k >= N_EVENT_SLOTS:
+            return -1
+        self._slots_claimed = k + 1
+        return k
+
+    def schedule_slot(self, k: int, cycle: int, callback: Callable[[int], None]) -> int:
+        """``schedule`` in event slot ``k`` (from ``claim_event_slot``): the event replaces
+        the slot's pending one, which its owner has cancelled by then (the owner keeps one
+        live event; the one replaced is one its callback would ignore). Order among all
+        events is still (cycle, seq): the slots take part in it like heap entries.
+        Returns the seq, as ``schedule`` does.
         """
         s = self._seq + 1
         self._seq = s
         now = self._now
-        self._slot_t = cycle if cycle > now else now
-        self._slot_seq = s
-        self._slot_fn = callback
+        t = cycle if cycle > now else now
+        if k == 0:
+            self._s0_t = t
+            self._s0_seq = s
+            self._s0_fn = callback
+        elif k == 1:
+            self._s1_t = t
+            self._s1_seq = s
+            self._s1_fn = callback
+        elif k == 2:
+            self._s2_t = t
+            self._s2_seq = s
+            self._s2_fn = callback
+        elif k == 3:
+            self._s3_t = t
+            self._s3_seq = s
+            self._s3_fn = callback
+        else:
+            raise McuError(f"no event slot {k} (0..{N_EVENT_SLOTS - 1})")
+        if k == self._slot_k:
+            self._find_first_slot()  # the first one was replaced: it may be later now
+        elif t < self._slot_t:  # (a tie keeps the pending first: its seq is smaller)
+            self._slot_t = t
+            self._slot_seq = s
+            self._slot_fn = callback
+            self._slot_k = k
         return s
+
+    def _find_first_slot(self) -> None:
+        """Point ``_slot_*`` at the first slot event in (cycle, seq) order."""
+        bt = self._s0_t
+        bs = self._s0_seq
+        bk = 0
+        t = self._s1_t
+        if t < bt or (t == bt and self._s1_seq < bs):
+            bt = t
+            bs = self._s1_seq
+            bk = 1
+        t = self._s2_t
+        if t < bt or (t == bt and self._s2_seq < bs):
+            bt = t
+            bs = self._s2_seq
+            bk = 2
+        t = self._s3_t
+        if t < bt or (t == bt and self._s3_seq < bs):
+            bt = t
+            bs = self._s3_seq
+            bk = 3
+        self._slot_t = bt
+        self._slot_seq = bs
+        self._slot_k = bk
+        if bk == 0:
+            self._slot_fn = self._s0_fn
+        elif bk == 1:
+            self._slot_fn = self._s1_fn
+        elif bk == 2:
+            self._slot_fn = self._s2_fn
+        else:
+            self._slot_fn = self._s3_fn
+
+    def _pop_slot(self) -> None:
+        """Empty the slot of the first slot event (which the loop is about to run)."""
+        k = self._slot_k
+        if k == 0:
+            self._s0_t = _INF
+        elif k == 1:
+            self._s1_t = _INF
+        elif k == 2:
+            self._s2_t = _INF
+        else:
+            self._s3_t = _INF
+        self._find_first_slot()
 
     def _next_event(self) -> int:
         """Cycle of the next event, heap or slot (_INF: none)."""
@@ -380,7 +483,7 @@ class Mcu:
                     if slot:
                         fn = self._slot_fn
                         seq = self._slot_seq
-                        self._slot_t = inf
+                        self._pop_slot()
                     else:
                         _, seq, fn = pop(heap)
                     fn(seq)
@@ -417,7 +520,7 @@ class Mcu:
                 if slot:
                     fn = self._slot_fn
                     seq = self._slot_seq
-                    self._slot_t = inf
+                    self._pop_slot()
                 else:
                     _, seq, fn = pop(heap)
                 fn(seq)

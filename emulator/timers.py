@@ -93,7 +93,7 @@ class Timer:
         "_top_is_ocra",
         "_tifr_clear",
         "_stale_b",
-        "_b_slot",
+        "_slot",
     )
 
     def __init__(
@@ -130,21 +130,24 @@ class Timer:
         self._ev = [-1, -1, -1]
         self._stale_b: list[int] = []
         """Seqs of compare-B events replaced by an OCRnB write (still in the heap)."""
-        self._b_slot = False
-        """Compare-B events go to the MCU's replaceable event slot (``use_event_slot``)."""
+        self._slot = [-1, -1, -1]
+        """Per source (overflow, compare A, compare B): the MCU event slot its events go to
+        (``use_event_slot``), -1: the heap."""
         self.reset()
 
-    def use_event_slot(self) -> None:
-        """Schedule this timer's compare-B events in the MCU's one replaceable event slot
-        (``Mcu.schedule_slot``) instead of its heap: an OCRnB write then replaces the
-        pending event instead of leaving a cancelled one in the heap (TIMER1, whose
-        OCR1B the ADC pacing rewrites at 10 kHz)."""
-        self._b_slot = True
+    def use_event_slot(self, source: int) -> None:
+        """Schedule the events of ``source`` (0 overflow, 1 compare A, 2 compare B) in an
+        MCU event slot (``Mcu.claim_event_slot``) instead of its heap, if one is free: no
+        heap traffic, and an OCRnx write replaces the pending event instead of leaving a
+        cancelled one in the heap (TIMER1 compare B, which the ADC pacing moves at
+        10 kHz; the TIMER2 tick). A source keeps one live event, as a slot requires."""
+        self._slot[source] = self._mcu.claim_event_slot()
 
     def _sched(self, s: int, t: int) -> int:
         """``Mcu.schedule`` of source ``s``'s event at ``t`` (compare B: maybe the slot)."""
-        if s == 2 and self._b_slot:
-            return self._mcu.schedule_slot(t, self._handlers[2])
+        k = self._slot[s]
+        if k >= 0:
+            return self._mcu.schedule_slot(k, t, self._handlers[s])
         return self._mcu.schedule(t, self._handlers[s])
 
     def reset(self) -> None:
@@ -317,10 +320,14 @@ class Timer:
         if per:
             t = self._next[1] + per
             self._next[1] = t
-            seq = m._seq + 1
-            m._seq = seq
-            self._ev[1] = seq
-            _heappush(m._heap, (t, seq, self._handlers[1]))
+            k = self._slot[1]
+            if k >= 0:
+                self._ev[1] = m.schedule_slot(k, t, self._handlers[1])
+            else:
+                seq = m._seq + 1
+                m._seq = seq
+                self._ev[1] = seq
+                _heappush(m._heap, (t, seq, self._handlers[1]))
         else:
             self._next[1] = _INF
             self._ev[1] = -1
@@ -340,8 +347,9 @@ class Timer:
         if per:
             t = self._next[2] + per
             self._next[2] = t
-            if self._b_slot:
-                self._ev[2] = m.schedule_slot(t, self._handlers[2])
+            k = self._slot[2]
+            if k >= 0:
+                self._ev[2] = m.schedule_slot(k, t, self._handlers[2])
             else:
                 seq = m._seq + 1
                 m._seq = seq
@@ -427,9 +435,10 @@ class Timer:
         nx[2] = t
         self._period[2] = (top + 1) * p if v <= top else 0
         old = self._ev[2]
-        if self._b_slot:
+        k = self._slot[2]
+        if k >= 0:
             if (self.timsk | self._forced) & 4 and t < _INF:  # 4: 1 << _SRC_COMPB
-                self._ev[2] = m.schedule_slot(t, self._handlers[2])  # replaces the old one
+                self._ev[2] = m.schedule_slot(k, t, self._handlers[2])  # replaces the old one
             else:
                 self._ev[2] = -1
             if self.on_config_change is not None:
@@ -478,8 +487,9 @@ class Timer:
         self._period[s] = (top + 1) * p if value <= top else 0
         self._ev[s] = -1
         if (self.timsk | self._forced) & (1 << s) and t < _INF:
-            if s == 2 and self._b_slot:
-                self._ev[2] = m.schedule_slot(t, self._handlers[2])
+            k = self._slot[s]
+            if k >= 0:
+                self._ev[s] = m.schedule_slot(k, t, self._handlers[s])
             else:
                 # m.schedule(t, ...) inlined (t > now here: a compare match is in the future)
                 seq = m._seq + 1

@@ -85,6 +85,7 @@ class Twi:
         "_byte_done_cb",
         "_start_done_cb",
         "_stop_done_cb",
+        "_slot",
     )
 
     def __init__(self, mcu: Mcu) -> None:
@@ -97,7 +98,22 @@ class Twi:
         self._byte_done_cb: Callable[[int], None] = self._byte_done
         self._start_done_cb: Callable[[int], None] = self._start_done
         self._stop_done_cb: Callable[[int], None] = self._stop_done
+        self._slot = -1
+        """The MCU event slot of the bus events (``use_event_slot``), -1: the heap."""
         self.reset()
+
+    def use_event_slot(self) -> None:
+        """Schedule the bus events in an MCU event slot (``Mcu.claim_event_slot``), if one
+        is free, instead of the heap: the TWI keeps one live event (``_ev``), as a slot
+        requires, and the motor bus makes ~6,000 of them per second."""
+        self._slot = self._mcu.claim_event_slot()
+
+    def _schedule(self, cycle: int, callback: Callable[[int], None]) -> int:
+        """``Mcu.schedule``, in the TWI's event slot if it has one."""
+        k = self._slot
+        if k >= 0:
+            return self._mcu.schedule_slot(k, cycle, callback)
+        return self._mcu.schedule(cycle, callback)
 
     def reset(self) -> None:
         """Reset: TWBR 0, TWSR 0xF8, TWDR 0xFF, TWCR 0, bus released."""
@@ -177,9 +193,9 @@ class Twi:
         # scl_period_cycles(), with 4**TWPS as a shift (mypyc makes ** a generic call)
         per = 16 + 2 * self.twbr * (1 << 2 * self.twps)
         if self.twcr & _TWSTO:
-            self._ev = m.schedule(now + per, self._stop_done_cb)
+            self._ev = self._schedule(now + per, self._stop_done_cb)
         elif self.twcr & _TWSTA:
-            self._ev = m.schedule(now + per, self._start_done_cb)
+            self._ev = self._schedule(now + per, self._start_done_cb)
         elif self._state == _IDLE:
             self._ev = -1  # nothing to do without a START: TWINT stays low
         else:
@@ -187,7 +203,7 @@ class Twi:
                 dev = self._dev
                 ack = bool(self.twcr & _TWEA)
                 self.twdr = dev.twi_read(ack, now) & 0xFF if dev is not None else 0xFF
-            self._ev = m.schedule(now + 9 * per, self._byte_done_cb)
+            self._ev = self._schedule(now + 9 * per, self._byte_done_cb)
 
     def _notify(self, kind: str, value: int, ack: bool) -> None:
         now = self._mcu._now
@@ -226,7 +242,7 @@ class Twi:
         if self.listeners:
             self._notify("stop", 0, True)
         if self.twcr & (1 << io.TWSTA):  # STOP followed by START
-            self._ev = self._mcu.schedule(
+            self._ev = self._schedule(
                 self._mcu._now + self.scl_period_cycles(), self._start_done_cb
             )
 
