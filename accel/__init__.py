@@ -161,6 +161,11 @@ def check_build(
         return {}, "compiled build has an unknown manifest format; rebuild it"
     if manifest.get("ext_suffix") != ext_suffix():
         return {}, f"compiled build is for another interpreter ({manifest.get('ext_suffix')})"
+    built_for = manifest.get("python")
+    if built_for is not None and built_for != sys.version.split()[0]:
+        # (3.11.2 and 3.11.7 share the extension suffix, but mypyc's C uses CPython's
+        # internals: a build is used only by the interpreter version that made it)
+        return {}, f"compiled build is for Python {built_for}, this is {sys.version.split()[0]}"
     modules = manifest.get("modules")
     if not isinstance(modules, dict) or not modules:
         return {}, "compiled build lists no modules; rebuild it"

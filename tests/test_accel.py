@@ -75,6 +75,10 @@ def test_build_for_another_interpreter_or_format_is_refused(tmp_path: Path):
     m = _manifest(tmp_path, sha)
     assert accel.check_build({**m, "ext_suffix": ".cpython-299-x.so"}, tmp_path)[0] == {}
     assert accel.check_build({**m, "format": 99}, tmp_path)[0] == {}
+    same_suffix_other_python = {**m, "python": "3.11.0a0"}
+    table, reason = accel.check_build(same_suffix_other_python, tmp_path)
+    assert table == {} and "3.11.0a0" in reason
+    assert accel.check_build({**m, "python": sys.version.split()[0]}, tmp_path)[0] != {}
     assert accel.check_build(None, tmp_path) == ({}, accel.check_build(None)[1])
     assert "no compiled build" in accel.check_build(None)[1]
 
