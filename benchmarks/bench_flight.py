@@ -18,6 +18,9 @@ Profile: python3 -m cProfile -s cumtime -m emulator fly --scenario hover --stric
 
 from __future__ import annotations
 
+import platform
+import sys
+
 import pytest
 
 import accel
@@ -53,9 +56,10 @@ def test_bench_hover_strict_real_time_factor(benchmark):
     benchmark.extra_info["rtf_worst"] = round(worst, 2)
     benchmark.extra_info["sim_seconds"] = summary["sim_seconds"]
     benchmark.extra_info["build"] = str(accel.status())
+    benchmark.extra_info["python"] = f"{platform.python_version()} ({sys.executable})"
     print(
         f"\nhover strict: {summary['sim_seconds']:.1f} emulated s, real-time factor"
         f" {best:.1f}x best, {median:.1f}x median, {worst:.1f}x worst of {ROUNDS} rounds"
-        f" ({accel.status()})"
+        f" ({accel.status()}; Python {platform.python_version()}, {sys.executable})"
     )
     assert summary["sim_seconds"] == pytest.approx(sc.default_seconds)

@@ -25,7 +25,8 @@ Handlers never nest.
 
 The main program is a generator: ``yield n`` declares that the code after the yield costs
 ``n`` cycles of main-program time; it is resumed once that much CPU time has been left
-over by handlers. ``yield Mcu.SLEEP`` parks it until the next handler returns.
+over by handlers. ``yield mcu.SLEEP`` (the instance's attribute: on the compiled class ``Mcu.SLEEP`` is
+a descriptor) parks it until the next handler returns.
 """
 
 from __future__ import annotations

@@ -21,6 +21,8 @@ pace a ``--pty`` run; the recorded bytes depend only on scenario and seed.
 from __future__ import annotations
 
 import math
+import platform
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -283,6 +285,7 @@ def fly(
             "strict": bool(getattr(backend, "strict", True)),
             "build": accel.status().mode,
             "build_reason": accel.status().reason,
+            "python": f"{platform.python_version()} ({sys.executable})",
         },
     )
     summary = summarize(scenario, traj, counters, plant_crashed=backend.plant_crashed())
