@@ -5,7 +5,7 @@
 # the mypyc build of the hot modules (docs/accel.md).
 #
 # The interpreter: HEXAMAC_BASE_PYTHON if set, else Debian's /usr/bin/python3.
-# Debian's is a statically linked, optimised build; the hover flew 1.4x faster
+# Debian's is a statically linked build; the hover flew 1.4x faster
 # on it than on a pyenv build of 3.11 (--enable-shared, no --enable-optimizations)
 # on the same machine (docs/accel.md, "Which interpreter"). Any CPython >= 3.11
 # works; only the speed differs.
