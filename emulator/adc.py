@@ -178,10 +178,7 @@ class Adc:
         if k >= 0:
             self._ev = m.schedule_slot(k, now + n, self._done_cb)
         else:
-            seq = m._seq + 1
-            m._seq = seq
-            self._ev = seq
-            _heappush(m._heap, (now + n, seq, self._done_cb))
+            self._ev = m.schedule(now + n, self._done_cb)
         if self.on_conversion is not None:
             self.on_conversion(now, mux, code)
 

@@ -20,7 +20,6 @@ CPU cycles.
 
 from __future__ import annotations
 
-import heapq
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Final
 
@@ -28,9 +27,6 @@ from emulator import iom1284p as io
 
 if TYPE_CHECKING:
     from emulator.mcu import Mcu
-
-_heappush: Final = heapq.heappush
-"""``Final``: mypyc keeps it in a C static (a plain import is a module-dict lookup per call)."""
 
 _INF: Final = 1 << 61
 """Time of an event that never comes. Below 2**62 so that mypyc keeps it (and every time
@@ -310,27 +306,7 @@ class Timer:
         self._fire(0, seq)
 
     def _ev_compa(self, seq: int) -> None:
-        # hot path (the 10 kHz tick): inlined _fire for source 1
-        if seq != self._ev[1]:
-            return
-        m = self._mcu
-        m._flags |= self._vbit[1]
-        m._pending = m._flags & m._enables
-        per = self._period[1]
-        if per:
-            t = self._next[1] + per
-            self._next[1] = t
-            k = self._slot[1]
-            if k >= 0:
-                self._ev[1] = m.schedule_slot(k, t, self._handlers[1])
-            else:
-                seq = m._seq + 1
-                m._seq = seq
-                self._ev[1] = seq
-                _heappush(m._heap, (t, seq, self._handlers[1]))
-        else:
-            self._next[1] = _INF
-            self._ev[1] = -1
+        self._fire(1, seq)
 
     def _ev_compb(self, seq: int) -> None:
         # hot path (the ADC's auto-trigger, ~10,000/s): inlined _fire for source 2
@@ -347,14 +323,7 @@ class Timer:
         if per:
             t = self._next[2] + per
             self._next[2] = t
-            k = self._slot[2]
-            if k >= 0:
-                self._ev[2] = m.schedule_slot(k, t, self._handlers[2])
-            else:
-                seq = m._seq + 1
-                m._seq = seq
-                self._ev[2] = seq
-                _heappush(m._heap, (t, seq, self._handlers[2]))
+            self._ev[2] = self._sched(2, t)
         else:
             self._next[2] = _INF
             self._ev[2] = -1
@@ -451,10 +420,7 @@ class Timer:
                 m.drop_events(set(stale))
                 stale.clear()
         if (self.timsk | self._forced) & 4 and t < _INF:  # 4: 1 << _SRC_COMPB
-            seq = m._seq + 1
-            m._seq = seq
-            self._ev[2] = seq
-            _heappush(m._heap, (t if t > now else now, seq, self._handlers[2]))
+            self._ev[2] = m.schedule(t, self._handlers[2])
         else:
             self._ev[2] = -1
         if self.on_config_change is not None:
@@ -487,15 +453,7 @@ class Timer:
         self._period[s] = (top + 1) * p if value <= top else 0
         self._ev[s] = -1
         if (self.timsk | self._forced) & (1 << s) and t < _INF:
-            k = self._slot[s]
-            if k >= 0:
-                self._ev[s] = m.schedule_slot(k, t, self._handlers[s])
-            else:
-                # m.schedule(t, ...) inlined (t > now here: a compare match is in the future)
-                seq = m._seq + 1
-                m._seq = seq
-                self._ev[s] = seq
-                _heappush(m._heap, (t if t > now else now, seq, self._handlers[s]))
+            self._ev[s] = self._sched(s, t)
         if self.on_config_change is not None:
             self.on_config_change()
 
