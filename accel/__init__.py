@@ -57,17 +57,17 @@ ENV_INTERPRETED = "HEXAMAC_INTERPRETED"
 
 COMPILED: tuple[str, ...] = (
     # emulator core: scheduler, peripherals, board, devices, the rig
-    "emulator.mcu",
-    "emulator.timers",
-    "emulator.adc",
-    "emulator.usart",
-    "emulator.twi",
-    "emulator.board",
-    "emulator.gpio",
-    "emulator.eeprom",
+    "emulator.chip.mcu",
+    "emulator.chip.timers",
+    "emulator.chip.adc",
+    "emulator.chip.usart",
+    "emulator.chip.twi",
+    "emulator.devices.board",
+    "emulator.chip.gpio",
+    "emulator.chip.eeprom",
     "emulator.devices.blctrl",
     "emulator.devices.rc",
-    "emulator.rig",
+    "emulator.testbed.rig",
     # firmware runtime and the integer law
     "firmware.main",
     "firmware.law.step",
@@ -90,11 +90,11 @@ COMPILED: tuple[str, ...] = (
     "plant.battery",
     # flight harness: the callbacks the emulator loop calls during ``fcemu fly``
     # (tick schedule, TX capture, law trace, stick source, vision frames)
-    "emulator.flight.runner",
-    "emulator.flight.backend",
-    "emulator.flight.pilot",
-    "emulator.flight.vision",
-    "emulator.flight.recording",
+    "emulator.testbed.flight.runner",
+    "emulator.testbed.flight.backend",
+    "emulator.testbed.flight.pilot",
+    "emulator.testbed.flight.vision",
+    "emulator.testbed.flight.recording",
 )
 """The modules compiled (dotted names; sources are ``ROOT/<name with / >.py``).
 

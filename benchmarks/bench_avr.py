@@ -11,9 +11,9 @@ from __future__ import annotations
 import pytest
 
 import firmware.law as law_module
-from emulator.avr import equiv
-from emulator.avr.build import build_harness
-from emulator.avr.runner import AvrHarness
+from emulator.testbed.avr import equiv
+from emulator.testbed.avr.build import build_harness
+from emulator.testbed.avr.runner import AvrHarness
 from protocol.framing import encode_frame
 
 VECTORS = 1000

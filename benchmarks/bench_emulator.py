@@ -1,6 +1,6 @@
 """Real-time factor of the emulator core under the FlightCtrl interrupt load.
 
-The load is ``emulator/testprog.py`` on the FlightCtrl board: 10 kHz TIMER2 tick, ADC
+The load is ``emulator/testbed/testprog.py`` on the FlightCtrl board: 10 kHz TIMER2 tick, ADC
 restarted from its handler (~12 kHz), USART0 streaming at 58,140 baud from its UDRE
 handler, S.Bus frames into USART1, a TWI round to six BL-Ctrls every 128 Hz frame and a
 main loop of declared-cost pieces (~33,000 interrupts per emulated second). Reported:
@@ -15,11 +15,11 @@ from __future__ import annotations
 from collections.abc import Generator
 from typing import Any
 
-from emulator import iom1284p as io
-from emulator.board import FlightCtrlBoard
+from emulator.chip import iom1284p as io
+from emulator.chip.mcu import Mcu
+from emulator.devices.board import FlightCtrlBoard
 from emulator.devices.rc import ScriptedSticks
-from emulator.mcu import Mcu
-from emulator.testprog import make_entry
+from emulator.testbed.testprog import make_entry
 
 EMULATED_S = 1.0
 

@@ -11,7 +11,7 @@ Run: python3 -m pytest benchmarks/bench_firmware.py --benchmark-enable -s
 
 from __future__ import annotations
 
-from emulator.rig import Rig
+from emulator.testbed.rig import Rig
 from protocol.messages import build_frame
 
 SECONDS = 10.0

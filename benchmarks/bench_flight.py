@@ -24,10 +24,10 @@ import sys
 import pytest
 
 import accel
-from emulator.flight import runner
-from emulator.flight.scenarios import get
+from emulator.testbed.flight import runner
+from emulator.testbed.flight.scenarios import get
 
-backend_mod = pytest.importorskip("emulator.flight.backend", reason="needs the rig")
+backend_mod = pytest.importorskip("emulator.testbed.flight.backend", reason="needs the rig")
 
 
 ROUNDS = 3

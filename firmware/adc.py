@@ -38,7 +38,7 @@ from firmware.cint import wrapu8, wrapu16
 from firmware.iom1284p import ADATE, ADEN, ADIE, ADPS0, ADPS1, ADPS2, ADTS0, ADTS2, OCF1B, bv
 
 if TYPE_CHECKING:
-    from emulator.mcu import Mcu  # typing only: the chip (docs/architecture.md)
+    from emulator.chip.mcu import Mcu  # typing only: the chip (docs/architecture.md)
     from firmware.timing import Timing
 
 HIGH_PRIORITY_CHANNELS = (

@@ -1,6 +1,6 @@
 """The FlightCtrl v2.1 board as the firmware sees it: which signal is on which pin or channel.
 
-Information: the board is the emulator's (``emulator/board.py``); this file
+Information: the board is the emulator's (``emulator/devices/board.py``); this file
 mirrors the part the firmware needs, as a C project mirrors the schematic in
 a ``board.h``. ``tests/test_register_map.py`` checks the two are equal.
 

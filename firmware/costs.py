@@ -13,7 +13,7 @@ chip's own interrupt entry and ``reti`` latency on top of a handler's cost.
 The estimation and control-law costs (main-loop steps 5 and 6) and the MK
 codec costs are replaced by the figures measured on simavr once
 ``firmware/cycle_costs_measured.py`` exists (written by the flash-equivalence
-run, ``python3 -m emulator.avr.costs``): ``COST_STEP5_ESTIMATE`` and
+run, ``python3 -m emulator.testbed.avr.costs``): ``COST_STEP5_ESTIMATE`` and
 ``COST_STEP6_LAW`` are taken from there; the frame encoder's fixed and
 per-payload-byte costs follow from its empty-frame and DebugOut figures
 (``MK_ENCODE_EMPTY_CYCLES``, ``MK_ENCODE_DEBUG_OUT_CYCLES``), and the

@@ -57,7 +57,7 @@ from firmware.iom1284p import (
 )
 
 if TYPE_CHECKING:
-    from emulator.mcu import Mcu  # typing only: the chip (docs/architecture.md)
+    from emulator.chip.mcu import Mcu  # typing only: the chip (docs/architecture.md)
     from firmware.timing import Timing
 
 TWBR_VALUE: Final = 17

@@ -31,7 +31,7 @@ from firmware.cint import wrapu16
 from firmware.iom1284p import RXCIE0, RXEN0, TXEN0, U2X0, UCSZ00, UCSZ01, UDRIE0, bv
 
 if TYPE_CHECKING:
-    from emulator.mcu import Mcu  # typing only: the chip (docs/architecture.md)
+    from emulator.chip.mcu import Mcu  # typing only: the chip (docs/architecture.md)
     from firmware.timing import Timing
 
 UBRR0_VALUE: Final = 42

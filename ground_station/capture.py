@@ -293,7 +293,7 @@ def parse_capture(buf: bytes) -> CaptureContents:
 def parse_emulator_tx(buf: bytes) -> CaptureContents:
     """Read the emulator's serial capture (``serial_tx.hxraw`` of ``fcemu fly``).
 
-    Its layout is the emulator's (``emulator/flight/recording.py``, read here
+    Its layout is the emulator's (``emulator/testbed/flight/recording.py``, read here
     without importing it): ``"HXRAWTX1"``, u32 F_CPU (Hz), u32 n, n data bytes,
     then n u64 CPU cycles, the cycle at which each byte started to leave USART0.
     The bytes become RX records split after every ``'\\r'``, each stamped with

@@ -101,7 +101,7 @@ def _py(code: str, **env: str) -> str:
 
 
 def test_environment_variable_forces_the_interpreted_sources():
-    code = "import emulator.mcu as m, accel; print(accel.status().mode, m.__file__)"
+    code = "import emulator.chip.mcu as m, accel; print(accel.status().mode, m.__file__)"
     mode, path = _py(code, HEXAMAC_INTERPRETED="1").split()
     assert mode == "interpreted" and path.endswith("mcu.py")
 
@@ -124,11 +124,11 @@ def test_fresh_build_serves_every_compiled_module_and_the_plant_specialisations(
 def test_module_imported_from_source_before_enabling_keeps_everything_interpreted():
     code = (
         "import sys, types, accel\n"
-        "sys.modules['emulator.mcu'] = types.ModuleType('emulator.mcu')\n"
+        "sys.modules['emulator.chip.mcu'] = types.ModuleType('emulator.chip.mcu')\n"
         "print(accel.enable())"
     )
     out = _py(code, HEXAMAC_INTERPRETED="")
-    assert out.startswith("interpreted") and "emulator.mcu" in out
+    assert out.startswith("interpreted") and "emulator.chip.mcu" in out
 
 
 def test_plant_module_name_follows_its_text():

@@ -16,9 +16,9 @@ from collections.abc import Iterator
 
 import pytest
 
-from emulator.avr.build import build_harness
-from emulator.avr.runner import AvrHarness, HarnessRefused, parse_decode_reply
-from emulator.avr.toolchain import ToolchainError
+from emulator.testbed.avr.build import build_harness
+from emulator.testbed.avr.runner import AvrHarness, HarnessRefused, parse_decode_reply
+from emulator.testbed.avr.toolchain import ToolchainError
 from protocol.framing import CHECKSUMS, FrameDecoder, encode_frame
 
 pytestmark = pytest.mark.avr

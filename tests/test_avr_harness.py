@@ -11,15 +11,15 @@ from collections.abc import Iterator
 
 import pytest
 
-from emulator.avr import build, toolchain
-from emulator.avr.runner import (
+from emulator.testbed.avr import build, toolchain
+from emulator.testbed.avr.runner import (
     SYNC_REQUEST,
     AvrHarness,
     HarnessError,
     HarnessRefused,
     frame_request,
 )
-from emulator.avr.toolchain import ToolchainError
+from emulator.testbed.avr.toolchain import ToolchainError
 
 pytestmark = pytest.mark.avr
 

@@ -228,7 +228,7 @@ def test_unknown_version_is_refused_with_its_number():
 
 
 def test_the_emulators_own_capture_is_read_with_its_cpu_clock(tmp_path):
-    recording = pytest.importorskip("emulator.flight.recording")
+    recording = pytest.importorskip("emulator.testbed.flight.recording")
     frames = [b"#aD" + b"=" * 8 + b"AB\r", b"#aV==\r"]
     data = b"".join(frames)
     cycles = [1000 + 3440 * i for i in range(len(data))]  # one byte per 3,440 cycles

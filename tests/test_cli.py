@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from emulator.cli import main as fcemu_main
+from emulator.testbed.cli import main as fcemu_main
 from ground_station.cli import main as fcgs_main
 
 
@@ -31,7 +31,7 @@ def test_python_dash_m_shows_help(module):
 def test_every_listed_subcommand_has_help(main, capsys):
     from protocol.cli_support import discover
 
-    package = "emulator.commands" if main is fcemu_main else "ground_station.commands"
+    package = "emulator.testbed.commands" if main is fcemu_main else "ground_station.commands"
     for mod in discover(package):
         with pytest.raises(SystemExit) as exc:
             main([mod.NAME, "--help"])

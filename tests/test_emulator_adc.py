@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import pytest
 
-from emulator import iom1284p as io
-from emulator.mcu import Mcu
+from emulator.chip import iom1284p as io
+from emulator.chip.mcu import Mcu
 
 _START = (1 << io.ADEN) | (1 << io.ADSC) | (1 << io.ADIE)
 

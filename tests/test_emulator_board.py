@@ -5,9 +5,10 @@ from __future__ import annotations
 
 import pytest
 
-from emulator import iom1284p as io
-from emulator.board import VCC_V, FlightCtrlBoard
+from emulator.chip import iom1284p as io
+from emulator.chip.mcu import Mcu
 from emulator.devices.blctrl import BlCtrl
+from emulator.devices.board import VCC_V, FlightCtrlBoard
 from emulator.devices.rc import (
     SBUS_FLAG_FAILSAFE,
     SBUS_FLAG_FRAME_LOST,
@@ -16,7 +17,6 @@ from emulator.devices.rc import (
     encode_sbus_frame,
     us_to_sbus,
 )
-from emulator.mcu import Mcu
 
 
 def _collect_usart1(m: Mcu) -> list[tuple[int, int, int]]:
@@ -146,7 +146,7 @@ def test_blctrl_parameter_block_applies_with_good_checksum_and_nacks_bad():
 
 
 def test_scripted_sticks_hold_ramp_and_validate():
-    from emulator import iom1284p as io
+    from emulator.chip import iom1284p as io
 
     s = ScriptedSticks(keyframes=[(1.0, {0: 1000}), (2.0, {0: 2000})], ramp=True)
     assert s.channels_us(0)[0] == 1500  # starts at centre, ramps to 1000 by 1 s

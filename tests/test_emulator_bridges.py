@@ -9,9 +9,9 @@ import socket
 
 import pytest
 
-from emulator import iom1284p as io
-from emulator.bridges import BridgeError, MemoryBridge, PtyBridge, TcpBridge, run_paced
-from emulator.mcu import Mcu
+from emulator.chip import iom1284p as io
+from emulator.chip.mcu import Mcu
+from emulator.host.bridges import BridgeError, MemoryBridge, PtyBridge, TcpBridge, run_paced
 
 
 def _echo_mcu() -> tuple[Mcu, list[int]]:

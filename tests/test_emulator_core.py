@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import pytest
 
-from emulator import iom1284p as io
-from emulator.mcu import IRQ_OVERHEAD_CYCLES, Mcu, McuError
+from emulator.chip import iom1284p as io
+from emulator.chip.mcu import IRQ_OVERHEAD_CYCLES, Mcu, McuError
 
 
 def _start_timer2_tick(m: Mcu) -> None:

@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import pytest
 
-from emulator import iom1284p as io
-from emulator.eeprom import EepromImageError
-from emulator.mcu import Mcu
+from emulator.chip import iom1284p as io
+from emulator.chip.eeprom import EepromImageError
+from emulator.chip.mcu import Mcu
 
 
 def _write(m: Mcu, addr: int, value: int) -> None:

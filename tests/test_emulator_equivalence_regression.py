@@ -4,7 +4,7 @@ The digests below were measured on the code *before* the strict-mode speed-ups
 (commit d015e71, law cost 34,943 cycles): ``fcemu fly --scenario hover --seconds 18
 --seed 3`` (the equivalent in-process call is ``_flight_digests``; the law's cost, which
 the flash-equivalence work re-measures, is held at its value then) and one emulated second of
-``emulator/testprog.py`` on the board (``_core_digest``). Each optimisation of the
+``emulator/testbed/testprog.py`` on the board (``_core_digest``). Each optimisation of the
 emulator, firmware runtime or plant hot paths must leave them unchanged: they cover
 the serial capture (every byte and its cycle), the trajectory (truth and estimates,
 128 samples/s) and the law trace (every integer input, state and output), and for
@@ -24,16 +24,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from emulator.board import FlightCtrlBoard
+from emulator.chip.mcu import Mcu
+from emulator.devices.board import FlightCtrlBoard
 from emulator.devices.rc import ScriptedSticks
-from emulator.flight import runner
-from emulator.flight.recording import file_digest
-from emulator.flight.scenarios import get
-from emulator.mcu import Mcu
-from emulator.testprog import make_entry
+from emulator.testbed.flight import runner
+from emulator.testbed.flight.recording import file_digest
+from emulator.testbed.flight.scenarios import get
+from emulator.testbed.testprog import make_entry
 from firmware import costs as fw_costs
 
-backend = pytest.importorskip("emulator.flight.backend")
+backend = pytest.importorskip("emulator.testbed.flight.backend")
 
 FLIGHT_SECONDS = 18.0
 """Boot, calibration, arming, take-off and the first 2 s of the hover trial."""

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import pytest
 
-from emulator import iom1284p as io
-from emulator.mcu import N_EVENT_SLOTS, Mcu, McuError
+from emulator.chip import iom1284p as io
+from emulator.chip.mcu import N_EVENT_SLOTS, Mcu, McuError
 
 
 def test_slot_and_heap_events_at_one_cycle_run_in_scheduling_order():

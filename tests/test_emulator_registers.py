@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from emulator.mcu import Mcu, McuError
+from emulator.chip.mcu import Mcu, McuError
 
 REGS_8 = [
     "SREG",

@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-from emulator.board import FlightCtrlBoard
+from emulator.chip.mcu import Mcu
+from emulator.devices.board import FlightCtrlBoard
 from emulator.devices.rc import ScriptedSticks
-from emulator.mcu import Mcu
-from emulator.testprog import TX_FRAME, make_entry
+from emulator.testbed.testprog import TX_FRAME, make_entry
 
 
 def _run(seconds: float) -> tuple[Mcu, FlightCtrlBoard, object]:

@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import pytest
 
-from emulator import iom1284p as io
+from emulator.chip import iom1284p as io
+from emulator.chip.mcu import Mcu
 from emulator.devices.blctrl import BlCtrl
-from emulator.mcu import Mcu
 
 TWINT, TWEN, TWSTA, TWSTO, TWEA = (1 << b for b in (io.TWINT, io.TWEN, io.TWSTA, io.TWSTO, io.TWEA))
 

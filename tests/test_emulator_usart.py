@@ -5,10 +5,10 @@ from __future__ import annotations
 
 import pytest
 
-from emulator import iom1284p as io
-from emulator.mcu import Mcu
-from emulator.timers import UnsupportedMode
-from emulator.usart import frame_bits
+from emulator.chip import iom1284p as io
+from emulator.chip.mcu import Mcu
+from emulator.chip.timers import UnsupportedMode
+from emulator.chip.usart import frame_bits
 
 
 def _usart0_57600(m: Mcu) -> None:

@@ -5,11 +5,11 @@ from __future__ import annotations
 
 from vcd.reader import TokenKind, tokenize
 
-from emulator.board import FlightCtrlBoard
+from emulator.chip.mcu import Mcu
+from emulator.devices.board import FlightCtrlBoard
 from emulator.devices.rc import ScriptedSticks
-from emulator.mcu import Mcu
-from emulator.testprog import make_entry
-from emulator.vcd import TICKS_PER_CYCLE, VcdTracer
+from emulator.host.vcd import TICKS_PER_CYCLE, VcdTracer
+from emulator.testbed.testprog import make_entry
 
 
 def _parse(path) -> tuple[dict[str, str], dict[str, list[tuple[int, object]]]]:

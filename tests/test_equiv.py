@@ -16,11 +16,11 @@ from pathlib import Path
 import pytest
 
 import firmware.law as law_module
-from emulator.avr import equiv
-from emulator.avr.build import F_CPU_HZ, avr_source_dir, build_harness
-from emulator.avr.runner import AvrHarness
-from emulator.avr.toolchain import ToolchainError
-from emulator.cli import main as fcemu_main
+from emulator.testbed.avr import equiv
+from emulator.testbed.avr.build import F_CPU_HZ, avr_source_dir, build_harness
+from emulator.testbed.avr.runner import AvrHarness
+from emulator.testbed.avr.toolchain import ToolchainError
+from emulator.testbed.cli import main as fcemu_main
 from firmware import law_constants
 
 pytestmark = pytest.mark.avr

@@ -2,7 +2,7 @@
 
 ``firmware/cycle_costs_measured.py`` is what the firmware's cost table charges
 for the law step and the codec; it must be what the current C code costs on
-the fixed vector set (regenerate with ``python3 -m emulator.avr.costs``).
+the fixed vector set (regenerate with ``python3 -m emulator.testbed.avr.costs``).
 """
 
 from __future__ import annotations
@@ -12,10 +12,10 @@ import importlib
 import pytest
 
 import firmware.law as law_module
-from emulator.avr import costs, equiv
-from emulator.avr.build import build_harness
-from emulator.avr.runner import AvrHarness
-from emulator.avr.toolchain import ToolchainError
+from emulator.testbed.avr import costs, equiv
+from emulator.testbed.avr.build import build_harness
+from emulator.testbed.avr.runner import AvrHarness
+from emulator.testbed.avr.toolchain import ToolchainError
 
 pytestmark = pytest.mark.avr
 
@@ -29,7 +29,7 @@ def test_cycle_cost_table_equals_a_fresh_measurement():
         fresh = costs.measure(equiv.Law(law_module), h)
     table = importlib.import_module("firmware.cycle_costs_measured")
     recorded = {name: getattr(table, name, None) for name in fresh}
-    assert recorded == fresh, "stale table: run python3 -m emulator.avr.costs"
+    assert recorded == fresh, "stale table: run python3 -m emulator.testbed.avr.costs"
 
 
 def test_firmware_cost_table_charges_the_measured_law_step():

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from emulator.rig import F_CPU, Rig
+from emulator.testbed.rig import F_CPU, Rig
 from firmware import adc, board
 
 

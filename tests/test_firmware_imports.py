@@ -29,7 +29,7 @@ def imported_packages(source: str) -> set[str]:
     return out
 
 
-TYPING_ONLY_ALLOWED = {"emulator.mcu"}
+TYPING_ONLY_ALLOWED = {"emulator.chip.mcu"}
 """What firmware may name for the type checker only: the chip's class, so that the
 compiled build's register accesses are native calls (docs/architecture.md)."""
 
@@ -69,7 +69,7 @@ def runtime_and_typing_only_imports(source: str) -> tuple[set[str], set[str]]:
 
 
 def test_the_scanner_sees_both_import_forms():
-    assert imported_packages("import plant.params\nfrom emulator.mcu import Mcu\n") == {
+    assert imported_packages("import plant.params\nfrom emulator.chip.mcu import Mcu\n") == {
         "plant",
         "emulator",
     }
@@ -78,11 +78,11 @@ def test_the_scanner_sees_both_import_forms():
 def test_the_scanner_tells_typing_only_imports_from_run_time_ones():
     src = (
         "from typing import TYPE_CHECKING\n"
-        "if TYPE_CHECKING:\n    from emulator.mcu import Mcu\n"
+        "if TYPE_CHECKING:\n    from emulator.chip.mcu import Mcu\n"
         "import plant\n"
     )
-    assert runtime_and_typing_only_imports(src) == ({"typing", "plant"}, {"emulator.mcu"})
-    src_else = "if TYPE_CHECKING:\n    pass\nelse:\n    from emulator.mcu import Mcu\n"
+    assert runtime_and_typing_only_imports(src) == ({"typing", "plant"}, {"emulator.chip.mcu"})
+    src_else = "if TYPE_CHECKING:\n    pass\nelse:\n    from emulator.chip.mcu import Mcu\n"
     assert "emulator" in runtime_and_typing_only_imports(src_else)[0]
 
 

@@ -1,6 +1,6 @@
 """The firmware on the emulated board (in-memory serial): boot, serial commands, TWI, R/C, overload.
 
-Every test drives a fresh ``emulator.rig.Rig`` through its USART0 exactly as a
+Every test drives a fresh ``emulator.testbed.rig.Rig`` through its USART0 exactly as a
 ground station would (bytes in, bytes out) and reads results from the serial
 answers and the emulator log; the firmware's globals are consulted only where
 the behaviour has no other observable (LED pins, counters also in DebugOut).
@@ -12,7 +12,7 @@ import random
 
 import pytest
 
-from emulator.rig import F_CPU, Rig
+from emulator.testbed.rig import F_CPU, Rig
 from firmware import debug, eeprom, main, modes
 from protocol.framing import FrameDecoder
 from protocol.messages import SETTINGS_DEFAULTS, build_frame, parse_frame

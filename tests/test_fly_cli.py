@@ -9,10 +9,10 @@ import sys
 import numpy as np
 import pytest
 
-from emulator.cli import main as fcemu_main
-from emulator.flight.recording import read_raw_capture
+from emulator.testbed.cli import main as fcemu_main
+from emulator.testbed.flight.recording import read_raw_capture
 
-pytest.importorskip("emulator.flight.backend")
+pytest.importorskip("emulator.testbed.flight.backend")
 
 
 @pytest.mark.parametrize(

@@ -11,11 +11,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from emulator.flight import runner
-from emulator.flight.scenarios import SCENARIOS, get
-from emulator.flight.summary import format_summary
+from emulator.testbed.flight import runner
+from emulator.testbed.flight.scenarios import SCENARIOS, get
+from emulator.testbed.flight.summary import format_summary
 
-backend = pytest.importorskip("emulator.flight.backend")
+backend = pytest.importorskip("emulator.testbed.flight.backend")
 
 pytestmark = pytest.mark.slow
 

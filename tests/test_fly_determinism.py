@@ -9,11 +9,11 @@ from __future__ import annotations
 
 import pytest
 
-from emulator.flight import runner
-from emulator.flight.recording import file_digest, read_raw_capture
-from emulator.flight.scenarios import get
+from emulator.testbed.flight import runner
+from emulator.testbed.flight.recording import file_digest, read_raw_capture
+from emulator.testbed.flight.scenarios import get
 
-backend = pytest.importorskip("emulator.flight.backend")
+backend = pytest.importorskip("emulator.testbed.flight.backend")
 
 SECONDS = 5.0
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from emulator.flight import pilot
-from emulator.flight.pilot import Keyframe, PilotBuilder, PilotTimeline, Sticks
+from emulator.testbed.flight import pilot
+from emulator.testbed.flight.pilot import Keyframe, PilotBuilder, PilotTimeline, Sticks
 from firmware import modes, rc
 from protocol.messages import SETTINGS_DEFAULTS
 
@@ -69,7 +69,7 @@ def test_out_of_range_sticks_and_unordered_keyframes_are_refused():
 
 
 def test_pilot_sticks_follow_the_timeline_on_the_cycle_clock():
-    from emulator.flight.pilot import PilotSticks
+    from emulator.testbed.flight.pilot import PilotSticks
 
     tl = PilotBuilder().hold(1.0).set(throttle=800).build()
     src = PilotSticks(tl, 20_000_000)

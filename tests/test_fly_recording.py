@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from emulator.flight.recording import (
+from emulator.testbed.flight.recording import (
     LawTraceRecorder,
     RawCaptureError,
     TrajectoryRecorder,

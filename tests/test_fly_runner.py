@@ -15,9 +15,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from emulator.flight import runner
-from emulator.flight.recording import read_raw_capture
-from emulator.flight.scenarios import PlantEventSpec, get
+from emulator.testbed.flight import runner
+from emulator.testbed.flight.recording import read_raw_capture
+from emulator.testbed.flight.scenarios import PlantEventSpec, get
 from firmware.law.structs import LawInputs, LawOutputs, LawState
 from protocol.framing import FrameDecoder
 from protocol.messages import parse_frame

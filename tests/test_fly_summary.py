@@ -8,9 +8,9 @@ import math
 import numpy as np
 import pytest
 
-from emulator.flight.plots import plot_trials
-from emulator.flight.scenarios import SettleSpec, get
-from emulator.flight.summary import (
+from emulator.testbed.flight.plots import plot_trials
+from emulator.testbed.flight.scenarios import SettleSpec, get
+from emulator.testbed.flight.summary import (
     RunCounters,
     error_signal,
     format_summary,

@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from emulator.flight.vision import (
+from emulator.testbed.flight.vision import (
     FLAG_POSITION,
     FLAG_TARGET,
     FLAG_VELOCITY,

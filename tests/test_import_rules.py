@@ -1,46 +1,114 @@
-"""The package import rules of docs/architecture.md hold for every module.
+"""The import rules of docs/architecture.md hold for every module: one rule per folder.
 
-protocol and plant are leaves; ground_station imports only protocol; the
-emulator imports only protocol, except its composition root (the rig) and the
-parts that compose a flight or a flash-equivalence run from it. The firmware's
-own rule has its own test (tests/test_firmware_imports.py).
+A "room" is a top-level package, or for ``emulator`` one of its sub-packages
+(``emulator.chip``, ``emulator.devices``, ``emulator.host``, ``emulator.testbed``);
+every module of a folder may import only the rooms its folder's rule names, with no
+file-level exceptions. The firmware's own rule (only ``protocol``, plus the chip's class
+for the type checker) has its own test (tests/test_firmware_imports.py).
 """
 
 from __future__ import annotations
 
+import ast
 from pathlib import Path
 
 import pytest
 
-from tests.test_firmware_imports import OURS, imported_packages
-
 ROOT = Path(__file__).resolve().parent.parent
 
-RULES: dict[str, set[str]] = {
-    "protocol": {"protocol"},
-    "plant": {"plant"},
-    "ground_station": {"ground_station", "protocol"},
-    "emulator": {"emulator", "protocol"},
+OURS = ("protocol", "firmware", "emulator", "plant", "ground_station")
+
+RULES: dict[str, frozenset[str]] = {
+    # folder (relative to the repository): the rooms its modules may import
+    "protocol": frozenset({"protocol"}),
+    "plant": frozenset({"plant"}),
+    "ground_station": frozenset({"ground_station", "protocol"}),
+    # the package's own files: `python -m emulator` is the testbed's `fcemu`
+    "emulator": frozenset({"emulator.testbed"}),
+    # the ATmega1284p: knows nothing outside itself
+    "emulator/chip": frozenset({"emulator.chip"}),
+    # the board and its bus devices: the chip they are wired to
+    "emulator/devices": frozenset({"emulator.chip", "emulator.devices"}),
+    # what a host attaches (bridges, VCD): the chip, the board, the wire format
+    "emulator/host": frozenset({"protocol", "emulator.chip", "emulator.devices", "emulator.host"}),
+    # the composition layer: the only room that knows the firmware and the plant
+    "emulator/testbed": frozenset(
+        {
+            "protocol",
+            "firmware",
+            "plant",
+            "emulator.chip",
+            "emulator.devices",
+            "emulator.host",
+            "emulator.testbed",
+        }
+    ),
 }
-#: Modules of the emulator allowed to reach firmware and plant, relative to emulator/:
-#: the composition root, what drives it, and the tool that measures the law's AVR
-#: cost table (run by hand, like firmware.design).
-COMPOSITION = ("rig.py", "commands/", "flight/", "avr/costs.py")
 
 
-def _modules() -> list[tuple[str, Path]]:
-    return [(pkg, p) for pkg in RULES for p in sorted((ROOT / pkg).rglob("*.py"))]
+def _room(module: str) -> str | None:
+    """The room of a dotted module name (None: not ours)."""
+    parts = module.split(".")
+    if parts[0] not in OURS:
+        return None
+    if parts[0] == "emulator" and len(parts) > 1:
+        return "emulator." + parts[1]
+    return parts[0]
 
 
-@pytest.mark.parametrize(
-    "pkg,path",
-    _modules(),
-    ids=lambda v: v if isinstance(v, str) else v.relative_to(ROOT).as_posix(),
-)
-def test_module_imports_only_what_its_package_may(pkg: str, path: Path):
-    used = imported_packages(path.read_text()) & OURS
-    allowed = set(RULES[pkg])
-    rel = path.relative_to(ROOT / pkg).as_posix()
-    if pkg == "emulator" and rel.startswith(COMPOSITION):
-        allowed |= {"firmware", "plant"}
-    assert used <= allowed, f"{path.relative_to(ROOT)} imports {sorted(used - allowed)}"
+def imported_rooms(source: str) -> set[str]:
+    """Rooms of every absolute import in ``source`` (typing-only imports included)."""
+    out: set[str] = set()
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            # ``from emulator import chip`` names the sub-package
+            names = (
+                [f"{node.module}.{a.name}" for a in node.names]
+                if node.module == "emulator"
+                else [node.module]
+            )
+        else:
+            continue
+        out |= {r for n in names if (r := _room(n)) is not None}
+    return out
+
+
+def _folder_of(path: Path) -> str:
+    """The most specific folder with a rule that holds ``path``."""
+    rel = path.relative_to(ROOT).parent.as_posix()
+    while rel not in RULES:
+        if "/" not in rel:
+            raise AssertionError(f"{path.relative_to(ROOT)} lies in no folder with a rule")
+        rel = rel.rsplit("/", 1)[0]
+    return rel
+
+
+def _modules() -> list[Path]:
+    tops = sorted({f.split("/")[0] for f in RULES})
+    return [p for top in tops for p in sorted((ROOT / top).rglob("*.py"))]
+
+
+@pytest.mark.parametrize("path", _modules(), ids=lambda p: p.relative_to(ROOT).as_posix())
+def test_module_imports_only_what_its_folder_may(path: Path):
+    folder = _folder_of(path)
+    used = imported_rooms(path.read_text())
+    assert used <= RULES[folder], (
+        f"{path.relative_to(ROOT)} imports {sorted(used - RULES[folder])}; "
+        f"{folder}/ may import {sorted(RULES[folder])}"
+    )
+
+
+def test_every_emulator_folder_has_its_own_rule():
+    """A new sub-package of emulator/ must say what it may import (no silent inheritance)."""
+    for d in sorted((ROOT / "emulator").iterdir()):
+        if d.is_dir() and (d / "__init__.py").exists():
+            assert d.relative_to(ROOT).as_posix() in RULES, f"{d.name}/ has no import rule"
+
+
+def test_docs_state_the_same_rules():
+    """docs/architecture.md's layout table names every folder with a rule."""
+    text = (ROOT / "docs" / "architecture.md").read_text()
+    for folder in RULES:
+        assert f"`{folder}/`" in text, f"docs/architecture.md does not describe {folder}/"

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from emulator import board as emu_board
-from emulator import iom1284p as emu_io
+from emulator.chip import iom1284p as emu_io
+from emulator.devices import board as emu_board
 from firmware import board as fw_board
 from firmware import iom1284p as fw_io
 from plant.params import HEXA_XL

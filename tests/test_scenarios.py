@@ -6,8 +6,8 @@ import math
 
 import pytest
 
-from emulator.cli import main as fcemu_main
-from emulator.flight.scenarios import G_M_S2, SCENARIOS, UnknownScenario, get
+from emulator.testbed.cli import main as fcemu_main
+from emulator.testbed.flight.scenarios import G_M_S2, SCENARIOS, UnknownScenario, get
 
 
 def test_every_figure_of_6_7_to_6_18_has_a_scenario():

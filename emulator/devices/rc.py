@@ -28,11 +28,11 @@ from bisect import bisect_right
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Final, Protocol
 
-from emulator import iom1284p as io
-from emulator.usart import frame_bits
+from emulator.chip import iom1284p as io
+from emulator.chip.usart import frame_bits
 
 if TYPE_CHECKING:
-    from emulator.mcu import Mcu
+    from emulator.chip.mcu import Mcu
 
 RC_US_MIN: Final = 800
 RC_US_MAX: Final = 2200

@@ -9,7 +9,7 @@
  * answers with the call's outputs and its cycle count.
  *
  * Line: USART0 at UBRR0 = 0 with U2X0 (F_CPU / 8 = 2.5 Mbit/s, 8N1), the
- * fastest the USART does; the host side is emulator/avr/runner.py through
+ * fastest the USART does; the host side is emulator/testbed/avr/runner.py through
  * firmware/avr/runner/hexamac_simavr.c.
  *
  * Wire format (little endian), both directions:

@@ -1,0 +1,284 @@
+"""The ATmega1284p ADC: 8 single-ended channels, 10 bits, sample latched at conversion start.
+
+Information
+-----------
+A conversion starts when ``ADSC`` is written 1 with ``ADEN`` set (or, in free-running mode,
+right after the previous one). At that instant the multiplexer channel is latched and the
+input voltage is sampled (the datasheet's sample-and-hold happens 1.5 ADC clocks after
+the start; the emulator samples at the start, a difference of < 10 us). The result is
+available, ``ADIF`` set and ``ADSC`` cleared 13 ADC clocks later (25 for the first
+conversion after ``ADEN`` was set). The ADC clock is ``F_CPU / prescaler`` (ADPS2:0).
+
+Result: ``floor(V_in * 1024 / V_ref)`` clipped to 0..1023, ``ADLAR`` left-adjusts it.
+The reference is chosen by REFS1:0: AREF (the board's 3.0 V), AVCC, 1.1 V or 2.56 V.
+Channel voltages come from ``volts_source(channel, cycle)``, set by the board.
+
+Auto trigger (ADATE): free running (ADTS = 000) starts the next conversion as one ends;
+TIMER1 compare match B (ADTS = 101) starts a conversion at the first ADC clock edge after
+each rising edge of OCF1B (the flag must be cleared for the next edge, as on the chip).
+ADC clock edges are counted from the cycle ADEN was set (the prescaler starts then). Such
+a conversion takes 13 ADC clocks (25 if it is the first).
+
+Not modelled (raise ``UnsupportedMode``): differential / gain channels, the other
+auto-trigger sources.
+"""
+
+from __future__ import annotations
+
+import heapq
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Final
+
+from emulator.chip import iom1284p as io
+from emulator.chip.timers import UnsupportedMode
+
+if TYPE_CHECKING:
+    from emulator.chip.mcu import Mcu
+
+_heappush: Final = heapq.heappush
+"""``Final``: mypyc keeps it in a C static (a plain import is a module-dict lookup per call)."""
+
+VoltsSource = Callable[[int, int], float]
+"""``volts(channel, cycle) -> V``: the analog input of ADC channel 0..7 at a CPU cycle."""
+
+INTERNAL_BANDGAP_V: Final = 1.1
+"""Internal 1.1 V reference and MUX = 0b11110 input (datasheet nominal), volts."""
+INTERNAL_2V56_V: Final = 2.56
+"""Internal 2.56 V reference, volts."""
+_PRESCALERS: Final = io.ADC_PRESCALERS
+"""ADPS2:0 -> division factor, in a C static when compiled (``io`` is a module lookup)."""
+_ADSC_BIT: Final = 1 << io.ADSC
+_ADEN_BIT: Final = 1 << io.ADEN
+_CONV_CYCLES: Final[tuple[int, ...]] = tuple(
+    io.ADC_CONVERSION_CLOCKS * d for d in io.ADC_PRESCALERS
+)
+"""CPU cycles of a normal conversion for each ADPS2:0 value."""
+_ADTS_TIMER1_COMPB: Final = 5
+"""ADCSRB ADTS2:0 for the TIMER1 compare match B trigger."""
+_MUX_BANDGAP: Final = 0x1E
+_MUX_GND: Final = 0x1F
+
+
+def _zero(_channel: int, _cycle: int) -> float:
+    return 0.0
+
+
+class Adc:
+    """The ADC. ``aref_volts`` / ``avcc_volts`` and ``volts_source`` are set by the board."""
+
+    __slots__ = (
+        "_mcu",
+        "admux",
+        "adcsra",
+        "adcsrb",
+        "didr0",
+        "result",
+        "volts_source",
+        "aref_volts",
+        "avcc_volts",
+        "_busy",
+        "_ev",
+        "_first",
+        "_pending_code",
+        "_vbit",
+        "conversions",
+        "on_conversion",
+        "_aden_at",
+        "_trig_ev",
+        "_done_cb",
+        "_trig_start_cb",
+        "_slot",
+    )
+
+    def __init__(self, mcu: Mcu, aref_volts: float = 3.0, avcc_volts: float = 5.0) -> None:
+        self._mcu = mcu
+        self.aref_volts = aref_volts
+        self.avcc_volts = avcc_volts
+        self.volts_source: VoltsSource = _zero
+        self._vbit = 1 << io.VECTORS["ADC"]
+        self.conversions = 0
+        self.on_conversion: Callable[[int, int, int], None] | None = None
+        # event callbacks bound once (a bound method made per event is a generic attribute
+        # lookup and an allocation in compiled code)
+        self._done_cb: Callable[[int], None] = self._done
+        self._trig_start_cb: Callable[[int], None] = self._trig_start
+        self._slot = -1
+        """The MCU event slot of the conversion-end events (``use_event_slot``), -1: heap."""
+        self.reset()
+
+    def use_event_slot(self) -> None:
+        """Schedule conversion ends in an MCU event slot (``Mcu.claim_event_slot``), if one
+        is free, instead of the heap: one conversion runs at a time, so there is one live
+        conversion-end event (``_ev``), as a slot requires; ~10,000 per second here."""
+        self._slot = self._mcu.claim_event_slot()
+
+    def reset(self) -> None:
+        """Reset state: disabled, registers 0, any conversion abandoned."""
+        self.admux = self.adcsra = self.adcsrb = self.didr0 = 0
+        self.result = 0
+        self._busy = False
+        self._ev = -1
+        self._first = True
+        self._pending_code = 0
+        self._aden_at = 0
+        self._trig_ev = -1
+        m = self._mcu
+        if m.timer1.compb_listener == self._trigger:
+            m.timer1.set_compb_listener(None)
+        m._flags &= ~self._vbit
+        m._enables &= ~self._vbit
+        m._pending = m._flags & m._enables
+
+    # --- timing -------------------------------------------------------------------------
+    def adc_clock_cycles(self) -> int:
+        """CPU cycles per ADC clock (the ADPS2:0 division factor)."""
+        return io.ADC_PRESCALERS[self.adcsra & 7]
+
+    def conversion_cycles(self, first: bool = False) -> int:
+        """CPU cycles of one conversion (13 ADC clocks, 25 for the first)."""
+        n = io.ADC_FIRST_CONVERSION_CLOCKS if first else io.ADC_CONVERSION_CLOCKS
+        return n * io.ADC_PRESCALERS[self.adcsra & 7]
+
+    def _vref(self) -> float:
+        refs = self.admux >> 6
+        if refs == 0:
+            return self.aref_volts
+        if refs == 1:
+            return self.avcc_volts
+        if refs == 2:
+            return INTERNAL_BANDGAP_V
+        return INTERNAL_2V56_V
+
+    def _start(self, now: int) -> None:
+        """Start a conversion at cycle ``now`` (the current cycle, or a later one that
+        ``Mcu.quiet_through`` has shown nothing can happen before)."""
+        mux = self.admux & 0x1F
+        m = self._mcu
+        if mux < 8:
+            v = self.volts_source(mux, now)
+        elif mux == _MUX_BANDGAP:
+            v = INTERNAL_BANDGAP_V
+        elif mux == _MUX_GND:
+            v = 0.0
+        else:
+            raise UnsupportedMode(f"ADC: differential/gain input MUX={mux:#04x} is not modelled")
+        code = int(v * 1024.0 / (self._vref() if self.admux & 0xC0 else self.aref_volts))
+        if code < 0:
+            code = 0
+        elif code > 1023:
+            code = 1023
+        self._pending_code = code
+        if self._first:
+            self._first = False
+            n = io.ADC_FIRST_CONVERSION_CLOCKS * io.ADC_PRESCALERS[self.adcsra & 7]
+        else:
+            n = _CONV_CYCLES[self.adcsra & 7]
+        self._busy = True
+        k = self._slot
+        if k >= 0:
+            self._ev = m.schedule_slot(k, now + n, self._done_cb)
+        else:
+            self._ev = m.schedule(now + n, self._done_cb)
+        if self.on_conversion is not None:
+            self.on_conversion(now, mux, code)
+
+    def _done(self, seq: int) -> None:
+        if seq != self._ev:
+            return
+        code = self._pending_code
+        self.result = code << 6 if self.admux & (1 << io.ADLAR) else code
+        self.conversions += 1
+        m = self._mcu
+        m._flags |= self._vbit
+        m._pending = m._flags & m._enables
+        if self.adcsra & (1 << io.ADATE) and not self.adcsrb & 7:  # free running
+            self._start(m._now)
+        else:
+            self._busy = False
+            self._ev = -1
+
+    # --- registers ----------------------------------------------------------------------
+    def read_adcsra(self) -> int:
+        v = self.adcsra & ~((1 << io.ADSC) | (1 << io.ADIF))
+        if self._busy:
+            v |= 1 << io.ADSC
+        if self._mcu._flags & self._vbit:
+            v |= 1 << io.ADIF
+        return v
+
+    def write_adcsra(self, v: int) -> None:
+        v &= 0xFF
+        if (v & ~_ADSC_BIT) == self.adcsra:  # hot path: same configuration, (re)start only
+            if v & _ADSC_BIT and not self._busy:
+                self._start(self._mcu._now)
+            return
+        m = self._mcu
+        if v & (1 << io.ADIF):  # writing 1 clears the flag
+            m._flags &= ~self._vbit
+        was_enabled = self.adcsra & (1 << io.ADEN)
+        self.adcsra = v & ~((1 << io.ADSC) | (1 << io.ADIF))
+        if v & (1 << io.ADIE):
+            m._enables |= self._vbit
+        else:
+            m._enables &= ~self._vbit
+        m._pending = m._flags & m._enables
+        if not v & (1 << io.ADEN):
+            self._busy = False  # disabling aborts a conversion in progress
+            self._ev = -1
+            self._trig_ev = -1
+            self._first = True
+            self._configure_trigger()
+            return
+        if not was_enabled:
+            self._first = True
+            self._aden_at = m._now
+        self._configure_trigger()
+        if v & (1 << io.ADSC) and not self._busy:
+            self._start(m._now)
+
+    def write_adcsrb(self, v: int) -> None:
+        self.adcsrb = v & 0x47
+        self._configure_trigger()
+
+    def _configure_trigger(self) -> None:
+        ts = self.adcsrb & 7
+        auto = self.adcsra & (1 << io.ADATE) and self.adcsra & (1 << io.ADEN)
+        if auto and ts not in (0, _ADTS_TIMER1_COMPB):
+            raise UnsupportedMode(f"ADC: auto-trigger source ADTS={ts:03b} is not modelled")
+        t1 = self._mcu.timer1
+        want = bool(auto and ts == _ADTS_TIMER1_COMPB)
+        if want and t1.compb_listener != self._trigger:
+            t1.set_compb_listener(self._trigger)
+        elif not want and t1.compb_listener == self._trigger:
+            t1.set_compb_listener(None)
+
+    def _trigger(self, rising: bool) -> None:
+        """TIMER1 compare match B: start at the next ADC clock edge on a rising OCF1B."""
+        if not rising or self._busy or self._trig_ev >= 0:
+            return
+        m = self._mcu
+        div = _PRESCALERS[self.adcsra & 7]
+        now = m._now
+        k = (now - self._aden_at) // div + 1
+        t = self._aden_at + k * div  # > now
+        if m.quiet_through(t):
+            # Nothing can run in the MCU before t (no event, interrupt, RETI or main piece
+            # and the plant only changes in events): the start at t is done now, as of t,
+            # with the same result; this saves one event per conversion. The ADC's state is
+            # unobservable until t, as nothing runs to observe it. (_busy is False and
+            # ADEN is set: checked above / by the configured trigger.)
+            if self.adcsra & _ADEN_BIT:
+                self._start(t)
+            return
+        # m.schedule(t, self._trig_start) inlined
+        seq = m._seq + 1
+        m._seq = seq
+        self._trig_ev = seq
+        _heappush(m._heap, (t, seq, self._trig_start_cb))
+
+    def _trig_start(self, seq: int) -> None:
+        if seq != self._trig_ev:
+            return
+        self._trig_ev = -1
+        if not self._busy and self.adcsra & _ADEN_BIT:
+            self._start(self._mcu._now)

@@ -1,6 +1,0 @@
-"""Closed-loop flights: scenarios, the scripted pilot, the vision stand-in, recording, summary, plots.
-
-``emulator.flight.scenarios.SCENARIOS`` is the registry ``fcemu scenarios``
-lists and ``fcemu fly --scenario NAME`` flies (``emulator.flight.runner``).
-See ``docs/flight.md``.
-"""

@@ -1,0 +1,28 @@
+"""``fcemu scenarios``: list every closed-loop scenario ``fcemu fly`` can fly."""
+
+from __future__ import annotations
+
+import argparse
+
+NAME = "scenarios"
+HELP = "list the flight scenarios (name, thesis figure, emulated length, description)"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--names", action="store_true", help="print only the names, one a line (for scripts)"
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    from emulator.testbed.flight.scenarios import SCENARIOS
+
+    if args.names:
+        for name in SCENARIOS:
+            print(name)
+        return 0
+    width = max(len(n) for n in SCENARIOS)
+    for s in SCENARIOS.values():
+        fig = f"fig {s.figure}" if s.figure else ""
+        print(f"{s.name:<{width}}  {fig:<8} {s.default_seconds:6.1f} s  {s.description}")
+    return 0

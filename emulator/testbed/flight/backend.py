@@ -1,0 +1,153 @@
+"""The flight runner's view of the rig: :class:`RigBackend` wraps ``emulator.testbed.rig.Rig``.
+
+Information: this module is the composition-root side of ``emulator.testbed.flight``
+(it imports ``emulator.testbed.rig`` and ``plant.events``); everything else in the
+package sees only the ``runner.Backend`` protocol. It maps
+
+* the scenario's :class:`~emulator.testbed.flight.scenarios.PlantEventSpec` onto
+  ``plant.events`` (disturbances held to the end of the flight);
+* the pilot timeline onto the rig's receiver (``Rig.set_rc_channels`` every
+  :data:`RC_UPDATE_S`);
+* the firmware's law hook, USART0 both ways, the transit speeds, truth and
+  counters onto the rig's methods.
+
+Strict mode: the rig dispatches every interrupt individually (it has no
+batched fast mode yet); ``strict=True`` demands it, ``None`` takes the rig's
+default; ``sensor_noise`` is passed on when the rig accepts it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+from emulator.host.bridges import PtyBridge
+from emulator.testbed import rig as rig_mod
+from emulator.testbed.flight.pilot import PilotSticks
+from emulator.testbed.flight.scenarios import PlantEventSpec
+from plant import events as pev
+
+_AXES = {"x": 0, "y": 1, "z": 2}
+RC_UPDATE_S = 0.002
+"""How often the pilot's sticks are handed to the rig's receiver model, s (its frames
+come every 14 ms (S.Bus), so a frame's sticks are at most 2 ms old)."""
+
+
+def plant_event(spec: PlantEventSpec, t_abs_s: float) -> pev.Event:
+    """The ``plant.events`` object of ``spec`` at emulated ``t_abs_s`` (s since reset)."""
+    if spec.kind == "propeller_effectiveness":
+        return pev.RotorEffectiveness(t_abs_s, spec.propeller, spec.effectiveness)
+    vec = [0.0, 0.0, 0.0]
+    if spec.axis not in _AXES:
+        raise ValueError(f"event axis must be x, y or z, got {spec.axis!r}")
+    if spec.kind == "body_acceleration":
+        vec[_AXES[spec.axis]] = spec.accel_m_s2
+        return pev.BodyAcceleration(t_abs_s, math.inf, (vec[0], vec[1], vec[2]))
+    if spec.kind == "angular_acceleration":
+        vec[_AXES[spec.axis]] = spec.accel_rad_s2
+        return pev.AngularAcceleration(t_abs_s, math.inf, (vec[0], vec[1], vec[2]))
+    raise ValueError(f"unknown plant event kind {spec.kind!r}")
+
+
+class RigBackend:
+    """A :class:`emulator.testbed.rig.Rig` as a flight ``Backend`` (optionally with USART0 on a pty)."""
+
+    def __init__(
+        self,
+        seed: int = 0,
+        sensor_noise: bool = True,
+        strict: bool | None = None,
+        pty: bool = False,
+        **rig_kwargs: Any,
+    ) -> None:
+        if strict is not None:  # None: the rig's default (its fastest exact mode)
+            rig_kwargs["strict"] = strict
+        self.rig = rig_mod.Rig(seed=seed, sensor_noise=sensor_noise, **rig_kwargs)
+        self.strict = bool(self.rig.strict)
+        """Whether every interrupt is dispatched individually (the rig's only mode so far)."""
+        self.f_cpu = rig_mod.F_CPU
+        self._law_fns: list[Callable[..., None]] = []
+        self.rig.on_law_step = self._law
+        self.bridge: Any = PtyBridge(self.rig.mcu.usart0) if pty else None
+
+    @property
+    def pty_path(self) -> str:
+        """Path of the pseudo-terminal (``--pty``), or '' without one."""
+        if self.bridge is None:
+            return ""
+        return str(self.bridge.link or self.bridge.path)
+
+    @property
+    def cycles(self) -> int:
+        return self.rig.mcu.cycles
+
+    def schedule(self, cycle: int, fn: Callable[[int], None]) -> None:
+        self.rig.mcu.schedule(cycle, fn)
+
+    def run_until(self, cycle: int) -> None:
+        self.rig.mcu.run_until(cycle)
+
+    def poll_io(self) -> None:
+        """Move bytes between the pty and USART0 (no-op without ``--pty``)."""
+        if self.bridge is not None:
+            self.bridge.poll()
+
+    def usart0_write(self, data: bytes) -> None:
+        self.rig.usart0_write(data)
+
+    def on_usart0_tx(self, fn: Callable[[int], None]) -> None:
+        self.rig.on_usart0_tx(fn)
+
+    def set_stick_source(self, source: PilotSticks) -> None:
+        """Hand the pilot's sticks to the rig every :data:`RC_UPDATE_S` (public API only)."""
+        f = self.f_cpu
+        period = round(RC_UPDATE_S * f)
+        rig = self.rig
+
+        def update(_seq: int) -> None:
+            now = rig.mcu.cycles
+            rig.set_rc_channels(source.channels_at_cycle(now))
+            rig.mcu.schedule(now + period, update)
+
+        update(0)
+
+    def on_law_step(self, fn: Callable[[int, Any, Any, Any, Any], None]) -> None:
+        self._law_fns.append(fn)
+
+    def _law(self, cycle: int, inputs: Any, state: Any, outputs: Any, state_next: Any) -> None:
+        for fn in self._law_fns:
+            fn(cycle, inputs, state, outputs, state_next)
+
+    def schedule_plant_event(self, spec: PlantEventSpec, t_abs_s: float) -> None:
+        self.rig.plant.schedule(plant_event(spec, t_abs_s))
+
+    def set_transit(self, xy_mm_s: int, z_mm_s: int) -> None:
+        self.rig.set_transit(xy_mm_s, z_mm_s)
+
+    def truth(self) -> dict[str, tuple[float, ...]]:
+        tr = self.rig.plant.truth
+        return {
+            "pos": tr.position_m,
+            "vel": tr.velocity_m_s,
+            "euler": tr.euler_rad,
+            "rates": tr.body_rates_rad_s,
+            "rotor": tr.rotor_speed_rad_s,
+        }
+
+    def fc_mode(self) -> int:
+        return int(self.rig.fw.modes.mode)
+
+    def plant_crashed(self) -> bool:
+        return bool(self.rig.plant.truth.crashed)
+
+    def crash_reason(self) -> str:
+        return str(self.rig.plant.truth.crash_reason)
+
+    def counters(self) -> tuple[int, int, float]:
+        c = self.rig.counters()
+        return int(c["overruns"]), int(c["loop_max_cycles"]), float(c["handler_load"])
+
+    def close(self) -> None:
+        if self.bridge is not None:
+            self.bridge.close()

@@ -1,0 +1,338 @@
+"""Flying a scenario: the closed loop of rig + scripted pilot + vision computer, recorded.
+
+Information: :func:`fly` is what ``fcemu fly`` runs. It talks to the rig only
+through a :class:`Backend` (``emulator.testbed.flight.backend.RigBackend`` wraps
+``emulator.testbed.rig.Rig``), so that this module imports neither ``firmware`` nor
+``plant``. Everything happens on the emulator's cycle clock:
+
+* the pilot's timeline is the R/C receiver model's stick source
+  (:class:`~emulator.testbed.flight.pilot.PilotSticks`, read at every receiver frame);
+* the vision computer sends a 'b' frame every ``1 / plan.rate_hz`` s of
+  emulated time into USART0's receive side, and the in-process ground station
+  subscribes to the debug stream ('d', interval :data:`DEBUG_INTERVAL_10MS`)
+  and renews the subscription every :data:`DEBUG_RENEW_S`;
+* the trajectory is sampled at :data:`SAMPLE_HZ`; every law step is traced;
+* every byte the FlightCtrl transmits on USART0 is captured with its cycle.
+
+Nothing here reads the wall clock except to report ``wall_seconds`` and to
+pace a ``--pty`` run; the recorded bytes depend only on scenario and seed.
+"""
+
+from __future__ import annotations
+
+import math
+import platform
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+import accel
+from emulator.testbed.flight.pilot import PilotSticks
+from emulator.testbed.flight.recording import (
+    LawTraceRecorder,
+    TrajectoryRecorder,
+    write_raw_capture,
+)
+from emulator.testbed.flight.scenarios import PlantEventSpec, Scenario
+from emulator.testbed.flight.summary import RunCounters, summarize
+from emulator.testbed.flight.vision import VisionComputer
+from protocol.framing import ADDR_FC
+from protocol.messages import build_frame
+
+SAMPLE_HZ = 128
+"""Trajectory samples per emulated second (one per main-loop frame)."""
+DEBUG_INTERVAL_10MS = 2
+"""DebugOut subscription interval, units of 10 ms (50 Hz)."""
+DEBUG_RENEW_S = 2.0
+"""Renewal period of the debug subscription, s (it lapses after 4 s)."""
+CHUNK_S = 0.25
+"""Emulated time advanced between progress updates, s."""
+PACED_CHUNK_S = 0.002
+"""Emulated time between pty polls when paced to the wall clock, s."""
+Q12 = 4096.0
+"""Scale of the law's Q12 outputs (rad, rad/s)."""
+
+
+class Backend(Protocol):
+    """What a flight needs of the rig (see ``docs/flight.md`` and ``docs/rig_requests.md``)."""
+
+    f_cpu: int
+
+    @property
+    def cycles(self) -> int: ...
+
+    def schedule(self, cycle: int, fn: Callable[[int], None]) -> None: ...
+
+    def run_until(self, cycle: int) -> None: ...
+
+    def usart0_write(self, data: bytes) -> None: ...
+
+    def on_usart0_tx(self, fn: Callable[[int], None]) -> None: ...
+
+    def set_stick_source(self, source: PilotSticks) -> None: ...
+
+    def on_law_step(self, fn: Callable[[int, Any, Any, Any, Any], None]) -> None: ...
+
+    def schedule_plant_event(self, spec: PlantEventSpec, t_abs_s: float) -> None: ...
+
+    def set_transit(self, xy_mm_s: int, z_mm_s: int) -> None: ...
+
+    def truth(self) -> dict[str, tuple[float, ...]]: ...
+
+    def fc_mode(self) -> int: ...
+
+    def plant_crashed(self) -> bool: ...
+
+    def counters(self) -> tuple[int, int, float]: ...
+
+
+@dataclass
+class FlightResult:
+    """Everything a flight produced, in memory (``write`` puts it in a directory)."""
+
+    scenario: Scenario
+    seed: int
+    summary: dict[str, Any]
+    trajectory: dict[str, np.ndarray]
+    law_trace: LawTraceRecorder
+    tx_bytes: bytearray
+    tx_cycles: list[int]
+    f_cpu: int
+    files: dict[str, Path] = field(default_factory=dict)
+
+
+class _Periodic:
+    """A scheduled callback that calls ``fn(t_s)`` at ``phase_s + k * period_s`` for k = 0, 1, ...
+
+    Each call schedules the next one on the backend's cycle clock at
+    ``round((phase_s + k * period_s) * f_cpu)`` (computed from k, so there is no
+    drift), until that cycle would pass ``end_cycle``. ``t_s`` is the emulated
+    time of the call, s (the backend's cycle count / ``f_cpu``).
+    """
+
+    def __init__(
+        self,
+        backend: Backend,
+        end_cycle: int,
+        period_s: float,
+        phase_s: float,
+        fn: Callable[[float], None],
+    ) -> None:
+        self.b = backend
+        self.f_cpu: int = backend.f_cpu
+        self.end_cycle = end_cycle
+        self.period_s = period_s
+        self.phase_s = phase_s
+        self.fn = fn
+        self.k = 0
+        """Index of the call that is scheduled next."""
+
+    def start(self) -> None:
+        """Schedule call k = 0, at ``phase_s``."""
+        self.b.schedule(round(self.phase_s * self.f_cpu), self)
+
+    def __call__(self, _seq: int) -> None:
+        f = self.f_cpu
+        self.fn(self.b.cycles / f)
+        self.k += 1
+        nxt = round((self.phase_s + self.k * self.period_s) * f)
+        if nxt <= self.end_cycle:
+            self.b.schedule(nxt, self)
+
+
+class _Flight:
+    """The per-run state the scheduled callbacks share."""
+
+    def __init__(self, backend: Backend, scenario: Scenario, end_cycle: int) -> None:
+        self.b = backend
+        self.sc = scenario
+        self.end_cycle = end_cycle
+        self.f_cpu = backend.f_cpu
+        self.traj = TrajectoryRecorder()
+        self.trace = LawTraceRecorder()
+        self.tx_bytes = bytearray()
+        self.tx_cycles: list[int] = []
+        self.last_out: Any = None
+        self.crashed_at_s: float | None = None
+        """Emulated time of the first sample at which the plant reported a crash, s."""
+        self.vision = (
+            VisionComputer(scenario.vision, scenario.trial_start_s) if scenario.vision else None
+        )
+
+    # --- scheduled work ---------------------------------------------------------
+    def _every(self, period_s: float, fn: Callable[[float], None], phase_s: float = 0.0) -> None:
+        """Call ``fn(t_s)`` at phase + k * period (cycle-exact, no drift)."""
+        _Periodic(self.b, self.end_cycle, period_s, phase_s, fn).start()
+
+    def vision_tick(self, t_s: float) -> None:
+        assert self.vision is not None
+        tr = self.b.truth()
+        self.b.usart0_write(self.vision.frame(t_s, tr["pos"], tr["vel"], tr["euler"]))
+
+    def debug_renew(self, _t_s: float) -> None:
+        self.b.usart0_write(build_frame("d", address=ADDR_FC, interval=DEBUG_INTERVAL_10MS))
+
+    def sample(self, t_s: float) -> None:
+        tr = self.b.truth()
+        if self.crashed_at_s is None and self.b.plant_crashed():
+            self.crashed_at_s = t_s
+        out = self.last_out
+        target = self.vision.target_at(t_s) if self.vision else None
+        row: dict[str, Any] = {
+            "t_s": t_s,
+            "pos_ned_m": tr["pos"],
+            "vel_ned_m_s": tr["vel"],
+            "euler_rad": tr["euler"],
+            "rates_rad_s": tr["rates"],
+            "rotor_rad_s": tr["rotor"],
+            "target_ned_m": target,
+            "fc_mode": self.b.fc_mode(),
+        }
+        if out is not None:
+            row["motor_setpoint"] = (
+                out.motor1, out.motor2, out.motor3, out.motor4, out.motor5, out.motor6,
+            )  # fmt: skip
+            row["est_euler_rad"] = (out.phi_q12 / Q12, out.theta_q12 / Q12, out.psi_q12 / Q12)
+            row["est_rates_rad_s"] = (out.p_q12 / Q12, out.q_q12 / Q12, out.r_q12 / Q12)
+            row["est_alt_m"] = out.alt_mm / 1000.0
+            row["est_climb_m_s"] = out.climb_mm_s / 1000.0
+            row["law_mode"] = out.mode
+        else:
+            row["motor_setpoint"] = (0,) * 6
+        self.traj.append(**row)
+
+    def law_step(self, cycle: int, inputs: Any, state: Any, outputs: Any, state_next: Any) -> None:
+        self.trace.append(cycle, inputs, state, outputs, state_next)
+        self.last_out = outputs
+
+    def tx(self, byte: int) -> None:
+        self.tx_bytes.append(byte)
+        self.tx_cycles.append(self.b.cycles)
+
+
+def fly(
+    backend: Backend,
+    scenario: Scenario,
+    seconds: float | None = None,
+    seed: int = 0,
+    progress: Callable[[float], None] | None = None,
+    pace: float | None = None,
+    io_poll: Callable[[], None] | None = None,
+) -> FlightResult:
+    """Fly ``scenario`` on ``backend`` for ``seconds`` (default: the scenario's length).
+
+    ``progress(emulated_s)`` is called every :data:`CHUNK_S`; ``pace`` (> 0)
+    holds emulated time to ``pace`` x the wall clock (1.0 = real time, for
+    watching on a pty); None runs as fast as possible. ``io_poll()`` (the
+    pty bridge) is called every :data:`PACED_CHUNK_S` of emulated time when
+    pacing, every :data:`CHUNK_S` otherwise.
+    """
+    total_s = scenario.default_seconds if seconds is None else float(seconds)
+    if not (math.isfinite(total_s) and total_s > 0):
+        raise ValueError(f"flight length must be a positive number of seconds, got {seconds!r}")
+    f = backend.f_cpu
+    end_cycle = round(total_s * f)
+    fl = _Flight(backend, scenario, end_cycle)
+    backend.on_usart0_tx(fl.tx)
+    backend.on_law_step(fl.law_step)
+    t0 = scenario.trial_start_s
+    for ev in scenario.events:
+        backend.schedule_plant_event(ev, t0 + ev.t_s)
+    if scenario.vision is not None:
+        v = scenario.vision
+        xy = round(v.transit_xy_m_s * 1000) if v.transit_xy_m_s is not None else 0
+        z = round(v.transit_z_m_s * 1000) if v.transit_z_m_s is not None else 0
+        backend.set_transit(xy, z)
+        fl._every(1.0 / v.rate_hz, fl.vision_tick, phase_s=0.5 / v.rate_hz)
+    backend.set_stick_source(PilotSticks(scenario.pilot, f))
+    fl._every(DEBUG_RENEW_S, fl.debug_renew, phase_s=0.1)
+    fl._every(1.0 / SAMPLE_HZ, fl.sample)
+
+    wall0 = time.perf_counter()
+    chunk = round((PACED_CHUNK_S if pace else CHUNK_S) * f)
+    next_progress = 0.0
+    c = backend.cycles
+    while c < end_cycle:
+        c = min(c + chunk, end_cycle)
+        backend.run_until(c)
+        if io_poll is not None:
+            io_poll()
+        if pace:
+            ahead = c / f / pace - (time.perf_counter() - wall0)
+            if ahead > 0:
+                time.sleep(ahead)
+        if progress is not None and c / f >= next_progress:
+            progress(c / f)
+            next_progress = c / f + CHUNK_S
+    wall = time.perf_counter() - wall0
+
+    traj = fl.traj.arrays()
+    overruns, main_max, load = backend.counters()
+    counters = RunCounters(
+        sim_seconds=end_cycle / f,
+        wall_seconds=wall,
+        overruns=overruns,
+        main_loop_max_cycles=main_max,
+        handler_load=load,
+        extra={
+            "seed": seed,
+            "law_steps": len(fl.trace),
+            "serial_tx_bytes": len(fl.tx_bytes),
+            "vision_frames": fl.vision.frames_sent if fl.vision else 0,
+            "plant_crashed_at_s": fl.crashed_at_s,
+            "crash_reason": getattr(backend, "crash_reason", lambda: "")(),
+            "strict": bool(getattr(backend, "strict", True)),
+            "build": accel.status().mode,
+            "build_reason": accel.status().reason,
+            "python": f"{platform.python_version()} ({sys.executable})",
+        },
+    )
+    summary = summarize(scenario, traj, counters, plant_crashed=backend.plant_crashed())
+    return FlightResult(scenario, seed, summary, traj, fl.trace, fl.tx_bytes, fl.tx_cycles, f)
+
+
+def write_result(result: FlightResult, out_dir: Path, plot: bool = False) -> dict[str, Path]:
+    """Write summary.json, serial_tx.hxraw, trajectory.npz, law_trace.npz (and PNGs) to ``out_dir``."""
+    import json
+
+    from emulator.testbed.flight.recording import save_npz
+    from emulator.testbed.flight.summary import json_ready
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    files: dict[str, Path] = {}
+    files["serial"] = out_dir / "serial_tx.hxraw"
+    digest = write_raw_capture(files["serial"], result.tx_bytes, result.tx_cycles, result.f_cpu)
+    result.summary["serial_sha256"] = digest
+    files["trajectory"] = out_dir / "trajectory.npz"
+    save_npz(files["trajectory"], result.trajectory)
+    files["law_trace"] = out_dir / "law_trace.npz"
+    result.law_trace.save(files["law_trace"])
+    if plot:
+        from emulator.testbed.flight.plots import plot_overview, plot_trials
+
+        sc = result.scenario
+        title = f"{sc.name}: {sc.description}" + (
+            f" (cf. thesis figure {sc.figure})" if sc.figure else ""
+        )
+        event = min((e.t_s for e in sc.events), default=None)
+        if event is None and sc.vision and sc.vision.waypoints:
+            event = sc.vision.waypoints[0].t_s
+        files["figure"] = plot_trials(
+            [("baseline", result.trajectory, "--")],
+            sc.trial_start_s,
+            title,
+            out_dir / f"{sc.name}.png",
+            event_s=event,
+        )
+        files["overview"] = plot_overview(result.trajectory, title, out_dir / "overview.png")
+    files["summary"] = out_dir / "summary.json"
+    files["summary"].write_text(
+        json.dumps(json_ready(result.summary), indent=2, sort_keys=True, allow_nan=False) + "\n"
+    )
+    result.files = files
+    return files

@@ -1,0 +1,381 @@
+"""The scenario library: every closed-loop flight ``fcemu fly`` knows, in one registry.
+
+Information: a :class:`Scenario` is data. It names the pilot's stick timeline
+(:mod:`emulator.testbed.flight.pilot`), the vision computer's plan
+(:mod:`emulator.testbed.flight.vision`), the plant events (faults and disturbances,
+applied by the rig through ``plant/events.py``) and the settling criteria the
+summary measures. Times inside a trial are seconds relative to the trial
+start, the thesis's ``t = 0`` of figures 6.7-6.18 ("from steady hover, at
+t = 1 s ..."); the pilot timeline places the trial start after boot, arming,
+take-off and a settling hover (label ``trial``).
+
+Every scenario flies the whole sequence a pilot would: the firmware boots and
+calibrates with the vehicle level on the ground, the pilot arms with the stick
+command, raises the throttle, switches altitude hold (and, where vision is
+used, position hold) on, and the trial starts once the hover has settled.
+
+Disturbances are steps held to the end of the flight (the thesis does not say
+they are removed); "settles back" means the regulated quantity returns into its
+band (integral action absorbs the sustained disturbance).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+from emulator.testbed.flight.pilot import PilotBuilder, PilotTimeline
+from emulator.testbed.flight.vision import VisionPlan, Waypoint
+
+G_M_S2 = 9.80665
+"""Standard gravity, m/s^2 (the disturbances of figures 6.10-6.12 are in g)."""
+
+
+@dataclass(frozen=True)
+class PilotProfile:
+    """The pilot's way of getting from reset to a steady hover (one place to tune it).
+
+    ``boot_s``: time on the ground before arming (firmware initialisation and
+    sensor calibration), s. Take-off is flown in altitude hold: the pilot
+    switches it on and raises the throttle to ``climb_throttle`` (0..1000;
+    above the law's mid-stick dead band it commands a climb rate, and on the
+    ground it is also the open-loop collective that lifts the vehicle off) for
+    ``climb_s``, then centres it at ``hover_throttle`` (the law's
+    ``THROTTLE_MID``: hold altitude) and waits ``settle_s`` before the trial.
+    """
+
+    boot_s: float = 3.0
+    climb_throttle: int = 700
+    climb_s: float = 4.0
+    hover_throttle: int = 500
+    settle_s: float = 6.0
+
+
+PROFILE = PilotProfile()
+"""The profile every scenario uses unless it says otherwise."""
+
+
+@dataclass(frozen=True)
+class PlantEventSpec:
+    """A fault or disturbance at ``t_s`` (s since the trial start), in plant terms.
+
+    ``kind``:
+
+    * ``"propeller_effectiveness"``: ``propeller`` (1..6) produces
+      ``effectiveness`` times its nominal thrust and torque (0 = total loss);
+    * ``"body_acceleration"``: a force of ``mass * accel_m_s2`` along the body
+      ``axis`` ("x", "y", "z"; negative = opposite the axis);
+    * ``"angular_acceleration"``: a moment of ``inertia * accel_rad_s2`` about
+      the body ``axis`` ("x" roll, "y" pitch, "z" yaw).
+    """
+
+    t_s: float
+    kind: Literal["propeller_effectiveness", "body_acceleration", "angular_acceleration"]
+    propeller: int = 0
+    effectiveness: float = 1.0
+    axis: Literal["", "x", "y", "z"] = ""
+    accel_m_s2: float = 0.0
+    accel_rad_s2: float = 0.0
+
+    def describe(self) -> str:
+        """One line for logs and the summary."""
+        if self.kind == "propeller_effectiveness":
+            return f"t={self.t_s:g}s propeller {self.propeller} at {self.effectiveness:.0%}"
+        if self.kind == "body_acceleration":
+            return f"t={self.t_s:g}s {self.accel_m_s2 / G_M_S2:+.2f} g along body {self.axis}"
+        return (
+            f"t={self.t_s:g}s {math.degrees(self.accel_rad_s2):+.1f} deg/s^2 about body {self.axis}"
+        )
+
+
+Signal = Literal["position", "horizontal", "altitude", "roll", "pitch", "yaw", "tilt"]
+
+
+@dataclass(frozen=True)
+class SettleSpec:
+    """Settling criterion: ``signal``'s error stays within ``band`` from some time after ``after_s``.
+
+    ``signal``: "position" (3-D distance to the target, m), "horizontal" (m),
+    "altitude" (m), "roll" / "pitch" / "yaw" (angle from its pre-event value,
+    deg), "tilt" (deg from level). ``after_s``: the event time (s since the
+    trial start). The settling time is the time from ``after_s`` to the last
+    exit from the band, measured on the trajectory (None if still outside at
+    the end).
+    """
+
+    name: str
+    signal: Signal
+    band: float
+    after_s: float
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One flight (see the module docstring)."""
+
+    name: str
+    description: str
+    figure: str
+    pilot: PilotTimeline
+    trial_s: float
+    vision: VisionPlan | None = None
+    events: tuple[PlantEventSpec, ...] = ()
+    settle: tuple[SettleSpec, ...] = ()
+    sensor_noise: bool = True
+    expect_stable: bool = True
+    notes: str = ""
+    extra: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def trial_start_s(self) -> float:
+        """Emulated time of the trial start (the thesis's t = 0), s since reset."""
+        return self.pilot.label_times()["trial"]
+
+    @property
+    def default_seconds(self) -> float:
+        """Emulated seconds a full run takes (boot to the end of the trial)."""
+        return self.trial_start_s + self.trial_s
+
+
+def _to_hover(b: PilotBuilder, profile: PilotProfile, pos_hold: bool) -> PilotBuilder:
+    """Boot, arm, climb in altitude hold, centre the throttle, settle."""
+    b.hold(profile.boot_s).arm()
+    b.set(label="takeoff", throttle=profile.climb_throttle, alt_hold=True, ramp_s=0.5)
+    b.hold(profile.climb_s)
+    b.set(label="hover", throttle=profile.hover_throttle, pos_hold=pos_hold)
+    return b.hold(profile.settle_s).mark("trial")
+
+
+def hover_pilot(trial_s: float, pos_hold: bool = True, profile: PilotProfile = PROFILE):
+    """Pilot: to a steady hover, then hands off for ``trial_s`` seconds."""
+    return _to_hover(PilotBuilder(), profile, pos_hold).hold(trial_s).build()
+
+
+def _trial_hover(
+    name: str,
+    description: str,
+    figure: str,
+    trial_s: float,
+    events: tuple[PlantEventSpec, ...] = (),
+    settle: tuple[SettleSpec, ...] = (),
+    expect_stable: bool = True,
+    vision: VisionPlan | None = None,
+    notes: str = "",
+) -> Scenario:
+    return Scenario(
+        name=name,
+        description=description,
+        figure=figure,
+        pilot=hover_pilot(trial_s),
+        trial_s=trial_s,
+        vision=vision or VisionPlan(),
+        events=events,
+        settle=settle,
+        expect_stable=expect_stable,
+        notes=notes,
+    )
+
+
+EVENT_S = 1.0
+"""Disturbance and fault time in every trial of figures 6.7-6.18, s after the trial start."""
+TRIAL_S = 10.0
+"""Length of a fault or rotational-disturbance trial, s."""
+TRANSLATION_TRIAL_S = 20.0
+"""Length of the 0.5 g trials (figures 6.10-6.12), s: the baseline needs about 10.5 s to
+settle within 0.1 m of the hold point (measured, docs/flight.md)."""
+HORIZONTAL_BAND_M = 0.10
+ALTITUDE_BAND_M = 0.10
+ANGLE_BAND_DEG = 1.0
+
+
+def _build() -> dict[str, Scenario]:
+    out: list[Scenario] = []
+
+    out.append(
+        _trial_hover(
+            "hover",
+            "steady hover with altitude and position hold (vision stand-in), sensor noise on",
+            "",
+            60.0,
+        )
+    )
+
+    # --- attitude steps (altitude hold on, no vision: the sticks command attitude) --
+    b = PilotBuilder()
+    _to_hover(b, PROFILE, pos_hold=False)
+    step = 400  # stick units: 0.4 x the settings' full-stick angle (10 deg with the default 25)
+    b.hold(1.0).set(label="roll_step", roll=step).hold(2.0).set(roll=0).hold(2.0)
+    b.set(label="pitch_step", pitch=step).hold(2.0).set(pitch=0).hold(2.0)
+    b.set(label="yaw_step", yaw=step).hold(2.0).set(yaw=0).hold(3.0)
+    out.append(
+        Scenario(
+            name="attitude-steps",
+            description="roll, pitch and yaw stick steps of 0.4 full deflection, 2 s each, in attitude mode",
+            figure="",
+            pilot=b.build(),
+            trial_s=b.t_s - b.build().label_times()["trial"],
+            vision=None,
+        )
+    )
+
+    # --- take-off, altitude hold, landing -----------------------------------------
+    b = PilotBuilder()
+    _to_hover(b, PROFILE, pos_hold=False)
+    # descend in altitude hold: throttle below the dead band commands a sink rate
+    b.hold(10.0).set(label="descend", throttle=300).hold(8.0)
+    b.set(label="touchdown", throttle=0).hold(3.0).disarm().hold(2.0)
+    tl = b.build()
+    out.append(
+        Scenario(
+            name="takeoff-land",
+            description="arm, take off, hold altitude 10 s, descend, land and disarm by stick",
+            figure="",
+            pilot=tl,
+            trial_s=b.t_s - tl.label_times()["trial"],
+            vision=None,
+        )
+    )
+
+    # --- failure trials, figures 6.7-6.9 (non-adaptive baseline) ------------------
+    out.append(
+        _trial_hover(
+            "fail-prop1",
+            "total loss of propeller 1 at t=1 s from hover, non-adaptive baseline",
+            "6.7",
+            TRIAL_S,
+            events=(
+                PlantEventSpec(EVENT_S, "propeller_effectiveness", propeller=1, effectiveness=0.0),
+            ),
+            expect_stable=False,
+            notes="recorded whatever it does: the baseline is not expected to survive",
+        )
+    )
+    out.append(
+        _trial_hover(
+            "fail-prop2",
+            "total loss of propeller 2 at t=1 s from hover, non-adaptive baseline",
+            "6.8",
+            TRIAL_S,
+            events=(
+                PlantEventSpec(EVENT_S, "propeller_effectiveness", propeller=2, effectiveness=0.0),
+            ),
+            expect_stable=False,
+        )
+    )
+    partial = {1: 0.7, 2: 0.8, 3: 0.9, 5: 1.1, 6: 1.2}
+    out.append(
+        _trial_hover(
+            "fail-partial",
+            "propellers 1,2,3,5,6 at 70/80/90/110/120 % effectiveness at t=1 s (figure 6.9)",
+            "6.9",
+            TRIAL_S,
+            events=tuple(
+                PlantEventSpec(EVENT_S, "propeller_effectiveness", propeller=p, effectiveness=e)
+                for p, e in partial.items()
+            ),
+            settle=(
+                SettleSpec("horizontal", "horizontal", HORIZONTAL_BAND_M, EVENT_S),
+                SettleSpec("altitude", "altitude", ALTITUDE_BAND_M, EVENT_S),
+            ),
+        )
+    )
+
+    # --- disturbances, figures 6.10-6.16 -----------------------------------------
+    half_g = 0.5 * G_M_S2
+    for name, fig, axis, sign, what in (
+        ("dist-x", "6.10", "x", 1.0, "along the x body axis"),
+        ("dist-y", "6.11", "y", 1.0, "along the y body axis"),
+        ("dist-z", "6.12", "z", -1.0, "opposite the z body axis"),
+    ):
+        settle = (
+            (SettleSpec("altitude", "altitude", ALTITUDE_BAND_M, EVENT_S),)
+            if axis == "z"
+            else (SettleSpec("horizontal", "horizontal", HORIZONTAL_BAND_M, EVENT_S),)
+        )
+        out.append(
+            _trial_hover(
+                name,
+                f"0.5 g acceleration {what} from t=1 s, from hover",
+                fig,
+                TRANSLATION_TRIAL_S,
+                events=(
+                    PlantEventSpec(
+                        EVENT_S, "body_acceleration", axis=axis, accel_m_s2=sign * half_g
+                    ),
+                ),
+                settle=settle,
+            )
+        )
+    for name, fig, axis, deg_s2, signal, stable in (
+        ("dist-roll", "6.13", "x", 20.0, "roll", True),
+        ("dist-pitch", "6.14", "y", 20.0, "pitch", True),
+        ("dist-yaw5", "6.15", "z", 5.0, "yaw", True),
+        ("dist-yaw18", "6.16", "z", 18.0, "yaw", False),
+    ):
+        out.append(
+            _trial_hover(
+                name,
+                f"{deg_s2:g} deg/s^2 {signal} acceleration from t=1 s, from hover",
+                fig,
+                TRIAL_S,
+                events=(
+                    PlantEventSpec(
+                        EVENT_S,
+                        "angular_acceleration",
+                        axis=axis,
+                        accel_rad_s2=math.radians(deg_s2),
+                    ),
+                ),
+                settle=(
+                    SettleSpec(signal, signal, ANGLE_BAND_DEG, EVENT_S),  # type: ignore[arg-type]
+                    SettleSpec("horizontal", "horizontal", HORIZONTAL_BAND_M, EVENT_S),
+                ),
+                expect_stable=stable,
+                notes="" if stable else "the thesis reports this response as unstable",
+            )
+        )
+
+    # --- transits, figures 6.17 and 6.18 ------------------------------------------
+    offset = (4.0, 2.0, -1.0)  # 4 m north, 2 m east, 1 m up (NED)
+    for name, fig, vxy, vz, trial in (
+        ("transit-slow", "6.17", 1.0, 0.5, 15.0),
+        ("transit-fast", "6.18", 2.85, 1.0, 12.0),
+    ):
+        out.append(
+            _trial_hover(
+                name,
+                f"from hover at t=1 s: 1 m up, 4 m north, 2 m east at {vxy:g} m/s lateral, {vz:g} m/s vertical",
+                fig,
+                trial,
+                vision=VisionPlan(
+                    waypoints=(Waypoint(EVENT_S, offset),),
+                    transit_xy_m_s=vxy,
+                    transit_z_m_s=vz,
+                ),
+                settle=(SettleSpec("position", "position", HORIZONTAL_BAND_M, EVENT_S),),
+                expect_stable=True,
+                notes="" if vxy < 2 else "the thesis reports this response as nearly unstable",
+            )
+        )
+    return {s.name: s for s in out}
+
+
+SCENARIOS: dict[str, Scenario] = _build()
+"""Every scenario, by name (``fcemu scenarios`` lists them in this order)."""
+
+
+class UnknownScenario(KeyError):
+    """A scenario name that is not in :data:`SCENARIOS` (the message lists the known ones)."""
+
+    def __str__(self) -> str:
+        return str(self.args[0])
+
+
+def get(name: str) -> Scenario:
+    """The scenario called ``name``; :class:`UnknownScenario` naming the known ones otherwise."""
+    try:
+        return SCENARIOS[name]
+    except KeyError:
+        known = ", ".join(SCENARIOS)
+        raise UnknownScenario(f"unknown scenario {name!r}; known: {known}") from None
