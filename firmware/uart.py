@@ -4,16 +4,23 @@ Information: USART0 runs at 57,600 baud nominal: ``UBRR0 = 42`` with ``U2X0``
 gives 20 MHz / (8 * 43) = 58,140 baud (+0.9 %), 8N1, so a byte takes
 10 / 58,140 s = 172 us.
 
-Receive (thesis interrupt 3): the handler copies each byte into a 256-byte
-ring and flags a complete frame when it sees ``'\\r'``. It keeps only whole
+Receive (thesis interrupt 3): the handler is the link's only framing pass.
+It copies each byte of a frame (``'#'`` .. ``'\\r'``) into a 256-byte ring
+and flags the frame complete when it sees ``'\\r'``. It keeps only whole
 frames: a byte outside a frame (before any ``'#'``) is garbage and counted;
 a ``'#'`` inside a frame abandons the partial one (counted ``truncated``) by
 moving the write index back to its start; a frame longer than
 ``RX_FRAME_MAX`` bytes, the firmware's frame buffer, is cut the same way
 (counted ``overlong``) and the rest of it skipped up to the next ``'#'``; a
-frame that does not fit in the ring is dropped (``overflow``). The main
-program (step 1) takes complete frames out of the ring, so the handler never
-waits for it and the main loop never sees a partial frame.
+frame that does not fit in the ring is dropped (``overflow``). At the
+``'\\r'`` the handler writes the frame's length (bytes on the wire, ``'#'``
+and ``'\\r'`` included, at most ``RX_FRAME_MAX``) over the ``'#'`` that
+opened it: the slot of the start byte, which every frame has, becomes a
+length prefix, so the ring's capacity is the same. The main program (step 1)
+takes complete frames out of the ring by that length, never scanning for a
+delimiter again, so the handler never waits for it and the main loop never
+sees a partial frame. ``firmware.mk_serial`` decodes the frame it is given
+(checksum, address, command, payload) without looking for frame boundaries.
 
 Transmit (thesis interrupt 4): main-loop step 8 encodes a whole frame into
 the *next* slot; the data-register-empty handler (``USART0_UDRE``) loads one
@@ -126,6 +133,7 @@ class Uart:
             self.frame_len += 1
             if b == END:
                 self.in_frame = False
+                self.ring[self.frame_start] = self.frame_len  # the '#' slot: length prefix
                 self.committed = nxt
                 self.frames_flagged = wrapu16(self.frames_flagged + 1)
                 cost = _COST_RX_EOF
@@ -133,18 +141,21 @@ class Uart:
         return cost
 
     def take_frame(self) -> bytes | None:
-        """Main program: the oldest complete frame ('#' .. '\\r'), or None."""
-        if self.tail == self.committed:
-            return None
-        out = bytearray()
+        """Main program: the oldest complete frame ('#' .. '\\r'), or None.
+
+        The frame is copied out by the length the handler stored in its first
+        slot (no second search for ``'\\r'``); the copy starts with ``'#'`` again.
+        """
         t = self.tail
-        while t != self.committed:
-            b = self.ring[t]
-            out.append(b)
-            t = (t + 1) & (RX_RING_SIZE - 1)
-            if b == END:
-                break
-        self.tail = t
+        if t == self.committed:
+            return None
+        ring = self.ring
+        n: int = ring[t]
+        out = bytearray(n)
+        out[0] = START
+        for i in range(1, n):
+            out[i] = ring[(t + i) & (RX_RING_SIZE - 1)]
+        self.tail = (t + n) & (RX_RING_SIZE - 1)
         return bytes(out)
 
     # --- transmit ----------------------------------------------------------------
