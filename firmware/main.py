@@ -35,7 +35,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from firmware import adc as adc_unit
-from firmware import board, costs, debug, eeprom, indicators, modes
+from firmware import board, costs, debug, eeprom, indicators, mk_serial, modes
 from firmware.adc import Adc
 from firmware.cint import clamp, div, sat16, wrapu16, wrapu32
 from firmware.eeprom import Eeprom, Settings
@@ -58,7 +58,7 @@ from firmware.iom1284p import (
 )
 from firmware.law import law_reset, law_step
 from firmware.law.structs import LawInputs
-from firmware.mk_serial import MkSerial
+from firmware.mk_serial import MkSerial, Request, VisionPose
 from firmware.modes import Modes
 from firmware.motors import Motors, param_block
 from firmware.rc import Rc
@@ -88,6 +88,8 @@ BATTERY_MV_NUM = board.ADC_VREF_MV * board.BATTERY_DIVIDER
 BATTERY_MV_DEN = (board.ADC_FULL_SCALE + 1) * adc_unit.SUM_SCALE
 """Battery mV = ring sum x 3000 x 11 / (1024 x 12)."""
 POS_HOLD_THRESHOLD = 500
+_ZERO3: list[int] = [0, 0, 0]
+"""Position and target law inputs without a valid vision estimate (read only)."""
 INIT_STEPS = (
     "I/O pins",
     "1/10 ms timer",
@@ -130,7 +132,7 @@ class Firmware:
         self.eeprom = Eeprom(mcu)
         self.modes = Modes(self.timing)
         self.indicators = Indicators(mcu)
-        self.serial = MkSerial(self)
+        self.serial = MkSerial(self.uart, self.timing, self.modes, mcu.log)
         self.settings: Settings = eeprom.defaults()
         self.eeprom_defaults = False
         self.calibration_fault = False
@@ -155,6 +157,19 @@ class Firmware:
         self.setpoints: list[int] = [0] * 6
         self.position_hold = False
         self.altitude_setpoint_mm = 0
+        # acted on for the serial unit's requests (firmware.mk_serial.REQ_*)
+        self.vision: VisionPose | None = None
+        """The last vision estimate ('b'), None before the first."""
+        self.vision_ms: int = 0
+        """Stopwatch start (ms counter) of ``vision``."""
+        self.motor_test: list[int] = [0] * 6
+        """Motor-test setpoints ('t'), BL-Ctrl units 0..255."""
+        self.motor_test_since: int = 0
+        self.motor_test_active: bool = False
+        self.param_pending: Request | None = None
+        """A 'w' waiting for its TWI round (``REQ_BLCTRL_PARAMS``)."""
+        self.param_in_flight: bool = False
+        self.reset_requested: bool = False
         # CPU accounting
         self.frame_flag = False
         self.loop_busy = False
@@ -190,9 +205,64 @@ class Firmware:
         t.isr_cycles += costs.COST_ISR_TIMER3_128HZ
         return costs.COST_ISR_TIMER3_128HZ
 
-    # --- helpers used by the serial commands ----------------------------------------
-    def modes_allow_test(self) -> bool:
-        return self.modes.mode == modes.MODE_INHIBITED and not self.modes.in_air
+    # --- the serial unit's requests -------------------------------------------------
+    def _serial_input(self) -> int:
+        """Step 1, serial part: decode each frame the receive handler delimited, act; cycles."""
+        ser = self.serial
+        cost = costs.COST_STEP1_IDLE
+        raw = self.uart.take_frame()
+        while raw is not None:
+            frame_cost, req = ser.receive(raw)
+            cost += frame_cost
+            if req is not None:
+                self._serve(req)
+            raw = self.uart.take_frame()
+        ser.lapse()
+        if self.motor_test_active and (
+            self.timing.stopwatch_ms(self.motor_test_since) >= mk_serial.MOTOR_TEST_HOLD_MS
+            or not self.modes.motor_test_allowed
+        ):
+            self.motor_test_active = False
+            self.motor_test = [0] * 6
+        return cost
+
+    def _serve(self, req: Request) -> None:
+        """Act on one request of the serial unit (in the order the frames arrived)."""
+        ser = self.serial
+        kind = req.kind
+        if kind == mk_serial.REQ_VERSION:
+            ser.answer_version(self.hardware_error())
+        elif kind == mk_serial.REQ_SETTINGS_READ:
+            ser.answer_settings(self.settings.to_bytes())
+        elif kind == mk_serial.REQ_SETTINGS_WRITE:
+            assert req.settings is not None
+            self.apply_settings(req.settings)
+            self.eeprom.store(self.settings)
+            self.mcu.log("settings accepted, writing EEPROM")
+        elif kind == mk_serial.REQ_BLCTRL_PARAMS:
+            if not self.motors.present & (1 << req.motor):
+                ser.answer_blctrl(mk_serial.BLCTRL_ABSENT, req.params)
+            elif self.param_pending is not None or self.param_in_flight:
+                ser.refuse()
+            else:
+                self.param_pending = req
+        elif kind == mk_serial.REQ_MOTOR_TEST:
+            self.motor_test = list(req.setpoints)
+            self.motor_test_since = self.timing.stopwatch_start()
+            self.motor_test_active = True
+        elif kind == mk_serial.REQ_RESET:
+            self.reset_requested = True
+        elif kind == mk_serial.REQ_VISION:
+            self.vision = req.vision
+            self.vision_ms = self.timing.stopwatch_start()
+            ser.answer_status(self.position_hold, self.vision_stale(), self.altitude_setpoint_mm)
+
+    def vision_stale(self) -> bool:
+        """No vision estimate yet, or none for ``mk_serial.VISION_STALE_MS``."""
+        return (
+            self.vision is None
+            or self.timing.stopwatch_ms(self.vision_ms) >= mk_serial.VISION_STALE_MS
+        )
 
     def apply_settings(self, s: Settings) -> None:
         self.settings = s
@@ -485,12 +555,12 @@ class Firmware:
             start_frame = self.frames
             start_tcnt = m.TCNT3
             # 1: serial input (and the EEPROM writer)
-            cost = self.serial.process()
+            cost = self._serial_input()
             ee_cost, written = self.eeprom.service()
             if written:
                 self.serial.settings_written()
             yield cost + ee_cost
-            if self.serial.reset_requested and not self.eeprom.write_done_pending:
+            if self.reset_requested and not self.eeprom.write_done_pending:
                 yield from self._software_reset()  # (after a pending EEPROM write)
             # 2: serial R/C
             yield self.rc.process(self.settings.rc_receiver)
@@ -527,7 +597,7 @@ class Firmware:
             yield costs.COST_STEP7_TWI_START
             self._twi_step()
             # 8: serial output
-            cost, frame = self.serial.output()
+            cost, frame = self.serial.output(self.debug_payload)
             yield cost
             if frame is not None:
                 self.uart.queue_frame(frame)
@@ -547,13 +617,15 @@ class Firmware:
         mode = self.modes.mode
         if not self.law_linked:
             self.setpoints = [0] * 6
-            if mode == modes.MODE_INHIBITED and self.serial.motor_test_active:
-                self.setpoints = list(self.serial.motor_test)
+            if mode == modes.MODE_INHIBITED and self.motor_test_active:
+                self.setpoints = list(self.motor_test)
             return costs.COST_STEP56_INHIBITED
         st = self.settings
         s = self.sensor
-        v = self.serial.vision
-        pos_valid = v is not None and not self.serial.vision_stale() and (v.flags & 1) != 0
+        v = self.vision
+        pos_valid = v is not None and not self.vision_stale() and (v.flags & 1) != 0
+        pos = v.position_mm if v is not None and pos_valid else _ZERO3
+        target = v.target_mm if v is not None and pos_valid else _ZERO3
         running = mode in (modes.MODE_STARTING, modes.MODE_RUNNING)
         inputs = LawInputs(
             gyro_roll=sat16(s[board.ADC_GYRO_ROLL]),
@@ -575,12 +647,12 @@ class Firmware:
             motors_running=1 if running else 0,
             in_air=1 if self.modes.in_air else 0,
             pos_valid=1 if pos_valid else 0,
-            pos_n_mm=v.position_mm[0] if pos_valid else 0,
-            pos_e_mm=v.position_mm[1] if pos_valid else 0,
-            pos_d_mm=v.position_mm[2] if pos_valid else 0,
-            target_n_mm=v.target_mm[0] if pos_valid else 0,
-            target_e_mm=v.target_mm[1] if pos_valid else 0,
-            target_d_mm=v.target_mm[2] if pos_valid else 0,
+            pos_n_mm=pos[0],
+            pos_e_mm=pos[1],
+            pos_d_mm=pos[2],
+            target_n_mm=target[0],
+            target_e_mm=target[1],
+            target_d_mm=target[2],
             transit_xy_mm_s=self.transit_xy_mm_s,
             transit_z_mm_s=self.transit_z_mm_s,
         )
@@ -598,8 +670,8 @@ class Firmware:
                 out.motor5,
                 out.motor6,
             ]
-        elif mode == modes.MODE_INHIBITED and self.serial.motor_test_active:
-            self.setpoints = list(self.serial.motor_test)
+        elif mode == modes.MODE_INHIBITED and self.motor_test_active:
+            self.setpoints = list(self.motor_test)
         else:
             self.setpoints = [0] * 6
         return costs.COST_STEP5_ESTIMATE + costs.COST_STEP6_LAW
@@ -607,21 +679,25 @@ class Firmware:
     def _twi_step(self) -> None:
         """Step 7: report the last round, then start the next (setpoints or a parameter write)."""
         mo = self.motors
-        ser = self.serial
         if mo.busy:
             mo.skipped = wrapu16(mo.skipped + 1)
             return
-        if ser.param_in_flight:
-            ser.param_round_done(mo.param_result == 0)
+        done = self.param_pending
+        if self.param_in_flight and done is not None:
+            self.param_pending = None
+            self.param_in_flight = False
+            result = mk_serial.BLCTRL_OK if mo.param_result == 0 else mk_serial.BLCTRL_NACK
+            self.serial.answer_blctrl(result, done.params)
         new = mo.update_missing()
         if new:
             names = " ".join(str(i + 1) for i in range(6) if new & (1 << i))
             self.mcu.log(f"WARNING: BL-Ctrl stopped answering: {names}")
-        if ser.param_pending is not None and not ser.param_in_flight and self.modes.motors_off:
-            motor, payload = ser.param_pending
-            blk = param_block(payload[1], payload[2], payload[3], payload[4])
-            if mo.start_params(motor, blk):
-                ser.param_in_flight = True
+        req = self.param_pending
+        if req is not None and not self.param_in_flight and self.modes.motors_off:
+            p = req.params
+            blk = param_block(p[1], p[2], p[3], p[4])
+            if mo.start_params(req.motor, blk):
+                self.param_in_flight = True
             return
         mo.start_setpoints(self.setpoints)
 

@@ -1,41 +1,58 @@
 """MK serial unit: the MikroKopter commands of ``PROTOCOL.md``, answers and the debug subscription.
 
-Information (thesis 5.3.1 mains 1 and 8): step 1 takes each complete frame
-the USART0 handler put in the ring, verifies and decodes it (``protocol``'s
-framing and layouts; the receive buffer is the firmware's, ``RX_FRAME_MAX``)
-and acts on it by address and command. Anything that fails -- checksum,
-shape, an unknown command, a payload of the wrong size, a value out of range,
-a command not allowed in the current mode -- is dropped and counted, never
-acted on. Answers are queued (``ANSWER_QUEUE_LEN``); step 8 sends the oldest
+Information (thesis 5.3.1 mains 1 and 8): the USART0 receive handler
+(``firmware.uart``) is the only framing pass: it cuts ``'#'`` .. ``'\\r'``
+out of the byte stream into its ring of whole frames. Step 1 hands each of
+those frames to :meth:`MkSerial.receive`, which decodes it once -- shape,
+checksum, address, command, the 6-bit payload code (integer loops, as the C
+firmware's decoder would; ``protocol.messages`` only for the payload
+layouts) -- and handles it by address and command. Anything that fails --
+checksum, shape, an unknown command, a payload of the wrong size, a value out
+of range, a command not allowed in the current mode -- is dropped and
+counted, never acted on.
+
+Unit boundary: the unit sees the UART (``can_queue``, the receive error
+counters), the timing unit, the modes (read only) and a log line. What needs
+the rest of the firmware comes back from :meth:`MkSerial.receive` as a
+:class:`Request` for the main loop to act on (it owns the vision estimate,
+the motor test, the BL-Ctrl parameter round, the settings and the reset);
+answers that report firmware state are queued through the ``answer_*``
+methods with the values the main loop passes in. Answers are queued
+(``ANSWER_QUEUE_LEN``); step 8 (:meth:`MkSerial.output`) sends the oldest
 answer first, then a due DebugOut, one frame per main loop into the
 transmitter's next-frame slot, so the line runs back to back when busy.
 
 Rules:
 
-* ``v`` (address 1 or 0): version ``V``. ``a``: label ``A``.
+* ``v`` (address 1 or 0): version ``V`` (request ``REQ_VERSION``). ``a``: label ``A``.
 * ``d``: DebugOut every ``interval`` x 10 ms, 0 stops; the subscription
   lapses ``DEBUG_LAPSE_MS`` after the last ``d``.
-* ``q``: settings block ``Q`` (index 0, the active block; others dropped).
+* ``q``: settings block ``Q`` (index 0, the active block, ``REQ_SETTINGS_READ``;
+  others dropped).
 * ``s``: validated field by field (``protocol.messages.SETTINGS_LIMITS`` and
   the cross checks of ``firmware.eeprom.validate``), refused while the
-  motors run; accepted blocks take effect at once and are written to EEPROM
-  in the background; the ``S`` answer follows the write (accepted) or comes
-  at once (refused, naming the field and the reason).
-* ``w``: forwarded to the BL-Ctrl over TWI while the motors are off; ``W``
-  carries the result (ok, absent, nack, refused_running, invalid).
-* ``t``: motor test setpoints, honoured only while the motors are inhibited
-  and on the ground, for ``MOTOR_TEST_HOLD_MS`` after the last ``t``.
-* ``R``: reset through the watchdog, honoured only while the motors are off.
-* ``b``: vision estimate, answered with ``E`` (status).
+  motors run; accepted blocks (``REQ_SETTINGS_WRITE``) take effect at once
+  and are written to EEPROM in the background; the ``S`` answer follows the
+  write (accepted) or comes at once (refused, naming the field and the reason).
+* ``w``: forwarded to the BL-Ctrl over TWI while the motors are off
+  (``REQ_BLCTRL_PARAMS``); ``W`` carries the result (ok, absent, nack,
+  refused_running, invalid).
+* ``t``: motor test setpoints (``REQ_MOTOR_TEST``), honoured only while the
+  motors are inhibited and on the ground, for ``MOTOR_TEST_HOLD_MS`` after
+  the last ``t``.
+* ``R``: reset through the watchdog (``REQ_RESET``), honoured only while the
+  motors are off.
+* ``b``: vision estimate (``REQ_VISION``), answered with ``E`` (status).
 """
 
 from __future__ import annotations
 
-from typing import Any
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any, Final
 
 from firmware import costs, debug, eeprom
 from firmware.cint import wrapu16
-from protocol.framing import ADDR_ANY, ADDR_FC, FrameDecoder, encode_frame
+from protocol.framing import ADDR_ANY, ADDR_FC, Frame, encode_frame
 from protocol.messages import (
     BlCtrlResult,
     MessageError,
@@ -43,6 +60,11 @@ from protocol.messages import (
     build_payload,
     parse_frame,
 )
+
+if TYPE_CHECKING:
+    from firmware.modes import Modes
+    from firmware.timing import Timing
+    from firmware.uart import Uart
 
 SW_MAJOR, SW_MINOR, SW_PATCH = 0, 1, 0
 PROTO_MAJOR, PROTO_MINOR = 11, 0
@@ -52,20 +74,97 @@ DEBUG_LAPSE_MS = 4000
 DEBUG_INTERVAL_UNIT_MS = 10
 MOTOR_TEST_HOLD_MS = 500
 VISION_STALE_MS = 500
-FRAME_MAX = 80
-"""Largest frame the firmware's receive buffer holds (``firmware.uart.RX_FRAME_MAX``)."""
+
+# --- the frame layout (docs/protocol.md; checksum "mk") ----------------------
+OFFSET: Final = 0x3D
+"""``'='``: a 6-bit payload or checksum character is ``OFFSET + value``."""
+ADDR_BASE: Final = 0x61
+"""``'a'``: the address character of address 0."""
+ADDR_MAX: Final = 25
+CHECKSUM_CHARS: Final = 2
+"""Additive checksum: sum of ``'#'`` .. last payload character mod 4096, two characters."""
+HEADER_BYTES: Final = 3
+"""``'#'``, address, command."""
+
+# --- what the main loop is asked to do (Request.kind) -------------------------
+REQ_VERSION: Final = 1
+"""'v': answer with :meth:`MkSerial.answer_version` and the hardware-error bytes."""
+REQ_SETTINGS_READ: Final = 2
+"""'q' 0: answer with :meth:`MkSerial.answer_settings` and the active settings."""
+REQ_SETTINGS_WRITE: Final = 3
+"""'s' accepted: adopt ``Request.settings`` and write it to EEPROM (answered after the write)."""
+REQ_BLCTRL_PARAMS: Final = 4
+"""'w' while the motors are off: the parameter round for ``motor`` (answered with ``W``)."""
+REQ_MOTOR_TEST: Final = 5
+"""'t' allowed: ``setpoints`` for ``MOTOR_TEST_HOLD_MS``."""
+REQ_RESET: Final = 6
+"""'R' allowed: watchdog reset."""
+REQ_VISION: Final = 7
+"""'b': adopt ``vision``, then answer with :meth:`MkSerial.answer_status`."""
+
+BLCTRL_OK: Final[int] = BlCtrlResult["ok"]
+BLCTRL_ABSENT: Final[int] = BlCtrlResult["absent"]
+BLCTRL_NACK: Final[int] = BlCtrlResult["nack"]
+BLCTRL_REFUSED_RUNNING: Final[int] = BlCtrlResult["refused_running"]
+BLCTRL_INVALID: Final[int] = BlCtrlResult["invalid"]
+"""``W`` result codes."""
+
+
+class VisionPose:
+    """The fields of a vision estimate ('b') the control law uses."""
+
+    def __init__(self, flags: int, position_mm: list[int], target_mm: list[int]) -> None:
+        self.flags: int = flags
+        """Bit 0: position valid."""
+        self.position_mm: list[int] = position_mm
+        """North, east, down, mm (int32 each)."""
+        self.target_mm: list[int] = target_mm
+        """Position target north, east, down, mm (int32 each)."""
+
+
+class Request:
+    """A decoded command that the main loop acts on (a tagged record, as a C struct would be).
+
+    Only the fields of ``kind`` carry meaning; the others keep their defaults.
+    """
+
+    def __init__(self, kind: int) -> None:
+        self.kind: int = kind
+        """One of the ``REQ_*`` constants."""
+        self.motor: int = 0
+        """``REQ_BLCTRL_PARAMS``: motor 0..5."""
+        self.params: bytes = b""
+        """``REQ_BLCTRL_PARAMS``: the 5-byte 'w' payload (motor, current A, temperature
+        deg C, max setpoint, bitconfig), echoed in the ``W`` answer."""
+        self.setpoints: list[int] = []
+        """``REQ_MOTOR_TEST``: six BL-Ctrl setpoints 0..255."""
+        self.settings: eeprom.Settings | None = None
+        """``REQ_SETTINGS_WRITE``: the validated block."""
+        self.vision: VisionPose | None = None
+        """``REQ_VISION``: the estimate."""
 
 
 class MkSerial:
-    """Command dispatch, answer queue and debug subscription."""
+    """Frame decoding, command dispatch, answer queue and debug subscription."""
 
-    def __init__(self, fw: Any) -> None:
-        self.fw = fw
-        self.decoder = FrameDecoder("mk", max_frame_bytes=FRAME_MAX)
+    def __init__(
+        self, uart: Uart, timing: Timing, modes: Modes, log: Callable[[str], None]
+    ) -> None:
+        self.uart = uart
+        """The byte level: transmit slot free (step 8) and receive error counters."""
+        self.timing = timing
+        self.modes = modes
+        """Read only: which commands the current mode allows, and the ``E`` status."""
+        self.log = log
         self.answers: list[tuple[str, bytes]] = []
         self.answers_dropped: int = 0
         self.frames_ok: int = 0
         """Frames acted on, uint16_t."""
+        self.checksum_errors: int = 0
+        """Complete frames dropped for a wrong checksum, uint16_t."""
+        self.malformed: int = 0
+        """Complete frames of an invalid shape (length, address, command or payload
+        character), uint16_t."""
         self.invalid: int = 0
         """Frames that decoded but were refused: unknown command, bad size or value, not allowed now."""
         self.not_for_us: int = 0
@@ -76,51 +175,73 @@ class MkSerial:
         self.debug_pending: bool = False
         self.debug_sent: int = 0
         self.settings_pending_reply: bool = False
-        self.param_pending: tuple[int, bytes] | None = None
-        """A 'w' waiting for its TWI round: (motor, the parameters' payload)."""
-        self.param_in_flight: bool = False
-        self.motor_test: list[int] = [0] * 6
-        self.motor_test_since: int = 0
-        self.motor_test_active: bool = False
-        self.vision: Any = None
-        self.vision_ms: int = 0
         self.status_sequence: int = 0
-        self.reset_requested: bool = False
 
     # --- step 1 ----------------------------------------------------------------
     def decode_errors(self) -> int:
-        c = self.decoder.counters
-        return c.checksum_errors + c.malformed + c.overlong + c.truncated
+        """Frames the decoder dropped (checksum, shape), uint16_t."""
+        return wrapu16(self.checksum_errors + self.malformed)
 
-    def process(self) -> int:
-        """Main-loop step 1: act on every complete frame in the ring; returns the cycle cost."""
-        fw = self.fw
-        cost = costs.COST_STEP1_IDLE
-        while True:
-            raw = fw.uart.take_frame()
-            if raw is None:
-                break
-            cost += costs.COST_STEP1_PER_BYTE * len(raw)
-            self.decoder.reset()
-            frames = self.decoder.feed(raw)
-            if not frames:
-                continue
-            cost += costs.COST_STEP1_COMMAND
-            self._act(frames[0])
-        # debug subscription lapse
-        t = fw.timing
-        if self.debug_interval_ms and t.stopwatch_ms(self.debug_last_request) >= DEBUG_LAPSE_MS:
+    def receive(self, raw: bytes) -> tuple[int, Request | None]:
+        """Main-loop step 1, one frame: decode it, handle it; ``(cycles, request or None)``.
+
+        ``raw`` is one whole frame as the receive handler delimited it
+        (``'#'`` .. ``'\\r'``). The cycles are this frame's share of step 1
+        (decoding, and the dispatch when it decoded).
+        """
+        cost = costs.COST_STEP1_PER_BYTE * len(raw)
+        frame = self._decode(raw)
+        if frame is None:
+            return cost, None
+        return cost + costs.COST_STEP1_COMMAND, self._act(frame)
+
+    def _decode(self, raw: bytes) -> Frame | None:
+        """Check and decode one delimited frame; count and drop it if bad."""
+        n = len(raw) - 1  # without the '\r'
+        if n < HEADER_BYTES + CHECKSUM_CHARS or (n - HEADER_BYTES - CHECKSUM_CHARS) & 3:
+            self.malformed = wrapu16(self.malformed + 1)
+            return None
+        end = n - CHECKSUM_CHARS
+        s = 0
+        for i in range(end):
+            s += raw[i]
+        s &= 0xFFF
+        if raw[end] != OFFSET + (s >> 6) or raw[end + 1] != OFFSET + (s & 0x3F):
+            self.checksum_errors = wrapu16(self.checksum_errors + 1)
+            return None
+        addr = raw[1] - ADDR_BASE
+        cmd = raw[2]
+        if not 0 <= addr <= ADDR_MAX or not (65 <= cmd <= 90 or 97 <= cmd <= 122):
+            self.malformed = wrapu16(self.malformed + 1)
+            return None
+        payload = bytearray(((end - HEADER_BYTES) >> 2) * 3)
+        k = 0
+        for i in range(HEADER_BYTES, end, 4):
+            group = 0
+            for j in range(4):
+                v = raw[i + j] - OFFSET
+                if not 0 <= v <= 63:
+                    self.malformed = wrapu16(self.malformed + 1)
+                    return None
+                group = (group << 6) | v
+            payload[k] = group >> 16
+            payload[k + 1] = (group >> 8) & 0xFF
+            payload[k + 2] = group & 0xFF
+            k += 3
+        return Frame(addr, chr(cmd), bytes(payload))
+
+    def lapse(self) -> None:
+        """End of step 1: the debug subscription lapses without a 'd' for ``DEBUG_LAPSE_MS``."""
+        if (
+            self.debug_interval_ms
+            and self.timing.stopwatch_ms(self.debug_last_request) >= DEBUG_LAPSE_MS
+        ):
             self.debug_interval_ms = 0
             self.debug_pending = False
-            fw.mcu.log("debug subscription lapsed (no 'd' for 4 s)")
-        if self.motor_test_active and (
-            t.stopwatch_ms(self.motor_test_since) >= MOTOR_TEST_HOLD_MS or not fw.modes_allow_test()
-        ):
-            self.motor_test_active = False
-            self.motor_test = [0] * 6
-        return cost
+            self.log("debug subscription lapsed (no 'd' for 4 s)")
 
-    def _refuse(self) -> None:
+    def refuse(self) -> None:
+        """Count a command that decoded but is not acted on."""
         self.invalid = wrapu16(self.invalid + 1)
 
     def _answer(self, command: str, payload: bytes) -> None:
@@ -129,87 +250,80 @@ class MkSerial:
             return
         self.answers.append((command, payload))
 
-    def _act(self, frame: Any) -> None:
-        fw = self.fw
+    def _act(self, frame: Frame) -> Request | None:
         if frame.address not in (ADDR_FC, ADDR_ANY):
             self.not_for_us = wrapu16(self.not_for_us + 1)
-            return
+            return None
         try:
             msg = parse_frame(frame, "to_fc")
         except MessageError:
-            self._refuse()
-            return
+            self.refuse()
+            return None
         cmd = msg.command
         f = msg.fields
         if frame.address == ADDR_ANY and cmd not in ("v",):
             self.not_for_us = wrapu16(self.not_for_us + 1)
-            return
+            return None
         self.frames_ok = wrapu16(self.frames_ok + 1)
+        m = self.modes
         if cmd == "v":
-            self._answer(
-                "V",
-                build_payload(
-                    "V",
-                    sw_major=SW_MAJOR,
-                    sw_minor=SW_MINOR,
-                    proto_major=PROTO_MAJOR,
-                    proto_minor=PROTO_MINOR,
-                    sw_patch=SW_PATCH,
-                    hardware_error=fw.hardware_error(),
-                ),
-            )
-        elif cmd == "a":
+            return Request(REQ_VERSION)
+        if cmd == "a":
             if f.index >= len(debug.LABELS):
-                self._refuse()
-                return
+                self.refuse()
+                return None
             self._answer("A", build_payload("A", index=f.index, label=debug.LABELS[f.index]))
-        elif cmd == "d":
-            t = fw.timing
+            return None
+        if cmd == "d":
+            t = self.timing
             self.debug_last_request = t.stopwatch_start()
             self.debug_interval_ms = f.interval * DEBUG_INTERVAL_UNIT_MS
             if f.interval:
                 self.debug_deadline = t.set_delay(0)
             else:
                 self.debug_pending = False
-        elif cmd == "q":
+            return None
+        if cmd == "q":
             if f.index != 0:
-                self._refuse()
-                return
-            self._answer("Q", fw.settings.to_bytes())
-        elif cmd == "s":
-            self._settings_write(msg)
-        elif cmd == "w":
-            self._blctrl_params(msg)
-        elif cmd == "t":
-            if not fw.modes_allow_test():
-                self._refuse()
-                return
-            self.motor_test = [int(v) for v in f.setpoint]
-            self.motor_test_since = fw.timing.stopwatch_start()
-            self.motor_test_active = True
-        elif cmd == "R":
-            if not fw.modes.motors_off:
-                self._refuse()
-                return
-            self.reset_requested = True
-        elif cmd == "b":
-            self.vision = f
-            self.vision_ms = fw.timing.stopwatch_start()
-            self._answer("E", self.status_payload())
-        else:  # a letter the FlightCtrl does not take (layouts exist for it)
-            self._refuse()
+                self.refuse()
+                return None
+            return Request(REQ_SETTINGS_READ)
+        if cmd == "s":
+            return self._settings_write(f)
+        if cmd == "w":
+            return self._blctrl_params(f)
+        if cmd == "t":
+            if not m.motor_test_allowed:
+                self.refuse()
+                return None
+            req = Request(REQ_MOTOR_TEST)
+            req.setpoints = [int(v) for v in f.setpoint]
+            return req
+        if cmd == "R":
+            if not m.motors_off:
+                self.refuse()
+                return None
+            return Request(REQ_RESET)
+        if cmd == "b":
+            req = Request(REQ_VISION)
+            req.vision = VisionPose(
+                int(f.flags), [int(v) for v in f.position_mm], [int(v) for v in f.target_mm]
+            )
+            return req
+        # a letter the FlightCtrl does not take (layouts exist for it)
+        self.refuse()
+        return None
 
-    def _settings_write(self, msg: Any) -> None:
-        fw = self.fw
-        values = {name: int(msg.fields[name]) for name in eeprom.SETTINGS_FIELDS}
-        if not fw.modes.motors_off:
+    def _settings_write(self, fields: Any) -> Request | None:
+        values = {name: int(fields[name]) for name in eeprom.SETTINGS_FIELDS}
+        if not self.modes.motors_off:
             field, reason = eeprom.FIELD_NONE, "motors running"
         else:
             field, reason = eeprom.validate(values)
         if field != eeprom.FIELD_NONE or reason:
-            self._refuse()
+            self.refuse()
             name = eeprom.SETTINGS_FIELDS[field] if field != eeprom.FIELD_NONE else "-"
-            fw.mcu.log(f"settings write refused: {name}: {reason}")
+            self.log(f"settings write refused: {name}: {reason}")
             self._answer(
                 "S",
                 build_payload(
@@ -220,11 +334,11 @@ class MkSerial:
                     reason=reason,
                 ),
             )
-            return
-        fw.apply_settings(eeprom.Settings(values))
-        fw.eeprom.store(fw.settings)
+            return None
         self.settings_pending_reply = True
-        fw.mcu.log("settings accepted, writing EEPROM")
+        req = Request(REQ_SETTINGS_WRITE)
+        req.settings = eeprom.Settings(values)
+        return req
 
     def settings_written(self) -> None:
         """The EEPROM writer finished: answer the pending 's'."""
@@ -241,52 +355,62 @@ class MkSerial:
                 ),
             )
 
-    def _blctrl_params(self, msg: Any) -> None:
-        fw = self.fw
-        f = msg.fields
-        payload = build_payload("w", f)
-        if f.motor >= 6:
-            self._answer_w(BlCtrlResult["invalid"], payload)
-        elif not fw.modes.motors_off:
-            self._answer_w(BlCtrlResult["refused_running"], payload)
-        elif not fw.motors.present & (1 << f.motor):
-            self._answer_w(BlCtrlResult["absent"], payload)
-        elif self.param_pending is not None or self.param_in_flight:
-            self._refuse()
-        else:
-            self.param_pending = (int(f.motor), payload)
+    def _blctrl_params(self, fields: Any) -> Request | None:
+        payload = build_payload("w", fields)
+        if fields.motor >= 6:
+            self.answer_blctrl(BLCTRL_INVALID, payload)
+            return None
+        if not self.modes.motors_off:
+            self.answer_blctrl(BLCTRL_REFUSED_RUNNING, payload)
+            return None
+        req = Request(REQ_BLCTRL_PARAMS)
+        req.motor = int(fields.motor)
+        req.params = payload
+        return req
 
-    def _answer_w(self, result: int, params_payload: bytes) -> None:
-        self._answer("W", bytes([result]) + params_payload)
+    # --- answers with values from the main loop ----------------------------------
+    def answer_version(self, hardware_error: list[int]) -> None:
+        """``V`` with the five hardware-error bytes (``protocol.messages.VersionInfo``)."""
+        self._answer(
+            "V",
+            build_payload(
+                "V",
+                sw_major=SW_MAJOR,
+                sw_minor=SW_MINOR,
+                proto_major=PROTO_MAJOR,
+                proto_minor=PROTO_MINOR,
+                sw_patch=SW_PATCH,
+                hardware_error=hardware_error,
+            ),
+        )
 
-    def param_round_done(self, ok: bool) -> None:
-        """Step 7 saw the parameter round finish."""
-        if self.param_pending is not None:
-            _, payload = self.param_pending
-            self.param_pending = None
-            self.param_in_flight = False
-            self._answer_w(BlCtrlResult["ok"] if ok else BlCtrlResult["nack"], payload)
+    def answer_settings(self, block: bytes) -> None:
+        """``Q`` with the active settings block (``firmware.eeprom.Settings.to_bytes``)."""
+        self._answer("Q", block)
 
-    def vision_stale(self) -> bool:
-        return self.vision is None or self.fw.timing.stopwatch_ms(self.vision_ms) >= VISION_STALE_MS
+    def answer_blctrl(self, result: int, params: bytes) -> None:
+        """``W``: a ``BLCTRL_*`` result and the 'w' payload it answers."""
+        self._answer("W", bytes([result]) + params)
 
-    def status_payload(self) -> bytes:
-        """The 'E' status for the vision computer."""
-        fw = self.fw
-        m = fw.modes
+    def answer_status(self, position_hold: bool, vision_stale: bool, altitude_mm: int) -> None:
+        """``E``, the status for the vision computer (altitude setpoint in mm)."""
+        m = self.modes
         req = (
-            (1 if fw.position_hold else 0)
-            | (2 if self.vision_stale() else 0)
+            (1 if position_hold else 0)
+            | (2 if vision_stale else 0)
             | (4 if m.in_air else 0)
             | (8 if m.rc_lost else 0)
         )
         self.status_sequence = wrapu16(self.status_sequence + 1)
-        return build_payload(
+        self._answer(
             "E",
-            mode=m.mode,
-            requests=req,
-            altitude_setpoint_mm=fw.altitude_setpoint_mm,
-            sequence=self.status_sequence,
+            build_payload(
+                "E",
+                mode=m.mode,
+                requests=req,
+                altitude_setpoint_mm=altitude_mm,
+                sequence=self.status_sequence,
+            ),
         )
 
     def queue_position_hold(self, hold: bool) -> None:
@@ -296,13 +420,14 @@ class MkSerial:
         )
 
     # --- step 8 ----------------------------------------------------------------
-    def output(self) -> tuple[int, bytes | None]:
+    def output(self, debug_payload: Callable[[], bytes]) -> tuple[int, bytes | None]:
         """Main-loop step 8, first part: ``(cycles, frame)``, the next frame to send or None.
 
-        The caller yields the cycles and then hands the frame to the transmitter.
+        ``debug_payload`` builds the DebugOut payload; it is called only when a
+        DebugOut goes out. The caller yields the cycles and then hands the
+        frame to the transmitter.
         """
-        fw = self.fw
-        t = fw.timing
+        t = self.timing
         if self.debug_interval_ms and t.check_delay(self.debug_deadline):
             self.debug_pending = True
             # keep the cadence; if far behind (line busy), restart from now
@@ -310,13 +435,13 @@ class MkSerial:
             self.debug_deadline = (
                 nxt if not t.check_delay(nxt) else t.set_delay(self.debug_interval_ms)
             )
-        if not fw.uart.can_queue():
+        if not self.uart.can_queue():
             return costs.COST_STEP8_IDLE, None
         if self.answers:
             cmd, payload = self.answers.pop(0)
         elif self.debug_pending:
             self.debug_pending = False
-            cmd, payload = "D", fw.debug_payload()
+            cmd, payload = "D", debug_payload()
             self.debug_sent = wrapu16(self.debug_sent + 1)
         else:
             return costs.COST_STEP8_IDLE, None
@@ -325,4 +450,4 @@ class MkSerial:
 
     def errors(self) -> int:
         """Every dropped serial input: byte level, frame level, refused commands."""
-        return wrapu16(self.fw.uart.rx_errors() + self.decode_errors() + self.invalid)
+        return wrapu16(self.uart.rx_errors() + self.decode_errors() + self.invalid)

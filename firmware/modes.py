@@ -98,6 +98,11 @@ class Modes:
         """Motors are inhibited (the only mode in which reset and settings writes are allowed)."""
         return self.mode in (MODE_INHIBITED, MODE_CALIBRATING)
 
+    @property
+    def motor_test_allowed(self) -> bool:
+        """Motor-test setpoints ('t') may drive the motors: inhibited and on the ground."""
+        return self.mode == MODE_INHIBITED and not self.in_air
+
     def _stick_command(self, throttle: int, yaw: int) -> int:
         if throttle < THROTTLE_LOW and yaw < -YAW_FULL:
             return CMD_START

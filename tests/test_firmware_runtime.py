@@ -225,7 +225,7 @@ def test_garbage_and_corrupted_frames_are_dropped_counted_and_harmless():
     assert c.count("V") == 0  # nothing acted on
     errs = rig.fw.serial.errors()
     assert errs >= 4  # garbage bytes, checksum, over-long, truncated
-    assert rig.fw.uart.overlong == 1 and rig.fw.serial.decoder.counters.checksum_errors == 1
+    assert rig.fw.uart.overlong == 1 and rig.fw.serial.checksum_errors == 1
     assert rig.fw.overruns == 0 and rig.fw.loop_max_us < before + 1500
     c.send("v")
     assert c.wait("V")  # still answering
@@ -248,7 +248,7 @@ def test_motor_test_only_while_disarmed_and_reset_only_while_motors_off():
     rig.run_for(0.1)
     assert rig.fw.serial.invalid == invalid + 2
     assert rig.mcu.stats.resets == 0
-    assert not rig.fw.serial.motor_test_active
+    assert not rig.fw.motor_test_active
     assert [b.setpoint for b in rig.blctrl] != [50] * 6
 
 
@@ -397,7 +397,7 @@ def test_vision_estimate_is_answered_with_status_and_hold_switch_sends_h():
     )
     e = c.wait("E")
     assert e.mode == modes.MODE_INHIBITED and not e.requests & 2  # estimate fresh
-    assert rig.fw.serial.vision.position_mm[1] == -200
+    assert rig.fw.vision.position_mm[1] == -200
     ch = [0, 0, -1000, 0, -1000, 1000]  # position-hold switch (channel 5) on
     rig.set_rc_channels(ch)
     h = c.wait("H")
