@@ -8,9 +8,12 @@ Information: MikroKopter tools show DebugOut channels by label (``a`` /
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING
 
 from firmware.cint import sat16
+
+if TYPE_CHECKING:
+    from firmware.modes import Modes
 
 LABELS: tuple[str, ...] = (
     "Roll cdeg",  # 0  attitude estimate (law), 0.01 deg
@@ -69,9 +72,14 @@ def label(index: int) -> str:
     return LABELS[index]
 
 
-def status_bytes(fw: Any) -> list[int]:
-    """``[mode, flags]`` of the firmware ``fw``."""
-    m = fw.modes
+def status_bytes(
+    modes: Modes, motor_missing: int, eeprom_defaults: bool, law_linked: bool, pressure_ok: bool
+) -> list[int]:
+    """``[mode, flags]``: the mode and the ``FLAG_*`` bits.
+
+    ``motor_missing``: bit i set = BL-Ctrl i+1 did not answer in the last round.
+    """
+    m = modes
     flags = 0
     if m.in_air:
         flags |= FLAG_IN_AIR
@@ -81,12 +89,12 @@ def status_bytes(fw: Any) -> list[int]:
         flags |= FLAG_RC_LOST
     if m.low_battery:
         flags |= FLAG_LOW_BATTERY
-    if fw.motors.missing:
+    if motor_missing:
         flags |= FLAG_MOTOR_MISSING
-    if fw.eeprom_defaults:
+    if eeprom_defaults:
         flags |= FLAG_EEPROM_DEFAULTS
-    if fw.law_linked:
+    if law_linked:
         flags |= FLAG_LAW_LINKED
-    if not fw.pressure_ok:
+    if not pressure_ok:
         flags |= FLAG_PRESSURE_RANGE
     return [m.mode, flags]

@@ -26,6 +26,16 @@ case, overruns (a tick that arrives while the loop still runs) and handler
 load (handler cycles in the last frame). Steps 5 and 6 call the control law
 ``firmware.law.law_step`` when it is linked in; without it the setpoints
 stay 0 (motors inhibited).
+
+Serial input (step 1): the USART0 receive handler delimits the frames (the
+only framing pass); for each one ``firmware.mk_serial.MkSerial.receive``
+decodes it once and returns a ``Request`` when the command needs the rest of
+the firmware. ``Firmware._serve`` acts on it in frame order: it owns the
+vision estimate, the motor test, the BL-Ctrl parameter round (carried out by
+step 7) and the reset flag, and passes the values that answers report
+(hardware-error bytes, the settings, the ``E`` status) back to the serial
+unit. The serial unit itself sees only the UART, the timing unit, the modes
+(read only) and a log line.
 """
 
 from __future__ import annotations
@@ -315,7 +325,15 @@ class Firmware:
             wrapu16(self.motors.no_answer + self.motors.bus_errors),
         ]
         return build_payload(
-            "D", status=debug.status_bytes(self), analog=[sat16(v) for v in values]
+            "D",
+            status=debug.status_bytes(
+                self.modes,
+                self.motors.missing,
+                self.eeprom_defaults,
+                self.law_linked,
+                self.pressure_ok,
+            ),
+            analog=[sat16(v) for v in values],
         )
 
     # --- initialisation ------------------------------------------------------------
