@@ -84,6 +84,7 @@ COMPILED: tuple[str, ...] = (
     "firmware.board",
     # plant
     "plant.hexacopter",
+    "plant.sensors",
     "plant.dynamics",
     "plant.rotor",
     "plant.motor",

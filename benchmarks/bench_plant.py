@@ -77,7 +77,9 @@ def test_bench_one_emulated_second_with_adc_sampling(benchmark):
     )
 
 
-def test_bench_sensor_volt_one_channel(benchmark):
+def test_bench_sensor_volts_one_channel(benchmark):
+    """What the rig's ADC does per conversion: one channel (plant.sensors.Sensors.volts)."""
     hx = hovering()
     t = hx.time_s + 0.4 * hx.dt_s
-    benchmark.pedantic(hx.sensor_volt, args=(3, t), rounds=20000, iterations=1, warmup_rounds=100)
+    read = hx.sensors.volts
+    benchmark.pedantic(read, args=(7, t), rounds=20000, iterations=1, warmup_rounds=100)

@@ -15,11 +15,13 @@ RK4 at ``rate_hz`` (default 1 kHz). Per step it:
 6. every ``SUPPLY_UPDATE_STEPS`` steps updates motor currents, battery charge and
    sag, motor temperatures and gyro bias drift.
 
-Sensor voltages are computed on demand by ``sensor_volts(t_s)`` for any time
-between the last step and the next one, extrapolating the body rates and the
-altitude linearly from the step's derivative (the specific force is held). The
-noise is drawn from a seeded ``numpy.random.Generator`` in blocks, so two
-plants with the same seed and inputs give identical outputs.
+The analog sensors are ``plant.sensors`` (``Hexacopter.sensors``): each step
+hands them the state they see until the next one, and they compute the voltage
+of any ADC channel on demand for any time between the last step and the next,
+extrapolating the body rates and the altitude linearly from the step's
+derivative (the specific force is held). Their noise is drawn from the plant's
+seeded ``numpy.random.Generator`` in blocks, so two plants with the same seed and
+inputs give identical outputs.
 
 The earth frame is NED with the ground at z = 0: ``truth.position_m[2]`` is
 negative in flight and altitude is ``-position_m[2]``.
@@ -45,7 +47,6 @@ from plant.motor import MotorModel
 from plant.params import (
     HEXA_XL,
     ROTOR_COUNT,
-    STANDARD_GRAVITY_M_S2,
     HexacopterParams,
     hover_rotor_speed_rad_s,
 )
@@ -56,37 +57,13 @@ from plant.rotor import (
     rotor_loads,
     solve_inflow,
 )
+from plant.sensors import Sensors
 
 SUPPLY_UPDATE_STEPS = 10
 """Steps between updates of currents, battery, temperatures and gyro drift."""
 REST_TOLERANCE = 1e-7
 """On the ground with every body velocity [m/s, rad/s] and acceleration [m/s^2, rad/s^2]
 below this, the body is at rest and its integration is skipped."""
-NOISE_BLOCK_SAMPLES = 4096
-"""Sensor samples of noise drawn from the generator at a time."""
-_NOISE_PER_SAMPLE = 8
-
-SENSOR_CHANNELS = (
-    "gyro_roll",
-    "gyro_pitch",
-    "gyro_yaw",
-    "acc_x",
-    "acc_y",
-    "acc_z",
-    "pressure_amplified",
-    "battery_divider",
-)
-"""Order of ``Hexacopter.sensor_volts`` and channel numbers of ``sensor_volt``."""
-(
-    CH_GYRO_ROLL,
-    CH_GYRO_PITCH,
-    CH_GYRO_YAW,
-    CH_ACC_X,
-    CH_ACC_Y,
-    CH_ACC_Z,
-    CH_PRESSURE,
-    CH_BATTERY,
-) = range(8)
 _GROUND_MARGIN_M = 0.05
 
 
@@ -176,36 +153,6 @@ class Hexacopter:
         except ValueError:  # no air: vibration scaled to the maximum speed instead
             self._hover_speed = params.rotor_max_speed_rad_s
         self._rng = np.random.default_rng(seed)
-        self._gravity = params.gravity_m_s2
-        self._inv_hover_speed2 = 1.0 / self._hover_speed**2
-        self._vib_z_at_hover = params.accel_vibration_z_g_at_hover
-        self._vib_xy_at_hover = params.accel_vibration_xy_g_at_hover
-        p = params
-        # sensor constants, bound once (sensor_volts runs ~10,000 times per emulated second)
-        self._sc = (
-            p.gyro_v_per_deg_s * (180.0 / math.pi),  # V per rad/s at the sensor
-            p.gyro_noise_deg_s_rms * p.gyro_v_per_deg_s,  # V rms
-            p.gyro_v_per_deg_s,  # V per deg/s (bias)
-            p.gyro_rail_low_v,
-            p.gyro_rail_high_v,
-            p.gyro_board_divider_ratio,
-            p.accel_v_per_g,
-            p.accel_noise_g_rms,
-            p.accel_rail_low_v,
-            p.accel_rail_high_v,
-            p.site_altitude_m,
-            p.pressure_reference_kpa,
-            p.pressure_kpa_per_m,
-            p.pressure_sensor_v_per_kpa,
-            p.pressure_sensor_offset_v,
-            p.pressure_sensor_noise_v_rms,
-            p.pressure_amp_gain,
-            p.pressure_amp_coarse_gain,
-            p.pressure_amp_fine_gain,
-            p.pressure_amp_rail_low_v,
-            p.pressure_amp_rail_high_v,
-            p.battery_divider_ratio,
-        )
 
         # body state: at rest on the legs (static deflection) or at the given position
         feet_z = max(f[2] for f in params.leg_feet_m)
@@ -240,8 +187,6 @@ class Hexacopter:
             params.arm_length_m + params.rotor_radius_m,
         )
         self._k1: list[float] | None = None
-        self._rate_dots: tuple[float, float, float] = (0.0, 0.0, 0.0)
-        """Body angular accelerations [rad/s^2] at the start of the step (set by ``_prepare``)."""
         self._arms = params.rotor_positions_m()
         self._on_ground = True
         self._feet_in_contact = [False] * len(params.leg_feet_m)
@@ -256,23 +201,11 @@ class Hexacopter:
         self._motor_current = [0.0] * ROTOR_COUNT
         self._motor_temp = [params.ambient_temperature_c] * ROTOR_COUNT
         self._battery_v = self.battery.terminal_voltage_v(params.electronics_current_a)
-        self._pressure_bias = (0.0, 0.0)
 
-        # sensors: per-unit offsets drawn once from the seed
-        r = self._rng
-        self._gyro_neutral = [
-            params.gyro_neutral_v + params.gyro_neutral_spread_v * float(r.standard_normal())
-            for _ in range(3)
-        ]
-        self._acc_neutral = [
-            params.accel_neutral_v + params.accel_neutral_spread_v * float(r.standard_normal())
-            for _ in range(3)
-        ]
-        self._gyro_bias_deg_s = [0.0, 0.0, 0.0]
-        self._noise: list[float] = []
-        self._ni = 0
-        self._vib_phase = 0.0
-        self._refill_noise()
+        # sensors: per-unit offsets drawn once from the seed, then the first noise block
+        self.sensors = Sensors(params, self._rng, self._hover_speed)
+        """The analog sensors (``plant.sensors``): ``sensors.volts(channel, t_s)``."""
+        self.sensors.battery_terminal_v = self._battery_v
         self._update_steady_speeds()
         self._prepare()
 
@@ -313,15 +246,15 @@ class Hexacopter:
         for d, a, b in zip(self.params.rotor_spin, old, new, strict=False):
             delta += d * (b - a)
         k1[5] -= self._ip_over_izz * delta
-        rp, rq, rr = self._rate_dots
-        self._rate_dots = (rp, rq, k1[5])
+        self.sensors.rdot_rad_s2 = k1[5]
 
     def set_pressure_bias(self, coarse_v: float, fine_v: float) -> None:
         """The two RC-filtered PWM bias voltages (0..5 V) of the pressure op-amp."""
         for name, val in (("coarse_v", coarse_v), ("fine_v", fine_v)):
             if not (isinstance(val, (int, float)) and math.isfinite(val)):
                 raise ValueError(f"{name} must be a finite voltage, got {val!r}")
-        self._pressure_bias = (float(coarse_v), float(fine_v))
+        self.sensors.bias_coarse_v = float(coarse_v)
+        self.sensors.bias_fine_v = float(fine_v)
 
     def schedule(self, event: ev.Event) -> None:
         """Queue a fault or disturbance (``plant.events``); it applies from its ``t_s``."""
@@ -468,8 +401,9 @@ class Hexacopter:
     def _finish_step(self) -> None:
         self._steps += 1
         om = self._om
-        self._vib_phase = (
-            self._vib_phase + (om[0] + om[1] + om[2] + om[3] + om[4] + om[5]) / 6.0 * self.dt_s
+        ss = self.sensors
+        ss.vib_phase_rad = (
+            ss.vib_phase_rad + (om[0] + om[1] + om[2] + om[3] + om[4] + om[5]) / 6.0 * self.dt_s
         ) % (2.0 * math.pi)
         if self._steps % SUPPLY_UPDATE_STEPS == 0:
             self._update_supply()
@@ -595,22 +529,9 @@ class Hexacopter:
             self._motor_temp[i] = t_target + (self._motor_temp[i] - t_target) * decay
         self.battery.advance(total, dt)
         self._battery_v = self.battery.terminal_voltage_v(total)
+        self.sensors.battery_terminal_v = self._battery_v
         self._update_steady_speeds()
-        # gyro bias random walk
-        walk = p.gyro_bias_walk_deg_s_per_sqrt_s * math.sqrt(dt)
-        for k in range(3):
-            self._gyro_bias_deg_s[k] += walk * self._next_noise()
-
-    def _next_noise(self) -> float:
-        if self._ni >= len(self._noise):
-            self._refill_noise()
-        x = self._noise[self._ni]
-        self._ni += 1
-        return x
-
-    def _refill_noise(self) -> None:
-        self._noise = self._rng.standard_normal(NOISE_BLOCK_SAMPLES * _NOISE_PER_SAMPLE).tolist()
-        self._ni = 0
+        self.sensors.drift_gyro_bias(dt)
 
     def _apply_events(self) -> None:
         now = self.time_s + 1e-12
@@ -699,11 +620,11 @@ class Hexacopter:
         self._omd_stale = True
 
     def _prepare(self) -> None:
-        """Held inputs, first RK4 stage and sensor cache for the step starting now.
+        """Held inputs, first RK4 stage and sensor state for the step starting now.
 
         Solves the inflow for the present state, sets the ground-contact flag,
-        evaluates the derivative (kept as k1 of the next step) and caches what
-        ``sensor_volts`` needs until the next step.
+        evaluates the derivative (kept as k1 of the next step) and hands the
+        sensors what they see until the next step (``Sensors.hold``).
         """
         s = self._s
         om = self._om
@@ -729,177 +650,32 @@ class Hexacopter:
                 self._vi_prev = list(self._vi_now)
                 self._vi_reset = False
             self._k1 = d  # the first RK4 stage of the next step
-        u, v, w, pr, qr, rr = s[0], s[1], s[2], s[3], s[4], s[5]
-        g = self._gravity
-        phi, th = s[9], s[10]
-        sph, cph, sth, cth = math.sin(phi), math.cos(phi), math.sin(th), math.cos(th)
-        # specific force = non-gravitational force / m, in g
-        inv_g = 1.0 / STANDARD_GRAVITY_M_S2
-        self._sf = (
-            (d[0] - v * rr + w * qr + g * sth) * inv_g,
-            (d[1] + u * rr - w * pr - g * sph * cth) * inv_g,
-            (d[2] - u * qr + v * pr - g * cph * cth) * inv_g,
-        )
-        self._t_base = self._steps * self.dt_s
-        self._rates = (pr, qr, rr)
-        self._rate_dots = (d[3], d[4], d[5])
-        self._z_base = s[8]
-        self._zdot = d[8]
         om_mean = (om[0] + om[1] + om[2] + om[3] + om[4] + om[5]) * (1.0 / 6.0)
-        self._om_mean = om_mean
-        vib = om_mean * om_mean * self._inv_hover_speed2
-        self._vib_z = self._vib_z_at_hover * vib
-        self._vib_xy = self._vib_xy_at_hover * vib
+        self.sensors.hold(self._steps * self.dt_s, s, d, om_mean)
 
     def sensor_volts(
         self, t_s: float
     ) -> tuple[float, float, float, float, float, float, float, float]:
-        """Analog sensor outputs [V] at ``t_s`` (between the last step and the next).
+        """All eight analog outputs [V] at ``t_s``, by ADC channel (``plant.sensors``).
 
-        Order: gyro roll (x), gyro pitch (y), gyro yaw (z), acc x, acc y, acc z,
-        pressure amplified (op-amp output), battery divider. Not quantised (the
-        ADC's job). A gyro's voltage rises with a positive body rate about its
-        +axis; an accelerometer's with positive specific force along its +axis
-        (level at rest, acc z sits 0.6 V below its neutral).
+        ``self.sensors.all_volts(t_s)``: one noise sample for the eight channels.
         """
-        (kg, gn, vg, glo, ghi, gd, ka, an, alo, ahi, site, p_ref, kpa_m, v_kpa, v_off, pn, gain,
-         k_coarse, k_fine, plo, phi_, div) = self._sc  # fmt: skip
-        dt = t_s - self._t_base
-        if dt < 0.0:
-            dt = 0.0
-        n = self._noise
-        i = self._ni
-        if i + _NOISE_PER_SAMPLE > len(n):
-            self._refill_noise()
-            n = self._noise
-            i = 0
-        self._ni = i + _NOISE_PER_SAMPLE
-        gb = self._gyro_bias_deg_s
-        g0, g1, g2 = self._gyro_neutral
-        rp, rq, rr = self._rates
-        dp, dq, dr = self._rate_dots
-        gx = g0 + vg * gb[0] + kg * (rp + dp * dt) + gn * n[i]
-        gy = g1 + vg * gb[1] + kg * (rq + dq * dt) + gn * n[i + 1]
-        gz = g2 + vg * gb[2] + kg * (rr + dr * dt) + gn * n[i + 2]
-        sx, sy, sz = self._sf
-        vib = math.sin(self._vib_phase + self._om_mean * dt)
-        vxy = self._vib_xy * vib
-        a0, a1, a2 = self._acc_neutral
-        ax = a0 + ka * (sx + vxy + an * n[i + 3])
-        ay = a1 + ka * (sy - vxy + an * n[i + 4])
-        az = a2 + ka * (sz + self._vib_z * vib + an * n[i + 5])
-        altitude = site - (self._z_base + self._zdot * dt)
-        vs = v_kpa * (p_ref - kpa_m * altitude) + v_off + pn * n[i + 6]
-        coarse, fine = self._pressure_bias
-        va = gain * vs - k_coarse * coarse - k_fine * fine
-        return (
-            gd * (glo if gx < glo else ghi if gx > ghi else gx),
-            gd * (glo if gy < glo else ghi if gy > ghi else gy),
-            gd * (glo if gz < glo else ghi if gz > ghi else gz),
-            alo if ax < alo else ahi if ax > ahi else ax,
-            alo if ay < alo else ahi if ay > ahi else ay,
-            alo if az < alo else ahi if az > ahi else az,
-            plo if va < plo else phi_ if va > phi_ else va,
-            self._battery_v * div,
-        )
+        return self.sensors.all_volts(t_s)
 
     def sensor_volts_channel(self, channel: int, t_s: float) -> float:
-        """``sensor_volts(t_s)[channel]`` [V], computing only that channel.
+        """One analog output [V] at ``t_s``: ADC channel 0..7 (``plant.sensors``).
 
-        Bit-identical to indexing the tuple (same expressions in the same order) and
-        draws the same noise (one sample's worth, ``_NOISE_PER_SAMPLE`` values), so a
-        run that reads one channel per call, as the rig's one-channel-at-a-time ADC
-        does, is unchanged; it skips the seven channels nobody reads (about a third of
-        the cost).
+        ``self.sensors.volts(channel, t_s)``: equals ``sensor_volts(t_s)[channel]`` at
+        the same point of the noise stream and advances the stream alike.
         """
-        dt = t_s - self._t_base
-        if dt < 0.0:
-            dt = 0.0
-        n = self._noise
-        i = self._ni
-        if i + _NOISE_PER_SAMPLE > len(n):
-            self._refill_noise()
-            n = self._noise
-            i = 0
-        self._ni = i + _NOISE_PER_SAMPLE
-        sc = self._sc
-        if channel < 3:
-            kg, gn, vg, glo, ghi, gd = sc[0], sc[1], sc[2], sc[3], sc[4], sc[5]
-            v = (
-                self._gyro_neutral[channel]
-                + vg * self._gyro_bias_deg_s[channel]
-                + kg * (self._rates[channel] + self._rate_dots[channel] * dt)
-                + gn * n[i + channel]
-            )
-            return gd * (glo if v < glo else ghi if v > ghi else v)
-        if channel < 6:
-            ka, an, alo, ahi = sc[6], sc[7], sc[8], sc[9]
-            vib = math.sin(self._vib_phase + self._om_mean * dt)
-            k = channel - 3
-            if k == 0:
-                v = self._acc_neutral[0] + ka * (self._sf[0] + self._vib_xy * vib + an * n[i + 3])
-            elif k == 1:
-                v = self._acc_neutral[1] + ka * (self._sf[1] - self._vib_xy * vib + an * n[i + 4])
-            else:
-                v = self._acc_neutral[2] + ka * (self._sf[2] + self._vib_z * vib + an * n[i + 5])
-            return alo if v < alo else ahi if v > ahi else v
-        if channel == 6:
-            # indexed one by one: a slice would box the whole constant tuple first
-            site, p_ref, kpa_m, v_kpa, v_off, pn = sc[10], sc[11], sc[12], sc[13], sc[14], sc[15]
-            gain, k_coarse, k_fine, plo, phi_ = sc[16], sc[17], sc[18], sc[19], sc[20]
-            altitude = site - (self._z_base + self._zdot * dt)
-            vs = v_kpa * (p_ref - kpa_m * altitude) + v_off + pn * n[i + 6]
-            coarse, fine = self._pressure_bias
-            va = gain * vs - k_coarse * coarse - k_fine * fine
-            return plo if va < plo else phi_ if va > phi_ else va
-        if channel == 7:
-            return self._battery_v * sc[21]
-        raise ValueError(f"sensor channel must be 0..7, got {channel!r}")
+        return self.sensors.volts(channel, t_s)
 
-    def sensor_volt(self, channel: int, t_s: float) -> float:
-        """One analog output [V] at ``t_s``: channel 0..7 in the order of ``sensor_volts``.
+    @property
+    def _noise(self) -> list[float]:
+        """The sensors' present noise block (tests compare two plants' streams)."""
+        return self.sensors.noise
 
-        The same transfer functions as ``sensor_volts`` (with its own noise draw),
-        for an ADC that converts one channel at a time: about a third of the cost.
-        """
-        (kg, gn, vg, glo, ghi, gd, ka, an, alo, ahi, site, p_ref, kpa_m, v_kpa, v_off, pn, gain,
-         k_coarse, k_fine, plo, phi_, div) = self._sc  # fmt: skip
-        dt = t_s - self._t_base
-        if dt < 0.0:
-            dt = 0.0
-        i = self._ni
-        n = self._noise
-        if i >= len(n):
-            self._refill_noise()
-            n = self._noise
-            i = 0
-        self._ni = i + 1
-        x = n[i]
-        if channel < 3:
-            v = (
-                self._gyro_neutral[channel]
-                + vg * self._gyro_bias_deg_s[channel]
-                + kg * (self._rates[channel] + self._rate_dots[channel] * dt)
-                + gn * x
-            )
-            return gd * (glo if v < glo else ghi if v > ghi else v)
-        if channel < 6:
-            k = channel - 3
-            vib = math.sin(self._vib_phase + self._om_mean * dt)
-            if k == 2:
-                vib *= self._vib_z
-            elif k == 1:
-                vib *= -self._vib_xy
-            else:
-                vib *= self._vib_xy
-            v = self._acc_neutral[k] + ka * (self._sf[k] + vib + an * x)
-            return alo if v < alo else ahi if v > ahi else v
-        if channel == 6:
-            altitude = site - (self._z_base + self._zdot * dt)
-            vs = v_kpa * (p_ref - kpa_m * altitude) + v_off + pn * x
-            coarse, fine = self._pressure_bias
-            v = gain * vs - k_coarse * coarse - k_fine * fine
-            return plo if v < plo else phi_ if v > phi_ else v
-        if channel == 7:
-            return self._battery_v * div
-        raise ValueError(f"sensor channel must be 0..7, got {channel!r}")
+    @property
+    def _ni(self) -> int:
+        """Read position in ``_noise`` (tests compare two plants' streams)."""
+        return self.sensors.noise_index

@@ -13,6 +13,15 @@ from plant import reference
 from plant.dynamics import make_derivative
 from plant.motor import MotorModel
 from plant.params import HEXA_XL, hover_rotor_speed_rad_s, static_rotor_coefficients
+from plant.sensors import (
+    ACC_X,
+    ACC_Z,
+    BATTERY,
+    GYRO_PITCH,
+    GYRO_ROLL,
+    GYRO_YAW,
+    PRESSURE,
+)
 
 P = HEXA_XL
 G = P.gravity_m_s2
@@ -29,7 +38,8 @@ QUIET = dataclasses.replace(
     gyro_bias_walk_deg_s_per_sqrt_s=0.0,
     pressure_sensor_noise_v_rms=0.0,
 )
-GYRO_X, GYRO_Y, GYRO_Z, ACC_X, ACC_Y, ACC_Z, PRESSURE, BATTERY = range(8)
+GYROS = (GYRO_ROLL, GYRO_PITCH, GYRO_YAW)
+"""The gyro channels about body x, y, z."""
 
 
 def in_air(params=QUIET, altitude_m=20.0, rates=(0.0, 0.0, 0.0), omega=0.0, **kw):
@@ -55,11 +65,12 @@ def test_gyro_resolution_is_0_814_deg_s_per_adc_step_and_sign_follows_rate():
         rates = [0.0, 0.0, 0.0]
         rates[axis] = rate
         spun = in_air(rates=tuple(rates)).sensor_volts(0.0)
-        volts_per_deg_s = (spun[axis] - still[axis]) / 100.0
+        ch = GYROS[axis]
+        volts_per_deg_s = (spun[ch] - still[ch]) / 100.0
         assert ADC_STEP_V / volts_per_deg_s == pytest.approx(0.814, abs=0.001)
         assert volts_per_deg_s == pytest.approx(P.gyro_adc_v_per_deg_s, rel=1e-9)
-    assert still[GYRO_X] == pytest.approx(1.5, abs=1e-9)  # neutral at mid-scale of the ADC
-    assert still[GYRO_X] == pytest.approx(P.gyro_adc_neutral_v, abs=1e-9)
+    assert still[GYRO_ROLL] == pytest.approx(1.5, abs=1e-9)  # neutral at mid-scale of the ADC
+    assert still[GYRO_ROLL] == pytest.approx(P.gyro_adc_neutral_v, abs=1e-9)
 
 
 def test_pressure_resolution_is_about_0_18_m_per_adc_step():
@@ -92,8 +103,8 @@ def test_pressure_bias_shifts_the_amplified_output_into_the_adc_range():
 def test_gyro_saturates_at_its_output_swing():
     hx = in_air(rates=(math.radians(1000.0), -math.radians(1000.0), 0.0))
     v = hx.sensor_volts(0.0)
-    assert v[GYRO_X] == pytest.approx(P.gyro_rail_high_v * P.gyro_board_divider_ratio)
-    assert v[GYRO_Y] == pytest.approx(P.gyro_rail_low_v * P.gyro_board_divider_ratio)
+    assert v[GYRO_ROLL] == pytest.approx(P.gyro_rail_high_v * P.gyro_board_divider_ratio)
+    assert v[GYRO_PITCH] == pytest.approx(P.gyro_rail_low_v * P.gyro_board_divider_ratio)
 
 
 def test_battery_divider_reads_the_terminal_voltage():
@@ -107,11 +118,11 @@ def test_sensor_volts_between_steps_follow_the_rate_derivative():
     hx.schedule(plant.AngularAcceleration(0.0, 1.0, (2.0, 0.0, 0.0)))
     hx.step()
     t0 = hx.time_s
-    a, b, c = (hx.sensor_volts(t0 + f * hx.dt_s)[GYRO_X] for f in (0.0, 0.5, 1.0))
+    a, b, c = (hx.sensor_volts(t0 + f * hx.dt_s)[GYRO_ROLL] for f in (0.0, 0.5, 1.0))
     assert a < b < c
     assert b - a == pytest.approx(c - b, rel=1e-9)
     hx.step()
-    assert hx.sensor_volts(hx.time_s)[GYRO_X] == pytest.approx(c, rel=1e-6)
+    assert hx.sensor_volts(hx.time_s)[GYRO_ROLL] == pytest.approx(c, rel=1e-6)
 
 
 def test_noise_is_deterministic_for_a_seed_and_differs_between_seeds():
@@ -383,19 +394,6 @@ def test_set_state_on_the_legs_then_dropping_from_height_still_detects_the_impac
     assert not hx.truth.on_ground
     hx.advance_to(2.0)
     assert hx.truth.crashed and "hard impact" in hx.truth.crash_reason
-
-
-def test_single_channel_read_equals_the_full_read_without_noise():
-    hx = in_air(QUIET, rates=(0.3, -0.2, 0.1), omega=W_HOVER)
-    hx.set_pressure_bias(4.4, 0.5)
-    hx.schedule(plant.AngularAcceleration(0.0, 1.0, (1.0, 2.0, 3.0)))
-    for _ in range(7):
-        hx.step()
-    t = hx.time_s + 0.37 * hx.dt_s
-    full = hx.sensor_volts(t)
-    assert [hx.sensor_volt(ch, t) for ch in range(8)] == pytest.approx(list(full), abs=1e-12)
-    with pytest.raises(ValueError, match="channel"):
-        hx.sensor_volt(8, t)
 
 
 @pytest.mark.parametrize("rotor", [1, 2, 3, 4, 5, 6])

@@ -8,6 +8,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import plant
+from plant import sensors
 from plant.params import HEXA_XL as P
 
 GD = P.gyro_board_divider_ratio
@@ -61,10 +62,14 @@ def test_random_inputs_keep_the_plant_finite_and_the_outputs_on_their_rails(
         volts = hx.sensor_volts(hx.time_s + 0.5 * hx.dt_s)
         assert all(math.isfinite(x) for x in volts)
         assert all(
-            P.gyro_rail_low_v * GD - 1e-9 <= x <= P.gyro_rail_high_v * GD + 1e-9 for x in volts[:3]
+            P.gyro_rail_low_v * GD - 1e-9 <= volts[ch] <= P.gyro_rail_high_v * GD + 1e-9
+            for ch in (sensors.GYRO_ROLL, sensors.GYRO_PITCH, sensors.GYRO_YAW)
         )
-        assert all(P.accel_rail_low_v <= x <= P.accel_rail_high_v for x in volts[3:6])
-        assert P.pressure_amp_rail_low_v <= volts[6] <= P.pressure_amp_rail_high_v
+        assert all(
+            P.accel_rail_low_v <= volts[ch] <= P.accel_rail_high_v
+            for ch in (sensors.ACC_X, sensors.ACC_Y, sensors.ACC_Z)
+        )
+        assert P.pressure_amp_rail_low_v <= volts[sensors.PRESSURE] <= P.pressure_amp_rail_high_v
         t = hx.truth
         assert all(math.isfinite(x) for x in (*t.position_m, *t.velocity_m_s, *t.euler_rad))
         assert all(w >= 0.0 for w in t.rotor_speed_rad_s)

@@ -4,8 +4,9 @@ Information: this is the one place (with the ``fcemu`` commands that use it)
 that imports ``firmware`` and ``plant``. It builds
 
 * the ATmega1284p (``emulator.chip.mcu.Mcu``) with its EEPROM image file;
-* the board (``emulator.devices.board.FlightCtrlBoard``): ADC channels fed by
-  ``plant.sensor_volts`` at each conversion's sample instant, the filtered
+* the board (``emulator.devices.board.FlightCtrlBoard``): ADC channel ``k`` fed by
+  the plant's sensor ``k`` (``plant.sensors`` numbers its analog outputs by the
+  ADC pin they are wired to) at each conversion's sample instant, the filtered
   pressure-bias PWM outputs fed back to the plant, six BL-Ctrl devices on the
   TWI whose setpoints drive the plant's motors and whose telemetry is the
   plant's currents and temperatures;
@@ -36,7 +37,6 @@ from typing import Any, Final
 
 from emulator.chip import iom1284p as io
 from emulator.chip.mcu import Mcu
-from emulator.devices import board
 from emulator.devices.board import FlightCtrlBoard
 from firmware import main as fw_main
 from plant.hexacopter import Hexacopter
@@ -46,17 +46,6 @@ F_CPU: Final = io.F_CPU
 N_CHANNELS = 16
 RC_US_CENTRE = 1500
 """Pulse width of a centred stick, us (full deflection +-500 us)."""
-SENSOR_INDEX = {
-    board.ADC_GYRO_ROLL: 0,
-    board.ADC_GYRO_PITCH: 1,
-    board.ADC_GYRO_YAW: 2,
-    board.ADC_ACC_X: 3,
-    board.ADC_ACC_Y: 4,
-    board.ADC_ACC_Z: 5,
-    board.ADC_PRESSURE: 6,
-    board.ADC_BATTERY: 7,
-}
-"""ADC channel -> index in ``plant.sensor_volts``'s tuple."""
 RECEIVERS = ("sbus", "ppm")
 
 
@@ -144,20 +133,17 @@ class Rig:
         self.transit_xy_mm_s = 0
         self.transit_z_mm_s = 0
         m = self.mcu
-        plant = self.plant
-        idx = SENSOR_INDEX
+        sensors = self.plant.sensors
         self.sticks = PilotSticks()
         self.rc_receiver = rc_receiver
         self.board = FlightCtrlBoard(
             m, sticks=self.sticks, rc=rc_receiver, motors_present=tuple(blctrl_present)
         )
 
-        order = tuple(idx[ch] for ch in range(len(idx)))  # ADC channel -> plant index
-
         def volts(ch: int, cycle: int) -> float:
-            # == sensor_volts(t)[k], same noise draws; called on the typed plant (not
+            # ADC channel ch is the plant's sensor ch; called on the typed sensors (not
             # through a bound-method object) so that the compiled call is direct
-            return plant.sensor_volts_channel(order[ch], cycle / F_CPU)
+            return sensors.volts(ch, cycle / F_CPU)
 
         self.board.adc_source = volts
         self.board.on_bias_volts = self._on_bias
