@@ -113,7 +113,7 @@ def test_total_loss_of_propeller_1_is_recorded_and_plotted(prop1_loss):
 
 _REPLAYS: dict[str, tuple[dict[str, float], dict[str, float], int, int, object]] = {}
 _CHAIN = {"_w_m_s": "w", "_z_m": "z", "_abias_m_s2": "abias", "_int_z_m_s": "int_z"}
-"""Per-frame budgets of the carried altitude chain (``reference._budget``), RefState names."""
+"""Per-frame budgets of the carried altitude chain (``error_budget._budget``), RefState names."""
 
 
 def _worst_vs_reference(name: str, res: runner.FlightResult):
@@ -123,7 +123,8 @@ def _worst_vs_reference(name: str, res: runner.FlightResult):
     mode mismatches, envelope); cached per flight so both tests share one replay."""
     if name in _REPLAYS:
         return _REPLAYS[name]
-    from firmware.design.reference import TRACKING_BOUNDS, Envelope, Reference, differences
+    from firmware.design.error_budget import TRACKING_BOUNDS, Envelope, differences
+    from firmware.design.reference import Reference
     from firmware.law.step import law_reset
     from firmware.law.structs import LawInputs, LawOutputs, LawState
 
@@ -178,7 +179,7 @@ def test_integer_law_matches_the_float_reference_frame_by_frame_from_the_same_st
     """Per-frame quantisation error over the flown trace, within the bounds derived from
     the Q-formats (``step_bounds``; the carried altitude-chain states within the per-frame
     budgets that the free-running bounds accumulate; docs/control.md)."""
-    from firmware.design.reference import _budget
+    from firmware.design.error_budget import _budget
 
     _free, sync, frames, mode_mismatch, env = _worst_vs_reference(
         flight, request.getfixturevalue(flight)
@@ -197,7 +198,7 @@ def test_integer_law_tracks_the_float_reference_over_the_flown_trace(flight, req
     contraction of the per-frame error; heading, yaw command, altitude, climb and collective
     within bounds that grow with the run length (``free_running_bounds``, docs/control.md);
     the rest within ``TRACKING_BOUNDS``."""
-    from firmware.design.reference import free_running_bounds
+    from firmware.design.error_budget import free_running_bounds
 
     free, _sync, frames, mode_mismatch, env = _worst_vs_reference(
         flight, request.getfixturevalue(flight)

@@ -15,15 +15,15 @@ import pytest
 from firmware import law_constants as C
 from firmware.design import gains as G
 from firmware.design.checksim import CheckSim, Pilot, takeoff_then
-from firmware.design.reference import (
+from firmware.design.error_budget import (
     TRACKING_BOUNDS,
     Envelope,
-    Reference,
     _budget,
     differences,
     free_running_bounds,
     step_bounds,
 )
+from firmware.design.reference import Reference
 from firmware.law import LawInputs, law_reset, law_step
 from firmware.law.step import MIX_FIELDS
 

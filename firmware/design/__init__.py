@@ -7,7 +7,8 @@ model of thesis 2.25-2.36 at the 128 Hz frame, compares the gains with
 tables 6.1 and 6.2, quantises every constant to its fixed-point format and
 writes ``firmware/law_constants.py`` (and, on request, the C header of the
 flashable twin). ``firmware.design.reference`` is the float twin of the
-integer law, used to bound its quantisation error. This package may use
+integer law; ``firmware.design.error_budget`` bounds the integer law's
+quantisation error against it. This package may use
 floats, numpy and scipy; the firmware proper imports only the generated
 integers.
 """
