@@ -43,7 +43,7 @@ LABELS: tuple[str, ...] = (
     "LoopMax us",  # 27 worst main loop since boot, microseconds
     "Overruns",  # 28 main loops that missed their 128 Hz tick
     "IsrLoad permil",  # 29 handler cycles in the last frame, per mille of the frame
-    "SerialErrors",  # 30 USART0 frames/bytes dropped (all reasons)
+    "SerialErrors",  # 30 USART0 frames/bytes dropped, answers dropped (all reasons)
     "TwiErrors",  # 31 BL-Ctrl no-answers plus TWI bus errors
 )
 assert len(LABELS) == 32 and all(len(s) <= 16 for s in LABELS)

@@ -324,5 +324,8 @@ class MkSerial:
         return costs.COST_STEP8_FRAME_BASE + costs.COST_STEP8_PER_PAYLOAD_BYTE * len(payload), frame
 
     def errors(self) -> int:
-        """Every dropped serial input: byte level, frame level, refused commands."""
-        return wrapu16(self.fw.uart.rx_errors() + self.decode_errors() + self.invalid)
+        """Every dropped serial input: byte level, frame level, refused commands, and
+        requests left unanswered because the answer queue was full."""
+        return wrapu16(
+            self.fw.uart.rx_errors() + self.decode_errors() + self.invalid + self.answers_dropped
+        )

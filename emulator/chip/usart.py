@@ -259,6 +259,11 @@ class Usart:
         self._line_queue.append((tuple(bits), 0, bit_cycles))
         self._kick_line()
 
+    def host_queued(self) -> int:
+        """Frames queued on the line that have not started yet (the host's buffer; a
+        bridge bounds it by what the real link holds)."""
+        return len(self._line_queue)
+
     def line_busy(self) -> bool:
         """True while frames are queued or being received."""
         return bool(self._line_queue) or self._line_free_at > self._mcu._now

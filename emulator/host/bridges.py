@@ -16,6 +16,26 @@ it polls the bridges (host bytes enter RX at the chunk boundary's cycle) and, wh
 only through this pacing and through *when* an external host sends; with the in-memory
 bridge and no speed, runs are deterministic.
 
+Bounds (pty / TCP): the host side of the link holds what the real one holds, no more.
+The board's host link is an FTDI FT232R: what the host sends waits in the chip's 256-byte
+USB-to-UART buffer (the FT232R datasheet's "TX buffer"; its 128-byte "RX buffer" is the
+other direction) and, before it, in the host's USB-serial driver's write buffer (one page,
+4,096 bytes, on Linux). So at most :data:`LINK_HOLD_BYTES` wait for the line (0.75 s at
+58,140 baud); a host that writes faster is held back on a real link. A pty or socket
+buffer is larger (20 KiB and more), so with ``overflow="drop"`` (the default) a bridge
+reads what the host wrote, queues what fits and drops the rest, counted in
+``bytes_dropped``: memory and latency stay bounded and every lost byte is counted. With
+``overflow="block"`` it reads only what fits and leaves the rest in the pty / socket,
+whose buffer then fills and blocks the writer (lossless, but the kernel's buffer adds its
+own latency). Bytes the host does not read are kept up to :data:`MAX_PENDING_TO_HOST`;
+older ones are dropped and counted in ``tx_dropped``.
+
+Link ownership (``PtyBridge(link=...)``): the symlink is replaced atomically; one that
+points to a live pty (another emulator) is taken over (``took_over`` says from which
+pty) or, with ``take_over=False``, refused. On close the link is removed only if it
+still points to this bridge's pty, so a newer emulator's link survives an older one's
+exit.
+
 Nothing here prints: user-facing messages are the caller's (the ``fcemu`` commands).
 """
 
@@ -36,9 +56,19 @@ from emulator.chip.usart import Usart
 DEFAULT_CHUNK_CYCLES = io.F_CPU // 1000
 """Emulated time between bridge polls and pacing decisions: 1 ms (20,000 cycles)."""
 READ_CHUNK_BYTES = 4096
+MAX_READS_PER_POLL = 16
+"""With ``overflow="drop"``: reads per poll (64 KiB per 1 ms chunk), beyond which the
+host's bytes stay in the pty / socket until the next poll."""
+FT232R_TX_BUFFER_BYTES = 256
+"""The FT232R's USB-to-UART ("TX") buffer, bytes (FT232R datasheet, section 4)."""
+HOST_DRIVER_BUFFER_BYTES = 4096
+"""The host's USB-serial driver's write buffer (Linux usb-serial: one page), bytes."""
+LINK_HOLD_BYTES = FT232R_TX_BUFFER_BYTES + HOST_DRIVER_BUFFER_BYTES
+"""Host bytes a pty / TCP bridge keeps waiting for the line: 4,352 (0.75 s at 58,140 baud)."""
+OVERFLOWS = ("drop", "block")
 MAX_PENDING_TO_HOST = 1 << 16
-"""Bytes kept for a host that does not read (pty/TCP); older ones are dropped, as a real
-line loses what nobody receives."""
+"""Bytes kept for a host that does not read (pty/TCP); older ones are dropped (counted in
+``tx_dropped``), as a real line loses what nobody receives."""
 
 
 class BridgeError(Exception):
@@ -58,6 +88,11 @@ class Bridge:
         self.usart = usart
         self.bytes_to_host = 0
         self.bytes_from_host = 0
+        """Host bytes handed to the USART's line."""
+        self.bytes_dropped = 0
+        """Host bytes read and dropped because the link's buffer was full (pty / TCP)."""
+        self.tx_dropped = 0
+        """Transmitted bytes dropped because the host did not read them (pty / TCP)."""
         self._host_bit_cycles = None if host_baud is None else round(io.F_CPU / host_baud)
         usart.tx_sinks.append(self._on_tx)
 
@@ -70,6 +105,16 @@ class Bridge:
 
     def poll(self) -> None:
         """Move bytes the host has sent into the USART's receive queue."""
+
+    def counters(self) -> dict[str, int]:
+        """Byte counts of the link, host side and chip side (for reports)."""
+        return {
+            "bytes_from_host": self.bytes_from_host,
+            "bytes_to_host": self.bytes_to_host,
+            "bytes_dropped": self.bytes_dropped,
+            "tx_dropped": self.tx_dropped,
+            "rx_overruns": self.usart.overruns,
+        }
 
     def close(self) -> None:
         """Release resources and detach from the USART."""
@@ -127,10 +172,24 @@ class MemoryBridge(Bridge):
 
 
 class _FdBridge(Bridge):
-    """Shared logic of bridges on a non-blocking file descriptor."""
+    """Shared logic of bridges on a non-blocking file descriptor: host input bounded by
+    ``capacity`` bytes waiting for the line, the excess dropped (``overflow="drop"``)
+    or left unread (``"block"``)."""
 
-    def __init__(self, usart: Usart, host_baud: float | None = None) -> None:
+    def __init__(
+        self,
+        usart: Usart,
+        host_baud: float | None = None,
+        overflow: str = "drop",
+        capacity: int = LINK_HOLD_BYTES,
+    ) -> None:
+        if overflow not in OVERFLOWS:
+            raise BridgeError(f"overflow must be one of {OVERFLOWS}, not {overflow!r}")
+        if capacity < 1:
+            raise BridgeError(f"link capacity must be at least 1 byte, not {capacity}")
         super().__init__(usart, host_baud)
+        self.overflow = overflow
+        self.capacity = capacity
         self._out = bytearray()
 
     def _fd(self) -> int | None:
@@ -141,8 +200,10 @@ class _FdBridge(Bridge):
         self._out.append(byte)
         if len(self._out) >= 64:
             self._flush()
-            if len(self._out) > MAX_PENDING_TO_HOST:
-                del self._out[: len(self._out) - MAX_PENDING_TO_HOST]
+            excess = len(self._out) - MAX_PENDING_TO_HOST
+            if excess > 0:
+                del self._out[:excess]
+                self.tx_dropped += excess
 
     def _flush(self) -> None:
         fd = self._fd()
@@ -165,19 +226,36 @@ class _FdBridge(Bridge):
     def _disconnected(self) -> None:
         pass
 
+    def room(self) -> int:
+        """Host bytes the link can still hold (``capacity`` minus those waiting)."""
+        return max(0, self.capacity - self.usart.host_queued())
+
     def _read_into_usart(self, fd: int) -> bool:
-        """Read what is available; False if the other end went away."""
-        try:
-            data = os.read(fd, READ_CHUNK_BYTES)
-        except BlockingIOError:
-            return True
-        except OSError as exc:
-            if exc.errno in (errno.EIO, errno.ECONNRESET):
-                return False  # pty: no process has the slave open
-            raise
-        if not data:
-            return False
-        self._to_usart(data)
+        """Read what the host sent, within the link's bound; False if the other end went
+        away."""
+        block = self.overflow == "block"
+        for _ in range(1 if block else MAX_READS_PER_POLL):
+            room = self.room()
+            if block and not room:
+                return True  # left in the pty / socket: the writer is held back
+            try:
+                data = os.read(fd, min(room, READ_CHUNK_BYTES) if block else READ_CHUNK_BYTES)
+            except BlockingIOError:
+                return True
+            except OSError as exc:
+                if exc.errno in (errno.EIO, errno.ECONNRESET):
+                    return False  # pty: no process has the slave open
+                raise
+            n = len(data)
+            if not n:
+                return False
+            if n > room:
+                self.bytes_dropped += n - room  # the link's buffer is full: lost, counted
+                data = data[:room]
+            if data:
+                self._to_usart(data)
+            if n < READ_CHUNK_BYTES:
+                return True  # a short read: nothing more waiting
         return True
 
 
@@ -186,26 +264,64 @@ class PtyBridge(_FdBridge):
     (e.g. with pyserial), optionally reachable through a stable symlink ``link``."""
 
     def __init__(
-        self, usart: Usart, link: str | Path | None = None, host_baud: float | None = None
+        self,
+        usart: Usart,
+        link: str | Path | None = None,
+        host_baud: float | None = None,
+        overflow: str = "drop",
+        capacity: int = LINK_HOLD_BYTES,
+        take_over: bool = True,
     ) -> None:
-        super().__init__(usart, host_baud)
+        super().__init__(usart, host_baud, overflow, capacity)
         self._master, self._slave = os.openpty()
         tty.setraw(self._slave)
         os.set_blocking(self._master, False)
         self.path = os.ttyname(self._slave)
         self.link: Path | None = None
+        self.took_over: str | None = None
+        """The live pty ``link`` pointed to before this bridge took it over, if any."""
         if link is not None:
-            link = Path(link)
             try:
-                if link.is_symlink():
-                    link.unlink()
-                elif link.exists():
-                    raise BridgeError(f"{link} exists and is not a symlink; refusing to replace it")
-                link.symlink_to(self.path)
-            except OSError as exc:
+                self.took_over = self._claim(Path(link), take_over)
+            except (BridgeError, OSError) as exc:
+                Bridge.close(self)
                 self._close_fds()
+                if isinstance(exc, BridgeError):
+                    raise
                 raise BridgeError(f"cannot create symlink {link}: {exc.strerror}") from None
-            self.link = link
+            self.link = Path(link)
+
+    def _claim(self, link: Path, take_over: bool) -> str | None:
+        """Point ``link`` at this pty (atomically); return the live pty it pointed to."""
+        previous = None
+        if link.is_symlink():
+            target = os.readlink(link)
+            if os.path.exists(target) and Path(target).is_char_device():
+                previous = target
+        elif link.exists():
+            raise BridgeError(f"{link} exists and is not a symlink; refusing to replace it")
+        if previous is not None and not take_over:
+            raise BridgeError(f"{link} points to {previous}, a live pty (another emulator?)")
+        tmp = link.with_name(f".{link.name}.{os.getpid()}.tmp")
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
+        os.symlink(self.path, tmp)
+        try:
+            os.replace(tmp, link)
+        except OSError:
+            with contextlib.suppress(OSError):
+                tmp.unlink()
+            raise
+        return previous
+
+    def owns_link(self) -> bool:
+        """True if ``link`` still points to this bridge's pty."""
+        if self.link is None:
+            return False
+        try:
+            return os.readlink(self.link) == self.path
+        except OSError:
+            return False
 
     def _fd(self) -> int | None:
         return self._master
@@ -221,10 +337,9 @@ class PtyBridge(_FdBridge):
 
     def close(self) -> None:
         super().close()
-        if self.link is not None:
+        if self.owns_link():  # a newer emulator's link is left alone
             with contextlib.suppress(OSError):
-                if self.link.is_symlink():
-                    self.link.unlink()
+                self.link.unlink()  # type: ignore[union-attr]
         self._close_fds()
 
 
@@ -238,8 +353,10 @@ class TcpBridge(_FdBridge):
         host: str = "127.0.0.1",
         port: int = 0,
         host_baud: float | None = None,
+        overflow: str = "drop",
+        capacity: int = LINK_HOLD_BYTES,
     ) -> None:
-        super().__init__(usart, host_baud)
+        super().__init__(usart, host_baud, overflow, capacity)
         try:
             self._server = socket.create_server((host, port))
         except OSError as exc:
