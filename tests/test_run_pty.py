@@ -156,8 +156,10 @@ def test_link_makes_a_symlink_and_bad_arguments_give_one_line_errors(tmp_path):
 
 
 @pytest.mark.parametrize("arg", ["--speed=-1", "--seconds=abc", "--tcp=nohost"])
-def test_invalid_options_are_refused_by_the_parser(arg):
+def test_invalid_options_are_one_line_errors(arg):
+    # one style for every range error, as ``fcemu fly``'s: one line, exit 1 (no usage text)
     res = subprocess.run(
         [sys.executable, "-m", "emulator", "run", arg], capture_output=True, text=True, timeout=60
     )
-    assert res.returncode == 2 and "Traceback" not in res.stderr
+    assert res.returncode == 1 and "Traceback" not in res.stderr
+    assert res.stderr.startswith("fcemu run: error:") and len(res.stderr.splitlines()) == 1

@@ -18,6 +18,7 @@ The image is a file of exactly 4,096 bytes; each completed write is persisted at
 
 from __future__ import annotations
 
+import contextlib
 import os
 from pathlib import Path
 from typing import TYPE_CHECKING, Final
@@ -151,6 +152,8 @@ class Eeprom:
             tmp.write_bytes(bytes(self.data))
             os.replace(tmp, self.path)
         except OSError as exc:
+            with contextlib.suppress(OSError):
+                tmp.unlink()  # no half-written temporary left behind (the image is intact)
             raise EepromImageError(
                 f"cannot write EEPROM image {self.path}: {exc.strerror}"
             ) from None

@@ -8,12 +8,18 @@ stopped; Ctrl-C ends cleanly with a short summary on stderr.
 from __future__ import annotations
 
 import argparse
-import os
 import signal
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
+from emulator.testbed.commands import _args
 from protocol.cli_support import CliError
+
+if TYPE_CHECKING:
+    from emulator.host.bridges import Bridge
+    from emulator.host.vcd import VcdTracer
+    from emulator.testbed.rig import Rig
 
 NAME = "run"
 HELP = "run the emulated FlightCtrl on a virtual serial port (pty or TCP)"
@@ -34,48 +40,43 @@ examples:
 def _hostport(text: str) -> tuple[str, int]:
     host, sep, port = text.rpartition(":")
     if not sep or not host or not port.isdigit() or not 0 <= int(port) <= 65535:
-        raise argparse.ArgumentTypeError(f"expected HOST:PORT, got {text!r}")
+        raise CliError(f"--tcp expects HOST:PORT, got {text!r}")
     return host, int(port)
 
 
-def _positive(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not v > 0:
-        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
-    return v
-
-
-def _speed(text: str) -> float:
-    if text in ("max", "0"):
-        return 0.0
-    return _positive(text)
-
-
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    _args.allow_negative_numbers(parser)
     where = parser.add_mutually_exclusive_group()
     where.add_argument("--pty", action="store_true", help="serve a pseudo-terminal (default)")
-    where.add_argument(
-        "--tcp", type=_hostport, metavar="HOST:PORT", help="serve TCP instead (one client)"
+    where.add_argument("--tcp", metavar="HOST:PORT", help="serve TCP instead (one client)")
+    parser.add_argument(
+        "--link",
+        metavar="PATH",
+        help="also make PATH a symlink to the pty (taken over from a live emulator, with a "
+        "notice; removed at exit only if it still points to this pty)",
     )
-    parser.add_argument("--link", metavar="PATH", help="also make PATH a symlink to the pty")
+    parser.add_argument(
+        "--link-overflow",
+        choices=("drop", "block"),
+        default="drop",
+        help="host bytes beyond what the real link holds (4,352): 'drop' and count them "
+        "(default) or 'block' the writer (left in the pty / socket)",
+    )
     parser.add_argument(
         "--speed",
-        type=_speed,
-        default=1.0,
+        default="1",
         metavar="X",
-        help="emulated seconds per wall second (default 1 = real time; 'max' = unpaced)",
+        help=f"emulated seconds per wall second, >= {_args.MIN_SPEED:g} (default 1 = real "
+        "time; 'max' = unpaced)",
     )
-    parser.add_argument(
-        "--seconds", type=_positive, metavar="S", help="stop after S emulated seconds"
-    )
+    parser.add_argument("--seconds", metavar="S", help="stop after S emulated seconds")
     parser.add_argument(
         "--eeprom", metavar="FILE", help="EEPROM image file (4096 bytes; created if missing)"
     )
     parser.add_argument("--vcd", metavar="FILE", help="write a VCD trace of the run")
-    parser.add_argument("--seed", type=int, default=0, metavar="N", help="plant seed (default 0)")
+    parser.add_argument(
+        "--seed", default="0", metavar="N", help=f"plant seed, 0..{_args.SEED_MAX} (default 0)"
+    )
     parser.add_argument(
         "--receiver",
         choices=("sbus", "ppm"),
@@ -87,17 +88,39 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def _warn(msg: str) -> None:
+    print(f"fcemu run: warning: {msg}", file=sys.stderr, flush=True)
+
+
+def link_report(bridge: Bridge, rig: Rig) -> str:
+    """The link's and the firmware's drop counts, for the exit line."""
+    b = bridge.counters()
+    ser = rig.fw.serial
+    return (
+        f"link: {b['bytes_from_host']} bytes in, {b['bytes_dropped']} dropped (link buffer "
+        f"full), {b['rx_overruns']} lost to overrun (DOR), {b['bytes_to_host']} bytes out, "
+        f"{b['tx_dropped']} unread; {ser.frames_ok} requests acted on, "
+        f"{ser.answers_dropped} unanswered (answer queue full)"
+    )
+
+
 def run(args: argparse.Namespace) -> int:
+    from emulator.chip.eeprom import EepromImageError
     from emulator.host.bridges import BridgeError, PtyBridge, TcpBridge, run_paced
     from emulator.testbed.rig import Rig
 
     if args.link and args.tcp:
         raise CliError("--link only applies to --pty")
+    tcp = _hostport(args.tcp) if args.tcp else None
+    seconds = _args.seconds("--seconds", args.seconds)
+    speed = _args.speed("--speed", args.speed)
+    seed = _args.seed("--seed", args.seed)
     eeprom = Path(args.eeprom) if args.eeprom else None
-    if eeprom is not None and eeprom.exists() and not eeprom.is_file():
-        raise CliError(f"--eeprom {eeprom}: not a regular file")
-    if eeprom is not None and not os.access(eeprom.parent if str(eeprom.parent) else ".", os.W_OK):
-        raise CliError(f"--eeprom {eeprom}: directory {eeprom.parent} is missing or not writable")
+    if eeprom is not None:
+        _args.check_output_file("--eeprom", eeprom)
+    if args.vcd:
+        _args.check_output_file("--vcd", Path(args.vcd))
+    eeprom_existed = eeprom is not None and eeprom.exists()
 
     log_sink = None
     if args.log:
@@ -106,7 +129,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"[{cycle / 20_000_000:10.4f}] {msg}", file=sys.stderr, flush=True)
 
     try:
-        rig = Rig(seed=args.seed, eeprom_path=eeprom, rc_receiver=args.receiver, log_sink=log_sink)
+        rig = Rig(seed=seed, eeprom_path=eeprom, rc_receiver=args.receiver, log_sink=log_sink)
     except Exception as exc:  # EEPROM image of the wrong size, unreadable file...
         raise CliError(f"cannot start the rig: {exc}") from None
     tracer = None
@@ -119,48 +142,75 @@ def run(args: argparse.Namespace) -> int:
             raise CliError(f"--vcd {args.vcd}: {exc.strerror}") from None
     # the port appears once the firmware's USART0 is listening (init step 3, < 1 ms),
     # so a client that talks at once is heard, as it would be by a powered board
-    rig.run_until(UART_READY_S)
     try:
-        if args.tcp:
-            bridge = TcpBridge(rig.mcu.usart0, *args.tcp)
+        rig.run_until(UART_READY_S)
+        bridge: Bridge
+        if tcp is not None:
+            bridge = TcpBridge(rig.mcu.usart0, *tcp, overflow=args.link_overflow)
             name = bridge.url
         else:
-            bridge = PtyBridge(rig.mcu.usart0, args.link)
+            bridge = PtyBridge(rig.mcu.usart0, args.link, overflow=args.link_overflow)
             name = str(bridge.link or bridge.path)
-    except (BridgeError, OSError) as exc:
-        if tracer is not None:
-            tracer.close()
+    except (BridgeError, OSError, EepromImageError) as exc:
+        _close_tracer(tracer)
         raise CliError(f"cannot open the serial endpoint: {exc}") from None
     print(f"serial: {name}", flush=True)
+    if isinstance(bridge, PtyBridge) and bridge.took_over:
+        _warn(f"--link {bridge.link} pointed to {bridge.took_over}, a live pty; it now points here")
 
     stop = {"flag": False}
 
     def on_term(_sig: int, _frame: object) -> None:
         stop["flag"] = True
 
+    def should_stop() -> bool:
+        if not notice["eeprom"] and rig.fw is not None and rig.fw.eeprom_defaults:
+            notice["eeprom"] = True
+            if eeprom_existed and not args.log:
+                problem = next(
+                    (m for _, m in rig.mcu.log_lines if "factory defaults" in m), "not valid"
+                )
+                _warn(f"--eeprom {eeprom}: {problem.removeprefix('WARNING: ')} (rewritten)")
+        return stop["flag"]
+
+    notice = {"eeprom": False}
     old = signal.signal(signal.SIGTERM, on_term)
     interrupted = False
+    failure: str | None = None
     try:
-        run_paced(
-            rig.mcu,
-            args.seconds,
-            [bridge],
-            speed=args.speed or None,
-            should_stop=lambda: stop["flag"],
-        )
+        run_paced(rig.mcu, seconds, [bridge], speed=speed, should_stop=should_stop)
     except KeyboardInterrupt:
         interrupted = True
+    except EepromImageError as exc:
+        failure = str(exc)
+    except OSError as exc:  # the VCD trace's disk filled up, the pty failed...
+        failure = f"{exc.filename or 'I/O'}: {exc.strerror or exc}"
     finally:
         signal.signal(signal.SIGTERM, old)
         bridge.close()
-        if tracer is not None:
-            tracer.close()
+        closed = _close_tracer(tracer)
+        if failure is None and closed is not None:
+            failure = closed
     c = rig.counters()
+    how = "failed" if failure else "interrupted" if interrupted else "stopped"
     print(
-        f"fcemu run: {'interrupted' if interrupted else 'stopped'} after {rig.time_s:.2f} s "
+        f"fcemu run: {how} after {rig.time_s:.2f} s "
         f"emulated; {c['loops']} main loops, {c['overruns']} overruns, worst loop "
-        f"{c['loop_max_us']} us, {c['serial_errors']} serial errors",
+        f"{c['loop_max_us']} us, {c['serial_errors']} serial errors; {link_report(bridge, rig)}",
         file=sys.stderr,
         flush=True,
     )
+    if failure:
+        raise CliError(failure)
     return 0
+
+
+def _close_tracer(tracer: VcdTracer | None) -> str | None:
+    """Close the VCD trace; the error as one line if it could not be finished."""
+    if tracer is None:
+        return None
+    try:
+        tracer.close()
+    except OSError as exc:
+        return f"--vcd {exc.filename or 'trace'}: {exc.strerror or exc} (the trace is incomplete)"
+    return None
