@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 import select
 import socket
+import time
 
 import pytest
 
@@ -131,3 +132,88 @@ def test_host_at_57600_baud_is_received_by_the_58140_baud_usart():
     assert [b - a for a, b in zip(rx_times, rx_times[1:], strict=False)] == [10 * bit] * 4
     with pytest.raises(BridgeError, match="positive"):
         MemoryBridge(m.usart0, host_baud=0)
+
+
+def _slave(br: PtyBridge) -> int:
+    fd = os.open(br.path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+    import tty
+
+    tty.setraw(fd)
+    return fd
+
+
+def _write_all(fd: int, data: bytes) -> int:
+    """Write what the pty takes without blocking; the count written."""
+    n = 0
+    while n < len(data):
+        try:
+            n += os.write(fd, data[n : n + 4096])
+        except BlockingIOError:
+            break
+    return n
+
+
+def test_pty_bridge_holds_at_most_the_link_capacity_and_counts_the_rest():
+    from emulator.host.bridges import LINK_HOLD_BYTES
+
+    assert LINK_HOLD_BYTES == 256 + 4096  # FT232R TX buffer + the host driver's page
+    m, _ = _echo_mcu()
+    br = PtyBridge(m.usart0)
+    fd = _slave(br)
+    try:
+        sent = _write_all(fd, b"x" * 12_000)
+        for _ in range(200):  # the pty hands over at most 4,095 bytes per read
+            br.poll()
+            if br.bytes_from_host + br.bytes_dropped == sent:
+                break
+            time.sleep(0.01)
+        assert m.usart0.host_queued() == LINK_HOLD_BYTES
+        assert br.bytes_from_host == LINK_HOLD_BYTES
+        assert br.bytes_from_host + br.bytes_dropped == sent
+        run_paced(m, 0.05, [br], speed=None)  # 0.05 s at the line rate: ~290 bytes
+        assert m.usart0.host_queued() <= LINK_HOLD_BYTES
+        c = br.counters()
+        assert c["bytes_dropped"] == sent - LINK_HOLD_BYTES and c["rx_overruns"] == 0
+    finally:
+        os.close(fd)
+        br.close()
+
+
+def test_pty_bridge_with_overflow_block_leaves_the_excess_in_the_pty():
+    m, _ = _echo_mcu()
+    br = PtyBridge(m.usart0, overflow="block", capacity=100)
+    fd = _slave(br)
+    try:
+        sent = _write_all(fd, b"y" * 1000)
+        time.sleep(0.05)
+        br.poll()
+        assert m.usart0.host_queued() == 100 and br.bytes_dropped == 0
+        run_paced(m, 1.0, [br], speed=None)  # the line drains it all, nothing lost
+        assert br.bytes_from_host == sent and br.bytes_dropped == 0
+    finally:
+        os.close(fd)
+        br.close()
+    with pytest.raises(BridgeError, match="overflow"):
+        PtyBridge(m.usart0, overflow="nope")
+
+
+def test_pty_link_is_taken_over_and_removed_only_by_its_owner(tmp_path):
+    m = Mcu()
+    link = tmp_path / "fc"
+    first = PtyBridge(m.usart0, link)
+    second = PtyBridge(m.usart0, link)
+    try:
+        assert second.took_over == first.path and os.readlink(link) == second.path
+        assert not first.owns_link() and second.owns_link()
+        with pytest.raises(BridgeError, match="live pty"):
+            PtyBridge(m.usart0, link, take_over=False)
+        first.close()
+        assert os.readlink(link) == second.path  # the newer emulator's link survives
+    finally:
+        second.close()
+    assert not os.path.lexists(link)
+    os.symlink("/nonexistent/pts/99", link)  # a stale link is replaced without notice
+    third = PtyBridge(m.usart0, link, take_over=False)
+    assert third.took_over is None
+    third.close()
+    assert not os.path.lexists(link)

@@ -163,3 +163,73 @@ def test_invalid_options_are_one_line_errors(arg):
     )
     assert res.returncode == 1 and "Traceback" not in res.stderr
     assert res.stderr.startswith("fcemu run: error:") and len(res.stderr.splitlines()) == 1
+
+
+def _start(*args: str) -> tuple[subprocess.Popen, str]:
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "emulator", "run", "--pty", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    first = proc.stdout.readline()
+    assert first.startswith("serial: "), first
+    return proc, first.split(": ", 1)[1].strip()
+
+
+def _rows(path) -> int:
+    return max(0, len(path.read_text().splitlines()) - 1) if path.exists() else 0
+
+
+def _wait_rows(path, n: int, timeout_s: float) -> int:
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if (k := _rows(path)) >= n:
+            return k
+        time.sleep(0.1)
+    raise AssertionError(f"{path}: {_rows(path)} rows, expected {n} within {timeout_s} s")
+
+
+def test_an_overlapping_restart_keeps_the_link_and_the_logger_logging(tmp_path):
+    # emulator 1 on --link L, a logger on L; emulator 2 on the same L takes it over;
+    # emulator 1's exit must leave L (now emulator 2's) alone, and the logger follows
+    link = tmp_path / "fc"
+    csv = tmp_path / "log.csv"
+    procs: list[subprocess.Popen] = []
+    try:
+        emu1, name = _start("--link", str(link), "--seconds", "120")
+        procs.append(emu1)
+        assert name == str(link)
+        pty1 = os.readlink(link)
+        log = subprocess.Popen(
+            [sys.executable, "-m", "ground_station", "log", str(link), "--out", str(csv)]
+            + ["--rate", "10", "--quiet"],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        procs.append(log)
+        _wait_rows(csv, 5, 60)
+        emu2, _ = _start("--link", str(link), "--seconds", "120")
+        procs.append(emu2)
+        pty2 = os.readlink(link)
+        assert pty2 != pty1 and pty2.startswith("/dev/pts/")
+        emu1.send_signal(2)
+        _, err1 = emu1.communicate(timeout=30)
+        assert emu1.returncode == 0 and "Traceback" not in err1
+        assert os.readlink(link) == pty2  # emulator 1 did not remove emulator 2's link
+        n = _rows(csv)
+        _wait_rows(csv, n + 10, 60)  # the logger reconnected to emulator 2 and logs on
+        log.send_signal(2)
+        _, log_err = log.communicate(timeout=30)
+        assert "back after" in log_err, log_err
+        emu2.send_signal(2)
+        _, err2 = emu2.communicate(timeout=30)
+        assert emu2.returncode == 0
+        assert f"pointed to {pty1}, a live pty; it now points here" in err2
+        assert not os.path.lexists(link)  # emulator 2 removed its own link
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+                p.communicate()
