@@ -22,6 +22,13 @@ pytest.importorskip("emulator.testbed.flight.backend")
         (["--scenario", "hover", "--seconds", "0"], "--seconds must be a positive number"),
         (["--scenario", "hover", "--seconds", "nan"], "--seconds must be a positive number"),
         (["--scenario", "hover", "--seed", "-1"], "--seed must be in"),
+        (["--scenario", "hover", "--seed", str(2**40)], "--seed must be in 0..4294967295"),
+        (["--scenario", "hover", "--seconds", "inf"], "--seconds must be a positive number"),
+        (["--scenario", "hover", "--seconds", "-inf"], "--seconds must be a positive number"),
+        (["--scenario", "hover", "--seconds", "abc"], "--seconds expects a number"),
+        (["--scenario", "hover", "--speed", "1e-300"], "--speed must be a finite number"),
+        (["--scenario", "hover", "--speed", "0"], "--speed must be a finite number"),
+        (["--scenario", "hover", "--out", "/proc/x"], "--out /proc/x: cannot create"),
     ],
 )
 def test_bad_arguments_are_one_line_errors_with_status_1(argv, message, capsys):
@@ -68,3 +75,53 @@ def test_pty_mode_prints_the_serial_path_first(tmp_path):
     assert res.returncode == 0, res.stderr
     first = res.stdout.splitlines()[0]
     assert first.startswith("serial: /dev/")
+
+
+def test_out_is_checked_before_the_flight(capsys):
+    # refused at once: nothing is flown for results that could not be written
+    import time
+
+    t0 = time.monotonic()
+    assert fcemu_main(["fly", "--scenario", "hover", "--out", "/proc/x", "--quiet"]) == 1
+    assert time.monotonic() - t0 < 5
+    out, err = capsys.readouterr()
+    assert out == "" and err.count("\n") == 1 and "Traceback" not in err
+
+
+def test_a_full_disk_while_writing_is_one_line_and_leaves_whole_files_only(
+    tmp_path, monkeypatch, capsys
+):
+    import errno
+
+    from emulator.testbed.flight import recording
+
+    def full(path, arrays):
+        with open(path, "wb") as fh:
+            fh.write(b"PK\x03\x04 half a zip")
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(recording, "save_npz", full)
+    out = tmp_path / "run"
+    argv = ["fly", "--scenario", "hover", "--seconds", "2", "--out", str(out), "--quiet"]
+    assert fcemu_main(argv) == 1
+    text = capsys.readouterr().err
+    err = [ln for ln in text.splitlines() if ln.startswith("fcemu fly: error:")]
+    assert len(err) == 1 and "No space left on device" in err[0] and "Traceback" not in text
+    # the capture was complete before the failure and is valid; no temporary is left
+    assert sorted(p.name for p in out.iterdir()) == ["serial_tx.hxraw"]
+    assert len(read_raw_capture(out / "serial_tx.hxraw").data) > 0
+
+
+def test_a_run_too_short_for_its_trial_says_so(tmp_path, capsys):
+    out = tmp_path / "short"
+    argv = ["fly", "--scenario", "fail-prop1", "--seconds", "1", "--out", str(out), "--quiet"]
+    assert fcemu_main(argv) == 0
+    text, err = capsys.readouterr()
+    assert "no trial will be flown" in err
+    assert "WARNING: the run ends at 1.0 s, before the trial starts" in text
+    s = json.loads((out / "summary.json").read_text())
+    assert s["trial_reached"] is False and s["events"] == []
+    assert s["events_not_reached"] == ["t=1s propeller 1 at 0%"]
+    assert set(s["serial"]) == {
+        "link_dropped", "tx_unread", "rx_overruns", "answers_dropped", "serial_errors",
+    }  # fmt: skip

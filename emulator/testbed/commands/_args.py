@@ -50,7 +50,9 @@ def seconds(option: str, text: str | None) -> float | None:
         return None
     v = number(option, text)
     if not (math.isfinite(v) and 0 < v <= MAX_SECONDS):
-        raise CliError(f"{option} must be a number of seconds in (0, {MAX_SECONDS:g}], got {text}")
+        raise CliError(
+            f"{option} must be a positive number of seconds up to {MAX_SECONDS:g}, got {text}"
+        )
     return v
 
 

@@ -13,10 +13,10 @@ figures laid out like the thesis's figures 6.7-6.18. See ``docs/flight.md``.
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 from pathlib import Path
 
+from emulator.testbed.commands import _args
 from protocol.cli_support import CliError
 
 NAME = "fly"
@@ -25,13 +25,17 @@ DESCRIPTION = __doc__
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    _args.allow_negative_numbers(parser)
     parser.add_argument("--scenario", required=True, metavar="NAME", help="scenario to fly")
+    parser.add_argument("--seconds", metavar="S", help="emulated seconds (default: the scenario's)")
     parser.add_argument(
-        "--seconds", type=float, metavar="S", help="emulated seconds (default: the scenario's)"
+        "--seed", default="0", metavar="N", help=f"noise seed, 0..{_args.SEED_MAX} (default 0)"
     )
-    parser.add_argument("--seed", type=int, default=0, metavar="N", help="noise seed (default 0)")
     parser.add_argument(
-        "--out", type=Path, metavar="DIR", help="output directory (runs/<scenario>)"
+        "--out",
+        type=Path,
+        metavar="DIR",
+        help="output directory (runs/<scenario>; checked for writing before the flight)",
     )
     parser.add_argument("--plot", action="store_true", help="also write PNG figures")
     parser.add_argument(
@@ -40,7 +44,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="expose USART0 on a pseudo-terminal and pace to real time (prints 'serial: <path>')",
     )
     parser.add_argument(
-        "--speed", type=float, default=1.0, help="with --pty: emulated / wall time (default 1.0)"
+        "--speed", default="1", help="with --pty: emulated / wall time (default 1.0)"
     )
     parser.add_argument(
         "--strict", action="store_true", help="strict mode: dispatch every interrupt individually"
@@ -57,15 +61,19 @@ def run(args: argparse.Namespace) -> int:
         scenario = get(args.scenario)
     except UnknownScenario as exc:
         raise CliError(str(exc)) from None
-    if args.seconds is not None and not (math.isfinite(args.seconds) and args.seconds > 0):
-        raise CliError(f"--seconds must be a positive number, got {args.seconds}")
-    if args.speed is not None and not (math.isfinite(args.speed) and args.speed > 0):
-        raise CliError(f"--speed must be a positive number, got {args.speed}")
-    if not 0 <= args.seed < 2**32:
-        raise CliError(f"--seed must be in 0..{2**32 - 1}, got {args.seed}")
+    seconds = _args.seconds("--seconds", args.seconds)
+    speed = _args.speed("--speed", args.speed, allow_max=False)
+    seed = _args.seed("--seed", args.seed)
     out_dir: Path = args.out if args.out is not None else Path("runs") / scenario.name
-    if out_dir.exists() and not out_dir.is_dir():
-        raise CliError(f"--out {out_dir} exists and is not a directory")
+    _args.check_output_dir("--out", out_dir)  # before the flight, not after it
+    total = scenario.default_seconds if seconds is None else seconds
+    if total <= scenario.trial_start_s:
+        print(
+            f"fcemu fly: warning: --seconds {total:g} ends before the trial starts at"
+            f" {scenario.trial_start_s:g} s: no trial will be flown",
+            file=sys.stderr,
+            flush=True,
+        )
     try:
         from emulator.testbed.flight.backend import RigBackend
     except ImportError as exc:
@@ -73,7 +81,7 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         backend = RigBackend(
-            seed=args.seed,
+            seed=seed,
             sensor_noise=scenario.sensor_noise,
             strict=True if args.strict else None,
             pty=args.pty,
@@ -82,7 +90,6 @@ def run(args: argparse.Namespace) -> int:
         raise CliError(f"cannot build the rig: {exc}") from None
     if args.pty:
         print(f"serial: {backend.pty_path}", flush=True)
-    total = scenario.default_seconds if args.seconds is None else args.seconds
     bar = None
     if not args.quiet and sys.stderr.isatty():
         from tqdm import tqdm
@@ -98,10 +105,10 @@ def run(args: argparse.Namespace) -> int:
         result = runner.fly(
             backend,
             scenario,
-            seconds=args.seconds,
-            seed=args.seed,
+            seconds=seconds,
+            seed=seed,
             progress=progress,
-            pace=args.speed if args.pty else None,
+            pace=speed if args.pty else None,
             io_poll=backend.poll_io if args.pty else None,
         )
     finally:
@@ -110,8 +117,8 @@ def run(args: argparse.Namespace) -> int:
         backend.close()
     try:
         files = runner.write_result(result, out_dir, plot=args.plot)
-    except OSError as exc:
-        raise CliError(f"cannot write to {out_dir}: {exc}") from None
+    except OSError as exc:  # a full disk: whole files only, no temporaries left
+        raise CliError(f"cannot write to {out_dir}: {exc.strerror or exc}") from None
     print(format_summary(result.summary))
     print(f"  wrote {', '.join(p.name for p in files.values())} to {out_dir}")
     return 0

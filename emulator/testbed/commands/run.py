@@ -46,9 +46,8 @@ def _hostport(text: str) -> tuple[str, int]:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     _args.allow_negative_numbers(parser)
-    where = parser.add_mutually_exclusive_group()
-    where.add_argument("--pty", action="store_true", help="serve a pseudo-terminal (default)")
-    where.add_argument("--tcp", metavar="HOST:PORT", help="serve TCP instead (one client)")
+    parser.add_argument("--pty", action="store_true", help="serve a pseudo-terminal (default)")
+    parser.add_argument("--tcp", metavar="HOST:PORT", help="serve TCP instead (one client)")
     parser.add_argument(
         "--link",
         metavar="PATH",
@@ -109,6 +108,8 @@ def run(args: argparse.Namespace) -> int:
     from emulator.host.bridges import BridgeError, PtyBridge, TcpBridge, run_paced
     from emulator.testbed.rig import Rig
 
+    if args.pty and args.tcp:
+        raise CliError("--pty and --tcp exclude each other")
     if args.link and args.tcp:
         raise CliError("--link only applies to --pty")
     tcp = _hostport(args.tcp) if args.tcp else None

@@ -148,6 +148,18 @@ class RigBackend:
         c = self.rig.counters()
         return int(c["overruns"]), int(c["loop_max_cycles"]), float(c["handler_load"])
 
+    def serial_counters(self) -> dict[str, int]:
+        """USART0's drops, counted where they happen (``summary.json``'s ``serial``)."""
+        fw = self.rig.fw
+        b = self.bridge.counters() if self.bridge is not None else {}
+        return {
+            "link_dropped": int(b.get("bytes_dropped", 0)),
+            "tx_unread": int(b.get("tx_dropped", 0)),
+            "rx_overruns": int(self.rig.mcu.usart0.overruns),
+            "answers_dropped": int(fw.serial.answers_dropped),
+            "serial_errors": int(fw.serial.errors()),
+        }
+
     def close(self) -> None:
         if self.bridge is not None:
             self.bridge.close()

@@ -20,7 +20,9 @@ pace a ``--pty`` run; the recorded bytes depend only on scenario and seed.
 
 from __future__ import annotations
 
+import contextlib
 import math
+import os
 import platform
 import sys
 import time
@@ -286,6 +288,7 @@ def fly(
             "vision_frames": fl.vision.frames_sent if fl.vision else 0,
             "plant_crashed_at_s": fl.crashed_at_s,
             "crash_reason": getattr(backend, "crash_reason", lambda: "")(),
+            "serial": getattr(backend, "serial_counters", dict)(),
             "strict": bool(getattr(backend, "strict", True)),
             "build": accel.status().mode,
             "build_reason": accel.status().reason,
@@ -296,8 +299,26 @@ def fly(
     return FlightResult(scenario, seed, summary, traj, fl.trace, fl.tx_bytes, fl.tx_cycles, f)
 
 
+def _atomic(path: Path, write: Callable[[Path], object]) -> None:
+    """``write(tmp)`` then rename to ``path``: a failure (a full disk) leaves no temporary
+    file and no half-written ``path`` (an older complete file stays as it was)."""
+    tmp = path.with_name(f"{path.stem}.tmp{path.suffix}")  # the suffix names the format
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise
+
+
 def write_result(result: FlightResult, out_dir: Path, plot: bool = False) -> dict[str, Path]:
-    """Write summary.json, serial_tx.hxraw, trajectory.npz, law_trace.npz (and PNGs) to ``out_dir``."""
+    """Write summary.json, serial_tx.hxraw, trajectory.npz, law_trace.npz (and PNGs) to ``out_dir``.
+
+    Each file is written to ``<stem>.tmp<suffix>`` and renamed when complete, so an
+    ``OSError`` (a full disk) leaves only whole files and no temporary; ``summary.json``
+    is last.
+    """
     import json
 
     from emulator.testbed.flight.recording import save_npz
@@ -306,12 +327,18 @@ def write_result(result: FlightResult, out_dir: Path, plot: bool = False) -> dic
     out_dir.mkdir(parents=True, exist_ok=True)
     files: dict[str, Path] = {}
     files["serial"] = out_dir / "serial_tx.hxraw"
-    digest = write_raw_capture(files["serial"], result.tx_bytes, result.tx_cycles, result.f_cpu)
-    result.summary["serial_sha256"] = digest
+    digest: list[str] = []
+    _atomic(
+        files["serial"],
+        lambda p: digest.append(
+            write_raw_capture(p, result.tx_bytes, result.tx_cycles, result.f_cpu)
+        ),
+    )
+    result.summary["serial_sha256"] = digest[0]
     files["trajectory"] = out_dir / "trajectory.npz"
-    save_npz(files["trajectory"], result.trajectory)
+    _atomic(files["trajectory"], lambda p: save_npz(p, result.trajectory))
     files["law_trace"] = out_dir / "law_trace.npz"
-    result.law_trace.save(files["law_trace"])
+    _atomic(files["law_trace"], result.law_trace.save)
     if plot:
         from emulator.testbed.flight.plots import plot_overview, plot_trials
 
@@ -322,17 +349,21 @@ def write_result(result: FlightResult, out_dir: Path, plot: bool = False) -> dic
         event = min((e.t_s for e in sc.events), default=None)
         if event is None and sc.vision and sc.vision.waypoints:
             event = sc.vision.waypoints[0].t_s
-        files["figure"] = plot_trials(
-            [("baseline", result.trajectory, "--")],
-            sc.trial_start_s,
-            title,
-            out_dir / f"{sc.name}.png",
-            event_s=event,
+        files["figure"] = out_dir / f"{sc.name}.png"
+        _atomic(
+            files["figure"],
+            lambda p: plot_trials(
+                [("baseline", result.trajectory, "--")],
+                sc.trial_start_s,
+                title,
+                p,
+                event_s=event,
+            ),
         )
-        files["overview"] = plot_overview(result.trajectory, title, out_dir / "overview.png")
+        files["overview"] = out_dir / "overview.png"
+        _atomic(files["overview"], lambda p: plot_overview(result.trajectory, title, p))
     files["summary"] = out_dir / "summary.json"
-    files["summary"].write_text(
-        json.dumps(json_ready(result.summary), indent=2, sort_keys=True, allow_nan=False) + "\n"
-    )
+    text = json.dumps(json_ready(result.summary), indent=2, sort_keys=True, allow_nan=False) + "\n"
+    _atomic(files["summary"], lambda p: p.write_text(text))
     result.files = files
     return files

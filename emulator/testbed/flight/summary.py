@@ -16,6 +16,16 @@ the plant) or taken from the emulator's counters; nothing is estimated.
   where the vehicle rests on its legs), or the plant says it crashed.
 * settling times per :class:`~emulator.testbed.flight.scenarios.SettleSpec`: from the
   event to the last exit from the band, s; None if outside at the end.
+* ``trial_reached``: the run lasted past the trial start. ``events`` lists the
+  scenario's events that happened (their instant was reached), ``events_not_reached``
+  those after the end of the run: a run too short for its trial does not report
+  the trial's fault as if it had happened.
+* ``serial``: what was dropped on USART0, counted where it was dropped (the runner
+  fills it from the backend): host bytes the link could not hold (``link_dropped``,
+  ``--pty`` only), bytes lost to receiver overrun (``rx_overruns``, DOR), requests
+  the firmware left unanswered because its answer queue was full
+  (``answers_dropped``), the firmware's error channel (``serial_errors``,
+  DebugOut channel 30) and transmitted bytes nobody read (``tx_unread``).
 """
 
 from __future__ import annotations
@@ -172,7 +182,11 @@ def summarize(
         "handler_load": counters.handler_load,
         "settling_s": settling,
         "settle_bands": {s.name: {"signal": s.signal, "band": s.band} for s in scenario.settle},
-        "events": [e.describe() for e in scenario.events],
+        "trial_reached": counters.sim_seconds > t0,
+        "events": [e.describe() for e in scenario.events if t0 + e.t_s <= counters.sim_seconds],
+        "events_not_reached": [
+            e.describe() for e in scenario.events if t0 + e.t_s > counters.sim_seconds
+        ],
     }
     out.update(counters.extra)
     return out
@@ -213,6 +227,26 @@ def format_summary(summary: Mapping[str, Any]) -> str:
         f" main loop max {summary.get('main_loop_max_cycles')} cycles;"
         f" handler load {f('handler_load', '.1%')}",
     ]
+    if summary.get("trial_reached") is False:
+        lines.append(
+            f"  WARNING: the run ends at {f('sim_seconds', '.1f', ' s')}, before the trial"
+            f" starts at {f('trial_start_s', '.1f', ' s')}: no trial was flown"
+            + (
+                f" ({len(summary['events_not_reached'])} event(s) not reached)"
+                if summary.get("events_not_reached")
+                else ""
+            )
+        )
+    elif summary.get("events_not_reached"):
+        lines.append(
+            f"  WARNING: {len(summary['events_not_reached'])} event(s) after the end of the run"
+            " were not flown"
+        )
+    ser = summary.get("serial") or {}
+    if any(ser.values()):
+        lines.append(
+            "  serial: " + ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in sorted(ser.items()))
+        )
     for name, value in (summary.get("settling_s") or {}).items():
         band = (summary.get("settle_bands") or {}).get(name, {}).get("band")
         shown = "not settled" if value is None else f"{value:.2f} s"
