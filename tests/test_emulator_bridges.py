@@ -217,3 +217,22 @@ def test_pty_link_is_taken_over_and_removed_only_by_its_owner(tmp_path):
     assert third.took_over is None
     third.close()
     assert not os.path.lexists(link)
+
+
+def test_tcp_bridge_holds_at_most_its_capacity_and_counts_the_rest():
+    m, _ = _echo_mcu()
+    br = TcpBridge(m.usart0, capacity=500)
+    c = socket.create_connection((br.host, br.port))
+    try:
+        br.poll()  # accept
+        c.sendall(b"z" * 3000)
+        for _ in range(200):
+            br.poll()
+            if br.bytes_from_host + br.bytes_dropped == 3000:
+                break
+            time.sleep(0.01)
+        assert br.bytes_from_host == 500 and br.bytes_dropped == 2500
+        assert m.usart0.host_queued() == 500
+    finally:
+        c.close()
+        br.close()

@@ -9,7 +9,7 @@ and generous:
 
 * memory: the emulator's VmRSS grows by less than 50 MB during the flood
   (before the bound, an 8 MB burst took it from 44 MB to 600 MB);
-* latency: version requests sent every 100 ms from the end of the flood are
+* latency: version requests sent every 20 ms from the end of the flood are
   answered within 1 s of emulated time (the link holds at most 4,352 bytes, 0.75 s at the line
   rate); measured on the wall clock and scaled by the emulated / wall ratio of
   the run (<= the speed: a machine that falls behind does not fail it);
@@ -130,7 +130,7 @@ def test_a_10x_flood_is_bounded_counted_and_leaves_the_board_responsive(tmp_path
             time.sleep(0.005)
         flood_end = time.monotonic()
         assert written >= 0.95 * FLOOD_S * rate  # the writer was not held back
-        # ask for the version every 100 ms, as a client retrying would: a request that
+        # ask for the version every 20 ms, as a client retrying would: a request that
         # meets the firmware's full answer queue is dropped (and counted)
         vreq = build_frame("v", address=1)
         deadline = flood_end + 30
@@ -139,7 +139,7 @@ def test_a_10x_flood_is_bounded_counted_and_leaves_the_board_responsive(tmp_path
             if now >= next_v:
                 port.write(vreq)
                 written += len(vreq)
-                next_v = now + 0.1
+                next_v = now + 0.02
             time.sleep(0.005)
         assert reader.version_at is not None, "no 'V' after the flood"
         latency_wall = reader.version_at - flood_end
