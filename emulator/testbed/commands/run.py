@@ -2,7 +2,12 @@
 
 Prints ``serial: <path>`` as its first line (flushed), then serves any serial
 client (pty or TCP) in real time (or ``--speed`` times real time) until
-stopped; Ctrl-C ends cleanly with a short summary on stderr.
+stopped; Ctrl-C ends cleanly with a short summary on stderr: the firmware's
+counters and every serial drop (host bytes the link could not hold, receiver
+overruns, bytes the host did not read, requests left unanswered). Option
+values are checked in ``run`` (one line, status 1; see ``_args``), output
+destinations before the rig starts; an error during the run (an EEPROM image
+or VCD that cannot be written) stops it with the summary and one error line.
 """
 
 from __future__ import annotations
@@ -160,6 +165,7 @@ def run(args: argparse.Namespace) -> int:
         _warn(f"--link {bridge.link} pointed to {bridge.took_over}, a live pty; it now points here")
 
     stop = {"flag": False}
+    notice = {"eeprom": False}
 
     def on_term(_sig: int, _frame: object) -> None:
         stop["flag"] = True
@@ -174,7 +180,6 @@ def run(args: argparse.Namespace) -> int:
                 _warn(f"--eeprom {eeprom}: {problem.removeprefix('WARNING: ')} (rewritten)")
         return stop["flag"]
 
-    notice = {"eeprom": False}
     old = signal.signal(signal.SIGTERM, on_term)
     interrupted = False
     failure: str | None = None
