@@ -93,14 +93,11 @@ def test_a_full_disk_while_writing_is_one_line_and_leaves_whole_files_only(
 ):
     import errno
 
-    from emulator.testbed.flight import recording
-
-    def full(path, arrays):
-        with open(path, "wb") as fh:
-            fh.write(b"PK\x03\x04 half a zip")
+    def full(fh, **arrays):  # numpy's, so that it applies to the compiled build too
+        fh.write(b"PK\x03\x04 half a zip")
         raise OSError(errno.ENOSPC, "No space left on device")
 
-    monkeypatch.setattr(recording, "save_npz", full)
+    monkeypatch.setattr(np, "savez", full)
     out = tmp_path / "run"
     argv = ["fly", "--scenario", "hover", "--seconds", "2", "--out", str(out), "--quiet"]
     assert fcemu_main(argv) == 1
