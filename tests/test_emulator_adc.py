@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 
 from emulator.chip import iom1284p as io
-from emulator.chip.mcu import Mcu
+from emulator.chip.mcu import Mcu, vector_bit
 
 _START = (1 << io.ADEN) | (1 << io.ADSC) | (1 << io.ADIE)
 
@@ -211,11 +211,12 @@ def test_quiet_through_is_false_while_an_interrupt_is_pending():
     m.set_vector("ADC", lambda: 10)
 
     def probe(_seq: int) -> None:
-        m._flags |= 1 << io.VECTORS["ADC"]
-        m._enables |= 1 << io.VECTORS["ADC"]
-        m._pending = m._flags & m._enables
+        bit = vector_bit("ADC")
+        m.raise_irq(bit)
+        m.enable_irq(bit, True)
         seen.append(m.quiet_through(m.cycles + 20))
-        m._flags = m._enables = m._pending = 0
+        m.clear_irq(bit)
+        m.enable_irq(bit, False)
 
     m.schedule(500, probe)
     m.run_until(2000)

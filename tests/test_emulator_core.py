@@ -238,7 +238,7 @@ def test_watchdog_kept_alive_by_wdr_does_not_reset():
 def test_gpio_outputs_notify_listeners_and_pin_reads_levels():
     m = Mcu()
     seen: list[tuple[str, int]] = []
-    m.ports["B"].listeners.append(lambda c, v: seen.append((c, v)))
+    m.ports["B"].output_observers.append(lambda c, v: seen.append((c, v)))
     m.DDRB = 0x03
     m.PORTB = 0x02
     m.PINB = 0x03  # toggle both

@@ -92,7 +92,8 @@ def _ocr1b_load(slot: bool) -> tuple[list[tuple[int, int]], list[int], list[int]
     m = Mcu(event_slots=slot)
     entries: list[tuple[int, int]] = []
     matches: list[int] = []
-    m.timer1.set_compb_listener(lambda _rising: matches.append(m.cycles))
+    m.timer1.on_compare_b = lambda _rising: matches.append(m.cycles)
+    m.timer1.need_compare_b(True)
 
     def compb() -> int:
         entries.append((io.VECTORS["TIMER1_COMPB"], m.cycles))
@@ -138,15 +139,14 @@ def test_a_slot_event_due_inside_a_handler_runs_before_the_woken_main_program():
     m.set_vector("ADC", lambda: 200)
 
     def raise_adc(_seq: int) -> None:
-        m._flags |= 1 << adc
-        m._enables |= 1 << adc
-        m._pending = m._flags & m._enables
+        m.raise_irq(1 << adc)
+        m.enable_irq(1 << adc, True)
 
     def main():
         while True:
             yield m.SLEEP  # the instance's (a native class's attribute, compiled)
             log.append(("main", m.cycles))
-            m._enables = m._pending = 0
+            m.enable_irq(1 << adc, False)
 
     m.sei()
     m.run_main(main())

@@ -45,7 +45,7 @@ def test_full_load_program_output_is_deterministic():
         entry, _st = make_entry()
         m.boot(entry)
         got = bytearray()
-        m.usart0.tx_sinks.append(got.append)
+        m.usart0.tx_observers.append(got.append)
         m.run_seconds(0.2)
         outs.append((bytes(got), m.stats.by_name()))
     assert outs[0] == outs[1]
@@ -60,7 +60,7 @@ def test_wake_on_gives_exactly_the_same_run_as_sleep_polling():
         entry, st = make_entry(use_wake_on=use)
         m.boot(entry)
         got = bytearray()
-        m.usart0.tx_sinks.append(got.append)
+        m.usart0.tx_observers.append(got.append)
         m.run_seconds(0.3)
         results.append(
             (

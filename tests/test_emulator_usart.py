@@ -22,7 +22,7 @@ def test_ubrr42_u2x_byte_takes_3440_cycles_and_reaches_sink_at_stop_bit_end():
     m = Mcu()
     _usart0_57600(m)
     got: list[tuple[int, int]] = []
-    m.usart0.tx_sinks.append(lambda b: got.append((m.cycles, b)))
+    m.usart0.tx_observers.append(lambda b: got.append((m.cycles, b)))
     assert m.usart0.bit_cycles() == 344
     assert round(m.usart0.baud()) == 58140
     m.UDR0 = 0x41
@@ -44,7 +44,7 @@ def test_udre_interrupt_streams_bytes_back_to_back_at_line_rate():
     _usart0_57600(m)
     data = list(b"#bA==\r")
     sent: list[int] = []
-    m.usart0.tx_sinks.append(lambda b: sent.append(m.cycles))
+    m.usart0.tx_observers.append(lambda b: sent.append(m.cycles))
 
     def udre() -> int:
         if data:

@@ -11,7 +11,7 @@ conversion after ``ADEN`` was set). The ADC clock is ``F_CPU / prescaler`` (ADPS
 
 Result: ``floor(V_in * 1024 / V_ref)`` clipped to 0..1023, ``ADLAR`` left-adjusts it.
 The reference is chosen by REFS1:0: AREF (the board's 3.0 V), AVCC, 1.1 V or 2.56 V.
-Channel voltages come from ``volts_source(channel, cycle)``, set by the board.
+Channel voltages come from ``volts_source(channel, cycle)``, wired by the board.
 
 Auto trigger (ADATE): free running (ADTS = 000) starts the next conversion as one ends;
 TIMER1 compare match B (ADTS = 101) starts a conversion at the first ADC clock edge after
@@ -25,18 +25,11 @@ auto-trigger sources.
 
 from __future__ import annotations
 
-import heapq
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Final
+from typing import Final
 
 from emulator.chip import iom1284p as io
-from emulator.chip.timers import UnsupportedMode
-
-if TYPE_CHECKING:
-    from emulator.chip.mcu import Mcu
-
-_heappush: Final = heapq.heappush
-"""``Final``: mypyc keeps it in a C static (a plain import is a module-dict lookup per call)."""
+from emulator.chip.core import Core, UnsupportedMode, vector_bit
 
 VoltsSource = Callable[[int, int], float]
 """``volts(channel, cycle) -> V``: the analog input of ADC channel 0..7 at a CPU cycle."""
@@ -64,10 +57,17 @@ def _zero(_channel: int, _cycle: int) -> float:
 
 
 class Adc:
-    """The ADC. ``aref_volts`` / ``avcc_volts`` and ``volts_source`` are set by the board."""
+    """The ADC. ``aref_volts`` / ``avcc_volts`` are set by the board.
+
+    Wires (docs/emulator.md, "Hooks"): ``volts_source(channel, cycle)``, the analog inputs
+    (the board's); ``on_conversion(cycle, mux, code)`` at each conversion start (tests);
+    ``on_trigger_select(on)`` when the TIMER1 compare-B auto trigger is switched on or
+    off (the chip wires it to ``Timer.need_compare_b``, and TIMER1's ``on_compare_b`` to
+    ``compare_b_edge``).
+    """
 
     __slots__ = (
-        "_mcu",
+        "_core",
         "admux",
         "adcsra",
         "adcsrb",
@@ -83,6 +83,8 @@ class Adc:
         "_vbit",
         "conversions",
         "on_conversion",
+        "on_trigger_select",
+        "_trigger_on",
         "_aden_at",
         "_trig_ev",
         "_done_cb",
@@ -90,27 +92,39 @@ class Adc:
         "_slot",
     )
 
-    def __init__(self, mcu: Mcu, aref_volts: float = 3.0, avcc_volts: float = 5.0) -> None:
-        self._mcu = mcu
+    def __init__(self, core: Core, aref_volts: float = 3.0, avcc_volts: float = 5.0) -> None:
+        self._core = core
         self.aref_volts = aref_volts
         self.avcc_volts = avcc_volts
         self.volts_source: VoltsSource = _zero
-        self._vbit = 1 << io.VECTORS["ADC"]
+        self._vbit = vector_bit("ADC")
         self.conversions = 0
         self.on_conversion: Callable[[int, int, int], None] | None = None
+        self.on_trigger_select: Callable[[bool], None] | None = None
+        self._trigger_on = False
+        """The TIMER1 compare-B trigger is connected (``on_trigger_select(True)`` sent)."""
         # event callbacks bound once (a bound method made per event is a generic attribute
         # lookup and an allocation in compiled code)
         self._done_cb: Callable[[int], None] = self._done
         self._trig_start_cb: Callable[[int], None] = self._trig_start
         self._slot = -1
-        """The MCU event slot of the conversion-end events (``use_event_slot``), -1: heap."""
+        """The core event slot of the conversion-end events (``use_event_slot``), -1: heap."""
         self.reset()
+        reg = core.register
+        reg("ADMUX", self.read_admux, self.write_admux)
+        reg("ADCSRA", self.read_adcsra, self.write_adcsra)
+        reg("ADCSRB", self.read_adcsrb, self.write_adcsrb)
+        reg("ADC", self.read_adc)
+        reg("ADCW", self.read_adc)
+        reg("ADCL", self.read_adcl)
+        reg("ADCH", self.read_adch)
+        reg("DIDR0", self.read_didr0, self.write_didr0)
 
     def use_event_slot(self) -> None:
-        """Schedule conversion ends in an MCU event slot (``Mcu.claim_event_slot``), if one
+        """Schedule conversion ends in a core event slot (``Core.claim_event_slot``), if one
         is free, instead of the heap: one conversion runs at a time, so there is one live
         conversion-end event (``_ev``), as a slot requires; ~10,000 per second here."""
-        self._slot = self._mcu.claim_event_slot()
+        self._slot = self._core.claim_event_slot()
 
     def reset(self) -> None:
         """Reset state: disabled, registers 0, any conversion abandoned."""
@@ -122,12 +136,9 @@ class Adc:
         self._pending_code = 0
         self._aden_at = 0
         self._trig_ev = -1
-        m = self._mcu
-        if m.timer1.compb_listener == self._trigger:
-            m.timer1.set_compb_listener(None)
-        m._flags &= ~self._vbit
-        m._enables &= ~self._vbit
-        m._pending = m._flags & m._enables
+        self._select_trigger(False)
+        self._core.clear_irq(self._vbit)
+        self._core.enable_irq(self._vbit, False)
 
     # --- timing -------------------------------------------------------------------------
     def adc_clock_cycles(self) -> int:
@@ -151,9 +162,9 @@ class Adc:
 
     def _start(self, now: int) -> None:
         """Start a conversion at cycle ``now`` (the current cycle, or a later one that
-        ``Mcu.quiet_through`` has shown nothing can happen before)."""
+        ``Core.quiet_through`` has shown nothing can happen before)."""
         mux = self.admux & 0x1F
-        m = self._mcu
+        core = self._core
         if mux < 8:
             v = self.volts_source(mux, now)
         elif mux == _MUX_BANDGAP:
@@ -176,9 +187,9 @@ class Adc:
         self._busy = True
         k = self._slot
         if k >= 0:
-            self._ev = m.schedule_slot(k, now + n, self._done_cb)
+            self._ev = core.schedule_slot(k, now + n, self._done_cb)
         else:
-            self._ev = m.schedule(now + n, self._done_cb)
+            self._ev = core.schedule(now + n, self._done_cb)
         if self.on_conversion is not None:
             self.on_conversion(now, mux, code)
 
@@ -188,21 +199,45 @@ class Adc:
         code = self._pending_code
         self.result = code << 6 if self.admux & (1 << io.ADLAR) else code
         self.conversions += 1
-        m = self._mcu
-        m._flags |= self._vbit
-        m._pending = m._flags & m._enables
+        core = self._core
+        core.raise_irq(self._vbit)
         if self.adcsra & (1 << io.ADATE) and not self.adcsrb & 7:  # free running
-            self._start(m._now)
+            self._start(core.now)
         else:
             self._busy = False
             self._ev = -1
 
     # --- registers ----------------------------------------------------------------------
+    def read_admux(self) -> int:
+        return self.admux
+
+    def write_admux(self, v: int) -> None:
+        self.admux = v & 0xFF
+
+    def read_adc(self) -> int:
+        """ADC (ADCH:ADCL, also ADCW), read-only."""
+        return self.result
+
+    def read_adcl(self) -> int:
+        return self.result & 0xFF
+
+    def read_adch(self) -> int:
+        return self.result >> 8
+
+    def read_didr0(self) -> int:
+        return self.didr0
+
+    def write_didr0(self, v: int) -> None:
+        self.didr0 = v & 0xFF
+
+    def read_adcsrb(self) -> int:
+        return self.adcsrb
+
     def read_adcsra(self) -> int:
         v = self.adcsra & ~((1 << io.ADSC) | (1 << io.ADIF))
         if self._busy:
             v |= 1 << io.ADSC
-        if self._mcu._flags & self._vbit:
+        if self._core.irq_flags(self._vbit):
             v |= 1 << io.ADIF
         return v
 
@@ -210,18 +245,14 @@ class Adc:
         v &= 0xFF
         if (v & ~_ADSC_BIT) == self.adcsra:  # hot path: same configuration, (re)start only
             if v & _ADSC_BIT and not self._busy:
-                self._start(self._mcu._now)
+                self._start(self._core.now)
             return
-        m = self._mcu
+        core = self._core
         if v & (1 << io.ADIF):  # writing 1 clears the flag
-            m._flags &= ~self._vbit
+            core.clear_irq(self._vbit)
         was_enabled = self.adcsra & (1 << io.ADEN)
         self.adcsra = v & ~((1 << io.ADSC) | (1 << io.ADIF))
-        if v & (1 << io.ADIE):
-            m._enables |= self._vbit
-        else:
-            m._enables &= ~self._vbit
-        m._pending = m._flags & m._enables
+        core.enable_irq(self._vbit, bool(v & (1 << io.ADIE)))
         if not v & (1 << io.ADEN):
             self._busy = False  # disabling aborts a conversion in progress
             self._ev = -1
@@ -231,10 +262,10 @@ class Adc:
             return
         if not was_enabled:
             self._first = True
-            self._aden_at = m._now
+            self._aden_at = core.now
         self._configure_trigger()
         if v & (1 << io.ADSC) and not self._busy:
-            self._start(m._now)
+            self._start(core.now)
 
     def write_adcsrb(self, v: int) -> None:
         self.adcsrb = v & 0x47
@@ -245,23 +276,26 @@ class Adc:
         auto = self.adcsra & (1 << io.ADATE) and self.adcsra & (1 << io.ADEN)
         if auto and ts not in (0, _ADTS_TIMER1_COMPB):
             raise UnsupportedMode(f"ADC: auto-trigger source ADTS={ts:03b} is not modelled")
-        t1 = self._mcu.timer1
-        want = bool(auto and ts == _ADTS_TIMER1_COMPB)
-        if want and t1.compb_listener != self._trigger:
-            t1.set_compb_listener(self._trigger)
-        elif not want and t1.compb_listener == self._trigger:
-            t1.set_compb_listener(None)
+        self._select_trigger(bool(auto and ts == _ADTS_TIMER1_COMPB))
 
-    def _trigger(self, rising: bool) -> None:
+    def _select_trigger(self, on: bool) -> None:
+        """Connect or disconnect the TIMER1 compare-B trigger (only on a change: the
+        timer reschedules its events when told)."""
+        if on != self._trigger_on:
+            self._trigger_on = on
+            if self.on_trigger_select is not None:
+                self.on_trigger_select(on)
+
+    def compare_b_edge(self, rising: bool) -> None:
         """TIMER1 compare match B: start at the next ADC clock edge on a rising OCF1B."""
         if not rising or self._busy or self._trig_ev >= 0:
             return
-        m = self._mcu
+        core = self._core
         div = _PRESCALERS[self.adcsra & 7]
-        now = m._now
+        now = core.now
         k = (now - self._aden_at) // div + 1
         t = self._aden_at + k * div  # > now
-        if m.quiet_through(t):
+        if core.quiet_through(t):
             # Nothing can run in the MCU before t (no event, interrupt, RETI or main piece
             # and the plant only changes in events): the start at t is done now, as of t,
             # with the same result; this saves one event per conversion. The ADC's state is
@@ -270,15 +304,11 @@ class Adc:
             if self.adcsra & _ADEN_BIT:
                 self._start(t)
             return
-        # m.schedule(t, self._trig_start) inlined
-        seq = m._seq + 1
-        m._seq = seq
-        self._trig_ev = seq
-        _heappush(m._heap, (t, seq, self._trig_start_cb))
+        self._trig_ev = core.schedule(t, self._trig_start_cb)
 
     def _trig_start(self, seq: int) -> None:
         if seq != self._trig_ev:
             return
         self._trig_ev = -1
         if not self._busy and self.adcsra & _ADEN_BIT:
-            self._start(self._mcu._now)
+            self._start(self._core.now)

@@ -20,12 +20,10 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import TYPE_CHECKING, Final
+from typing import Final
 
 from emulator.chip import iom1284p as io
-
-if TYPE_CHECKING:
-    from emulator.chip.mcu import Mcu
+from emulator.chip.core import Core, vector_bit
 
 EEPROM_ERASE_OR_WRITE_ONLY_CYCLES: Final = 36_000
 """Erase-only or write-only time, 1.8 ms, in CPU cycles."""
@@ -56,7 +54,7 @@ class Eeprom:
     """EEPROM cells and the EEAR / EEDR / EECR registers."""
 
     __slots__ = (
-        "_mcu",
+        "_core",
         "path",
         "data",
         "eear",
@@ -68,13 +66,19 @@ class Eeprom:
         "writes",
     )
 
-    def __init__(self, mcu: Mcu, path: Path | str | None = None) -> None:
-        self._mcu = mcu
+    def __init__(self, core: Core, path: Path | str | None = None) -> None:
+        self._core = core
         self.path = Path(path) if path is not None else None
         self.data = load_image(self.path)
-        self._vbit = 1 << io.VECTORS["EE_READY"]
+        self._vbit = vector_bit("EE_READY")
         self.writes = 0
         self.reset()
+        reg = core.register
+        reg("EEAR", self.read_eear, self.write_eear)
+        reg("EEARL", self.read_eearl, self.write_eearl)
+        reg("EEARH", self.read_eearh, self.write_eearh)
+        reg("EEDR", self.read_eedr, self.write_eedr)
+        reg("EECR", self.read_eecr, self.write_eecr)
 
     def reset(self) -> None:
         """Register reset (cells keep their contents)."""
@@ -83,46 +87,64 @@ class Eeprom:
         self.eecr = 0
         self._mpe_at = -(1 << 60)
         self._ev = -1
-        m = self._mcu
-        m._flags |= self._vbit  # ready
-        m._enables &= ~self._vbit
-        m._pending = m._flags & m._enables
+        self._core.raise_irq(self._vbit)  # ready
+        self._core.enable_irq(self._vbit, False)
 
     def busy(self) -> bool:
         return self._ev >= 0
 
+    def read_eear(self) -> int:
+        return self.eear
+
+    def write_eear(self, v: int) -> None:
+        self.eear = v & (io.EEPROM_SIZE - 1)
+
+    def read_eearl(self) -> int:
+        return self.eear & 0xFF
+
+    def write_eearl(self, v: int) -> None:
+        self.write_eear(self.eear & 0xF00 | v & 0xFF)
+
+    def read_eearh(self) -> int:
+        return self.eear >> 8
+
+    def write_eearh(self, v: int) -> None:
+        self.write_eear(self.eear & 0xFF | (v & 0x0F) << 8)
+
+    def read_eedr(self) -> int:
+        return self.eedr
+
+    def write_eedr(self, v: int) -> None:
+        self.eedr = v & 0xFF
+
     def read_eecr(self) -> int:
         v = self.eecr & 0x38
-        if self._mcu._now - self._mpe_at <= EEMPE_WINDOW_CYCLES:
+        if self._core.now - self._mpe_at <= EEMPE_WINDOW_CYCLES:
             v |= 1 << io.EEMPE
         if self._ev >= 0:
             v |= 1 << io.EEPE
         return v
 
     def write_eecr(self, v: int) -> None:
-        m = self._mcu
-        now = m._now
+        core = self._core
+        now = core.now
         busy = self._ev >= 0
         if not busy:
             self.eecr = v & 0x38  # EEPM1:0 and EERIE
         else:
             self.eecr = (self.eecr & 0x30) | (v & 0x08)
-        if v & (1 << io.EERIE):
-            m._enables |= self._vbit
-        else:
-            m._enables &= ~self._vbit
+        core.enable_irq(self._vbit, bool(v & (1 << io.EERIE)))
         if v & (1 << io.EERE) and not busy:
             self.eedr = self.data[self.eear]
         if v & (1 << io.EEPE):
             if not busy and now - self._mpe_at <= EEMPE_WINDOW_CYCLES:
                 mode = (self.eecr >> io.EEPM0) & 3
                 t = io.EEPROM_WRITE_CYCLES if mode == 0 else EEPROM_ERASE_OR_WRITE_ONLY_CYCLES
-                self._ev = m.schedule(now + t, self._done)
-                m._flags &= ~self._vbit
+                self._ev = core.schedule(now + t, self._done)
+                core.clear_irq(self._vbit)
             self._mpe_at = -(1 << 60)
         elif v & (1 << io.EEMPE):
             self._mpe_at = now
-        m._pending = m._flags & m._enables
 
     def _done(self, seq: int) -> None:
         if seq != self._ev:
@@ -138,9 +160,7 @@ class Eeprom:
             self.data[a] &= self.eedr
         self.writes += 1
         self.persist()
-        m = self._mcu
-        m._flags |= self._vbit
-        m._pending = m._flags & m._enables
+        self._core.raise_irq(self._vbit)
 
     def persist(self) -> None:
         """Write the image file atomically (no-op without a path)."""

@@ -4,36 +4,48 @@ Information
 -----------
 An output pin (DDR bit 1) drives its PORT bit; an input pin reads what the board drives
 on it, or its pull-up level (PORT bit) when nothing drives it. Writing 1 to a PINx bit
-toggles the PORTx bit (datasheet "Toggling the Pin"). Listeners are called with the
-port letter and the new output levels (``PORT & DDR``) whenever those change, which is
-how the board sees LEDs and the buzzer and how VCD tracing records them.
+toggles the PORTx bit (datasheet "Toggling the Pin"). The ``output_observers`` are called
+with the port letter and the new output levels (``PORT & DDR``) whenever those change,
+which is how the board sees LEDs and the buzzer and how VCD tracing records them.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 
-PortListener = Callable[[str, int], None]
-"""Called as ``listener(letter, out_levels)`` with the pins driven high as a bit mask."""
+from emulator.chip.core import Core
+
+PortObserver = Callable[[str, int], None]
+"""Called as ``fn(letter, out_levels)`` with the pins driven high as a bit mask."""
 
 
 class Port:
-    """One 8-bit I/O port."""
+    """One 8-bit I/O port (``letter`` "A".."D"), with its registers DDRx, PORTx, PINx."""
 
-    __slots__ = ("letter", "ddr", "port", "ext_level", "ext_driven", "listeners", "_out")
+    __slots__ = ("letter", "ddr", "port", "ext_level", "ext_driven", "output_observers", "_out")
 
-    def __init__(self, letter: str) -> None:
+    def __init__(self, core: Core, letter: str) -> None:
         self.letter = letter
-        self.listeners: list[PortListener] = []
+        self.output_observers: list[PortObserver] = []
         self.ext_level = 0
         self.ext_driven = 0
         self.reset()
+        core.register("DDR" + letter, self.read_ddr, self.write_ddr)
+        core.register("PORT" + letter, self.read_port, self.write_port)
+        core.register("PIN" + letter, self.pin, self.write_pin)
 
     def reset(self) -> None:
-        """Reset state: all pins inputs, pull-ups off."""
+        """Reset state: all pins inputs, pull-ups off. (The observers are not told: the
+        levels they last saw stay theirs until the program drives the pins again.)"""
         self.ddr = 0
         self.port = 0
         self._out = 0
+
+    def read_ddr(self) -> int:
+        return self.ddr
+
+    def read_port(self) -> int:
+        return self.port
 
     def pin(self) -> int:
         """PINx: output pins read their PORT level, driven inputs the external level,
@@ -77,5 +89,5 @@ class Port:
         out = self.port & self.ddr
         if out != self._out:
             self._out = out
-            for fn in self.listeners:
+            for fn in self.output_observers:
                 fn(self.letter, out)

@@ -21,12 +21,12 @@ CPU cycles.
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Final
+from typing import Final
 
 from emulator.chip import iom1284p as io
+from emulator.chip.core import Core, UnsupportedMode
 
-if TYPE_CHECKING:
-    from emulator.chip.mcu import Mcu
+__all__ = ["ICNC_DELAY_CYCLES", "STALE_BATCH", "Timer", "UnsupportedMode"]
 
 _INF: Final = 1 << 61
 """Time of an event that never comes. Below 2**62 so that mypyc keeps it (and every time
@@ -35,6 +35,7 @@ compared with it) a native short int; 2**61 cycles are 3,600 years at 20 MHz."""
 _SRC_OVF: Final = 0
 _SRC_COMPA: Final = 1
 _SRC_COMPB: Final = 2
+_COMPB_BIT: Final = 1 << _SRC_COMPB
 ICNC_DELAY_CYCLES: Final = 4
 """Input-capture noise canceller: the edge must be stable for 4 samples (4 CPU cycles)."""
 
@@ -44,19 +45,21 @@ STALE_BATCH: Final = 64
 pacing replaces one per sample; each batch is one pass over the heap)."""
 
 
-class UnsupportedMode(Exception):
-    """A register configuration the emulator does not model (clear message for the user)."""
-
-
 class Timer:
     """One AVR timer/counter (8-bit TIMER0/2 or 16-bit TIMER1/3).
 
-    Register attributes (``tccra``, ``tccrb``, ``ocra``...) hold written values; the Mcu
-    exposes them under datasheet names and routes writes through the ``write_*`` methods.
+    Register attributes (``tccra``, ``tccrb``, ``ocra``...) hold written values; the timer
+    declares its registers (``TCCRnA`` ...) to the core, read and written through the
+    ``read_*`` / ``write_*`` methods.
+
+    Wires (docs/emulator.md, "Hooks"): ``on_config_change()`` after any change of mode,
+    clock or compare value (the board's PWM filter); ``on_compare_b(rising)`` at every
+    compare match B while ``need_compare_b(True)`` is in force (the ADC's auto trigger).
     """
 
     __slots__ = (
-        "_mcu",
+        "_core",
+        "_all_bits",
         "name",
         "bits16",
         "_max",
@@ -85,7 +88,7 @@ class Timer:
         "_icp_level",
         "_icp_ev",
         "_forced",
-        "compb_listener",
+        "on_compare_b",
         "_top_is_ocra",
         "_tifr_clear",
         "_stale_b",
@@ -94,7 +97,7 @@ class Timer:
 
     def __init__(
         self,
-        mcu: Mcu,
+        core: Core,
         name: str,
         bits16: bool,
         prescalers: tuple[int, ...],
@@ -103,7 +106,7 @@ class Timer:
         vec_compb: int,
         vec_capt: int = 0,
     ) -> None:
-        self._mcu = mcu
+        self._core = core
         self.name = name
         self.bits16 = bits16
         self._max = 0xFFFF if bits16 else 0xFF
@@ -111,7 +114,7 @@ class Timer:
         self._vec = (vec_ovf, vec_compa, vec_compb)
         self._vbit = (1 << vec_ovf, 1 << vec_compa, 1 << vec_compb)
         self._capt_vec = vec_capt
-        # flag bits (in Mcu._flags) cleared by writing v to TIFRn, by v & 0x3F
+        # interrupt bits cleared by writing v to TIFRn, by v & 0x3F
         self._tifr_clear = tuple(
             sum(1 << (vec_ovf, vec_compa, vec_compb)[s] for s in range(3) if v & (1 << s))
             | ((1 << vec_capt) if vec_capt and v & (1 << io.ICF1) else 0)
@@ -120,9 +123,12 @@ class Timer:
         self._handlers = (self._ev_ovf, self._ev_compa, self._ev_compb)
         """The event callbacks per source, bound once (a bound method made per event is a
         generic attribute lookup and an allocation in compiled code)."""
+        self._all_bits = sum(self._vbit) | ((1 << vec_capt) if vec_capt else 0)
         self.on_config_change: Callable[[], None] | None = None
-        self.compb_listener: Callable[[bool], None] | None = None
+        self.on_compare_b: Callable[[bool], None] | None = None
         self._forced = 0
+        """Sources (bits as in TIMSK) whose events are scheduled although their interrupt
+        is off: compare B while ``need_compare_b`` is in force."""
         self._ev = [-1, -1, -1]
         self._stale_b: list[int] = []
         """Seqs of compare-B events replaced by an OCRnB write (still in the heap)."""
@@ -130,21 +136,38 @@ class Timer:
         """Per source (overflow, compare A, compare B): the MCU event slot its events go to
         (``use_event_slot``), -1: the heap."""
         self.reset()
+        self._declare_registers()
+
+    def _declare_registers(self) -> None:
+        """The timer's registers, by datasheet name, to the core's register file."""
+        n = self.name[-1]
+        reg = self._core.register
+        reg(f"TCCR{n}A", self.read_tccra, self.write_tccra)
+        reg(f"TCCR{n}B", self.read_tccrb, self.write_tccrb)
+        if self.bits16:
+            reg(f"TCCR{n}C", self.read_tccrc, self.write_tccrc)
+        reg(f"TCNT{n}", self.count, self.write_tcnt)
+        reg(f"OCR{n}A", self.read_ocra, self.write_ocra)
+        reg(f"OCR{n}B", self.read_ocrb, self.write_ocrb)
+        if self.bits16:
+            reg(f"ICR{n}", self.read_icr, self.write_icr)
+        reg(f"TIMSK{n}", self.read_timsk, self.write_timsk)
+        reg(f"TIFR{n}", self.read_tifr, self.write_tifr)
 
     def use_event_slot(self, source: int) -> None:
         """Schedule the events of ``source`` (0 overflow, 1 compare A, 2 compare B) in an
-        MCU event slot (``Mcu.claim_event_slot``) instead of its heap, if one is free: no
+        core event slot (``Core.claim_event_slot``) instead of its heap, if one is free: no
         heap traffic, and an OCRnx write replaces the pending event instead of leaving a
         cancelled one in the heap (TIMER1 compare B, which the ADC pacing moves at
         10 kHz; the TIMER2 tick). A source keeps one live event, as a slot requires."""
-        self._slot[source] = self._mcu.claim_event_slot()
+        self._slot[source] = self._core.claim_event_slot()
 
     def _sched(self, s: int, t: int) -> int:
-        """``Mcu.schedule`` of source ``s``'s event at ``t`` (compare B: maybe the slot)."""
+        """``Core.schedule`` of source ``s``'s event at ``t`` (in its slot, if it has one)."""
         k = self._slot[s]
         if k >= 0:
-            return self._mcu.schedule_slot(k, t, self._handlers[s])
-        return self._mcu.schedule(t, self._handlers[s])
+            return self._core.schedule_slot(k, t, self._handlers[s])
+        return self._core.schedule(t, self._handlers[s])
 
     def reset(self) -> None:
         """Power-on / watchdog reset state: all registers 0, stopped, events invalidated."""
@@ -163,14 +186,9 @@ class Timer:
         self._ev = [-1, -1, -1]
         self._icp_level = 1
         self._icp_ev = -1
-        m = self._mcu
-        for b in self._vbit:
-            m._flags &= ~b
-            m._enables &= ~b
-        if self._capt_vec:
-            m._flags &= ~(1 << self._capt_vec)
-            m._enables &= ~(1 << self._capt_vec)
-        m._pending = m._flags & m._enables
+        core = self._core
+        core.clear_irq(self._all_bits)
+        core.enable_irq(self._all_bits, False)
         if self.on_config_change is not None:
             self.on_config_change()
 
@@ -220,7 +238,7 @@ class Timer:
         p = self._p
         if not p:
             return self._stopped_count
-        now = self._mcu._now
+        now = self._core.now
         if now >= self._wrap_t:
             n = (self._top + 1) * p
             k = (now - self._wrap_t) // n + 1
@@ -232,7 +250,7 @@ class Timer:
     def _tick_start(self) -> int:
         """Cycle at which the current count value began (keeps the prescaler phase)."""
         p = self._p
-        now = self._mcu._now
+        now = self._core.now
         r = (self._wrap_t - now + p - 1) // p
         return self._wrap_t - r * p
 
@@ -267,7 +285,7 @@ class Timer:
 
     def _reconfigure(self, keep_phase: bool = True) -> None:
         c = self.count()
-        t_c = self._tick_start() if (keep_phase and self._p) else self._mcu._now
+        t_c = self._tick_start() if (keep_phase and self._p) else self._core.now
         self._catch_up()
         top, fast, pc = self._decode()
         self._top = top
@@ -280,19 +298,16 @@ class Timer:
         if pc and p and (self.timsk & 7):
             raise UnsupportedMode(f"{self.name}: interrupts in phase-correct PWM mode")
         if p != self._p:
-            t_c = self._mcu._now
+            t_c = self._core.now
         self._p = p
         self._rebase(c, t_c)
         if self.on_config_change is not None:
             self.on_config_change()
 
     # --- events -------------------------------------------------------------------------
-    def _fire(self, s: int, seq: int) -> None:
-        if seq != self._ev[s]:
-            return
-        m = self._mcu
-        m._flags |= self._vbit[s]
-        m._pending = m._flags & m._enables
+    def _fire(self, s: int) -> None:
+        """Source ``s``'s flag sets now (its live event): raise it, schedule the next."""
+        self._core.raise_irq(self._vbit[s])
         per = self._period[s]
         if per:
             t = self._next[s] + per
@@ -303,62 +318,72 @@ class Timer:
             self._ev[s] = -1
 
     def _ev_ovf(self, seq: int) -> None:
-        self._fire(0, seq)
+        if seq == self._ev[0]:
+            self._fire(0)
 
     def _ev_compa(self, seq: int) -> None:
-        self._fire(1, seq)
+        if seq == self._ev[1]:
+            self._fire(1)
 
     def _ev_compb(self, seq: int) -> None:
-        # hot path (the ADC's auto-trigger, ~10,000/s): inlined _fire for source 2
         if seq != self._ev[2]:
             return
-        m = self._mcu
-        b = self._vbit[2]
-        f = m._flags
-        was_set = f & b
-        f |= b
-        m._flags = f
-        m._pending = f & m._enables
-        per = self._period[2]
-        if per:
-            t = self._next[2] + per
-            self._next[2] = t
-            self._ev[2] = self._sched(2, t)
-        else:
-            self._next[2] = _INF
-            self._ev[2] = -1
-        if self.compb_listener is not None:
-            self.compb_listener(not was_set)
+        rising = not self._core.irq_flags(self._vbit[2])
+        self._fire(2)
+        if self._forced & _COMPB_BIT and self.on_compare_b is not None:
+            self.on_compare_b(rising)
 
-    def set_compb_listener(self, listener: Callable[[bool], None] | None) -> None:
-        """Call ``listener(rising)`` at every compare match B (an auto-trigger source),
-        ``rising`` telling whether OCFnB went from 0 to 1. Schedules compare-B events even
-        while OCIEnB is off."""
-        self.compb_listener = listener
-        if listener is None:
-            self._forced &= ~(1 << _SRC_COMPB)
+    def need_compare_b(self, on: bool) -> None:
+        """Whether ``on_compare_b`` is to be called at every compare match B (``rising``:
+        OCFnB went from 0 to 1), even while OCIEnB is off: the timer then schedules
+        compare-B events it would otherwise only compute when TIFRn is read."""
+        if on:
+            self._forced |= _COMPB_BIT
         else:
-            self._forced |= 1 << _SRC_COMPB
+            self._forced &= ~_COMPB_BIT
         if self._p:
             self._reconfigure()
 
     def _catch_up(self) -> None:
         """Set flags of sources (enabled or not) whose time has passed without an event."""
-        m = self._mcu
-        now = m._now
+        core = self._core
+        now = core.now
         for s in range(3):
             t = self._next[s]
             if t <= now and self._ev[s] < 0:
-                m._flags |= self._vbit[s]
+                core.raise_irq(self._vbit[s])
                 per = self._period[s]
                 if per:
                     k = (now - t) // per + 1
                     self._next[s] = t + k * per
                 else:
                     self._next[s] = _INF
-        m._pending = m._flags & m._enables
 
     # --- register access ----------------------------------------------------------------
+    def read_tccra(self) -> int:
+        return self.tccra
+
+    def read_tccrb(self) -> int:
+        return self.tccrb
+
+    def read_tccrc(self) -> int:
+        return self.tccrc
+
+    def read_ocra(self) -> int:
+        return self.ocra
+
+    def read_ocrb(self) -> int:
+        return self.ocrb
+
+    def read_icr(self) -> int:
+        return self.icr
+
+    def read_timsk(self) -> int:
+        return self.timsk
+
+    def write_tccrc(self, v: int) -> None:
+        self.tccrc = v & 0xC0  # FOCnA, FOCnB (force output compare: not modelled)
+
     def write_tccra(self, v: int) -> None:
         self.tccra = v & 0xFF
         self._reconfigure()
@@ -375,66 +400,20 @@ class Timer:
             self._retarget(1, self.ocra)
 
     def write_ocrb(self, v: int) -> None:
-        v &= self._max
-        self.ocrb = v
-        p = self._p
-        if not p:
+        self.ocrb = v & self._max
+        if not self._p:
             self._reconfigure()
-            return
-        # _retarget(2, v) inlined: the ADC pacing writes OCR1B ~10,000 times per second
-        m = self._mcu
-        now = m._now
-        nx = self._next
-        if nx[2] <= now and self._ev[2] < 0:  # passed unobserved: flag it
-            m._flags |= self._vbit[2]
-            m._pending = m._flags & m._enables
-        if now >= self._wrap_t:
-            self.count()  # advance the wrap time past now
-        wt = self._wrap_t
-        wrap_from = self._wrap_from
-        r = (wt - now + p - 1) // p
-        c = wrap_from + 1 - r  # current count ...
-        top = self._top
-        if c <= v <= wrap_from:
-            t = wt - r * p + (v + 1 - c) * p  # ... from the cycle it began
-        elif v <= top:
-            t = wt + (v + 1) * p
         else:
-            t = _INF
-        nx[2] = t
-        self._period[2] = (top + 1) * p if v <= top else 0
-        old = self._ev[2]
-        k = self._slot[2]
-        if k >= 0:
-            if (self.timsk | self._forced) & 4 and t < _INF:  # 4: 1 << _SRC_COMPB
-                self._ev[2] = m.schedule_slot(k, t, self._handlers[2])  # replaces the old one
-            else:
-                self._ev[2] = -1
-            if self.on_config_change is not None:
-                self.on_config_change()
-            return
-        if old >= 0:  # the replaced event stays in the heap until dropped in a batch
-            stale = self._stale_b
-            stale.append(old)
-            if len(stale) >= STALE_BATCH:
-                m.drop_events(set(stale))
-                stale.clear()
-        if (self.timsk | self._forced) & 4 and t < _INF:  # 4: 1 << _SRC_COMPB
-            self._ev[2] = m.schedule(t, self._handlers[2])
-        else:
-            self._ev[2] = -1
-        if self.on_config_change is not None:
-            self.on_config_change()
+            self._retarget(2, self.ocrb)
 
     def _retarget(self, s: int, value: int) -> None:
         """A new compare value for source ``s`` of a running timer whose TOP does not
-        depend on it: recompute only that source's next flag time (fast path of
-        ``OCR1B += n`` in a handler)."""
-        m = self._mcu
-        now = m._now
+        depend on it: recompute only that source's next flag time (the ADC pacing's
+        ``OCR1B += n``, ~10,000 times per emulated second)."""
+        core = self._core
+        now = core.now
         if self._next[s] <= now and self._ev[s] < 0:  # passed unobserved: flag it
-            m._flags |= self._vbit[s]
-            m._pending = m._flags & m._enables
+            core.raise_irq(self._vbit[s])
         p = self._p
         if now >= self._wrap_t:
             self.count()  # advance the wrap time past now
@@ -451,7 +430,16 @@ class Timer:
             t = _INF
         self._next[s] = t
         self._period[s] = (top + 1) * p if value <= top else 0
+        old = self._ev[s]
         self._ev[s] = -1
+        if s == _SRC_COMPB and old >= 0 and self._slot[s] < 0:
+            # the replaced event stays in the heap until dropped in a batch (in a slot
+            # the new event replaces it)
+            stale = self._stale_b
+            stale.append(old)
+            if len(stale) >= STALE_BATCH:
+                core.drop_events(set(stale))
+                stale.clear()
         if (self.timsk | self._forced) & (1 << s) and t < _INF:
             self._ev[s] = self._sched(s, t)
         if self.on_config_change is not None:
@@ -463,11 +451,11 @@ class Timer:
 
     def write_tcnt(self, v: int) -> None:
         self._catch_up()
-        self._rebase(v & self._max, self._mcu._now)
+        self._rebase(v & self._max, self._core.now)
 
     def read_tifr(self) -> int:
         self._catch_up()
-        f = self._mcu._flags
+        f = self._core.irq_flags(self._all_bits)
         v = 0
         for s in range(3):
             if f & self._vbit[s]:
@@ -478,33 +466,21 @@ class Timer:
 
     def write_tifr(self, v: int) -> None:
         """Writing 1 to a flag bit clears it."""
-        m = self._mcu
-        now = m._now
+        now = self._core.now
         nx = self._next
         if nx[0] <= now or nx[1] <= now or nx[2] <= now:
             self._catch_up()
-        f = m._flags & ~self._tifr_clear[v & 0x3F]  # ICF1 is bit 5, OCFnB..TOVn bits 2..0
-        m._flags = f
-        m._pending = f & m._enables
+        self._core.clear_irq(self._tifr_clear[v & 0x3F])  # ICF1 bit 5, OCFnB..TOVn 2..0
 
     def write_timsk(self, v: int) -> None:
         self._catch_up()
         mask = 0x27 if self._capt_vec else 0x07
         self.timsk = v & mask
-        m = self._mcu
+        core = self._core
         for s in range(3):
-            b = self._vbit[s]
-            if self.timsk & (1 << s):
-                m._enables |= b
-            else:
-                m._enables &= ~b
+            core.enable_irq(self._vbit[s], bool(self.timsk & (1 << s)))
         if self._capt_vec:
-            b = 1 << self._capt_vec
-            if self.timsk & (1 << io.ICIE1):
-                m._enables |= b
-            else:
-                m._enables &= ~b
-        m._pending = m._flags & m._enables
+            core.enable_irq(1 << self._capt_vec, bool(self.timsk & (1 << io.ICIE1)))
         self._reconfigure()
 
     # --- input capture (16-bit timers) --------------------------------------------------
@@ -522,7 +498,7 @@ class Timer:
             if self._icp_ev >= 0:  # the previous edge did not last 4 samples: filtered
                 self._icp_ev = -1
                 return
-            self._icp_ev = self._mcu.schedule(self._mcu._now + ICNC_DELAY_CYCLES, self._ev_icnc)
+            self._icp_ev = self._core.schedule(self._core.now + ICNC_DELAY_CYCLES, self._ev_icnc)
         else:
             self._capture(level)
 
@@ -537,9 +513,7 @@ class Timer:
         if bool(level) != rising:
             return
         self.icr = self.count()
-        m = self._mcu
-        m._flags |= 1 << self._capt_vec
-        m._pending = m._flags & m._enables
+        self._core.raise_irq(1 << self._capt_vec)
 
     # --- PWM output ---------------------------------------------------------------------
     def pwm_duty(self, channel: str) -> float | None:

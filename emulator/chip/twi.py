@@ -19,12 +19,10 @@ modelled (the FlightCtrl is the only master on its bus).
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Final, Protocol
+from typing import Final, Protocol
 
 from emulator.chip import iom1284p as io
-
-if TYPE_CHECKING:
-    from emulator.chip.mcu import Mcu
+from emulator.chip.core import Core, vector_bit
 
 _IDLE: Final = 0
 _ADDR: Final = 1
@@ -38,8 +36,9 @@ _TWWC: Final = 1 << io.TWWC
 _TWEN: Final = 1 << io.TWEN
 _TWIE: Final = 1 << io.TWIE
 
-TwiListener = Callable[[int, str, int, bool], None]
-"""``listener(cycle, kind, value, ack)``; kind is "start", "stop", "addr", "write", "read"."""
+TwiObserver = Callable[[int, str, int, bool], None]
+"""``fn(cycle, kind, value, ack)``; kind is "start", "stop", "addr", "write", "read",
+"buserror"."""
 
 
 class TwiDevice(Protocol):
@@ -65,10 +64,14 @@ class TwiDevice(Protocol):
 
 
 class Twi:
-    """TWI master with a bus of slave devices."""
+    """TWI master with a bus of slave devices (``attach``).
+
+    Observers (docs/emulator.md, "Hooks"): ``bus_observers``, ``fn(cycle, kind, value,
+    ack)`` for each bus event (the VCD tracer).
+    """
 
     __slots__ = (
-        "_mcu",
+        "_core",
         "twbr",
         "twps",
         "twar",
@@ -81,39 +84,45 @@ class Twi:
         "_ev",
         "_vbit",
         "devices",
-        "listeners",
+        "bus_observers",
         "_byte_done_cb",
         "_start_done_cb",
         "_stop_done_cb",
         "_slot",
     )
 
-    def __init__(self, mcu: Mcu) -> None:
-        self._mcu = mcu
-        self._vbit = 1 << io.VECTORS["TWI"]
+    def __init__(self, core: Core) -> None:
+        self._core = core
+        self._vbit = vector_bit("TWI")
         self.devices: dict[int, TwiDevice] = {}
-        self.listeners: list[TwiListener] = []
+        self.bus_observers: list[TwiObserver] = []
         # event callbacks bound once (a bound method made per event is a generic attribute
         # lookup and an allocation in compiled code)
         self._byte_done_cb: Callable[[int], None] = self._byte_done
         self._start_done_cb: Callable[[int], None] = self._start_done
         self._stop_done_cb: Callable[[int], None] = self._stop_done
         self._slot = -1
-        """The MCU event slot of the bus events (``use_event_slot``), -1: the heap."""
+        """The core event slot of the bus events (``use_event_slot``), -1: the heap."""
         self.reset()
+        reg = core.register
+        reg("TWBR", self.read_twbr, self.write_twbr)
+        reg("TWSR", self.read_twsr, self.write_twsr)
+        reg("TWAR", self.read_twar, self.write_twar)
+        reg("TWDR", self.read_twdr, self.write_twdr)
+        reg("TWCR", self.read_twcr, self.write_twcr)
 
     def use_event_slot(self) -> None:
-        """Schedule the bus events in an MCU event slot (``Mcu.claim_event_slot``), if one
+        """Schedule the bus events in a core event slot (``Core.claim_event_slot``), if one
         is free, instead of the heap: the TWI keeps one live event (``_ev``), as a slot
         requires, and the motor bus makes ~6,000 of them per second."""
-        self._slot = self._mcu.claim_event_slot()
+        self._slot = self._core.claim_event_slot()
 
     def _schedule(self, cycle: int, callback: Callable[[int], None]) -> int:
-        """``Mcu.schedule``, in the TWI's event slot if it has one."""
+        """``Core.schedule``, in the TWI's event slot if it has one."""
         k = self._slot
         if k >= 0:
-            return self._mcu.schedule_slot(k, cycle, callback)
-        return self._mcu.schedule(cycle, callback)
+            return self._core.schedule_slot(k, cycle, callback)
+        return self._core.schedule(cycle, callback)
 
     def reset(self) -> None:
         """Reset: TWBR 0, TWSR 0xF8, TWDR 0xFF, TWCR 0, bus released."""
@@ -127,10 +136,8 @@ class Twi:
         self._read = False
         self._dev: TwiDevice | None = None
         self._ev = -1
-        m = self._mcu
-        m._flags &= ~self._vbit
-        m._enables &= ~self._vbit
-        m._pending = m._flags & m._enables
+        self._core.clear_irq(self._vbit)
+        self._core.enable_irq(self._vbit, False)
 
     def attach(self, device: TwiDevice) -> None:
         """Connect a slave at its 7-bit address."""
@@ -147,6 +154,21 @@ class Twi:
         return 9 * self.scl_period_cycles()
 
     # --- registers ----------------------------------------------------------------------
+    def read_twbr(self) -> int:
+        return self.twbr
+
+    def write_twbr(self, v: int) -> None:
+        self.twbr = v & 0xFF
+
+    def read_twar(self) -> int:
+        return self.twar
+
+    def write_twar(self, v: int) -> None:
+        self.twar = v & 0xFF
+
+    def read_twdr(self) -> int:
+        return self.twdr
+
     def read_twsr(self) -> int:
         return self.status | self.twps
 
@@ -155,12 +177,12 @@ class Twi:
 
     def read_twcr(self) -> int:
         v = self.twcr
-        if self._mcu._flags & self._vbit:
+        if self._core.irq_flags(self._vbit):
             v |= 1 << io.TWINT
         return v
 
     def write_twdr(self, v: int) -> None:
-        if self._mcu._flags & self._vbit or self._ev < 0 and self._state == _IDLE:
+        if self._core.irq_flags(self._vbit) or self._ev < 0 and self._state == _IDLE:
             self.twdr = v & 0xFF
             self.twcr &= ~(1 << io.TWWC)
         else:
@@ -168,28 +190,22 @@ class Twi:
 
     def write_twcr(self, v: int) -> None:
         v &= 0xFF
-        m = self._mcu
-        if v & _TWIE:
-            m._enables |= self._vbit
-        else:
-            m._enables &= ~self._vbit
+        core = self._core
+        core.enable_irq(self._vbit, bool(v & _TWIE))
         keep_wwc = self.twcr & _TWWC
         self.twcr = (v & ~(_TWINT | _TWWC)) | keep_wwc
         if not v & _TWEN:
             self._ev = -1
             self._state = _IDLE
             self.twcr &= ~_TWSTO
-            m._pending = m._flags & m._enables
             return
         if v & _TWINT:
-            m._flags &= ~self._vbit
+            core.clear_irq(self._vbit)
             self._begin()
-        m._pending = m._flags & m._enables
 
     # --- bus actions --------------------------------------------------------------------
     def _begin(self) -> None:
-        m = self._mcu
-        now = m._now
+        now = self._core.now
         # scl_period_cycles(), with 4**TWPS as a shift (mypyc makes ** a generic call)
         per = 16 + 2 * self.twbr * (1 << 2 * self.twps)
         if self.twcr & _TWSTO:
@@ -206,15 +222,13 @@ class Twi:
             self._ev = self._schedule(now + 9 * per, self._byte_done_cb)
 
     def _notify(self, kind: str, value: int, ack: bool) -> None:
-        now = self._mcu._now
-        for fn in self.listeners:
+        now = self._core.now
+        for fn in self.bus_observers:
             fn(now, kind, value, ack)
 
     def _set_twint(self, status: int) -> None:
         self.status = status
-        m = self._mcu
-        m._flags |= self._vbit
-        m._pending = m._flags & m._enables
+        self._core.raise_irq(self._vbit)
 
     def _start_done(self, seq: int) -> None:
         if seq != self._ev:
@@ -222,10 +236,10 @@ class Twi:
         self._ev = -1
         repeated = self._state != _IDLE
         if repeated and self._dev is not None:
-            self._dev.twi_stop(self._mcu._now)
+            self._dev.twi_stop(self._core.now)
         self._dev = None
         self._state = _ADDR
-        if self.listeners:
+        if self.bus_observers:
             self._notify("start", 1 if repeated else 0, True)
         self._set_twint(io.TW_REP_START if repeated else io.TW_START)
 
@@ -234,23 +248,23 @@ class Twi:
             return
         self._ev = -1
         if self._dev is not None:
-            self._dev.twi_stop(self._mcu._now)
+            self._dev.twi_stop(self._core.now)
         self._dev = None
         self._state = _IDLE
         self.status = io.TW_NO_INFO
         self.twcr &= ~(1 << io.TWSTO)
-        if self.listeners:
+        if self.bus_observers:
             self._notify("stop", 0, True)
         if self.twcr & (1 << io.TWSTA):  # STOP followed by START
             self._ev = self._schedule(
-                self._mcu._now + self.scl_period_cycles(), self._start_done_cb
+                self._core.now + self.scl_period_cycles(), self._start_done_cb
             )
 
     def _byte_done(self, seq: int) -> None:
         if seq != self._ev:
             return
         self._ev = -1
-        now = self._mcu._now
+        now = self._core.now
         st = self._state
         if st == _ADDR:
             sla = self.twdr
@@ -258,7 +272,7 @@ class Twi:
             dev = self.devices.get(sla >> 1)
             ack = dev is not None and dev.twi_address(self._read, now)
             self._dev = dev if ack else None
-            if self.listeners:
+            if self.bus_observers:
                 self._notify("addr", sla, ack)
             if self._read:
                 self._state = _MR
@@ -269,12 +283,12 @@ class Twi:
         elif st == _MT:
             dev = self._dev
             ack = dev is not None and dev.twi_write(self.twdr, now)
-            if self.listeners:
+            if self.bus_observers:
                 self._notify("write", self.twdr, ack)
             self._set_twint(io.TW_MT_DATA_ACK if ack else io.TW_MT_DATA_NACK)
         else:
             ack = bool(self.twcr & (1 << io.TWEA))
-            if self.listeners:
+            if self.bus_observers:
                 self._notify("read", self.twdr, ack)
             self._set_twint(io.TW_MR_DATA_ACK if ack else io.TW_MR_DATA_NACK)
 
@@ -283,6 +297,6 @@ class Twi:
         self._ev = -1
         self._dev = None
         self._state = _IDLE
-        if self.listeners:
+        if self.bus_observers:
             self._notify("buserror", 0, False)
         self._set_twint(io.TW_BUS_ERROR)

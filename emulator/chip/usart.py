@@ -10,8 +10,8 @@ A frame is 1 start bit, 5..8 data bits LSB first, an optional parity bit (UPM1:0
 Transmitter: writing UDRn fills the transmit buffer; when the shift register is idle the
 byte moves there at once and ``UDRE`` stays set, otherwise ``UDRE`` clears until the
 current frame ends. At the end of a frame's last stop bit the byte is handed to the
-``tx_sinks`` (the host sees it as it leaves the shift register); then the next buffered
-byte starts, or ``TXC`` sets.
+``tx_observers`` (the host sees it as it leaves the shift register; ``tx_sinks`` is the
+same list under its former name); then the next buffered byte starts, or ``TXC`` sets.
 
 Receiver: the line delivers frames either as bytes from a host (sent in the receiver's own
 format and bit time, back to back, queued like the host's buffer) or as explicit bit
@@ -29,19 +29,12 @@ multi-processor communication mode.
 
 from __future__ import annotations
 
-import heapq
 from collections import deque
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Final
+from typing import Final
 
 from emulator.chip import iom1284p as io
-from emulator.chip.timers import UnsupportedMode
-
-if TYPE_CHECKING:
-    from emulator.chip.mcu import Mcu
-
-_heappush: Final = heapq.heappush
-"""``Final``: mypyc keeps it in a C static (a plain import is a module-dict lookup per call)."""
+from emulator.chip.core import Core, UnsupportedMode, vector_bit
 
 TxSink = Callable[[int], None]
 """Called with each transmitted byte at the cycle its last stop bit ends."""
@@ -74,11 +67,17 @@ SAMPLE_MEMO_MAX: Final = 4096
 
 
 class Usart:
-    """One USART (``n`` = 0 or 1)."""
+    """One USART (``n`` = 0 or 1).
+
+    Observers (docs/emulator.md, "Hooks"): ``tx_observers`` (``fn(byte)`` as each byte's
+    last stop bit ends: bridges, the rig, tests), ``tx_frame_observers`` and
+    ``rx_frame_observers`` (``fn(start_cycle, bit_cycles, levels)`` per frame on the TXD /
+    RXD line: the VCD tracer).
+    """
 
     __slots__ = (
         "_sample_memo",
-        "_mcu",
+        "_core",
         "n",
         "ucsra",
         "ucsrb",
@@ -100,9 +99,10 @@ class Usart:
         "_line_ev",
         "_rx_ev",
         "_rx_frame",
-        "tx_sinks",
-        "tx_frame_listeners",
-        "rx_frame_listeners",
+        "tx_observers",
+        "tx_frame_observers",
+        "rx_frame_observers",
+        "_all_bits",
         "bytes_sent",
         "bytes_received",
         "overruns",
@@ -110,17 +110,17 @@ class Usart:
         "_tx_done_cb",
     )
 
-    def __init__(self, mcu: Mcu, n: int) -> None:
-        self._mcu = mcu
+    def __init__(self, core: Core, n: int) -> None:
+        self._core = core
         self.n = n
         self._sample_memo: dict[tuple[object, ...], tuple[int, int]] = {}
-        v = io.VECTORS
-        self._v_rx = 1 << v[f"USART{n}_RX"]
-        self._v_udre = 1 << v[f"USART{n}_UDRE"]
-        self._v_tx = 1 << v[f"USART{n}_TX"]
-        self.tx_sinks: list[TxSink] = []
-        self.tx_frame_listeners: list[FrameListener] = []
-        self.rx_frame_listeners: list[FrameListener] = []
+        self._v_rx = vector_bit(f"USART{n}_RX")
+        self._v_udre = vector_bit(f"USART{n}_UDRE")
+        self._v_tx = vector_bit(f"USART{n}_TX")
+        self._all_bits = self._v_rx | self._v_udre | self._v_tx
+        self.tx_observers: list[TxSink] = []
+        self.tx_frame_observers: list[FrameListener] = []
+        self.rx_frame_observers: list[FrameListener] = []
         self._line_queue: deque[tuple[tuple[int, ...] | None, int, int]] = deque()
         self._line_free_at = 0
         self._line_ev = -1
@@ -131,6 +131,24 @@ class Usart:
         """Bound once (a bound method made per byte is a generic lookup and an allocation
         in compiled code)."""
         self.reset()
+        reg = core.register
+        reg(f"UCSR{n}A", self.read_ucsra, self.write_ucsra)
+        reg(f"UCSR{n}B", self.read_ucsrb, self.write_ucsrb)
+        reg(f"UCSR{n}C", self.read_ucsrc, self.write_ucsrc)
+        reg(f"UBRR{n}", self.read_ubrr, self.write_ubrr)
+        reg(f"UBRR{n}L", self.read_ubrrl, self.write_ubrrl)
+        reg(f"UBRR{n}H", self.read_ubrrh, self.write_ubrrh)
+        reg(f"UDR{n}", self.read_udr, self.write_udr)
+
+    @property
+    def core(self) -> Core:
+        """The core this USART belongs to (its clock: ``core.now``)."""
+        return self._core
+
+    @property
+    def tx_sinks(self) -> list[TxSink]:
+        """The former name of ``tx_observers`` (the same list)."""
+        return self.tx_observers
 
     def reset(self) -> None:
         """Reset state: UCSRnA = 0x20 (UDRE), UCSRnC = 0x06 (8N1), disabled. Frames on the
@@ -150,10 +168,10 @@ class Usart:
         self._dor_next = False
         self._rx_ev = -1
         self._rx_frame: tuple[tuple[int, ...] | None, int, int] | None = None
-        m = self._mcu
-        m._flags = (m._flags & ~(self._v_rx | self._v_tx)) | self._v_udre
-        m._enables &= ~(self._v_rx | self._v_udre | self._v_tx)
-        m._pending = m._flags & m._enables
+        core = self._core
+        core.clear_irq(self._v_rx | self._v_tx)
+        core.raise_irq(self._v_udre)
+        core.enable_irq(self._all_bits, False)
 
     # --- format -------------------------------------------------------------------------
     def bit_cycles(self) -> int:
@@ -199,42 +217,35 @@ class Usart:
         else:
             self._tdr = v
             self._tdr_full = True
-            m = self._mcu
-            m._flags &= ~self._v_udre
-            m._pending = m._flags & m._enables
+            self._core.clear_irq(self._v_udre)
 
     def _start_tx(self, v: int) -> None:
-        m = self._mcu
+        core = self._core
         self._shift_busy = True
         self._tx_shift = v
         bc, nbits, nd, par, sb = self._geom
-        seq = m._seq + 1
-        m._seq = seq
-        self._tx_ev = seq
-        _heappush(m._heap, (m._now + nbits * bc, seq, self._tx_done_cb))
-        if self.tx_frame_listeners:
+        self._tx_ev = core.schedule(core.now + nbits * bc, self._tx_done_cb)
+        if self.tx_frame_observers:
             bits = frame_bits(v, nd, par, sb)
-            for fn in self.tx_frame_listeners:
-                fn(m._now, bc, bits)
+            for fn in self.tx_frame_observers:
+                fn(core.now, bc, bits)
 
     def _tx_done(self, seq: int) -> None:
         if seq != self._tx_ev:
             return
         self.bytes_sent += 1
         byte = self._tx_shift
-        for fn in self.tx_sinks:
+        for fn in self.tx_observers:
             fn(byte)
-        m = self._mcu
         if self._tdr_full:
             self._tdr_full = False
-            m._flags |= self._v_udre
+            self._core.raise_irq(self._v_udre)
             self._shift_busy = False
             self._start_tx(self._tdr)
         else:
             self._shift_busy = False
             self._tx_ev = -1
-            m._flags |= self._v_tx
-        m._pending = m._flags & m._enables
+            self._core.raise_irq(self._v_tx)
 
     # --- receiver: line input -----------------------------------------------------------
     def host_write(self, data: bytes, bit_cycles: int | None = None) -> None:
@@ -261,32 +272,32 @@ class Usart:
 
     def line_busy(self) -> bool:
         """True while frames are queued or being received."""
-        return bool(self._line_queue) or self._line_free_at > self._mcu._now
+        return bool(self._line_queue) or self._line_free_at > self._core.now
 
     def _kick_line(self) -> None:
         if self._line_ev < 0 and self._line_queue:
-            m = self._mcu
-            t = self._line_free_at if self._line_free_at > m._now else m._now
-            self._line_ev = m.schedule(t, self._line_start)
+            core = self._core
+            t = self._line_free_at if self._line_free_at > core.now else core.now
+            self._line_ev = core.schedule(t, self._line_start)
 
     def _line_start(self, seq: int) -> None:
         if seq != self._line_ev:
             return
         self._line_ev = -1
         bits, byte, sender_bc = self._line_queue.popleft()
-        m = self._mcu
-        now = m._now
+        core = self._core
+        now = core.now
         own_bc, nbits, nd, par, sb = self._geom
         if bits is None:  # host byte in the receiver's own format: no sampling needed
             sender_bc = own_bc
             self._line_free_at = now + nbits * own_bc
-            if self.rx_frame_listeners:
+            if self.rx_frame_observers:
                 lv = frame_bits(byte, nd, par, sb)
-                for fn in self.rx_frame_listeners:
+                for fn in self.rx_frame_observers:
                     fn(now, own_bc, lv)
         else:
             self._line_free_at = now + len(bits) * sender_bc
-            for fn in self.rx_frame_listeners:
+            for fn in self.rx_frame_observers:
                 fn(now, sender_bc, bits)
         if self.ucsrb & (1 << io.RXEN):
             if self._shift is not None and len(self._fifo) >= 2:
@@ -295,9 +306,9 @@ class Usart:
                 self.overruns += 1
             n_rx = nbits - sb + 1  # the receiver checks the first stop bit only
             self._rx_frame = (bits, sender_bc, own_bc) if bits is not None else (None, byte, 0)
-            self._rx_ev = m.schedule(now + n_rx * own_bc - own_bc // 2, self._rx_done)
+            self._rx_ev = core.schedule(now + n_rx * own_bc - own_bc // 2, self._rx_done)
         if self._line_queue:
-            self._line_ev = m.schedule(self._line_free_at, self._line_start)
+            self._line_ev = core.schedule(self._line_free_at, self._line_start)
 
     def _rx_done(self, seq: int) -> None:
         if seq != self._rx_ev:
@@ -318,9 +329,7 @@ class Usart:
             self._fifo.append(entry)
         else:
             self._shift = entry
-        m = self._mcu
-        m._flags |= self._v_rx
-        m._pending = m._flags & m._enables
+        self._core.raise_irq(self._v_rx)
 
     def _sample(self, bits: tuple[int, ...], sender_bc: int, own_bc: int) -> tuple[int, int]:
         """Sample a frame at the receiver's bit centres: (data, FE|UPE error bits).
@@ -370,14 +379,12 @@ class Usart:
             self._fifo.append(self._shift)
             self._shift = None
         if not self._fifo:
-            m = self._mcu
-            m._flags &= ~self._v_rx
-            m._pending = m._flags & m._enables
+            self._core.clear_irq(self._v_rx)
         return data
 
     # --- control registers --------------------------------------------------------------
     def read_ucsra(self) -> int:
-        f = self._mcu._flags
+        f = self._core.irq_flags(self._all_bits)
         v = self.ucsra & ((1 << io.U2X) | (1 << io.MPCM))
         if f & self._v_rx:
             v |= 1 << io.RXC
@@ -395,26 +402,20 @@ class Usart:
         self.ucsra = v & ((1 << io.U2X) | (1 << io.MPCM))
         self._update_geom()
         if v & (1 << io.TXC):
-            m = self._mcu
-            m._flags &= ~self._v_tx
-            m._pending = m._flags & m._enables
+            self._core.clear_irq(self._v_tx)
 
     def write_ucsrb(self, v: int) -> None:
         v &= 0xFF
         old = self.ucsrb
         self.ucsrb = v & ~(1 << io.RXB8)
-        m = self._mcu
+        core = self._core
         for bit, vb in ((io.RXCIE, self._v_rx), (io.UDRIE, self._v_udre), (io.TXCIE, self._v_tx)):
-            if v & (1 << bit):
-                m._enables |= vb
-            else:
-                m._enables &= ~vb
+            core.enable_irq(vb, bool(v & (1 << bit)))
         if old & (1 << io.RXEN) and not v & (1 << io.RXEN):
             self._fifo.clear()  # disabling the receiver flushes the buffer
             self._shift = None
             self._rx_ev = -1
-            m._flags &= ~self._v_rx
-        m._pending = m._flags & m._enables
+            core.clear_irq(self._v_rx)
         if v & ((1 << io.RXEN) | (1 << io.TXEN)):
             self._update_geom()  # validates the format now: a clear error, not a later crash
 
@@ -428,3 +429,24 @@ class Usart:
     def write_ubrr(self, v: int) -> None:
         self.ubrr = v & 0x0FFF
         self._update_geom()
+
+    def read_ucsrb(self) -> int:
+        return self.ucsrb
+
+    def read_ucsrc(self) -> int:
+        return self.ucsrc
+
+    def read_ubrr(self) -> int:
+        return self.ubrr
+
+    def read_ubrrl(self) -> int:
+        return self.ubrr & 0xFF
+
+    def write_ubrrl(self, v: int) -> None:
+        self.write_ubrr(self.ubrr & 0xF00 | v & 0xFF)
+
+    def read_ubrrh(self) -> int:
+        return self.ubrr >> 8
+
+    def write_ubrrh(self, v: int) -> None:
+        self.write_ubrr(self.ubrr & 0xFF | (v & 0x0F) << 8)
