@@ -73,7 +73,7 @@ def test_vcd_parses_and_txd0_decodes_to_the_bytes_sent(tmp_path):
     m = Mcu()
     board = FlightCtrlBoard(m, sticks=ScriptedSticks(), rc="sbus")
     sent = bytearray()
-    m.usart0.tx_sinks.append(sent.append)
+    m.usart0.tx_observers.append(sent.append)
     entry, st = make_entry()
     with VcdTracer(m, path, board):
         m.boot(entry)
@@ -110,10 +110,10 @@ def test_leds_appear_in_the_trace(tmp_path):
 
 def test_tracing_off_by_default_and_detached_after_close(tmp_path):
     m = Mcu()
-    assert m.on_dispatch is None and m.on_main_piece is None and m.on_iflag is None
+    assert not m.dispatch_observers and not m.main_piece_observers and not m.iflag_observers
     tr = VcdTracer(m, tmp_path / "x.vcd")
-    assert m.on_dispatch is not None
+    assert m.dispatch_observers
     tr.close()
-    assert m.on_dispatch is None and not m.usart0.tx_frame_listeners
+    assert not m.dispatch_observers and not m.usart0.tx_frame_observers
     m.sei()
     m.run_for(10)  # no hook left behind to fail on a closed file

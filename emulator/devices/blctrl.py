@@ -14,9 +14,10 @@ controller currently allows (255 = no limit; lower when it limits for current or
 temperature) and the temperature in degrees C, each clipped to 0..255; further bytes
 read 0xFF.
 
-The setpoint is what the plant's motor sees (``setpoint``, or the ``on_setpoint``
-callback at the instant the byte is acknowledged). Current and temperature come from the
-plant through ``telemetry(motor, cycle) -> (amps, celsius)``.
+The setpoint is what the plant's motor sees (``setpoint``, or the ``on_setpoint`` wire at
+the instant the byte is acknowledged; tracing observes it through
+``setpoint_observers``). Current and temperature come from the plant through the
+``telemetry(motor, cycle) -> (amps, celsius)`` wire (unwired: 0 A, 25 deg C).
 
 Faults: ``present=False`` / ``answering = False`` (never answers), ``nack_from_cycle``
 (stops answering, NACKing its address, from that CPU cycle on), ``max_command`` (reports
@@ -41,6 +42,11 @@ Telemetry = Callable[[int, int], tuple[float, float]]
 """``telemetry(motor, cycle) -> (current_a, temperature_c)``."""
 SetpointCallback = Callable[[int, int, int], None]
 """``on_setpoint(motor, setpoint_0_255, cycle)``."""
+
+
+def _idle_telemetry(_motor: int, _cycle: int) -> tuple[float, float]:
+    """An unwired controller's telemetry: no current, room temperature."""
+    return 0.0, 25.0
 
 
 def _clip_byte(x: float) -> int:
@@ -72,7 +78,7 @@ class BlCtrl:
         "max_setpoint",
         "bitconfig",
         "param_writes",
-        "setpoint_listeners",
+        "setpoint_observers",
     )
 
     def __init__(
@@ -91,7 +97,7 @@ class BlCtrl:
         self.present = present
         self.nack_from_cycle = nack_from_cycle
         self.max_command = max_command
-        self.telemetry = telemetry
+        self.telemetry: Telemetry = telemetry if telemetry is not None else _idle_telemetry
         self.on_setpoint = on_setpoint
         self.setpoint = 0
         self.setpoint_cycle = -1
@@ -106,8 +112,8 @@ class BlCtrl:
         self.max_setpoint = 255
         self.bitconfig = 0
         self.param_writes = 0
-        self.setpoint_listeners: list[SetpointCallback] = []
-        """Further observers of setpoint writes (tracing), after ``on_setpoint``."""
+        self.setpoint_observers: list[SetpointCallback] = []
+        """Observers of setpoint writes (tracing), called after ``on_setpoint``."""
 
     @property
     def answering(self) -> bool:
@@ -141,9 +147,7 @@ class BlCtrl:
         if not self.answers_at(cycle):
             return False
         if read:
-            amps, celsius = (
-                (0.0, 25.0) if self.telemetry is None else self.telemetry(self.motor, cycle)
-            )
+            amps, celsius = self.telemetry(self.motor, cycle)
             self._tx = (_clip_byte(amps * 10.0), self.limit(), _clip_byte(celsius))
             self._tx_index = 0
             self.reads += 1
@@ -162,7 +166,7 @@ class BlCtrl:
             self.writes += 1
             if self.on_setpoint is not None:
                 self.on_setpoint(self.motor, byte, cycle)
-            for fn in self.setpoint_listeners:
+            for fn in self.setpoint_observers:
                 fn(self.motor, byte, cycle)
             return True
         if i == 1:

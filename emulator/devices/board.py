@@ -19,10 +19,10 @@ ground station / vision computer       USART0
 six BL-Ctrl motor controllers          TWI, write address 0x52 + 2 * i
 =====================================  =========================================
 
-Hook points for the rig (the plant): ``adc_source`` (volts of each ADC channel at a
-cycle), ``on_bias_volts`` (the RC-filtered pressure-bias PWM outputs changed),
-``motors[i]`` (BL-Ctrl setpoint, ``on_setpoint``, ``telemetry``), ``on_indicator``
-(LEDs, buzzer). The PWM bias outputs are given as their filtered DC value
+Wires to the rig (the plant; docs/emulator.md, "Hooks"): ``adc_source`` (volts of each
+ADC channel at a cycle), ``on_bias_volts`` (the RC-filtered pressure-bias PWM outputs
+changed), ``motors[i]`` (BL-Ctrl setpoint, ``on_setpoint``, ``telemetry``),
+``on_indicator`` (LEDs, buzzer). The PWM bias outputs are given as their filtered DC value
 ``duty * VCC`` (steady state of the board's RC filter; its time constant is not
 modelled). LEDs and buzzer are taken as active high (pin high = on).
 """
@@ -125,8 +125,8 @@ class FlightCtrlBoard:
         self.led_red = False
         self.buzzer = False
         self.bias_volts = (0.0, 0.0)
-        mcu.ports["B"].listeners.append(self._port_changed)
-        mcu.ports["C"].listeners.append(self._port_changed)
+        mcu.ports["B"].output_observers.append(self._port_changed)
+        mcu.ports["C"].output_observers.append(self._port_changed)
         mcu.timer0.on_config_change = self._update_bias
         self.sbus: SbusReceiver | None = None
         self.ppm: PpmReceiver | None = None

@@ -6,7 +6,7 @@ Information
 Bytes move at line rate both ways: bytes from the host are queued and enter the USART's
 receiver one frame time apart (``Usart.host_write``, like a host UART draining its
 buffer); transmitted bytes reach the host as they leave the shift register (the USART's
-``tx_sinks``): at once for the in-memory bridge, and for pty / TCP within one pacing chunk
+``tx_observers``): at once for the in-memory bridge, and for pty / TCP within one pacing chunk
 (they are written out at each poll, or every 64 bytes).
 
 ``run_paced`` advances emulated time in chunks (default 1 ms emulated). Between chunks
@@ -59,7 +59,7 @@ class Bridge:
         self.bytes_to_host = 0
         self.bytes_from_host = 0
         self._host_bit_cycles = None if host_baud is None else round(io.F_CPU / host_baud)
-        usart.tx_sinks.append(self._on_tx)
+        usart.tx_observers.append(self._on_tx)
 
     def _to_usart(self, data: bytes) -> None:
         self.bytes_from_host += len(data)
@@ -74,7 +74,7 @@ class Bridge:
     def close(self) -> None:
         """Release resources and detach from the USART."""
         with contextlib.suppress(ValueError):
-            self.usart.tx_sinks.remove(self._on_tx)
+            self.usart.tx_observers.remove(self._on_tx)
 
     def __enter__(self) -> Bridge:
         return self
@@ -117,13 +117,13 @@ class MemoryBridge(Bridge):
     def __init__(self, usart: Usart, host_baud: float | None = None) -> None:
         super().__init__(usart, host_baud)
         self.host = MemoryEndpoint(self)
-        self._mcu = usart._mcu
+        self._core = usart.core
 
     def _on_tx(self, byte: int) -> None:
         self.bytes_to_host += 1
         self.host._rx.append(byte)
         if self.host.on_byte is not None:
-            self.host.on_byte(byte, self._mcu.cycles)
+            self.host.on_byte(byte, self._core.now)
 
 
 class _FdBridge(Bridge):

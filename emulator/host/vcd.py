@@ -2,8 +2,8 @@
 
 Information
 -----------
-``VcdTracer(mcu, path, board)`` attaches to the core's and peripherals' hook points and
-writes, at CPU-cycle resolution (timescale 10 ns; one 20 MHz cycle = 5 ticks):
+``VcdTracer(mcu, path, board)`` adds itself to the core's and the peripherals' observer
+lists (docs/emulator.md, "Hooks") and writes, at CPU-cycle resolution (timescale 10 ns; one 20 MHz cycle = 5 ticks):
 
 * ``isr.<VECTOR>``: 1 while that handler occupies the CPU (entry to end of RETI);
 * ``cpu.I``: the global interrupt flag; ``main.piece``: declared cost (cycles) of the
@@ -13,8 +13,8 @@ writes, at CPU-cycle resolution (timescale 10 ns; one 20 MHz cycle = 5 ticks):
 * ``motors.setpoint<i>``: BL-Ctrl setpoints as they are acknowledged;
 * ``board.led_green``, ``board.led_red``, ``board.buzzer``.
 
-Tracing is off unless a tracer is created: the core then only tests its hook attributes
-for None. Some hooks report future changes (a UART frame's bits, a handler's end); changes
+Tracing is off unless a tracer is created: the core then only finds its observer lists
+empty. Some hooks report future changes (a UART frame's bits, a handler's end); changes
 are kept in a heap and written in time order once the emulated clock has passed them.
 Call ``close()`` (or use ``with``) to flush and finish the file.
 """
@@ -59,18 +59,18 @@ class VcdTracer:
         for n, usart in ((0, mcu.usart0), (1, mcu.usart1)):
             txd = w.register_var(f"usart{n}", f"TXD{n}", "wire", size=1, init=1)
             rxd = w.register_var(f"usart{n}", f"RXD{n}", "wire", size=1, init=1)
-            self._listen(usart.tx_frame_listeners, self._frame_fn(txd))
-            self._listen(usart.rx_frame_listeners, self._frame_fn(rxd))
+            self._listen(usart.tx_frame_observers, self._frame_fn(txd))
+            self._listen(usart.rx_frame_observers, self._frame_fn(rxd))
         self._twi_byte = w.register_var("twi", "byte", "integer", size=8, init=0)
         self._twi_event = w.register_var("twi", "event", "string", init="idle")
-        self._listen(mcu.twi.listeners, self._on_twi)
+        self._listen(mcu.twi.bus_observers, self._on_twi)
         self._setpoints = []
         self._leds = {}
         if board is not None:
             for dev in board.motors:
                 var = w.register_var("motors", f"setpoint{dev.motor}", "integer", size=8, init=0)
                 self._setpoints.append(var)
-                self._listen(dev.setpoint_listeners, self._on_setpoint)
+                self._listen(dev.setpoint_observers, self._on_setpoint)
             from emulator.devices import board as b
 
             for name, pin in (
@@ -80,20 +80,17 @@ class VcdTracer:
             ):
                 self._leds[pin] = w.register_var("board", name, "wire", size=1, init=0)
             for letter in {p[0] for p in self._leds}:
-                self._listen(mcu.ports[letter].listeners, self._on_port)
-        self._prev_dispatch = mcu.on_dispatch
-        self._prev_piece = mcu.on_main_piece
-        self._prev_iflag = mcu.on_iflag
-        mcu.on_dispatch = self._on_dispatch
-        mcu.on_main_piece = self._on_piece
-        mcu.on_iflag = self._on_iflag
+                self._listen(mcu.ports[letter].output_observers, self._on_port)
+        self._listen(mcu.dispatch_observers, self._on_dispatch)
+        self._listen(mcu.main_piece_observers, self._on_piece)
+        self._listen(mcu.iflag_observers, self._on_iflag)
         self._add(mcu.cycles, self._iflag, 1 if mcu.SREG & 0x80 else 0)
         self._closed = False
         self._last_t = 0
 
-    def _listen(self, listeners: list[Any], fn: Any) -> None:
-        listeners.append(fn)
-        self._detach.append((listeners, fn))
+    def _listen(self, observers: list[Any], fn: Any) -> None:
+        observers.append(fn)
+        self._detach.append((observers, fn))
 
     # --- change queue -----------------------------------------------------------------------
     def _add(self, cycle: int, var: Any, value: Any) -> None:
@@ -118,18 +115,12 @@ class VcdTracer:
         self._add(start, self._iflag, 0)
         self._add(end, var, 0)
         self._add(end, self._iflag, 1)
-        if self._prev_dispatch is not None:
-            self._prev_dispatch(vector, start, end)
 
     def _on_piece(self, cycle: int, cost: int) -> None:
         self._add(cycle, self._piece, cost)
-        if self._prev_piece is not None:
-            self._prev_piece(cycle, cost)
 
     def _on_iflag(self, cycle: int, level: bool) -> None:
         self._add(cycle, self._iflag, 1 if level else 0)
-        if self._prev_iflag is not None:
-            self._prev_iflag(cycle, level)
 
     def _frame_fn(self, var: Any) -> Any:
         def on_frame(start: int, bit_cycles: int, bits: tuple[int, ...]) -> None:
@@ -159,17 +150,14 @@ class VcdTracer:
 
     # --- end --------------------------------------------------------------------------------
     def close(self) -> None:
-        """Flush every change and close the file (detaches from the core's hooks)."""
+        """Flush every change and close the file (removes itself from every observer list)."""
         if self._closed:
             return
         self._closed = True
         m = self._mcu
-        m.on_dispatch = self._prev_dispatch
-        m.on_main_piece = self._prev_piece
-        m.on_iflag = self._prev_iflag
-        for listeners, fn in self._detach:
-            if fn in listeners:
-                listeners.remove(fn)
+        for observers, fn in self._detach:
+            if fn in observers:
+                observers.remove(fn)
         self._flush(None)
         self._w.close(max(m.cycles * TICKS_PER_CYCLE, self._last_t))
         self._file.close()

@@ -133,7 +133,8 @@ class Rig:
                 pressure_sensor_noise_v_rms=0.0,
             )
         self.mcu = Mcu(eeprom_path=eeprom_path)
-        self.mcu.log_sink = log_sink
+        if log_sink is not None:
+            self.mcu.log_observers.append(log_sink)
         self.plant = Hexacopter(params, seed=seed, rate_hz=float(plant_rate_hz))
         self.plant_step_cycles = F_CPU // plant_rate_hz
         self._plant_k = 0
@@ -233,7 +234,7 @@ class Rig:
 
     def on_usart0_tx(self, fn: Callable[[int], None]) -> None:
         """Call ``fn(byte)`` for every byte the FlightCtrl transmits on USART0."""
-        self.mcu.usart0.tx_sinks.append(fn)
+        self.mcu.usart0.tx_observers.append(fn)
 
     def set_transit(self, xy_mm_s: int, z_mm_s: int) -> None:
         """Transit speeds handed to the law (eq. 2.35), mm/s; 0 = the law's default."""
