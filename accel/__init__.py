@@ -56,8 +56,12 @@ ENV_INTERPRETED = "HEXAMAC_INTERPRETED"
 """Set to 1 to run the interpreted sources even when a fresh build exists."""
 
 COMPILED: tuple[str, ...] = (
-    # emulator core: scheduler, peripherals, board, devices, the rig
+    # the chip (core: scheduler, interrupts, main program; its peripherals; the
+    # assembly), the board, devices, the rig
+    "emulator.chip.core",
     "emulator.chip.mcu",
+    "emulator.chip.reset",
+    "emulator.chip.watchdog",
     "emulator.chip.timers",
     "emulator.chip.adc",
     "emulator.chip.usart",

@@ -102,3 +102,49 @@ def test_adc_result_is_read_only():
     assert m.ADC == 0
     with pytest.raises(McuError, match="read-only"):
         m.ADC = 5
+
+
+def _hot_registers() -> list[str]:
+    """The registers the class body of ``Mcu`` writes out (for the compiled build)."""
+    return sorted(n for n, v in vars(Mcu).items() if isinstance(v, property) and n.isupper())
+
+
+def test_every_declared_register_is_an_attribute_and_every_promised_one_is_declared():
+    m = Mcu()
+    names = m.register_names()
+    assert len(names) == len(set(names))
+    for name in names:
+        assert isinstance(getattr(type(m), name, None), property), name
+    assert set(REGS_8) | set(REGS_16) | {"ADC"} <= set(names)
+
+
+def test_the_hot_registers_are_few_and_all_declared_by_their_peripherals():
+    hot = _hot_registers()
+    assert "OCR1B" in hot and "UDR0" in hot
+    assert set(hot) <= set(Mcu().register_names())
+
+
+def _drive(m: Mcu, name: str, via_attribute: bool) -> list[int]:
+    """Write a few values to register ``name`` of a running chip and read it back, either
+    through the attribute or through the register file; the reads, and the cycle count
+    when it is done, are what must agree."""
+    m.TCCR1B = 1  # TIMER1 and TIMER3 running: TCNT / TIFR / OCR writes mean something
+    m.TCCR3B = 2
+    m.TWCR = 1 << 2  # TWEN
+    m.UCSR0B = m.UCSR1B = 0x18  # RXEN | TXEN
+    out: list[int] = []
+    for v in (0, 0x5A, 0x42):  # (bit 0 clear: MPCM in UCSRnA is not modelled)
+        if name != "ADC":
+            if via_attribute:
+                setattr(m, name, v)
+            else:
+                m.write_register(name, v)
+        m.run_for(37)
+        out.append(getattr(m, name) if via_attribute else m.read_register(name))
+    out.append(m.cycles)
+    return out
+
+
+@pytest.mark.parametrize("name", _hot_registers())
+def test_a_hot_register_property_does_what_its_declared_read_and_write_do(name):
+    assert _drive(Mcu(), name, True) == _drive(Mcu(), name, False)

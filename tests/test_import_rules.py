@@ -112,3 +112,69 @@ def test_docs_state_the_same_rules():
     text = (ROOT / "docs" / "architecture.md").read_text()
     for folder in RULES:
         assert f"`{folder}/`" in text, f"docs/architecture.md does not describe {folder}/"
+
+
+def chip_import_graph() -> dict[str, set[str]]:
+    """``{module: modules of emulator.chip it imports}`` for every module of emulator/chip,
+    counting every import statement wherever it stands (``if TYPE_CHECKING:`` too: mypyc
+    compiles those modules together, and a typing-only import is still a dependency)."""
+    chip = ROOT / "emulator" / "chip"
+    names = {p.stem for p in chip.glob("*.py") if p.stem != "__init__"}
+    graph: dict[str, set[str]] = {}
+    for name in sorted(names):
+        deps: set[str] = set()
+        for node in ast.walk(ast.parse((chip / f"{name}.py").read_text())):
+            if isinstance(node, ast.Import):
+                mods = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                # ``from emulator.chip import iom1284p`` names the module iom1284p
+                mods = [node.module] + [f"{node.module}.{a.name}" for a in node.names]
+            else:
+                continue
+            for mod in mods:
+                parts = mod.split(".")
+                if parts[:2] == ["emulator", "chip"] and len(parts) == 3 and parts[2] in names:
+                    deps.add(parts[2])
+        graph[name] = deps - {name}
+    return graph
+
+
+def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
+    """One import cycle of ``graph`` as ``[a, b, ..., a]``, or None."""
+    state: dict[str, int] = {}  # 1: on the current path, 2: done
+    path: list[str] = []
+
+    def visit(n: str) -> list[str] | None:
+        state[n] = 1
+        path.append(n)
+        for d in sorted(graph.get(n, ())):
+            if state.get(d) == 1:
+                return path[path.index(d) :] + [d]
+            if d not in state and (found := visit(d)) is not None:
+                return found
+        path.pop()
+        state[n] = 2
+        return None
+
+    for n in sorted(graph):
+        if n not in state and (found := visit(n)) is not None:
+            return found
+    return None
+
+
+def test_find_cycle_finds_a_typing_only_cycle():
+    assert find_cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == ["a", "b", "c", "a"]
+    assert find_cycle({"a": {"b"}, "b": set(), "c": {"a", "b"}}) is None
+
+
+def test_no_import_cycle_among_the_chips_modules():
+    """The chip is a core and peripherals on it, assembled by mcu.py: no module of
+    emulator/chip imports, even for the type checker only, one that imports it back."""
+    graph = chip_import_graph()
+    assert {"core", "mcu", "timers", "adc"} <= set(graph)
+    assert find_cycle(graph) is None, f"import cycle: {' -> '.join(find_cycle(graph) or [])}"
+    # the core knows no peripheral; the peripherals know only the core and the bit names
+    assert graph["core"] <= {"iom1284p"}
+    for name, deps in graph.items():
+        if name not in ("mcu", "core", "iom1284p"):
+            assert deps <= {"core", "iom1284p"}, f"{name} imports {sorted(deps)}"
