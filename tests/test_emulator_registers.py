@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from emulator.chip.mcu import Mcu, McuError
+from emulator.chip.mcu import HOT_REGISTERS, Mcu, McuError
 
 REGS_8 = [
     "SREG",
@@ -104,24 +104,19 @@ def test_adc_result_is_read_only():
         m.ADC = 5
 
 
-def _hot_registers() -> list[str]:
-    """The registers the class body of ``Mcu`` writes out (for the compiled build)."""
-    return sorted(n for n, v in vars(Mcu).items() if isinstance(v, property) and n.isupper())
-
-
 def test_every_declared_register_is_an_attribute_and_every_promised_one_is_declared():
     m = Mcu()
     names = m.register_names()
     assert len(names) == len(set(names))
-    for name in names:
-        assert isinstance(getattr(type(m), name, None), property), name
+    for name in names:  # a property (a getset descriptor when compiled)
+        assert hasattr(getattr(type(m), name, None), "__set__"), name
     assert set(REGS_8) | set(REGS_16) | {"ADC"} <= set(names)
 
 
 def test_the_hot_registers_are_few_and_all_declared_by_their_peripherals():
-    hot = _hot_registers()
-    assert "OCR1B" in hot and "UDR0" in hot
-    assert set(hot) <= set(Mcu().register_names())
+    assert {"OCR1B", "TIFR1", "UDR0"} <= HOT_REGISTERS
+    assert len(HOT_REGISTERS) < 20
+    assert set(HOT_REGISTERS) <= set(Mcu().register_names())
 
 
 def _drive(m: Mcu, name: str, via_attribute: bool) -> list[int]:
@@ -145,6 +140,6 @@ def _drive(m: Mcu, name: str, via_attribute: bool) -> list[int]:
     return out
 
 
-@pytest.mark.parametrize("name", _hot_registers())
+@pytest.mark.parametrize("name", sorted(HOT_REGISTERS))
 def test_a_hot_register_property_does_what_its_declared_read_and_write_do(name):
     assert _drive(Mcu(), name, True) == _drive(Mcu(), name, False)

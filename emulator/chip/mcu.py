@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
+from typing import Final
 
 from emulator.chip import iom1284p as io
 from emulator.chip.adc import Adc
@@ -44,6 +45,7 @@ from emulator.chip.watchdog import Watchdog
 
 __all__ = [
     "AUTOCLEAR_MASK",
+    "HOT_REGISTERS",
     "IRQ_OVERHEAD_CYCLES",
     "N_EVENT_SLOTS",
     "SLEEP",
@@ -284,6 +286,10 @@ class Mcu(Core):
     @UDR1.setter
     def UDR1(self, v: int) -> None:  # noqa: N802
         self.usart1.write_udr(v)
+
+
+HOT_REGISTERS: Final[frozenset[str]] = frozenset(n for n in vars(Mcu) if n.isupper())
+"""The registers written out in the class body of ``Mcu`` (the hot-register section)."""
 
 
 def _register_property(name: str) -> property:

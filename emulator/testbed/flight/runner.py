@@ -59,7 +59,7 @@ Q12 = 4096.0
 
 
 class Backend(Protocol):
-    """What a flight needs of the rig (see ``docs/flight.md`` and ``docs/rig_requests.md``)."""
+    """What a flight needs of the rig (``docs/flight.md``, "What the flight uses of the rig")."""
 
     f_cpu: int
 
