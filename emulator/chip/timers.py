@@ -133,7 +133,7 @@ class Timer:
         self._stale_b: list[int] = []
         """Seqs of compare-B events replaced by an OCRnB write (still in the heap)."""
         self._slot = [-1, -1, -1]
-        """Per source (overflow, compare A, compare B): the MCU event slot its events go to
+        """Per source (overflow, compare A, compare B): the core event slot its events go to
         (``use_event_slot``), -1: the heap."""
         self.reset()
         self._declare_registers()

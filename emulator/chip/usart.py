@@ -36,10 +36,10 @@ from typing import Final
 from emulator.chip import iom1284p as io
 from emulator.chip.core import Core, UnsupportedMode, vector_bit
 
-TxSink = Callable[[int], None]
+TxObserver = Callable[[int], None]
 """Called with each transmitted byte at the cycle its last stop bit ends."""
-FrameListener = Callable[[int, int, tuple[int, ...]], None]
-"""``listener(start_cycle, bit_cycles, bit_levels)`` for each frame on a line (tracing)."""
+FrameObserver = Callable[[int, int, tuple[int, ...]], None]
+"""``fn(start_cycle, bit_cycles, bit_levels)`` for each frame on a line (tracing)."""
 
 
 def frame_bits(byte: int, data_bits: int, parity: str, stop_bits: int) -> tuple[int, ...]:
@@ -118,9 +118,9 @@ class Usart:
         self._v_udre = vector_bit(f"USART{n}_UDRE")
         self._v_tx = vector_bit(f"USART{n}_TX")
         self._all_bits = self._v_rx | self._v_udre | self._v_tx
-        self.tx_observers: list[TxSink] = []
-        self.tx_frame_observers: list[FrameListener] = []
-        self.rx_frame_observers: list[FrameListener] = []
+        self.tx_observers: list[TxObserver] = []
+        self.tx_frame_observers: list[FrameObserver] = []
+        self.rx_frame_observers: list[FrameObserver] = []
         self._line_queue: deque[tuple[tuple[int, ...] | None, int, int]] = deque()
         self._line_free_at = 0
         self._line_ev = -1
@@ -146,7 +146,7 @@ class Usart:
         return self._core
 
     @property
-    def tx_sinks(self) -> list[TxSink]:
+    def tx_sinks(self) -> list[TxObserver]:
         """The former name of ``tx_observers`` (the same list)."""
         return self.tx_observers
 
