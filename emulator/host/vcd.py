@@ -21,6 +21,7 @@ Call ``close()`` (or use ``with``) to flush and finish the file.
 
 from __future__ import annotations
 
+import contextlib
 import heapq
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TextIO
@@ -158,9 +159,14 @@ class VcdTracer:
         for observers, fn in self._detach:
             if fn in observers:
                 observers.remove(fn)
-        self._flush(None)
-        self._w.close(max(m.cycles * TICKS_PER_CYCLE, self._last_t))
-        self._file.close()
+        try:
+            self._flush(None)
+            self._w.close(max(m.cycles * TICKS_PER_CYCLE, self._last_t))
+            self._file.close()
+        except OSError:  # disk full: the file is released all the same, the error raised
+            with contextlib.suppress(OSError):
+                self._file.close()
+            raise
 
     def __enter__(self) -> VcdTracer:
         return self
