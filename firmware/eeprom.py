@@ -183,6 +183,6 @@ class Eeprom:
         m.EEAR = addr
         m.EEDR = byte
         m.EECR = bv(EEMPE)
-        m.EECR = bv(EEPE)  # within 4 cycles of EEMPE (see docs/emulator_requests.md)
+        m.EECR = bv(EEPE)  # within 4 cycles of EEMPE (see docs/emulator.md)
         self.writes += 1
         return cycles + costs.COST_EEPROM_WRITE_BYTE, False
