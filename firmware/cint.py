@@ -136,3 +136,72 @@ def mulsr(x: int, k: int, s: int) -> int:
     if s == 0:
         return p
     return wrap32(p + (1 << (s - 1))) >> s
+
+
+# --- reciprocal and wide products (the adaptive law, firmware/law/adaptive.py) ---------
+RECIP_NUM = (1 << 30) - 1
+"""Numerator of :func:`recip30`: ``2**30 - 1`` so the quotient always fits 15 bits."""
+
+
+def recip30(d: int) -> int:
+    """``floor((2**30 - 1) / d)`` for a normalised divisor ``2**15 <= d < 2**16``.
+
+    The only division in the firmware, done the way the AVR (no divide
+    instruction) does it in ``firmware/avr/adaptive.c``: restoring
+    shift-subtract, one quotient bit per step. Because ``d >= 2**15`` the
+    quotient is below ``2**15`` (15 bits, 15 steps), and because the top
+    15 bits of the numerator are below ``d`` the first partial remainder is
+    ``RECIP_NUM >> 15 = 32767 < d``. Result in ``2**14 .. 2**15 - 1``;
+    exact (tests/test_cint.py checks every one of the 32768 divisors).
+    Cost on the ATmega1284p: see docs/control.md (the adaptive law).
+    """
+    if not 0x8000 <= d <= 0xFFFF:
+        raise ValueError("recip30 takes a normalised divisor 2**15..2**16-1")
+    rem = RECIP_NUM >> 15  # 32767, below d
+    q = 0
+    for _ in range(15):
+        rem = (rem << 1) | 1  # the next numerator bit (all ones)
+        q <<= 1
+        if rem >= d:
+            rem -= d
+            q |= 1
+    return q
+
+
+def recip_norm(v: int) -> tuple[int, int]:
+    """Reciprocal of ``1 <= v <= 2**31 - 1`` as ``(r, e)`` with ``1/v ~ r / 2**e``.
+
+    ``v`` is shifted into ``2**15 <= d < 2**16`` (``d = v >> n`` for ``n > 0``,
+    dropping bits; ``d = v << -n`` for ``n <= 0``, exact), ``r = recip30(d)``
+    and ``e = 30 + n``. ``r`` lies in ``2**14 .. 2**15 - 1`` (an int16 operand).
+
+    Error bound: ``(1 - 2**-14) / v < r / 2**e < (1 + 2**-15) / v`` (relative
+    error in ``(-2**-14, +2**-15)``). Proof: ``d 2**n <= v < (d + 1) 2**n``
+    puts ``1/(d 2**n)`` in ``[1/v, (1 + 2**-15)/v)`` (``d >= 2**15``; equal to
+    ``1/v`` when ``n <= 0``); ``r = floor((2**30 - 1)/d)`` lies in
+    ``((2**30 - 1 - d)/d, (2**30 - 1)/d]``, i.e. within a factor
+    ``(1 - 2**-14, 1)`` of ``2**30 / d`` because ``d + 1 <= 2**16``.
+    tests/test_cint.py checks the bound exhaustively over ``1 .. 2**17`` and
+    by hypothesis over the whole range.
+    """
+    if not 1 <= v <= INT32_MAX:
+        raise ValueError("recip_norm takes 1..2**31-1")
+    n = 0
+    d = v
+    while d >= 0x10000:
+        d >>= 1
+        n += 1
+    while d < 0x8000:
+        d <<= 1
+        n -= 1
+    return recip30(d), 30 + n
+
+
+def mulsr64(a: int, b: int, s: int) -> int:
+    """``(int32_t)(((int64_t)a * b + (1LL << (s - 1))) >> s)`` for int32 ``a``, ``b``, ``1 <= s <= 62``.
+
+    The 64-bit product cannot overflow for int32 operands, so only the final
+    conversion wraps (the caller keeps the result in int32; the adaptive law
+    saturates where it could leave it). Rounds to nearest, halves toward +inf.
+    """
+    return wrap32((a * b + (1 << (s - 1))) >> s)

@@ -63,3 +63,44 @@ def test_mulsr_rounds_to_nearest_with_halves_up():
 def test_mulsr_is_within_half_an_lsb_of_the_exact_product(x, k, s):
     exact = x * k / 2**s
     assert abs(cint.mulsr(x, k, s) - exact) <= 0.5
+
+
+# --- reciprocal (the adaptive law's only division) ---------------------------------------
+def test_recip30_is_the_exact_floor_for_every_normalised_divisor():
+    for d in range(0x8000, 0x10000):
+        q = cint.recip30(d)
+        assert q == cint.RECIP_NUM // d
+        assert 1 << 14 <= q < 1 << 15
+
+
+def _check_recip_bound(v: int) -> None:
+    from fractions import Fraction
+
+    r, e = cint.recip_norm(v)
+    assert 1 << 14 <= r < 1 << 15
+    rel = Fraction(r, 1 << e) * v - 1
+    assert Fraction(-1, 1 << 14) < rel < Fraction(1, 1 << 15), (v, r, e, float(rel))
+
+
+def test_recip_norm_error_bound_exhaustively_up_to_2_pow_17():
+    for v in range(1, (1 << 17) + 1):
+        _check_recip_bound(v)
+
+
+@given(st.integers(1, cint.INT32_MAX))
+def test_recip_norm_error_bound_over_the_int32_range(v):
+    _check_recip_bound(v)
+
+
+@given(
+    st.integers(cint.INT32_MIN, cint.INT32_MAX),
+    st.integers(cint.INT32_MIN, cint.INT32_MAX),
+    st.integers(1, 62),
+)
+def test_mulsr64_rounds_the_exact_product(a, b, s):
+    from fractions import Fraction
+
+    exact = Fraction(a * b, 1 << s)
+    got = cint.mulsr64(a, b, s)
+    if -(1 << 31) <= exact < (1 << 31) - 1:
+        assert -Fraction(1, 2) < got - exact <= Fraction(1, 2)
