@@ -62,6 +62,12 @@ class AdaptiveParams:
     "must be abandoned"; no threshold is given).
     ``tie_rel``: two candidates' variances closer than this fraction of the largest
     variance are a tie for h(e) (float round-off; opposite rotors tie exactly).
+    ``meas_filter_tau_s``: time constant of the first-order low-pass the integer law
+    (``firmware/law/adaptive.py``) applies to the error between the measured rates and
+    the lagged model prediction, i.e. to both alike (THESIS_GAPS 1.6.2); not given by
+    the thesis: short against ``1/gamma`` so it delays the 95 % time by ~0.03 s only.
+    ``mixer_period_frames``: the integer law recomputes 3.42 over this many 128 Hz
+    frames (THESIS_GAPS 1.7: 16 Hz), one stage of the 4x4 solve per frame.
     """
 
     gamma_per_s: float = 2.0
@@ -70,6 +76,8 @@ class AdaptiveParams:
     lambda_max: float = 1.5
     abandon_below: float = 0.1
     tie_rel: float = 1e-9
+    meas_filter_tau_s: float = 0.025
+    mixer_period_frames: int = 8
 
     def eps(self, params: HexacopterParams = HEXA_XL) -> float:
         """``eps`` of 3.10 in (rad/s)^2."""

@@ -1,0 +1,245 @@
+"""Layouts of the adaptive law's inputs, outputs and state (chapter 3, issue 16).
+
+Information: a separate unit from the LQG law (``firmware/law/structs.py``), declared
+with the same ``law_struct`` machinery, so each record has ``FIELDS`` (from which
+``firmware/design/adaptive_constants.py`` generates the C structs of
+``firmware/avr/adaptive_constants.h``), a packed little-endian byte image for the AVR
+harness and trace columns. Arrays are flattened into numbered fields (rotor
+``1..6``, as the LQG law's ``mix_<i>_<j>``). Units and Q-formats: the class
+docstrings and docs/control.md ("The adaptive law: integer port").
+"""
+
+from __future__ import annotations
+
+from firmware.law.structs import I16, I32, U8, _Codec, law_struct
+
+
+@law_struct
+class AdaptiveInputs(_Codec):
+    """What the main loop hands the adaptive law each 128 Hz frame (after ``law_step``).
+
+    Measured rates (THESIS_GAPS 1.6.1), in the law's Q8 formats, *unfiltered* (the
+    unit low-passes the error itself, so that the measurement and the model see
+    the same filter):
+
+    * ``wdot_q8``: body-z specific force, m/s^2, Q8 (about ``-G_Q8`` = -2511 in a
+      hover: the accelerometer's z axis, thrust up is negative z).
+    * ``pdot_q8``, ``qdot_q8``, ``rdot_q8``: body angular accelerations, rad/s^2, Q8.
+
+    Command (THESIS_GAPS 1.6.2):
+
+    * ``u_q4_1`` .. ``u_q4_6``: the rotor speed squared the law commanded this frame
+      (``law_step``'s ``w2`` after attitude priority and clamps), (rad/s)^2, Q4,
+      >= 0 (0 = rotor not running). The unit forms ``r_i = lambda_hat_i u_i`` (3.4).
+
+    Gating (0/1 each): ``armed`` (motors running; 0 resets every estimate to 1),
+    ``in_air``, ``enabled`` (the adaptive switch), ``saturated`` (the mixer clipped:
+    ``LawOutputs.flags & 7`` non-zero). Adaptation runs only when armed, in the air,
+    enabled and not saturated.
+    """
+
+    wdot_q8: I16 = 0
+    pdot_q8: I16 = 0
+    qdot_q8: I16 = 0
+    rdot_q8: I16 = 0
+    u_q4_1: I32 = 0
+    u_q4_2: I32 = 0
+    u_q4_3: I32 = 0
+    u_q4_4: I32 = 0
+    u_q4_5: I32 = 0
+    u_q4_6: I32 = 0
+    armed: U8 = 0
+    in_air: U8 = 0
+    enabled: U8 = 0
+    saturated: U8 = 0
+
+
+@law_struct
+class AdaptiveState(_Codec):
+    """Everything the adaptive law carries between frames.
+
+    * ``lam_q16_1`` .. ``lam_q16_6``: effectiveness estimates lambda_hat, Q16
+      (65536 = 1), clamped to ``[LAMBDA_MIN_Q16, LAMBDA_MAX_Q16]``.
+    * ``ulag_1`` .. ``ulag_6``: the commanded rotor speed squared through the
+      first-order motor lag (2.17, tau of ``plant.params``), i.e. what the rotors
+      deliver: RU x 16 = 2 (rad/s)^2 per LSB (``u_q4 >> 5``).
+    * ``err_w_q12``, ``err_p_q12``, ``err_q_q12``, ``err_r_q12``: measured rate minus
+      the model ``E diag(lambda_hat) ulag``, through the measurement low-pass
+      (``meas_filter_tau_s``), m/s^2 and rad/s^2, Q12.
+    * ``frame``: stage of the mixer recomputation, 0 .. ``MIXER_PERIOD - 1``.
+    * ``solve_ok``: 1 while the recomputation in progress is valid (0 after a
+      pivot below ``PIVOT_MIN_Q24``: that round publishes nothing).
+    * ``snap_q14_1`` .. ``snap_q14_6``: the estimates (Q14) the recomputation in
+      progress uses; 0 = abandoned (below ``ABANDON_Q14``).
+    * ``n_<a><b>`` (``a <= b``, 0..3): the symmetric 4x4 work matrix, Q24: first
+      ``N2 = E2 diag(snap^2) E2^T`` (``E2 = 2 E / diag(row scale)``), swept in place
+      one pivot per frame into ``-N2^-1``.
+    * ``g_<a>_<j>``: ``N2^-1`` times the column constants of the mixer format,
+      in mixer LSB x 16.
+    * ``next_<i>_<j>``: the mixer being assembled (format of ``LawState.mix_*``).
+    * ``mix_<i>_<j>``: the published mixer 3.42, rotor i = 1..6, column j = (a_z,
+      pdot, qdot, rdot), exactly ``LawState.mix_<i>_<j>``'s format: speed^2 Q4 per
+      Q8 command, x 2**``MIX_SHIFT_j``.
+    * ``abandoned``: the published mixer's abandoned rotors, bit i-1 = rotor i.
+    * ``clip``: 1 if an entry of the mixer being assembled was saturated to int16.
+    """
+
+    lam_q16_1: I32 = 0
+    lam_q16_2: I32 = 0
+    lam_q16_3: I32 = 0
+    lam_q16_4: I32 = 0
+    lam_q16_5: I32 = 0
+    lam_q16_6: I32 = 0
+    ulag_1: I32 = 0
+    ulag_2: I32 = 0
+    ulag_3: I32 = 0
+    ulag_4: I32 = 0
+    ulag_5: I32 = 0
+    ulag_6: I32 = 0
+    err_w_q12: I32 = 0
+    err_p_q12: I32 = 0
+    err_q_q12: I32 = 0
+    err_r_q12: I32 = 0
+    frame: U8 = 0
+    solve_ok: U8 = 0
+    snap_q14_1: I16 = 0
+    snap_q14_2: I16 = 0
+    snap_q14_3: I16 = 0
+    snap_q14_4: I16 = 0
+    snap_q14_5: I16 = 0
+    snap_q14_6: I16 = 0
+    n_00: I32 = 0
+    n_01: I32 = 0
+    n_02: I32 = 0
+    n_03: I32 = 0
+    n_11: I32 = 0
+    n_12: I32 = 0
+    n_13: I32 = 0
+    n_22: I32 = 0
+    n_23: I32 = 0
+    n_33: I32 = 0
+    g_0_0: I32 = 0
+    g_0_1: I32 = 0
+    g_0_2: I32 = 0
+    g_0_3: I32 = 0
+    g_1_0: I32 = 0
+    g_1_1: I32 = 0
+    g_1_2: I32 = 0
+    g_1_3: I32 = 0
+    g_2_0: I32 = 0
+    g_2_1: I32 = 0
+    g_2_2: I32 = 0
+    g_2_3: I32 = 0
+    g_3_0: I32 = 0
+    g_3_1: I32 = 0
+    g_3_2: I32 = 0
+    g_3_3: I32 = 0
+    next_1_0: I16 = 0
+    next_1_1: I16 = 0
+    next_1_2: I16 = 0
+    next_1_3: I16 = 0
+    next_2_0: I16 = 0
+    next_2_1: I16 = 0
+    next_2_2: I16 = 0
+    next_2_3: I16 = 0
+    next_3_0: I16 = 0
+    next_3_1: I16 = 0
+    next_3_2: I16 = 0
+    next_3_3: I16 = 0
+    next_4_0: I16 = 0
+    next_4_1: I16 = 0
+    next_4_2: I16 = 0
+    next_4_3: I16 = 0
+    next_5_0: I16 = 0
+    next_5_1: I16 = 0
+    next_5_2: I16 = 0
+    next_5_3: I16 = 0
+    next_6_0: I16 = 0
+    next_6_1: I16 = 0
+    next_6_2: I16 = 0
+    next_6_3: I16 = 0
+    mix_1_0: I16 = 0
+    mix_1_1: I16 = 0
+    mix_1_2: I16 = 0
+    mix_1_3: I16 = 0
+    mix_2_0: I16 = 0
+    mix_2_1: I16 = 0
+    mix_2_2: I16 = 0
+    mix_2_3: I16 = 0
+    mix_3_0: I16 = 0
+    mix_3_1: I16 = 0
+    mix_3_2: I16 = 0
+    mix_3_3: I16 = 0
+    mix_4_0: I16 = 0
+    mix_4_1: I16 = 0
+    mix_4_2: I16 = 0
+    mix_4_3: I16 = 0
+    mix_5_0: I16 = 0
+    mix_5_1: I16 = 0
+    mix_5_2: I16 = 0
+    mix_5_3: I16 = 0
+    mix_6_0: I16 = 0
+    mix_6_1: I16 = 0
+    mix_6_2: I16 = 0
+    mix_6_3: I16 = 0
+    abandoned: U8 = 0
+    clip: U8 = 0
+
+
+@law_struct
+class AdaptiveOutputs(_Codec):
+    """What the adaptive law hands back each frame.
+
+    * ``lam_q14_1`` .. ``lam_q14_6``: lambda_hat, Q14 (16384 = 1; telemetry).
+    * ``rotor``: the rotor h(e) (3.40) chose as the deviant one this frame, 1..6
+      (0 when not armed).
+    * ``e_uk``, ``e_un``: its error contributions (the chosen rotor's own and the
+      other five's), (rad/s)^2 in units of 32 (``ADA_U_SHIFT``: ``u_q4 >> 9``).
+    * ``mix_<i>_<j>``: the reconfigured mixer 3.42 ``(E Lambda_hat)^+``, the format
+      of ``LawState.mix_<i>_<j>``; the main loop copies these 24 fields into the
+      law state each frame (see docs/control.md). Nominal ``MIXERS[0]`` when not
+      armed.
+    * ``abandoned``: bit i-1 set = rotor i abandoned (its row is exactly 0).
+    * ``flags``: ``AFLAG_*`` bits: 1 adapted this frame, 2 a new mixer published,
+      4 the last recomputation was singular (mixer kept), 8 a mixer entry was
+      saturated to int16, 16 an estimate hit its clamp.
+    """
+
+    lam_q14_1: I16 = 0
+    lam_q14_2: I16 = 0
+    lam_q14_3: I16 = 0
+    lam_q14_4: I16 = 0
+    lam_q14_5: I16 = 0
+    lam_q14_6: I16 = 0
+    rotor: U8 = 0
+    e_uk: I16 = 0
+    e_un: I16 = 0
+    mix_1_0: I16 = 0
+    mix_1_1: I16 = 0
+    mix_1_2: I16 = 0
+    mix_1_3: I16 = 0
+    mix_2_0: I16 = 0
+    mix_2_1: I16 = 0
+    mix_2_2: I16 = 0
+    mix_2_3: I16 = 0
+    mix_3_0: I16 = 0
+    mix_3_1: I16 = 0
+    mix_3_2: I16 = 0
+    mix_3_3: I16 = 0
+    mix_4_0: I16 = 0
+    mix_4_1: I16 = 0
+    mix_4_2: I16 = 0
+    mix_4_3: I16 = 0
+    mix_5_0: I16 = 0
+    mix_5_1: I16 = 0
+    mix_5_2: I16 = 0
+    mix_5_3: I16 = 0
+    mix_6_0: I16 = 0
+    mix_6_1: I16 = 0
+    mix_6_2: I16 = 0
+    mix_6_3: I16 = 0
+    abandoned: U8 = 0
+    flags: U8 = 0
+
+
+__all__ = ["AdaptiveInputs", "AdaptiveOutputs", "AdaptiveState"]
