@@ -40,6 +40,7 @@
 #include "mk_codec.h"
 
 #if HARNESS_HAVE_LAW
+#include "adaptive.h"
 #include "law.h"
 #endif
 
@@ -231,6 +232,21 @@ static uint8_t law_run(void)
 	put_u32(cycles);
 	return HS_OK;
 }
+
+static adaptive_inputs_t ada_in;
+static adaptive_state_t ada_state;
+static adaptive_outputs_t ada_out;
+
+static uint8_t adaptive_run(void)
+{
+	timer_start();
+	adaptive_step(&ada_in, &ada_state, &ada_out);
+	uint32_t cycles = timer_stop();
+	put_bytes(&ada_out, (uint16_t)sizeof(ada_out));
+	put_bytes(&ada_state, (uint16_t)sizeof(ada_state));
+	put_u32(cycles);
+	return HS_OK;
+}
 #endif
 
 /* ---- MK codec ---------------------------------------------------------- */
@@ -260,6 +276,11 @@ static void put_counters(const mk_counters_t *c)
  *                         N = 1000, 100000, 300000 (which = 0, 1, 2)
  * 'L'  inputs, state   -> outputs, new state, u32 cycles (state is kept)
  * 'C'  inputs          -> outputs, new state, u32 cycles (kept state)
+ * 'a'  adaptive info    -> u16 sizeof adaptive_inputs_t, u16 sizeof
+ *                         adaptive_state_t, u16 sizeof adaptive_outputs_t
+ * 'A'  inputs, state   -> adaptive outputs, new state, u32 cycles (kept)
+ * 'B'  inputs          -> adaptive outputs, new state, u32 cycles (kept state)
+ * 'Q'  u32 v           -> u16 r, u8 e, u32 cycles of adaptive_recip_norm(v)
  * 'E'  u8 addr, u8 cmd, u8 checksum, payload
  *                      -> u32 cycles, frame bytes (HS_BAD_ARGUMENT if rejected)
  * 'R'  u8 checksum, u16 max_frame_bytes -> nothing (decoder reset, counters 0)
@@ -323,9 +344,45 @@ static uint8_t handle_request(uint8_t kind, uint16_t len)
 			return HS_BAD_LENGTH;
 		memcpy(&law_in, req, sizeof(law_inputs_t));
 		return law_run();
+	case 'a':
+		put_u16((uint16_t)sizeof(adaptive_inputs_t));
+		put_u16((uint16_t)sizeof(adaptive_state_t));
+		put_u16((uint16_t)sizeof(adaptive_outputs_t));
+		return HS_OK;
+	case 'A':
+		if (len != sizeof(adaptive_inputs_t) + sizeof(adaptive_state_t))
+			return HS_BAD_LENGTH;
+		memcpy(&ada_in, req, sizeof(adaptive_inputs_t));
+		memcpy(&ada_state, req + sizeof(adaptive_inputs_t), sizeof(adaptive_state_t));
+		return adaptive_run();
+	case 'B':
+		if (len != sizeof(adaptive_inputs_t))
+			return HS_BAD_LENGTH;
+		memcpy(&ada_in, req, sizeof(adaptive_inputs_t));
+		return adaptive_run();
+	case 'Q': {
+		if (len != 4)
+			return HS_BAD_LENGTH;
+		uint32_t v;
+		memcpy(&v, req, 4);
+		if (v == 0 || v > 0x7FFFFFFFUL)
+			return HS_BAD_ARGUMENT;
+		uint8_t e;
+		timer_start();
+		uint16_t r = adaptive_recip_norm(v, &e);
+		uint32_t cycles = timer_stop();
+		put_u16(r);
+		put_u8(e);
+		put_u32(cycles);
+		return HS_OK;
+	}
 #else
 	case 'L':
 	case 'C':
+	case 'a':
+	case 'A':
+	case 'B':
+	case 'Q':
 		return HS_NO_LAW;
 #endif
 	case 'E': {

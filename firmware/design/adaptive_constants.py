@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import re
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -214,9 +215,52 @@ def python_source(consts: Sequence[Constant]) -> str:
     return "\n".join(lines) + "\n"
 
 
+_NUMBERED = re.compile(r"^(.*?)_(\d+)(?:_(\d+))?$")
+
+
+def c_members(fields: Sequence[tuple[str, str]]) -> list[tuple[str, str, tuple[int, ...]]]:
+    """The C members of a record: runs of numbered fields of one type become arrays.
+
+    ``lam_q16_1 .. lam_q16_6`` -> ``lam_q16[6]``; ``mix_1_0 .. mix_6_3`` -> ``mix[6][4]``;
+    ``n_00 .. n_33`` (the upper triangle) -> ``n[10]``. The byte layout is the same
+    (row-major, no padding on the AVR), so the Python ``to_bytes`` image still matches.
+    """
+    out: list[tuple[str, str, tuple[int, ...]]] = []
+    i = 0
+    while i < len(fields):
+        name, ctype = fields[i]
+        m = _NUMBERED.match(name)
+        if not m:
+            out.append((name, ctype, ()))
+            i += 1
+            continue
+        prefix, two_d = m.group(1), m.group(3) is not None
+        run = []
+        while i < len(fields):
+            mm = _NUMBERED.match(fields[i][0])
+            if not mm or mm.group(1) != prefix or fields[i][1] != ctype:
+                break
+            if (mm.group(3) is not None) != two_d:
+                break
+            run.append(mm)
+            i += 1
+        if two_d:
+            rows = sorted({int(x.group(2)) for x in run})
+            cols = sorted({int(x.group(3)) for x in run})
+            expect = [(r, c) for r in rows for c in cols]
+            got = [(int(x.group(2)), int(x.group(3))) for x in run]
+            if got != expect:
+                raise ValueError(f"{prefix}: fields are not a complete row-major array")
+            out.append((prefix, ctype, (len(rows), len(cols))))
+        else:
+            out.append((prefix, ctype, (len(run),)))
+    return out
+
+
 def _struct_c(name: str, fields: Sequence[tuple[str, str]]) -> list[str]:
     out = ["typedef struct {"]
-    out += [f"    {ctype} {fname};" for fname, ctype in fields]
+    for member, ctype, dims in c_members(fields):
+        out.append(f"    {ctype} {member}" + "".join(f"[{d}]" for d in dims) + ";")
     out.append(f"}} __attribute__((packed)) {name}_t;")
     out.append("")
     return out

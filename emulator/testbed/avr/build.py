@@ -42,6 +42,9 @@ RUNNER_SOURCE = "runner/hexamac_simavr.c"
 CODEC_SOURCES = ("harness.c", "mk_codec.c")
 LAW_SOURCES = ("law.c",)
 LAW_CONSTANTS_HEADER = "law_constants.h"
+ADAPTIVE_SOURCES = ("adaptive.c",)
+"""The adaptive law of chapter 3 (firmware/law/adaptive.py's twin), linked with the law."""
+ADAPTIVE_HEADERS = ("adaptive.h", "adaptive_constants.h")
 
 
 def avr_source_dir() -> Path:
@@ -139,7 +142,10 @@ def patch_constants(header: str, overrides: Mapping[str, int]) -> str:
 def law_sources_present() -> bool:
     """Whether the C law and its generated constants header exist."""
     d = avr_source_dir()
-    return all((d / s).exists() for s in (*LAW_SOURCES, LAW_CONSTANTS_HEADER))
+    return all(
+        (d / s).exists()
+        for s in (*LAW_SOURCES, LAW_CONSTANTS_HEADER, *ADAPTIVE_SOURCES, *ADAPTIVE_HEADERS)
+    )
 
 
 def build_harness(
@@ -151,7 +157,8 @@ def build_harness(
     """Compile the AVR harness; return its ELF.
 
     ``with_law`` links the C law in (``law.c``, with the record layouts and
-    constants of the generated ``law_constants.h``). ``constant_overrides``
+    constants of the generated ``law_constants.h``) and the adaptive law
+    (``adaptive.c``, ``adaptive_constants.h``; harness requests 'a', 'A', 'B', 'Q'). ``constant_overrides``
     builds a variant with those ``law_constants.h`` values replaced (for the
     test that an altered constant is caught). Sources are staged into the
     build directory, so a patched header never touches the tree.
@@ -168,6 +175,7 @@ def build_harness(
                 f"{LAW_CONSTANTS_HEADER} in {src_dir}"
             )
         names += [*LAW_SOURCES, "law.h", LAW_CONSTANTS_HEADER]
+        names += [*ADAPTIVE_SOURCES, *ADAPTIVE_HEADERS]
     files: dict[str, bytes] = {n: (src_dir / n).read_bytes() for n in names}
     if constant_overrides:
         text = files[LAW_CONSTANTS_HEADER].decode()

@@ -1,0 +1,338 @@
+"""Flash-equivalence of the adaptive law: ``adaptive_step`` in Python and on simavr.
+
+The same vectors go through ``firmware.law.adaptive.adaptive_step`` and through its C
+twin ``firmware/avr/adaptive.c`` in the AVR harness (requests 'A' / 'B'); every output
+and every state field after every step must be equal, and the AVR's cycle count of
+each step is recorded per mixer stage (the ``frame`` the step starts in).
+
+Vector sources:
+
+* :func:`random_cases`: chains of ``CHAIN`` steps (three whole mixer periods) from the
+  reset state with random estimates (uniform on ``[0, LAMBDA_MAX]``, sometimes one or
+  more below the abandonment threshold, sometimes all below it: singular solves), the
+  inputs drawn over their C types' full range or near a hover, the gate bits random;
+* :func:`branch_cases`: a search that drives every branch: each gate alone, the
+  clamps, the dead zone of 3.10 (``r <= eps``), ``r = 0``, saturated quotients, an
+  abandoned rotor, a singular solve, clipped mixer entries, disarm, each stage;
+* :func:`scripted_cases`: flights through time on a noise-free model plant (a step of
+  one rotor's effectiveness to 0.5, a total loss), where the AVR carries its own state.
+
+``python3 -m emulator.testbed.avr.adaptive_equiv [-n N]`` runs N random vectors plus the
+other two sets and prints mismatches and the cycle table (docs/control.md). This
+module imports ``firmware`` (unlike ``equiv``): the adaptive unit has one home.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import random
+import sys
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+
+from emulator.testbed.avr.build import build_harness
+from emulator.testbed.avr.runner import AvrHarness, HarnessError
+from firmware import adaptive_constants as A
+from firmware.law.adaptive import (
+    AdaptiveInputs,
+    AdaptiveOutputs,
+    AdaptiveState,
+    adaptive_reset,
+    adaptive_step,
+)
+
+CHAIN = 24
+BATCH = 2000
+STAGES = 8
+
+
+@dataclass
+class Case:
+    """One step: the state it starts from, its inputs, whether the AVR carries the state."""
+
+    source: str
+    inp: AdaptiveInputs
+    state: AdaptiveState
+    carried: bool = False
+
+
+@dataclass
+class Report:
+    """Mismatches and cycles of one run."""
+
+    vectors: int = 0
+    mismatches: list[str] = field(default_factory=list)
+    cycles_max: dict[int, int] = field(default_factory=dict)  # stage -> worst
+    cycles_sum: dict[int, int] = field(default_factory=dict)
+    count: dict[int, int] = field(default_factory=dict)
+    worst_case: dict[int, str] = field(default_factory=dict)
+    flags_seen: int = 0
+
+    def add_cycles(self, stage: int, cycles: int, source: str) -> None:
+        if cycles > self.cycles_max.get(stage, -1):
+            self.cycles_max[stage] = cycles
+            self.worst_case[stage] = source
+        self.cycles_sum[stage] = self.cycles_sum.get(stage, 0) + cycles
+        self.count[stage] = self.count.get(stage, 0) + 1
+
+    @property
+    def worst(self) -> int:
+        return max(self.cycles_max.values()) if self.cycles_max else 0
+
+
+# ------------------------------------------------------------------ inputs and states
+W2_HOVER_Q4 = 210794 * 16
+
+
+def _rand_inputs(rng: random.Random) -> AdaptiveInputs:
+    mode = rng.random()
+    inp = AdaptiveInputs()
+    if mode < 0.3:  # full C range
+        for name, ctype in AdaptiveInputs.FIELDS:
+            if ctype == "int16_t":
+                v = rng.randint(-32768, 32767)
+            elif ctype == "int32_t":
+                v = rng.randint(-(2**31), 2**31 - 1)
+            else:
+                v = rng.choice((0, 1, rng.randint(0, 255)))
+            setattr(inp, name, v)
+    else:  # near a hover, with random errors
+        inp.wdot_q8 = -2511 + int(rng.gauss(0, 200 if mode < 0.6 else 20))
+        for name in ("pdot_q8", "qdot_q8", "rdot_q8"):
+            setattr(
+                inp, name, max(-32768, min(32767, int(rng.gauss(0, 2000 if mode < 0.6 else 60))))
+            )
+        for i in range(6):
+            u = int(W2_HOVER_Q4 * rng.uniform(0.0 if mode < 0.4 else 0.5, 2.6))
+            setattr(inp, f"u_q4_{i + 1}", u)
+        inp.armed = 1 if rng.random() < 0.97 else 0
+        inp.in_air = 1 if rng.random() < 0.8 else 0
+        inp.enabled = 1 if rng.random() < 0.85 else 0
+        inp.saturated = 1 if rng.random() < 0.1 else 0
+    return inp
+
+
+def _rand_state(rng: random.Random) -> AdaptiveState:
+    st = adaptive_reset()
+    kind = rng.random()
+    for i in range(6):
+        if kind < 0.1:
+            lam = rng.randint(0, 2 * 4 * A.ABANDON_Q14)  # near or below abandonment
+        elif kind < 0.3 and i == rng.randrange(6):
+            lam = rng.choice((0, rng.randint(0, 4 * A.ABANDON_Q14)))
+        else:
+            lam = rng.randint(0, A.LAMBDA_MAX_Q16)
+        setattr(st, f"lam_q16_{i + 1}", lam)
+    return st
+
+
+def random_cases(n: int, seed: int = 0) -> list[Case]:
+    """``n`` steps in chains of ``CHAIN`` from random reset-like states (see module doc)."""
+    rng = random.Random(seed)
+    cases: list[Case] = []
+    st = _rand_state(rng)
+    for idx in range(n):
+        if idx % CHAIN == 0:
+            st = _rand_state(rng)
+        inp = _rand_inputs(rng)
+        cases.append(Case(f"random #{idx}", inp, st))
+        _, st = adaptive_step(inp, st)
+    return cases
+
+
+def _hover(**kw: int) -> AdaptiveInputs:
+    inp = AdaptiveInputs(wdot_q8=-2511, armed=1, in_air=1, enabled=1)
+    for i in range(6):
+        setattr(inp, f"u_q4_{i + 1}", W2_HOVER_Q4)
+    for k, v in kw.items():
+        setattr(inp, k, v)
+    return inp
+
+
+def branch_cases() -> list[Case]:
+    """Every branch of adaptive_step, each at every mixer stage (see module doc)."""
+    variants: list[tuple[str, list[float], AdaptiveInputs]] = []
+    ones = [1.0] * 6
+    variants.append(("hover", ones, _hover()))
+    variants.append(("disarmed", ones, _hover(armed=0)))
+    for gate, val in (("in_air", 0), ("enabled", 0), ("saturated", 1)):
+        variants.append((f"gate {gate}={val}", ones, _hover(**{gate: val})))
+    variants.append(("lost thrust (clamp low)", [0.0, 1, 1, 1, 1, 1], _hover(wdot_q8=-100)))
+    variants.append(("excess thrust (clamp high)", [1.5] * 6, _hover(wdot_q8=-32768)))
+    variants.append(
+        ("r in the dead zone", ones, _hover(**{f"u_q4_{i + 1}": 300000 for i in range(6)}))
+    )
+    variants.append(("r = 0", ones, _hover(**{f"u_q4_{i + 1}": 0 for i in range(6)})))
+    variants.append(
+        ("r at the clamp", [1.5] * 6, _hover(**{f"u_q4_{i + 1}": 2**31 - 1 for i in range(6)}))
+    )
+    variants.append(
+        (
+            "saturated quotients",
+            ones,
+            _hover(wdot_q8=32767, pdot_q8=-32768, qdot_q8=32767, rdot_q8=-32768),
+        )
+    )
+    variants.append(("abandoned rotor 3", [1, 1, 0.05, 1, 1, 1], _hover()))
+    variants.append(("all abandoned (singular)", [0.05] * 6, _hover()))
+    variants.append(("two abandoned", [0.0, 0.0, 1, 1, 1, 1], _hover()))
+    variants.append(("clipped entries", [0.11, 0.11, 0.11, 1.5, 0.11, 0.11], _hover()))
+    variants.append(("near-singular", [0.1, 0.1, 0.1, 0.1, 0.1, 0.1], _hover()))
+    cases: list[Case] = []
+    for name, lam, inp in variants:
+        st = adaptive_reset()
+        for i, v in enumerate(lam):
+            setattr(st, f"lam_q16_{i + 1}", round(v * 65536))
+        for step in range(3 * STAGES):  # every stage, three periods (the filters move)
+            cases.append(Case(f"branch {name} step {step}", inp, st))
+            _, st = adaptive_step(inp, st)
+    return cases
+
+
+def scripted_cases(frames: int = 1024) -> list[Case]:
+    """Flights through time on a noise-free model plant; the AVR carries its state."""
+    import numpy as np
+
+    from firmware.design.adaptive import hexa_e
+    from plant.params import HEXA_XL
+
+    e_mat = hexa_e()
+    a = 1.0 - math.exp(-1.0 / 128 / HEXA_XL.motor_time_constant_s)
+    u = np.full(6, W2_HOVER_Q4 / 16) + np.linalg.pinv(e_mat) @ np.array([0.0, 2.0, -1.0, 0.5])
+    cases: list[Case] = []
+    for name, k, lam_k in (("step rotor 2 to 0.5", 1, 0.5), ("loss of rotor 5", 4, 0.0)):
+        st = adaptive_reset()
+        lagged = np.zeros(6)
+        for f in range(frames):
+            lam = np.ones(6)
+            if f >= 128:
+                lam[k] = lam_k
+            meas = e_mat @ (lam * lagged)
+            inp = AdaptiveInputs(
+                *[int(round(v * 256)) for v in meas],
+                *[int(round(v * 16)) for v in u],
+                armed=0 if f == 0 else 1,
+                in_air=1,
+                enabled=1,
+                saturated=0,
+            )
+            cases.append(Case(f"scripted {name} frame {f}", inp, st, carried=f > 0))
+            _, st = adaptive_step(inp, st)
+            lagged = lagged + a * (u - lagged)
+    return cases
+
+
+# ------------------------------------------------------------------ comparison
+def compare(harness: AvrHarness, cases: Iterable[Case], report: Report | None = None) -> Report:
+    """Run ``cases`` on both sides; mismatches and cycles into ``report``."""
+    rep = report or Report()
+    sizes = harness.call("a")
+    import struct
+
+    n_in, n_st, n_out = struct.unpack("<HHH", sizes)
+    if (n_in, n_st, n_out) != (AdaptiveInputs.SIZE, AdaptiveState.SIZE, AdaptiveOutputs.SIZE):
+        raise HarnessError(f"record sizes differ: AVR {(n_in, n_st, n_out)}")
+    batch: list[Case] = []
+
+    def flush() -> None:
+        reqs = [
+            ("B", c.inp.to_bytes()) if c.carried else ("A", c.inp.to_bytes() + c.state.to_bytes())
+            for c in batch
+        ]
+        replies = harness.call_many(reqs)
+        for c, raw in zip(batch, replies, strict=True):
+            out, st = adaptive_step(c.inp, c.state)
+            want = out.to_bytes() + st.to_bytes()
+            got, cycles = raw[:-4], int.from_bytes(raw[-4:], "little")
+            rep.vectors += 1
+            rep.flags_seen |= out.flags
+            rep.add_cycles(c.state.frame if c.inp.armed else -1, cycles, c.source)
+            if got != want:
+                o2 = AdaptiveOutputs.from_bytes(got[:n_out])
+                s2 = AdaptiveState.from_bytes(got[n_out:])
+                diffs = [
+                    f"out.{n}: py {getattr(out, n)} avr {getattr(o2, n)}"
+                    for n, _ in AdaptiveOutputs.FIELDS
+                    if getattr(out, n) != getattr(o2, n)
+                ] + [
+                    f"state.{n}: py {getattr(st, n)} avr {getattr(s2, n)}"
+                    for n, _ in AdaptiveState.FIELDS
+                    if getattr(st, n) != getattr(s2, n)
+                ]
+                rep.mismatches.append(f"{c.source}: " + "; ".join(diffs[:6]))
+        batch.clear()
+
+    for c in cases:
+        batch.append(c)
+        if len(batch) >= BATCH:
+            flush()
+    if batch:
+        flush()
+    return rep
+
+
+def recip_check(harness: AvrHarness, values: Iterable[int]) -> tuple[int, int]:
+    """``(mismatches, worst cycles)`` of the AVR's recip_norm against firmware.cint."""
+    from firmware.cint import recip_norm
+
+    vals = list(values)
+    bad, worst = 0, 0
+    for i in range(0, len(vals), BATCH):
+        chunk = vals[i : i + BATCH]
+        replies = harness.call_many([("Q", v.to_bytes(4, "little")) for v in chunk])
+        for v, raw in zip(chunk, replies, strict=True):
+            r, e, cyc = (
+                int.from_bytes(raw[0:2], "little"),
+                raw[2],
+                int.from_bytes(raw[3:7], "little"),
+            )
+            bad += (r, e) != recip_norm(v)
+            worst = max(worst, cyc)
+    return bad, worst
+
+
+def format_report(rep: Report) -> str:
+    lines = [f"vectors: {rep.vectors}, mismatches: {len(rep.mismatches)}"]
+    lines += [f"  {m}" for m in rep.mismatches[:10]]
+    lines.append("| stage (frame mod 8) | work | steps | mean cycles | worst cycles | worst case |")
+    lines.append("|---|---|---|---|---|---|")
+    work = {
+        -1: "disarmed (reset)",
+        0: "h(e), 3.41, snapshot, N2",
+        1: "h(e), 3.41, pivot 1",
+        2: "h(e), 3.41, pivot 2",
+        3: "h(e), 3.41, pivot 3",
+        4: "h(e), 3.41, pivot 4",
+        5: "h(e), 3.41, column scaling G",
+        6: "h(e), 3.41, rows 1-3",
+        7: "h(e), 3.41, rows 4-6, publish",
+    }
+    for stage in sorted(rep.cycles_max):
+        mean = rep.cycles_sum[stage] / rep.count[stage]
+        lines.append(
+            f"| {stage if stage >= 0 else '-'} | {work.get(stage, '')} | {rep.count[stage]} | "
+            f"{mean:,.0f} | {rep.cycles_max[stage]:,} | {rep.worst_case[stage]} |"
+        )
+    lines.append(f"worst over all stages: {rep.worst:,} cycles")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python3 -m emulator.testbed.avr.adaptive_equiv")
+    ap.add_argument("-n", type=int, default=100_000, help="random vectors (default 100000)")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args(argv)
+    elf = build_harness(with_law=True)
+    with AvrHarness(elf) as h:
+        rep = compare(h, random_cases(args.n, args.seed))
+        compare(h, branch_cases(), rep)
+        compare(h, scripted_cases(), rep)
+        bad, worst = recip_check(h, range(0x8000, 0x10000))
+    print(format_report(rep))
+    print(f"recip_norm: 32768 normalised divisors, {bad} mismatches, worst {worst} cycles")
+    return 1 if rep.mismatches or bad else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,378 @@
+/*
+ * adaptive.c -- the failure-tolerant adaptive law (thesis 3.9/3.10, 3.40/3.41, 3.42).
+ *
+ * Information
+ * -----------
+ * Line-by-line port of firmware/law/adaptive.py; read that file for the why
+ * of each line (lagged model, measurement filter, closed-form h(e), gated
+ * 3.41 with the protected inverse, the mixer 3.42 solved one stage per
+ * frame).  What C adds to compute the same bits:
+ *
+ *   * avr-gcc's int is 16 bits: every sum is int32_t with the first operand
+ *     cast; products that the Python bounds below 2**30 are int32_t, the
+ *     solve's are int64_t (mulsr64);
+ *   * where the Python wraps (wrap32) the C adds or subtracts in uint32_t,
+ *     whose wrap-around is defined, and converts back (gcc: modulo 2**32);
+ *   * >> of a negative value is arithmetic in gcc, as firmware.cint.asr;
+ *   * the state is updated in place; every field read as "previous" is
+ *     read before it is replaced, as in the Python's copy.
+ */
+#include "adaptive.h"
+
+#include "law_constants.h"
+
+#define N_ROTORS 6
+#define MIX_COLS 4
+
+#define AFLAG_ADAPTED ((uint8_t)1)
+#define AFLAG_PUBLISHED ((uint8_t)2)
+#define AFLAG_SINGULAR ((uint8_t)4)
+#define AFLAG_CLIP ((uint8_t)8)
+#define AFLAG_CLAMP ((uint8_t)16)
+
+static const int16_t nominal[MIXERS_LEN] = MIXERS_INIT;
+static const int8_t e2[E2_LEN] = E2_INIT;
+static const int8_t he_coef[HE_COEF_LEN] = HE_COEF_INIT;
+static const int16_t pred_k[4] = {PRED_W, PRED_P, PRED_Q, PRED_R};
+static const uint8_t pred_s[4] = {PRED_W_SHIFT, PRED_P_SHIFT, PRED_Q_SHIFT, PRED_R_SHIFT};
+static const int16_t x_k[4] = {X_W, X_P, X_Q, X_R};
+static const uint8_t x_s[4] = {X_W_SHIFT, X_P_SHIFT, X_Q_SHIFT, X_R_SHIFT};
+static const int32_t mixc_k[4] = {MIXC_0, MIXC_1, MIXC_2, MIXC_3};
+static const uint8_t mixc_s[4] = {MIXC_0_SHIFT, MIXC_1_SHIFT, MIXC_2_SHIFT, MIXC_3_SHIFT};
+/* index of the upper-triangle entry (a, b) of the work matrix in state->n */
+static const uint8_t nidx[4][4] = {{0, 1, 2, 3}, {1, 4, 5, 6}, {2, 5, 7, 8}, {3, 6, 8, 9}};
+
+/* v >> s (arithmetic) with byte moves first (see law.c asr32). */
+static inline __attribute__((always_inline)) int32_t asr32(int32_t v, uint8_t s)
+{
+	if (s >= 16u)
+		return (int32_t)(int16_t)((int16_t)(v >> 16) >> (s - 16u));
+	if (s >= 8u)
+		return (v >> 8) >> (s - 8u);
+	return v >> s;
+}
+
+/* (int32_t)(((int32_t)x * k + (1L << (s - 1))) >> s), or x * k for s == 0 */
+static inline __attribute__((always_inline)) int32_t mulsr(int32_t x, int32_t k, uint8_t s)
+{
+	uint32_t p = (uint32_t)x * (uint32_t)k;
+	if (s == 0)
+		return (int32_t)p;
+	p += (uint32_t)1 << (s - 1u);
+	return asr32((int32_t)p, s);
+}
+
+/* (int32_t)(((int64_t)a * b + (1LL << (s - 1))) >> s), 1 <= s <= 62 (firmware.cint.mulsr64) */
+static int32_t mulsr64(int32_t a, int32_t b, uint8_t s)
+{
+	int64_t p = (int64_t)a * b + ((int64_t)1 << (s - 1u));
+	return (int32_t)(uint32_t)(uint64_t)(p >> s);
+}
+
+static inline int32_t clamp32(int32_t x, int32_t lo, int32_t hi)
+{
+	return x < lo ? lo : (x > hi ? hi : x);
+}
+
+static inline int16_t sat16(int32_t x)
+{
+	return (int16_t)clamp32(x, -32768L, 32767L);
+}
+
+static inline int32_t abs32(int32_t x)
+{
+	return x < 0 ? -x : x;
+}
+
+static inline int32_t wadd32(int32_t a, int32_t b)
+{
+	return (int32_t)((uint32_t)a + (uint32_t)b);
+}
+
+uint16_t adaptive_recip30(uint16_t d)
+{
+	uint32_t rem = 32767UL; /* (2**30 - 1) >> 15, below d */
+	uint16_t q = 0;
+	for (uint8_t n = 0; n < 15u; n++) {
+		rem = (rem << 1) | 1u;
+		q = (uint16_t)(q << 1);
+		if (rem >= d) {
+			rem -= d;
+			q |= 1u;
+		}
+	}
+	return q;
+}
+
+uint16_t adaptive_recip_norm(uint32_t v, uint8_t *e)
+{
+	int8_t n = 0;
+	while (v >= 0x10000UL) {
+		v >>= 1;
+		n++;
+	}
+	while (v < 0x8000UL) {
+		v <<= 1;
+		n--;
+	}
+	*e = (uint8_t)(30 + n);
+	return adaptive_recip30((uint16_t)v);
+}
+
+void adaptive_reset(adaptive_state_t *st)
+{
+	uint8_t *p = (uint8_t *)st;
+	for (uint16_t n = 0; n < sizeof(*st); n++)
+		p[n] = 0;
+	for (uint8_t i = 0; i < N_ROTORS; i++)
+		st->lam_q16[i] = LAMBDA_ONE_Q16;
+	for (uint8_t i = 0; i < N_ROTORS; i++)
+		for (uint8_t j = 0; j < MIX_COLS; j++) {
+			st->mix[i][j] = nominal[MIX_COLS * i + j];
+			st->next[i][j] = nominal[MIX_COLS * i + j];
+		}
+}
+
+/* h(e) of 3.40 (adaptive.py project_q10): returns k, sets *uk_out, *un_out. */
+static uint8_t project_q10(const int16_t eh[4], int16_t *uk_out, int16_t *un_out)
+{
+	int32_t x[4];
+	int32_t var[N_ROTORS];
+	int16_t uk[N_ROTORS];
+	int16_t un[N_ROTORS];
+	for (uint8_t a = 0; a < 4; a++)
+		x[a] = clamp32(mulsr(eh[a], x_k[a], x_s[a]), -X_MAX, X_MAX);
+	int32_t s_val = HE_W_SIGN * x[0];
+	for (uint8_t k = 0; k < 3; k++) {
+		int32_t d[3] = {0, 0, 0};
+		uint8_t n = 0;
+		for (uint8_t a = 0; a < 3; a++) {
+			int8_t c = he_coef[3 * a + k];
+			if (c != 0) {
+				d[n] = c * x[a + 1];
+				n++;
+			}
+		}
+		int32_t v, m;
+		if (n == 2) {
+			int32_t t = abs32(d[0] - d[1]) >> 3;
+			v = 9 * (t * t);
+			m = mulsr(d[0] + d[1], 1, 1);
+		} else {
+			int32_t t0 = abs32(d[0] - d[1]) >> 3;
+			int32_t t1 = abs32(d[0] - d[2]) >> 3;
+			int32_t t2 = abs32(d[1] - d[2]) >> 3;
+			v = 4 * (t0 * t0 + t1 * t1 + t2 * t2);
+			m = mulsr(d[0] + d[1] + d[2], INV3, INV3_SHIFT);
+		}
+		var[k] = v;
+		var[k + 3] = v;
+		int32_t u0 = mulsr(s_val - m, INV6, INV6_SHIFT);
+		int32_t u3 = mulsr(s_val + m, INV6, INV6_SHIFT);
+		un[k] = (int16_t)u0;
+		uk[k] = sat16(u0 + m);
+		un[k + 3] = (int16_t)u3;
+		uk[k + 3] = sat16(u3 - m);
+	}
+	uint8_t best = 0;
+	for (uint8_t k = 1; k < N_ROTORS; k++) {
+		if (var[k] < var[best] ||
+		    (var[k] == var[best] && abs32(un[k]) < abs32(un[best])))
+			best = k;
+	}
+	*uk_out = uk[best];
+	*un_out = un[best];
+	return best;
+}
+
+/* e_u g(r, eps) of 3.10, Q14 (adaptive.py _ratio_q14) */
+static int16_t ratio_q14(int16_t eu, int32_t r)
+{
+	if (r > EPS_RU) {
+		uint8_t e;
+		uint16_t rec = adaptive_recip_norm((uint32_t)r, &e);
+		int32_t p = (int32_t)eu * (int32_t)rec + ((int32_t)1 << (e - 15u));
+		return sat16(asr32(p, (uint8_t)(e - 14u)));
+	}
+	int16_t a = sat16(mulsr(eu, INV_EPS_Q14, INV_EPS_Q14_SHIFT));
+	int32_t b = mulsr(r, INV_EPS_Q14, INV_EPS_Q14_SHIFT);
+	return sat16(mulsr(a, b, 14));
+}
+
+void adaptive_step(const adaptive_inputs_t *in, adaptive_state_t *s, adaptive_outputs_t *out)
+{
+	uint8_t flags = 0;
+	if (!in->armed) {
+		adaptive_reset(s);
+		for (uint8_t i = 0; i < N_ROTORS; i++)
+			out->lam_q14[i] = (int16_t)(LAMBDA_ONE_Q16 >> 2);
+		out->rotor = 0;
+		out->e_uk = 0;
+		out->e_un = 0;
+		for (uint8_t i = 0; i < N_ROTORS; i++)
+			for (uint8_t j = 0; j < MIX_COLS; j++)
+				out->mix[i][j] = s->mix[i][j];
+		out->abandoned = 0;
+		out->flags = 0;
+		return;
+	}
+
+	/* 2. r = lambda_hat ulag (RU); the lag then takes this frame's command */
+	int32_t r[N_ROTORS];
+	int16_t lam14[N_ROTORS];
+	for (uint8_t i = 0; i < N_ROTORS; i++) {
+		lam14[i] = (int16_t)(s->lam_q16[i] >> 2);
+		int32_t ul = s->ulag[i];
+		int32_t ur = clamp32(ul >> 4, 0, ADA_R_MAX);
+		r[i] = clamp32(mulsr(ur, lam14[i], 14), 0, ADA_R_MAX);
+		int32_t u16 = in->u_q4[i] >> ULAG_SHIFT;
+		ul = ul + mulsr(sat16((u16 - ul) >> 4), LAG, LAG_SHIFT);
+		s->ulag[i] = ul;
+	}
+
+	/* 3. model, error, filter */
+	const int16_t meas8[4] = {in->wdot_q8, in->pdot_q8, in->qdot_q8, in->rdot_q8};
+	int32_t *const errp[4] = {&s->err_w_q12, &s->err_p_q12, &s->err_q_q12, &s->err_r_q12};
+	int16_t eh[4];
+	for (uint8_t a = 0; a < 4; a++) {
+		int32_t sum2 = 0;
+		for (uint8_t i = 0; i < N_ROTORS; i++)
+			sum2 += (int32_t)e2[N_ROTORS * a + i] * r[i];
+		int32_t pred = mulsr(sum2, pred_k[a], pred_s[a]);
+		int32_t meas = (int32_t)meas8[a] << 4;
+		int32_t err = *errp[a];
+		err = err + mulsr(sat16((meas - pred - err) >> 2), MEAS, MEAS_SHIFT);
+		*errp[a] = err;
+		eh[a] = sat16(err >> 2);
+	}
+
+	/* 4. h(e) */
+	int16_t e_uk, e_un;
+	uint8_t k = project_q10(eh, &e_uk, &e_un);
+
+	/* 5. 3.41, gated */
+	if (in->in_air && in->enabled && !in->saturated) {
+		flags |= AFLAG_ADAPTED;
+		for (uint8_t i = 0; i < N_ROTORS; i++) {
+			int16_t eu = (i == k) ? e_uk : e_un;
+			int16_t ratio = ratio_q14(eu, r[i]);
+			int32_t step = mulsr(mulsr(lam14[i], ratio, 14), TG, TG_SHIFT);
+			int32_t lam = s->lam_q16[i] + step;
+			if (lam <= LAMBDA_MIN_Q16) {
+				lam = LAMBDA_MIN_Q16;
+				flags |= AFLAG_CLAMP;
+			} else if (lam >= LAMBDA_MAX_Q16) {
+				lam = LAMBDA_MAX_Q16;
+				flags |= AFLAG_CLAMP;
+			}
+			s->lam_q16[i] = lam;
+		}
+	}
+
+	/* 6. one stage of 3.42 */
+	uint8_t stage = s->frame;
+	if (stage == 0) {
+		int32_t mu[N_ROTORS];
+		for (uint8_t i = 0; i < N_ROTORS; i++) {
+			int16_t l14 = (int16_t)(s->lam_q16[i] >> 2);
+			if (l14 < ABANDON_Q14)
+				l14 = 0;
+			s->snap_q14[i] = l14;
+			mu[i] = ((int32_t)l14 * l14) >> 4;
+		}
+		for (uint8_t a = 0; a < 4; a++)
+			for (uint8_t b = a; b < 4; b++) {
+				int32_t acc = 0;
+				for (uint8_t i = 0; i < N_ROTORS; i++) {
+					int8_t c = (int8_t)(e2[N_ROTORS * a + i] * e2[N_ROTORS * b + i]);
+					acc += (int32_t)c * mu[i];
+				}
+				s->n[nidx[a][b]] = acc;
+			}
+		s->solve_ok = 1;
+		s->clip = 0;
+	} else if (stage <= 4) {
+		if (s->solve_ok) {
+			uint8_t kp = (uint8_t)(stage - 1u);
+			int32_t piv = s->n[nidx[kp][kp]];
+			if (piv < PIVOT_MIN_Q24) {
+				s->solve_ok = 0;
+			} else {
+				uint8_t e;
+				uint16_t rec = adaptive_recip_norm((uint32_t)piv, &e);
+				int32_t t[4] = {0, 0, 0, 0};
+				for (uint8_t i = 0; i < 4; i++)
+					if (i != kp)
+						t[i] = mulsr64(s->n[nidx[i][kp]], rec, (uint8_t)(e - 24u));
+				for (uint8_t i = 0; i < 4; i++) {
+					if (i == kp)
+						continue;
+					for (uint8_t j = i; j < 4; j++) {
+						if (j == kp)
+							continue;
+						int32_t prod = mulsr64(s->n[nidx[i][kp]], t[j], 24);
+						s->n[nidx[i][j]] = (int32_t)((uint32_t)s->n[nidx[i][j]] - (uint32_t)prod);
+					}
+				}
+				for (uint8_t i = 0; i < 4; i++)
+					if (i != kp)
+						s->n[nidx[i][kp]] = t[i];
+				s->n[nidx[kp][kp]] = -((int32_t)rec << (48u - e));
+			}
+		}
+	} else if (stage == 5) {
+		if (s->solve_ok) {
+			for (uint8_t a = 0; a < 4; a++)
+				for (uint8_t j = 0; j < MIX_COLS; j++) {
+					int32_t xa = (int32_t)(0u - (uint32_t)s->n[nidx[a][j]]);
+					s->g[a][j] = mulsr64(xa, mixc_k[j], mixc_s[j]);
+				}
+		}
+	} else if (stage <= 7 && s->solve_ok) {
+		uint8_t first = (stage == 6) ? 0 : 3;
+		for (uint8_t i = first; i < first + 3u; i++) {
+			int16_t lam_s = s->snap_q14[i];
+			for (uint8_t j = 0; j < MIX_COLS; j++) {
+				int32_t y = 0;
+				for (uint8_t a = 0; a < 4; a++) {
+					uint32_t p = (uint32_t)(int32_t)e2[N_ROTORS * a + i] * (uint32_t)s->g[a][j];
+					y = wadd32(y, (int32_t)p);
+				}
+				int32_t v = mulsr64(y, lam_s, 18);
+				if (v > 32767L || v < -32768L)
+					s->clip = 1;
+				s->next[i][j] = sat16(v);
+			}
+		}
+		if (stage == 7) {
+			uint8_t mask = 0;
+			for (uint8_t i = 0; i < N_ROTORS; i++)
+				if (s->snap_q14[i] == 0)
+					mask |= (uint8_t)(1u << i);
+			for (uint8_t i = 0; i < N_ROTORS; i++)
+				for (uint8_t j = 0; j < MIX_COLS; j++)
+					s->mix[i][j] = s->next[i][j];
+			s->abandoned = mask;
+			flags |= AFLAG_PUBLISHED;
+		}
+	}
+	stage++;
+	if (stage >= MIXER_PERIOD)
+		stage = 0;
+	s->frame = stage;
+	if (!s->solve_ok)
+		flags |= AFLAG_SINGULAR;
+	if (s->clip)
+		flags |= AFLAG_CLIP;
+
+	for (uint8_t i = 0; i < N_ROTORS; i++)
+		out->lam_q14[i] = (int16_t)(s->lam_q16[i] >> 2);
+	out->rotor = (uint8_t)(k + 1u);
+	out->e_uk = e_uk;
+	out->e_un = e_un;
+	for (uint8_t i = 0; i < N_ROTORS; i++)
+		for (uint8_t j = 0; j < MIX_COLS; j++)
+			out->mix[i][j] = s->mix[i][j];
+	out->abandoned = s->abandoned;
+	out->flags = flags;
+}
