@@ -19,6 +19,8 @@
  */
 #include "adaptive.h"
 
+#include <string.h>
+
 #include "law_constants.h"
 
 #define N_ROTORS 6
@@ -62,6 +64,33 @@ static inline __attribute__((always_inline)) int32_t mulsr(int32_t x, int32_t k,
 	return asr32((int32_t)p, s);
 }
 
+/*
+ * mulsr for two int16_t operands: a 16x16 -> 32 multiply (__mulhisi3) instead of
+ * the 32x32 one.  Same bits as mulsr wherever the Python's operands fit int16_t
+ * (each call site says why), since then |x k| < 2**30 and nothing wraps.
+ */
+static inline __attribute__((always_inline)) int32_t mulsr16(int16_t x, int16_t k, uint8_t s)
+{
+	int32_t p = (int32_t)x * k;
+	return asr32(p + ((int32_t)1 << (s - 1u)), s);
+}
+
+/* acc + c v for c in {0, +-1, +-2, +-4} (the entries of E2 and their products), no multiply */
+static inline __attribute__((always_inline)) int32_t addmul_small(int32_t acc, int8_t c, int32_t v)
+{
+	if (c < 0) {
+		c = (int8_t)-c;
+		v = -v;
+	}
+	if (c == 0)
+		return acc;
+	if (c >= 2)
+		v <<= 1;
+	if (c == 4)
+		v <<= 1;
+	return acc + v;
+}
+
 /* (int32_t)(((int64_t)a * b + (1LL << (s - 1))) >> s), 1 <= s <= 62 (firmware.cint.mulsr64) */
 static int32_t mulsr64(int32_t a, int32_t b, uint8_t s)
 {
@@ -91,13 +120,19 @@ static inline int32_t wadd32(int32_t a, int32_t b)
 
 uint16_t adaptive_recip30(uint16_t d)
 {
-	uint32_t rem = 32767UL; /* (2**30 - 1) >> 15, below d */
+	/*
+	 * The partial remainder is below 2 d < 2**17: kept in 16 bits, its 17th bit is
+	 * the carry out of the shift (then it exceeds d for sure, and rem - d, below d,
+	 * is exact modulo 2**16).
+	 */
+	uint16_t rem = 32767u; /* (2**30 - 1) >> 15, below d */
 	uint16_t q = 0;
 	for (uint8_t n = 0; n < 15u; n++) {
-		rem = (rem << 1) | 1u;
+		uint8_t carry = (uint8_t)(rem >> 15);
+		rem = (uint16_t)((rem << 1) | 1u);
 		q = (uint16_t)(q << 1);
-		if (rem >= d) {
-			rem -= d;
+		if (carry || rem >= d) {
+			rem = (uint16_t)(rem - d);
 			q |= 1u;
 		}
 	}
@@ -141,7 +176,7 @@ static uint8_t project_q10(const int16_t eh[4], int16_t *uk_out, int16_t *un_out
 	int16_t uk[N_ROTORS];
 	int16_t un[N_ROTORS];
 	for (uint8_t a = 0; a < 4; a++)
-		x[a] = clamp32(mulsr(eh[a], x_k[a], x_s[a]), -X_MAX, X_MAX);
+		x[a] = clamp32(mulsr16(eh[a], x_k[a], x_s[a]), -X_MAX, X_MAX);
 	int32_t s_val = HE_W_SIGN * x[0];
 	for (uint8_t k = 0; k < 3; k++) {
 		int32_t d[3] = {0, 0, 0};
@@ -149,20 +184,21 @@ static uint8_t project_q10(const int16_t eh[4], int16_t *uk_out, int16_t *un_out
 		for (uint8_t a = 0; a < 3; a++) {
 			int8_t c = he_coef[3 * a + k];
 			if (c != 0) {
-				d[n] = c * x[a + 1];
+				d[n] = addmul_small(0, c, x[a + 1]);
 				n++;
 			}
 		}
 		int32_t v, m;
 		if (n == 2) {
-			int32_t t = abs32(d[0] - d[1]) >> 3;
-			v = 9 * (t * t);
+			int16_t t = (int16_t)(abs32(d[0] - d[1]) >> 3); /* <= 8000 */
+			int32_t q = (int32_t)t * t;
+			v = (q << 3) + q;
 			m = mulsr(d[0] + d[1], 1, 1);
 		} else {
-			int32_t t0 = abs32(d[0] - d[1]) >> 3;
-			int32_t t1 = abs32(d[0] - d[2]) >> 3;
-			int32_t t2 = abs32(d[1] - d[2]) >> 3;
-			v = 4 * (t0 * t0 + t1 * t1 + t2 * t2);
+			int16_t t0 = (int16_t)(abs32(d[0] - d[1]) >> 3);
+			int16_t t1 = (int16_t)(abs32(d[0] - d[2]) >> 3);
+			int16_t t2 = (int16_t)(abs32(d[1] - d[2]) >> 3);
+			v = ((int32_t)t0 * t0 + (int32_t)t1 * t1 + (int32_t)t2 * t2) << 2;
 			m = mulsr(d[0] + d[1] + d[2], INV3, INV3_SHIFT);
 		}
 		var[k] = v;
@@ -191,12 +227,12 @@ static int16_t ratio_q14(int16_t eu, int32_t r)
 	if (r > EPS_RU) {
 		uint8_t e;
 		uint16_t rec = adaptive_recip_norm((uint32_t)r, &e);
-		int32_t p = (int32_t)eu * (int32_t)rec + ((int32_t)1 << (e - 15u));
+		int32_t p = (int32_t)eu * (int16_t)rec + ((int32_t)1 << (e - 15u)); /* rec < 2**15 */
 		return sat16(asr32(p, (uint8_t)(e - 14u)));
 	}
-	int16_t a = sat16(mulsr(eu, INV_EPS_Q14, INV_EPS_Q14_SHIFT));
-	int32_t b = mulsr(r, INV_EPS_Q14, INV_EPS_Q14_SHIFT);
-	return sat16(mulsr(a, b, 14));
+	int16_t a = sat16(mulsr16(eu, INV_EPS_Q14, INV_EPS_Q14_SHIFT));
+	int32_t b = mulsr16((int16_t)r, INV_EPS_Q14, INV_EPS_Q14_SHIFT); /* 0 <= r <= EPS_RU */
+	return sat16(mulsr16(a, (int16_t)b, 14));                        /* b <= 2**14 */
 }
 
 void adaptive_step(const adaptive_inputs_t *in, adaptive_state_t *s, adaptive_outputs_t *out)
@@ -224,9 +260,10 @@ void adaptive_step(const adaptive_inputs_t *in, adaptive_state_t *s, adaptive_ou
 		lam14[i] = (int16_t)(s->lam_q16[i] >> 2);
 		int32_t ul = s->ulag[i];
 		int32_t ur = clamp32(ul >> 4, 0, ADA_R_MAX);
-		r[i] = clamp32(mulsr(ur, lam14[i], 14), 0, ADA_R_MAX);
+		/* ur <= ADA_R_MAX and lam14 <= 24576 fit int16_t */
+		r[i] = clamp32(mulsr16((int16_t)ur, lam14[i], 14), 0, ADA_R_MAX);
 		int32_t u16 = in->u_q4[i] >> ULAG_SHIFT;
-		ul = ul + mulsr(sat16((u16 - ul) >> 4), LAG, LAG_SHIFT);
+		ul = ul + mulsr16(sat16((u16 - ul) >> 4), LAG, LAG_SHIFT);
 		s->ulag[i] = ul;
 	}
 
@@ -237,11 +274,11 @@ void adaptive_step(const adaptive_inputs_t *in, adaptive_state_t *s, adaptive_ou
 	for (uint8_t a = 0; a < 4; a++) {
 		int32_t sum2 = 0;
 		for (uint8_t i = 0; i < N_ROTORS; i++)
-			sum2 += (int32_t)e2[N_ROTORS * a + i] * r[i];
+			sum2 = addmul_small(sum2, e2[N_ROTORS * a + i], r[i]);
 		int32_t pred = mulsr(sum2, pred_k[a], pred_s[a]);
 		int32_t meas = (int32_t)meas8[a] << 4;
 		int32_t err = *errp[a];
-		err = err + mulsr(sat16((meas - pred - err) >> 2), MEAS, MEAS_SHIFT);
+		err = err + mulsr16(sat16((meas - pred - err) >> 2), MEAS, MEAS_SHIFT);
 		*errp[a] = err;
 		eh[a] = sat16(err >> 2);
 	}
@@ -256,7 +293,7 @@ void adaptive_step(const adaptive_inputs_t *in, adaptive_state_t *s, adaptive_ou
 		for (uint8_t i = 0; i < N_ROTORS; i++) {
 			int16_t eu = (i == k) ? e_uk : e_un;
 			int16_t ratio = ratio_q14(eu, r[i]);
-			int32_t step = mulsr(mulsr(lam14[i], ratio, 14), TG, TG_SHIFT);
+			int32_t step = mulsr(mulsr16(lam14[i], ratio, 14), TG, TG_SHIFT);
 			int32_t lam = s->lam_q16[i] + step;
 			if (lam <= LAMBDA_MIN_Q16) {
 				lam = LAMBDA_MIN_Q16;
@@ -278,14 +315,14 @@ void adaptive_step(const adaptive_inputs_t *in, adaptive_state_t *s, adaptive_ou
 			if (l14 < ABANDON_Q14)
 				l14 = 0;
 			s->snap_q14[i] = l14;
-			mu[i] = ((int32_t)l14 * l14) >> 4;
+			mu[i] = ((int32_t)l14 * l14) >> 4; /* 16x16 */
 		}
 		for (uint8_t a = 0; a < 4; a++)
 			for (uint8_t b = a; b < 4; b++) {
 				int32_t acc = 0;
 				for (uint8_t i = 0; i < N_ROTORS; i++) {
 					int8_t c = (int8_t)(e2[N_ROTORS * a + i] * e2[N_ROTORS * b + i]);
-					acc += (int32_t)c * mu[i];
+					acc = addmul_small(acc, c, mu[i]);
 				}
 				s->n[nidx[a][b]] = acc;
 			}
@@ -335,8 +372,10 @@ void adaptive_step(const adaptive_inputs_t *in, adaptive_state_t *s, adaptive_ou
 			for (uint8_t j = 0; j < MIX_COLS; j++) {
 				int32_t y = 0;
 				for (uint8_t a = 0; a < 4; a++) {
-					uint32_t p = (uint32_t)(int32_t)e2[N_ROTORS * a + i] * (uint32_t)s->g[a][j];
-					y = wadd32(y, (int32_t)p);
+					int8_t c = e2[N_ROTORS * a + i];
+					uint32_t g = (uint32_t)s->g[a][j];
+					uint32_t p = c == 0 ? 0u : (c == 1 || c == -1) ? g : g << 1;
+					y = (c < 0) ? (int32_t)((uint32_t)y - p) : wadd32(y, (int32_t)p);
 				}
 				int32_t v = mulsr64(y, lam_s, 18);
 				if (v > 32767L || v < -32768L)
@@ -349,9 +388,7 @@ void adaptive_step(const adaptive_inputs_t *in, adaptive_state_t *s, adaptive_ou
 			for (uint8_t i = 0; i < N_ROTORS; i++)
 				if (s->snap_q14[i] == 0)
 					mask |= (uint8_t)(1u << i);
-			for (uint8_t i = 0; i < N_ROTORS; i++)
-				for (uint8_t j = 0; j < MIX_COLS; j++)
-					s->mix[i][j] = s->next[i][j];
+			memcpy(s->mix, s->next, sizeof(s->mix));
 			s->abandoned = mask;
 			flags |= AFLAG_PUBLISHED;
 		}
@@ -370,9 +407,7 @@ void adaptive_step(const adaptive_inputs_t *in, adaptive_state_t *s, adaptive_ou
 	out->rotor = (uint8_t)(k + 1u);
 	out->e_uk = e_uk;
 	out->e_un = e_un;
-	for (uint8_t i = 0; i < N_ROTORS; i++)
-		for (uint8_t j = 0; j < MIX_COLS; j++)
-			out->mix[i][j] = s->mix[i][j];
+	memcpy(out->mix, s->mix, sizeof(out->mix));
 	out->abandoned = s->abandoned;
 	out->flags = flags;
 }
