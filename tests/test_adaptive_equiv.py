@@ -1,0 +1,84 @@
+"""The adaptive law's C twin on simavr computes the Python's bits, and what it costs.
+
+CI runs 20,000 random vectors (chains of three mixer periods from random estimates),
+the branch search (every gate, clamp, dead zone, saturation, abandonment, singular and
+clipped solve, disarm, at every mixer stage), two scripted flights through time with
+the state carried by the AVR, and every normalised divisor of the reciprocal. The
+100,000-vector run is the slow test below and ``python3 -m
+emulator.testbed.avr.adaptive_equiv`` (which prints the cycle table of docs/control.md).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import pytest
+
+from emulator.testbed.avr import adaptive_equiv as ae
+from emulator.testbed.avr.build import build_harness
+from emulator.testbed.avr.runner import AvrHarness
+from emulator.testbed.avr.toolchain import ToolchainError
+from firmware.law import adaptive as law_adaptive
+
+pytestmark = pytest.mark.avr
+
+LQG_WORST_CYCLES = 32_620
+"""The LQG law's worst case on simavr (README, firmware/cycle_costs_measured.py)."""
+FRAME_BUDGET_CYCLES = 39_062
+"""25 % of the 156,250-cycle frame (QUALITY.md)."""
+
+
+@pytest.fixture(scope="module")
+def avr() -> Iterator[AvrHarness]:
+    try:
+        elf = build_harness(with_law=True)
+    except ToolchainError as exc:
+        pytest.fail(f"flash-equivalence toolchain unavailable: {exc}", pytrace=False)
+    with AvrHarness(elf) as h:
+        yield h
+
+
+@pytest.fixture(scope="module")
+def ci_report(avr) -> ae.Report:
+    rep = ae.compare(avr, ae.random_cases(20_000, seed=1))
+    ae.compare(avr, ae.branch_cases(), rep)
+    ae.compare(avr, ae.scripted_cases(), rep)
+    return rep
+
+
+def test_random_branch_and_scripted_vectors_match_bit_for_bit(ci_report):
+    assert ci_report.vectors > 20_000
+    assert ci_report.mismatches == [], "\n".join(ci_report.mismatches[:10])
+
+
+def test_the_vectors_drive_every_flag_and_every_stage(ci_report):
+    every = (
+        law_adaptive.AFLAG_ADAPTED
+        | law_adaptive.AFLAG_PUBLISHED
+        | law_adaptive.AFLAG_SINGULAR
+        | law_adaptive.AFLAG_CLIP
+        | law_adaptive.AFLAG_CLAMP
+    )
+    assert ci_report.flags_seen & every == every
+    assert sorted(ci_report.cycles_max) == [-1, *range(ae.STAGES)]
+
+
+def test_reciprocal_matches_for_every_normalised_divisor(avr):
+    bad, worst = ae.recip_check(avr, range(0x8000, 0x10000))
+    assert bad == 0
+    assert worst < 400
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="cycle budget NOT met yet: the adaptive unit's worst frame is ~28,800 cycles "
+    "on simavr against ~6,400 left by the LQG law (docs/control.md, integer port: cost)",
+)
+def test_lqg_plus_adaptive_worst_frame_fits_a_quarter_of_the_frame(ci_report):
+    assert LQG_WORST_CYCLES + ci_report.worst <= FRAME_BUDGET_CYCLES
+
+
+@pytest.mark.slow
+def test_one_hundred_thousand_random_vectors_match(avr):
+    rep = ae.compare(avr, ae.random_cases(100_000, seed=2))
+    assert rep.mismatches == [], "\n".join(rep.mismatches[:10])
