@@ -4,12 +4,14 @@ CI runs 20,000 random vectors (chains of three mixer periods from random estimat
 the branch search (every gate, clamp, dead zone, saturation, abandonment, singular and
 clipped solve, disarm, at every mixer stage), two scripted flights through time with
 the state carried by the AVR, and every normalised divisor of the reciprocal. The
-100,000-vector run is the slow test below and ``python3 -m
-emulator.testbed.avr.adaptive_equiv`` (which prints the cycle table of docs/control.md).
+100,000-vector run is the slow test below (with ``HEXAMAC_ADAPTIVE_100K=1``) and
+``python3 -m emulator.testbed.avr.adaptive_equiv`` (which prints the cycle table of
+docs/control.md).
 """
 
 from __future__ import annotations
 
+import os
 from collections.abc import Iterator
 
 import pytest
@@ -79,6 +81,11 @@ def test_lqg_plus_adaptive_worst_frame_fits_a_quarter_of_the_frame(ci_report):
 
 
 @pytest.mark.slow
+@pytest.mark.skipif(
+    not os.environ.get("HEXAMAC_ADAPTIVE_100K"),
+    reason="about 10 minutes: set HEXAMAC_ADAPTIVE_100K=1, or run "
+    "python3 -m emulator.testbed.avr.adaptive_equiv",
+)
 def test_one_hundred_thousand_random_vectors_match(avr):
     rep = ae.compare(avr, ae.random_cases(100_000, seed=2))
     assert rep.mismatches == [], "\n".join(rep.mismatches[:10])
