@@ -46,6 +46,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--strict", action="store_true", help="strict mode: dispatch every interrupt individually"
     )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.add_argument(
+        "--plant-variation",
+        type=int,
+        metavar="SEED",
+        help="draw the plant's parameters (+-10 %%, docs/sweeps.md) from SEED; the firmware "
+        "keeps its nominal design (default: the nominal plant)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -71,12 +78,21 @@ def run(args: argparse.Namespace) -> int:
     except ImportError as exc:
         raise CliError(f"the rig is not available: {exc}") from None
 
+    rig_kwargs: dict[str, object] = {}
+    variation: dict[str, float] | None = None
+    if args.plant_variation is not None:
+        if not 0 <= args.plant_variation < 2**32:
+            raise CliError(f"--plant-variation must be in 0..{2**32 - 1}, got {args.plant_variation}")
+        from emulator.testbed.sweep.variation import draw_params
+
+        rig_kwargs["params"], variation = draw_params(args.plant_variation)
     try:
         backend = RigBackend(
             seed=args.seed,
             sensor_noise=scenario.sensor_noise,
             strict=True if args.strict else None,
             pty=args.pty,
+            **rig_kwargs,
         )
     except (OSError, ValueError) as exc:
         raise CliError(f"cannot build the rig: {exc}") from None
@@ -108,6 +124,9 @@ def run(args: argparse.Namespace) -> int:
         if bar is not None:
             bar.close()
         backend.close()
+    if variation is not None:
+        result.summary["plant_variation_seed"] = args.plant_variation
+        result.summary["plant_params"] = variation
     try:
         files = runner.write_result(result, out_dir, plot=args.plot)
     except OSError as exc:
