@@ -15,7 +15,23 @@ from ground_station.cli import main as fcgs
 def runs(tmp_path_factory):
     d = tmp_path_factory.mktemp("cmp")
     a, b = d / "a", d / "b"
-    assert fcemu(["fly", "--scenario", "hover", "--seconds", "4", "--seed", "1", "--out", str(a), "--quiet"]) == 0
+    assert (
+        fcemu(
+            [
+                "fly",
+                "--scenario",
+                "hover",
+                "--seconds",
+                "4",
+                "--seed",
+                "1",
+                "--out",
+                str(a),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     assert fcemu(["fly", "--scenario", "hover", "--seconds", "4", "--seed", "1", "--out", str(b), "--quiet",
                   "--plant-variation", "3"]) == 0  # fmt: skip
     return a, b

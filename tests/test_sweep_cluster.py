@@ -7,6 +7,7 @@ Every process is started on 127.0.0.1 with bounded waits and killed at the end.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import socket
@@ -29,7 +30,9 @@ ROOT = Path(__file__).resolve().parent.parent
 
 def _env() -> dict[str, str]:
     env = dict(os.environ)
-    env["PYTHONPATH"] = str(ROOT) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    env["PYTHONPATH"] = str(ROOT) + (
+        os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else ""
+    )
     return env
 
 
@@ -51,10 +54,8 @@ def _wait_for(pred, timeout_s: float, what: str) -> None:
 def _kill(p: subprocess.Popen) -> None:
     if p.poll() is None:
         p.kill()
-    try:
+    with contextlib.suppress(subprocess.TimeoutExpired):
         p.wait(timeout=20)
-    except subprocess.TimeoutExpired:
-        pass
 
 
 class Cluster:
@@ -70,9 +71,20 @@ class Cluster:
         dask = [sys.executable, "-m", "dask"]
         self.procs.append(
             subprocess.Popen(
-                [*dask, "scheduler", "--host", "127.0.0.1", "--port", str(self.port),
-                 "--no-dashboard", "--no-show"],
-                stdout=log, stderr=subprocess.STDOUT, env=_env(), cwd=tmp,
+                [
+                    *dask,
+                    "scheduler",
+                    "--host",
+                    "127.0.0.1",
+                    "--port",
+                    str(self.port),
+                    "--no-dashboard",
+                    "--no-show",
+                ],
+                stdout=log,
+                stderr=subprocess.STDOUT,
+                env=_env(),
+                cwd=tmp,
             )  # fmt: skip
         )
         for k in range(n_workers):
@@ -119,7 +131,7 @@ def test_the_same_rows_on_a_separate_cluster_as_on_a_local_cluster(tmp_path, clu
     remote = run_sweep(spec, tmp_path / "remote", scheduler=cluster.address, progress=False)
     assert local.flown == remote.flown == 4 and local.failed == remote.failed == 0
     a, b = comparable(read_pandas(tmp_path / "local")), comparable(read_pandas(tmp_path / "remote"))
-    assert a.equals(b), (a.compare(b) if a.shape == b.shape else (a.shape, b.shape))
+    assert a.equals(b), a.compare(b) if a.shape == b.shape else (a.shape, b.shape)
 
 
 def test_a_worker_killed_mid_sweep_loses_no_row_and_the_sweep_completes(tmp_path, cluster):
@@ -133,7 +145,9 @@ def test_a_worker_killed_mid_sweep_loses_no_row_and_the_sweep_completes(tmp_path
             victim.send_signal(signal.SIGKILL)
             killed.append(victim.pid)
 
-    out = run_sweep(sp.load(f), tmp_path / "out", scheduler=cluster.address, progress=False, on_row=on_row)
+    out = run_sweep(
+        sp.load(f), tmp_path / "out", scheduler=cluster.address, progress=False, on_row=on_row
+    )
     assert killed
     df = read_pandas(tmp_path / "out")
     assert sorted(df["run_index"]) == list(range(6))

@@ -59,7 +59,7 @@ def test_local_cluster_sweep_writes_one_row_per_run(tiny):
     assert df["plant_mass_kg"].nunique() == 4  # model mismatch on by default
     assert df["plant_variation_seed"].notna().all()
     assert df["survived"].all()
-    assert df["rerun_command"][2] .endswith("--only 2 --out runs/sweep-run-2")
+    assert df["rerun_command"][2].endswith("--only 2 --out runs/sweep-run-2")
     assert json.loads(df["summary_json"][0])["scenario"] == "hover"
 
 

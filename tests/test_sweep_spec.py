@@ -7,10 +7,10 @@ from pathlib import Path
 
 import pytest
 
+from emulator.testbed.flight.scenarios import get
 from emulator.testbed.sweep import spec as sp
 from emulator.testbed.sweep.execute import apply_axes, base_row, plant_params
 from emulator.testbed.sweep.variation import GROUPS, draw_params
-from emulator.testbed.flight.scenarios import get
 from plant.params import HEXA_XL
 
 
@@ -72,18 +72,24 @@ def test_explicit_seed_axis_gives_the_noise_seed(tmp_path):
     [
         ('[sweep]\nscenario = "nope"\n', ["unknown scenario 'nope'", "hover"]),
         ('[sweep]\nscenario = "hover"\n[axes]\nwind = [1]\n', ["axes.wind", "unknown axis"]),
-        ('[sweep]\nscenario = "hover"\n[axes]\n"fault.rotor" = [7]\n', ["fault.rotor", "outside 1..6"]),
+        (
+            '[sweep]\nscenario = "hover"\n[axes]\n"fault.rotor" = [7]\n',
+            ["fault.rotor", "outside 1..6"],
+        ),
         ('[sweep]\nscenario = "hover"\n[axes]\n"disturbance.g" = [1]\n', ["'hover'", "dist-x"]),
         ('[sweep]\nscenario = "hover"\n[axes]\n"transit.speed_m_s" = [1]\n', ["transit-slow"]),
         ('[sweep]\nscenario = "hover"\n[axes]\ncontroller = ["adaptive"]\n', ["adaptive law"]),
         ('[sweep]\nscenario = "hover"\n[axes]\n"adaptive.gamma" = [0.5, 2]\n', ["adaptive law"]),
         ('[sweep]\nscenario = "hover"\n[axes]\n"fault.t_s" = [1]\n', ["needs axes.fault.rotor"]),
         ('[sweep]\nscenario = "hover"\n[uncertainty]\nmass = 2\n', ["uncertainty", "[0, 1)"]),
-        ('[sweep]\nscenario = "hover"\n[uncertainty]\nwings = 0.1\n', ["unknown plant uncertainty"]),
+        (
+            '[sweep]\nscenario = "hover"\n[uncertainty]\nwings = 0.1\n',
+            ["unknown plant uncertainty"],
+        ),
         ('[sweep]\nscenario = "hover"\nsamples = 0\n', ["sweep.samples"]),
         ('[sweep]\nscenario = "hover"\ncolour = 1\n', ["sweep.colour", "unknown key"]),
         ('[sweep\nscenario = "hover"\n', ["not valid TOML"]),
-        ('[axes]\nseed = [1]\n', ["missing [sweep]"]),
+        ("[axes]\nseed = [1]\n", ["missing [sweep]"]),
     ],
 )
 def test_invalid_sweep_files_are_refused_with_one_clear_line(tmp_path, text, words):
@@ -99,7 +105,11 @@ def test_axes_change_the_scenario_as_documented():
                           "fault.total_after_s": 2.0})  # fmt: skip
     body = [e for e in out.events if e.kind == "body_acceleration"]
     assert body[0].accel_m_s2 == pytest.approx(9.80665)
-    props = [(e.t_s, e.propeller, e.effectiveness) for e in out.events if e.kind == "propeller_effectiveness"]
+    props = [
+        (e.t_s, e.propeller, e.effectiveness)
+        for e in out.events
+        if e.kind == "propeller_effectiveness"
+    ]
     assert props == [(1.0, 2, 0.5), (3.0, 2, 0.0)]
     tr = apply_axes(get("transit-fast"), {"transit.speed_m_s": 1.5})
     assert tr.vision.transit_xy_m_s == 1.5

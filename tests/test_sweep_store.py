@@ -8,7 +8,14 @@ from emulator.testbed.sweep.store import Store, StoreError, part_files, read_pan
 
 
 def _row(i: int, **kw):
-    return {"run_index": i, "scenario": "hover", "status": "ok", "crashed": False, "max_tilt_deg": 1.0 * i, **kw}
+    return {
+        "run_index": i,
+        "scenario": "hover",
+        "status": "ok",
+        "crashed": False,
+        "max_tilt_deg": 1.0 * i,
+        **kw,
+    }
 
 
 def test_rows_are_written_as_complete_part_files_and_read_back_once_per_run(tmp_path):

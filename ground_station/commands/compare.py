@@ -38,7 +38,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("run_a", type=Path, metavar="RUN_A", help="run directory or capture")
     parser.add_argument("run_b", type=Path, metavar="RUN_B", help="run directory or capture")
     parser.add_argument("--plot", metavar="OUT.png", help="overlay plot")
-    parser.add_argument("--channels", nargs="+", metavar="CH", help="debug channels to compare (labels)")
+    parser.add_argument(
+        "--channels", nargs="+", metavar="CH", help="debug channels to compare (labels)"
+    )
 
 
 def _capture_path(p: Path) -> Path:
@@ -95,7 +97,9 @@ def compare_summaries(a: dict[str, Any], b: dict[str, Any]) -> list[str]:
         if va is None and vb is None:
             sa, sb = flat_a.get(k), flat_b.get(k)
             if isinstance(sa, bool) or isinstance(sb, bool):
-                lines.append(f"  {k:28s} {sa!s:>14s} {sb!s:>14s} {'' if sa == sb else 'differs':>12s}")
+                lines.append(
+                    f"  {k:28s} {sa!s:>14s} {sb!s:>14s} {'' if sa == sb else 'differs':>12s}"
+                )
             continue
         d = "" if va is None or vb is None else f"{vb - va:+.4g}"
         fa = "-" if va is None else f"{va:.6g}"
@@ -137,7 +141,9 @@ def compare_trajectories(ta: dict[str, np.ndarray], tb: dict[str, np.ndarray]) -
         d = (_on(tb["t_s"], tb[key], t) - _on(ta["t_s"], ta[key], t)) * scale
         mag = np.linalg.norm(d, axis=1)
         parted = np.nonzero(mag > tol)[0]
-        first = f"first > {tol:g} {unit} at t = {t[parted[0]]:.3f} s" if len(parted) else "never parts"
+        first = (
+            f"first > {tol:g} {unit} at t = {t[parted[0]]:.3f} s" if len(parted) else "never parts"
+        )
         lines.append(f"  {key:12s} max |B - A| {np.nanmax(mag):.4g} {unit}; {first}")
     return lines
 
@@ -170,12 +176,22 @@ def run(args: argparse.Namespace) -> int:
         if not p.exists():
             raise CliError(f"{p}: no such file or directory")
     lines = [f"A: {a}", f"B: {b}"]
-    runs = a.is_dir() and b.is_dir() and (a / "summary.json").exists() and (b / "summary.json").exists()
+    runs = (
+        a.is_dir()
+        and b.is_dir()
+        and (a / "summary.json").exists()
+        and (b / "summary.json").exists()
+    )
     ta = tb = None
     if runs:
         sa, ta = _load_run(a)
         sb, tb = _load_run(b)
-        lines += ["summary:", *compare_summaries(sa, sb), "trajectory:", *compare_trajectories(ta, tb)]
+        lines += [
+            "summary:",
+            *compare_summaries(sa, sb),
+            "trajectory:",
+            *compare_trajectories(ta, tb),
+        ]
     da = db = None
     if (not a.is_dir() or (a / "serial_tx.hxraw").exists()) and (
         not b.is_dir() or (b / "serial_tx.hxraw").exists()
@@ -199,19 +215,32 @@ def _plot(path: Path, ta: Any, tb: Any, da: Any, db: Any, channels: list[str] | 
         fig, axs = plt.subplots(2, 1, figsize=(11, 7), sharex=True)
         for j, lab in enumerate("NED"):
             (ln,) = axs[0].plot(ta["t_s"], ta["pos_ned_m"][:, j], lw=0.9, label=f"{lab} A")
-            axs[0].plot(tb["t_s"], tb["pos_ned_m"][:, j], "--", lw=0.9, color=ln.get_color(), label=f"{lab} B")
+            axs[0].plot(
+                tb["t_s"],
+                tb["pos_ned_m"][:, j],
+                "--",
+                lw=0.9,
+                color=ln.get_color(),
+                label=f"{lab} B",
+            )
         axs[0].set_ylabel("position, m")
         axs[0].legend(fontsize=7, ncol=3)
         for j, lab in enumerate(("roll", "pitch", "yaw")):
-            (ln,) = axs[1].plot(ta["t_s"], np.degrees(ta["euler_rad"][:, j]), lw=0.9, label=f"{lab} A")
-            axs[1].plot(tb["t_s"], np.degrees(tb["euler_rad"][:, j]), "--", lw=0.9, color=ln.get_color())
+            (ln,) = axs[1].plot(
+                ta["t_s"], np.degrees(ta["euler_rad"][:, j]), lw=0.9, label=f"{lab} A"
+            )
+            axs[1].plot(
+                tb["t_s"], np.degrees(tb["euler_rad"][:, j]), "--", lw=0.9, color=ln.get_color()
+            )
         axs[1].set_ylabel("attitude, deg (solid A, dashed B)")
         axs[1].set_xlabel("t, s")
         axs[1].legend(fontsize=7, ncol=3)
     else:
         (t_a, ca), (t_b, cb) = da, db
         names = channels or [n for n in ca if n in cb][:4]
-        fig, axs = plt.subplots(len(names), 1, figsize=(11, 2.2 * len(names)), sharex=True, squeeze=False)
+        fig, axs = plt.subplots(
+            len(names), 1, figsize=(11, 2.2 * len(names)), sharex=True, squeeze=False
+        )
         for ax, n in zip(axs[:, 0], names, strict=True):
             ax.plot(t_a, ca[n], lw=0.9, label="A")
             ax.plot(t_b, cb[n], "--", lw=0.9, label="B")

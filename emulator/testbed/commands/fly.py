@@ -82,7 +82,9 @@ def run(args: argparse.Namespace) -> int:
     variation: dict[str, float] | None = None
     if args.plant_variation is not None:
         if not 0 <= args.plant_variation < 2**32:
-            raise CliError(f"--plant-variation must be in 0..{2**32 - 1}, got {args.plant_variation}")
+            raise CliError(
+                f"--plant-variation must be in 0..{2**32 - 1}, got {args.plant_variation}"
+            )
         from emulator.testbed.sweep.variation import draw_params
 
         rig_kwargs["params"], variation = draw_params(args.plant_variation)

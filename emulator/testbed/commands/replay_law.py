@@ -23,7 +23,9 @@ DESCRIPTION = __doc__
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("run_dir", type=Path, metavar="RUN_DIR", help="run directory (law_trace.npz)")
+    parser.add_argument(
+        "run_dir", type=Path, metavar="RUN_DIR", help="run directory (law_trace.npz)"
+    )
     g = parser.add_mutually_exclusive_group()
     g.add_argument("--law-variant", metavar="NAME", help="nominal or gain-scale=S")
     g.add_argument("--constants", type=Path, metavar="FILE", help="replacement law constants")
@@ -38,7 +40,13 @@ def run(args: argparse.Namespace) -> int:
         named_overrides,
         overrides_from_file,
     )
-    from emulator.testbed.sweep.replay import ReplayError, format_result, load_trace, plot_result, replay
+    from emulator.testbed.sweep.replay import (
+        ReplayError,
+        format_result,
+        load_trace,
+        plot_result,
+        replay,
+    )
 
     try:
         arrays = load_trace(args.run_dir)
@@ -59,7 +67,10 @@ def run(args: argparse.Namespace) -> int:
     res = replay(arrays, step)
     print(format_result(res, str(args.run_dir), law))
     if args.plot:
-        target = args.out or (args.run_dir if args.run_dir.is_dir() else args.run_dir.parent) / "replay_law.png"
+        target = (
+            args.out
+            or (args.run_dir if args.run_dir.is_dir() else args.run_dir.parent) / "replay_law.png"
+        )
         plot_result(res, target, f"{args.run_dir}: {law}")
         print(f"  wrote {target}")
     return 0

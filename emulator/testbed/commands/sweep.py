@@ -29,10 +29,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("spec", type=Path, metavar="SPEC", help="TOML sweep file")
     parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="results directory")
     parser.add_argument(
-        "--scheduler", metavar="ADDRESS", help="Dask scheduler (tcp://HOST:8786); default: a LocalCluster"
+        "--scheduler",
+        metavar="ADDRESS",
+        help="Dask scheduler (tcp://HOST:8786); default: a LocalCluster",
     )
     parser.add_argument(
-        "--workers", type=int, metavar="N", help="LocalCluster worker processes (default: CPU count)"
+        "--workers",
+        type=int,
+        metavar="N",
+        help="LocalCluster worker processes (default: CPU count)",
     )
     parser.add_argument(
         "--only", type=int, metavar="INDEX", help="fly run INDEX alone and write its files to --out"
@@ -57,7 +62,9 @@ def run(args: argparse.Namespace) -> int:
     if args.list:
         for r in spec.runs():
             params = " ".join(f"{k}={v}" for k, v in sorted(r.params.items()))
-            print(f"{r.index:6d} {r.scenario:14s} seed={r.seed} plant={r.plant_variation_seed} {params}")
+            print(
+                f"{r.index:6d} {r.scenario:14s} seed={r.seed} plant={r.plant_variation_seed} {params}"
+            )
         return 0
     if args.only is not None:
         return _only(spec, args.only, args.out)
@@ -88,9 +95,13 @@ def run(args: argparse.Namespace) -> int:
         f"= {outcome.throughput:.2f} flight-s per wall-s"
     )
     print(f"  rows: {args.out / 'rows'}; report: fcemu sweep-report {args.out}")
-    print(f"  re-fly one row alone: fcemu sweep {args.spec} --only INDEX --out runs/sweep-run-INDEX")
+    print(
+        f"  re-fly one row alone: fcemu sweep {args.spec} --only INDEX --out runs/sweep-run-INDEX"
+    )
     if outcome.interrupted:
-        print("interrupted: run the same command again to fly only the missing runs", file=sys.stderr)
+        print(
+            "interrupted: run the same command again to fly only the missing runs", file=sys.stderr
+        )
         return 130
     return 0
 

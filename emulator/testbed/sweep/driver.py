@@ -134,7 +134,9 @@ def run_sweep(
                 key = f"hexamac-{sweep_id}-{r.index}"
                 by_key[key] = r
                 futures.append(
-                    client.submit(run_task, r.to_dict(), spec.timeout_s, sweep_id, key=key, pure=False)
+                    client.submit(
+                        run_task, r.to_dict(), spec.timeout_s, sweep_id, key=key, pure=False
+                    )
                 )
             t_start = time.perf_counter()
             try:

@@ -87,7 +87,9 @@ def apply_axes(scenario: Scenario, params: dict[str, Any]) -> Scenario:
         t = float(params.get("fault.t_s", 1.0))
         eff = float(params.get("fault.effectiveness", 0.0))
         rotor = int(params["fault.rotor"])
-        out_ev.append(PlantEventSpec(t, "propeller_effectiveness", propeller=rotor, effectiveness=eff))
+        out_ev.append(
+            PlantEventSpec(t, "propeller_effectiveness", propeller=rotor, effectiveness=eff)
+        )
         after = params.get("fault.total_after_s")
         if after is not None:
             out_ev.append(
@@ -249,9 +251,7 @@ def child_env(run: Run) -> dict[str, str]:
     return env
 
 
-def run_in_child(
-    run: Run, timeout_s: float, out_dir: Path | None = None
-) -> dict[str, Any]:
+def run_in_child(run: Run, timeout_s: float, out_dir: Path | None = None) -> dict[str, Any]:
     """Fly ``run`` in a child process: the reply dict (status ok / error / timeout)."""
     req = json.dumps({"run": run.to_dict(), "out_dir": str(out_dir) if out_dir else None})
     try:
@@ -264,7 +264,10 @@ def run_in_child(
             env=child_env(run),
         )
     except subprocess.TimeoutExpired:
-        return {"status": "timeout", "error": f"run exceeded the per-run timeout of {timeout_s:g} s"}
+        return {
+            "status": "timeout",
+            "error": f"run exceeded the per-run timeout of {timeout_s:g} s",
+        }
     lines = [ln for ln in proc.stdout.splitlines() if ln.strip()]
     if proc.returncode == 0 and lines:
         try:

@@ -102,7 +102,9 @@ def check_overrides(raw: Mapping[str, Any], where: str = "constants") -> Overrid
     out: Overrides = {}
     for name, value in raw.items():
         if name not in consts:
-            raise LawVariantError(f"{where}: {name!r} is not a constant of firmware/law_constants.py")
+            raise LawVariantError(
+                f"{where}: {name!r} is not a constant of firmware/law_constants.py"
+            )
         nominal = consts[name]
         if isinstance(nominal, tuple):
             if not isinstance(value, list | tuple) or len(value) != len(nominal):
@@ -141,12 +143,12 @@ def overrides_from_file(path: Path) -> Overrides:
         raise LawVariantError(f"constants file {path}: expected a table of NAME = value")
     nominal = nominal_constants()
     # a full copy of law_constants.py: keep only what differs
-    return {
-        k: v for k, v in check_overrides(raw, str(path)).items() if nominal[k] != v
-    }
+    return {k: v for k, v in check_overrides(raw, str(path)).items() if nominal[k] != v}
 
 
-def load_variant_law(overrides: Mapping[str, int | tuple[int, ...]]) -> tuple[LawStep, Callable[..., Any]]:
+def load_variant_law(
+    overrides: Mapping[str, int | tuple[int, ...]],
+) -> tuple[LawStep, Callable[..., Any]]:
     """(``law_step``, ``law_reset``) of the law source with ``overrides`` applied to its constants."""
     checked = check_overrides(dict(overrides))
     consts = types.ModuleType("firmware_law_constants_variant")

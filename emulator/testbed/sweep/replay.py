@@ -135,7 +135,9 @@ def replay(
                 resyncs += 1
     recorded = {k: arrays[f"LawOutputs.{k}"].astype(np.int64) for k in out_names}
     res = ReplayResult(n, resyncs, outs, recorded)
-    res.t_s = arrays["cycle"].astype(np.float64) / F_CPU if "cycle" in arrays else np.arange(n) / 128.0
+    res.t_s = (
+        arrays["cycle"].astype(np.float64) / F_CPU if "cycle" in arrays else np.arange(n) / 128.0
+    )
     for name in out_names:
         d = outs[name] - recorded[name]
         nz = np.nonzero(d)[0]
@@ -153,7 +155,9 @@ def format_result(res: ReplayResult, source: str, law: str) -> str:
     """The report ``fcemu replay-law`` prints."""
     lines = [f"replayed {res.frames} frames of {source} through {law} (open loop)"]
     if res.resyncs:
-        lines.append(f"  the recorded state was discontinued {res.resyncs} times (resets): resynced")
+        lines.append(
+            f"  the recorded state was discontinued {res.resyncs} times (resets): resynced"
+        )
     if res.identical:
         lines.append(f"identical: {res.frames} frames")
         return "\n".join(lines)
@@ -188,8 +192,12 @@ def plot_result(res: ReplayResult, path: Path, title: str) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    names = [n for n in ("motor1", "motor2", "motor3", "motor4", "motor5", "motor6") if n in res.outputs]
-    cmds = [n for n in ("cmd_az_q8", "cmd_pdot_q8", "cmd_qdot_q8", "cmd_rdot_q8") if n in res.outputs]
+    names = [
+        n for n in ("motor1", "motor2", "motor3", "motor4", "motor5", "motor6") if n in res.outputs
+    ]
+    cmds = [
+        n for n in ("cmd_az_q8", "cmd_pdot_q8", "cmd_qdot_q8", "cmd_rdot_q8") if n in res.outputs
+    ]
     fig, axs = plt.subplots(3, 1, figsize=(11, 8), sharex=True)
     for n in names:
         (line,) = axs[0].plot(res.t_s, res.recorded[n], lw=0.8, label=f"{n} recorded")

@@ -33,7 +33,13 @@ from typing import Any
 
 from emulator.testbed.sweep.store import read_pandas
 
-MAP_AXES = ("disturbance_g", "disturbance_deg_s2", "disturbance_scale", "transit_speed_m_s", "transit_z_m_s")
+MAP_AXES = (
+    "disturbance_g",
+    "disturbance_deg_s2",
+    "disturbance_scale",
+    "transit_speed_m_s",
+    "transit_z_m_s",
+)
 """Axes a stability map is drawn against (magnitude of what the law must reject)."""
 METRICS = ("max_tilt_deg", "max_position_error_m")
 NOT_AXES = {
@@ -58,7 +64,9 @@ def swept_axes(df: Any) -> list[str]:
     from emulator.testbed.sweep.spec import AXES
 
     cols = [axis_column(a) for a in AXES if a != "seed"]
-    return [c for c in cols if c in df.columns and df[c].nunique(dropna=True) > 1 and c not in NOT_AXES]
+    return [
+        c for c in cols if c in df.columns and df[c].nunique(dropna=True) > 1 and c not in NOT_AXES
+    ]
 
 
 def _survival_sql(con: Any) -> Any:
@@ -138,7 +146,11 @@ def build_report(root: Path, plot: bool = False) -> Report:
     con.register("runs", df)
     survival = _survival_sql(con)
     axes = swept_axes(df)
-    by_axis = pd.concat([_by_axis(con, df, a) for a in axes], ignore_index=True) if axes else pd.DataFrame()
+    by_axis = (
+        pd.concat([_by_axis(con, df, a) for a in axes], ignore_index=True)
+        if axes
+        else pd.DataFrame()
+    )
     lines = [f"# Sweep report: {root}", ""]
     n_ok = int((df["status"] == "ok").sum())
     lines.append(f"{len(df)} runs: {n_ok} flown, {len(df) - n_ok} failed (error or timeout).")
@@ -157,21 +169,32 @@ def build_report(root: Path, plot: bool = False) -> Report:
         for a in axes:
             sub = by_axis[by_axis["axis"] == a]
             cols = ["value", "scenario", "controller", "runs", "survived", "survival_rate"]
-            cols += [c for c in sub.columns if c.endswith(("_median", "_p90", "_max", "_not_settled"))]
+            cols += [
+                c for c in sub.columns if c.endswith(("_median", "_p90", "_max", "_not_settled"))
+            ]
             sub = sub.dropna(axis=1, how="all")
             lines += [f"## By {a}", "", _fmt_table(sub, cols), ""]
     maps: dict[str, Any] = {}
     for a in MAP_AXES:
         if a in axes:
-            m = by_axis[by_axis["axis"] == a][["value", "scenario", "controller", "runs", "survival_rate"]]
+            m = by_axis[by_axis["axis"] == a][
+                ["value", "scenario", "controller", "runs", "survival_rate"]
+            ]
             maps[a] = m
     lines += ["## Stability maps", ""]
     if maps:
         for a, m in maps.items():
-            piv = m.pivot_table(index="value", columns="controller", values="survival_rate", aggfunc="mean")
+            piv = m.pivot_table(
+                index="value", columns="controller", values="survival_rate", aggfunc="mean"
+            )
             if "adaptive" not in piv.columns:
                 piv["adaptive"] = float("nan")
-            lines += [f"Survival against {a} (baseline beside adaptive):", "", _fmt_table(piv.reset_index()), ""]
+            lines += [
+                f"Survival against {a} (baseline beside adaptive):",
+                "",
+                _fmt_table(piv.reset_index()),
+                "",
+            ]
     else:
         lines += ["No disturbance-magnitude or transit-speed axis was swept.", ""]
     lines += ["## Adaptive law: survival and identification time against gamma", ""]
@@ -179,8 +202,11 @@ def build_report(root: Path, plot: bool = False) -> Report:
         g = con.execute(
             "SELECT adaptive_gamma AS gamma, count(*) AS runs, "
             "avg(CASE WHEN status = 'ok' AND NOT crashed THEN 1.0 ELSE 0.0 END) AS survival_rate "
-            + (", median(identification_time_s) AS identification_time_s_median "
-               if "identification_time_s" in df.columns else "")
+            + (
+                ", median(identification_time_s) AS identification_time_s_median "
+                if "identification_time_s" in df.columns
+                else ""
+            )
             + "FROM runs WHERE adaptive_gamma IS NOT NULL GROUP BY 1 ORDER BY 1"
         ).df()
         lines += [_fmt_table(g), ""]

@@ -44,7 +44,12 @@ from typing import Any
 import numpy as np
 
 from emulator.testbed.flight.scenarios import SCENARIOS, Scenario
-from emulator.testbed.sweep.variation import DEFAULT_UNCERTAINTY, GROUPS, VariationError, check_uncertainty
+from emulator.testbed.sweep.variation import (
+    DEFAULT_UNCERTAINTY,
+    GROUPS,
+    VariationError,
+    check_uncertainty,
+)
 
 ADAPTIVE_MISSING = (
     "controller 'adaptive' is not available: the firmware has no adaptive law yet "
@@ -324,7 +329,9 @@ def from_dict(doc: dict[str, Any], path: Path, text: str | None = None) -> Sweep
         raise _err(path, "sweep", "missing [sweep] table")
     bad = set(sw) - SWEEP_KEYS
     if bad:
-        raise _err(path, f"sweep.{sorted(bad)[0]}", f"unknown key; known: {', '.join(sorted(SWEEP_KEYS))}")
+        raise _err(
+            path, f"sweep.{sorted(bad)[0]}", f"unknown key; known: {', '.join(sorted(SWEEP_KEYS))}"
+        )
     if ("scenario" in sw) == ("scenarios" in sw):
         raise _err(path, "sweep", "give exactly one of scenario = NAME or scenarios = [NAMES]")
     names = sw.get("scenarios", [sw.get("scenario")])
@@ -334,7 +341,9 @@ def from_dict(doc: dict[str, Any], path: Path, text: str | None = None) -> Sweep
         raise _err(path, "sweep.scenarios", "must be a non-empty list of scenario names")
     for n in names:
         if n not in SCENARIOS:
-            raise _err(path, "sweep.scenarios", f"unknown scenario {n!r}; known: {', '.join(SCENARIOS)}")
+            raise _err(
+                path, "sweep.scenarios", f"unknown scenario {n!r}; known: {', '.join(SCENARIOS)}"
+            )
     if len(set(names)) != len(names):
         raise _err(path, "sweep.scenarios", "a scenario is named twice")
 
@@ -342,8 +351,16 @@ def from_dict(doc: dict[str, Any], path: Path, text: str | None = None) -> Sweep
         v = sw.get(key, default)
         if v is None:
             return None
-        if isinstance(v, bool) or not isinstance(v, int | float) or (integer and not isinstance(v, int)):
-            raise _err(path, f"sweep.{key}", f"must be {'an integer' if integer else 'a number'}, got {v!r}")
+        if (
+            isinstance(v, bool)
+            or not isinstance(v, int | float)
+            or (integer and not isinstance(v, int))
+        ):
+            raise _err(
+                path,
+                f"sweep.{key}",
+                f"must be {'an integer' if integer else 'a number'}, got {v!r}",
+            )
         if not (math.isfinite(float(v)) and lo <= v <= hi):
             raise _err(path, f"sweep.{key}", f"{v!r} is outside {lo:g}..{hi:g}")
         return v

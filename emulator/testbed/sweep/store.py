@@ -83,7 +83,9 @@ def rows_to_table(rows: list[dict[str, Any]]) -> pa.Table:
         vals = [r.get(c) for r in rows]
         t = _type_of(c, vals)
         if t == pa.string():
-            vals = [None if v is None else (v if isinstance(v, str) else json.dumps(v)) for v in vals]
+            vals = [
+                None if v is None else (v if isinstance(v, str) else json.dumps(v)) for v in vals
+            ]
         elif t == pa.float64():
             vals = [None if v is None else float(v) for v in vals]
         arrays.append(pa.array(vals, type=t))
@@ -131,7 +133,9 @@ class Store:
         """Run indices that already have a row."""
         out: set[int] = set()
         for f in sorted(self.rows_dir.glob("*.parquet")):
-            out.update(int(i) for i in pq.read_table(f, columns=["run_index"])["run_index"].to_pylist())
+            out.update(
+                int(i) for i in pq.read_table(f, columns=["run_index"])["run_index"].to_pylist()
+            )
         return out
 
     def add(self, row: dict[str, Any], max_age_s: float = 2.0, max_rows: int = 64) -> None:
