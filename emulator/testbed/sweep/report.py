@@ -248,7 +248,6 @@ def _plots(df: Any, by_axis: Any, maps: dict[str, Any], axes: list[str], out: Pa
             ax2.scatter(g[a], g["max_tilt_deg"], c=colors, s=14, label=f"{ctrl} (red: crashed)")
         ax2.set_xlabel(a)
         ax2.set_ylabel("max tilt, deg")
-        ax2.set_yscale("log")
         ax2.grid(True, alpha=0.3)
         ax2.legend(fontsize=8)
         fig.tight_layout()
