@@ -18,6 +18,7 @@ twice to one cluster is one task.
 from __future__ import annotations
 
 import contextlib
+import math
 import os
 import sys
 import time
@@ -94,6 +95,14 @@ def _error_row(run: Run, exc: BaseException, sweep_id: str) -> dict[str, Any]:
     return row
 
 
+def _row_of(fut: Any, run: Run, sweep_id: str) -> dict[str, Any]:
+    """The row of a finished future (an error row if the task itself failed on the cluster)."""
+    try:
+        return dict(fut.result())
+    except Exception as exc:  # noqa: BLE001 - KilledWorker, a lost scheduler...
+        return _error_row(run, exc, sweep_id)
+
+
 def run_sweep(
     spec: SweepSpec,
     out: Path,
@@ -140,27 +149,27 @@ def run_sweep(
                 )
             t_start = time.perf_counter()
             try:
-                for fut in as_completed(futures):
-                    run = by_key[fut.key]
-                    try:
-                        row = fut.result()
-                    except Exception as exc:  # noqa: BLE001 - KilledWorker, lost scheduler...
-                        row = _error_row(run, exc, sweep_id)
-                    row["rerun_command"] = rerun_command(spec.path, run.index)
-                    store.add(row)
-                    outcome.flown += 1
-                    if row.get("status") != "ok":
-                        outcome.failed += 1
-                    outcome.flight_s += float(row.get("sim_seconds") or 0.0)
-                    if on_row is not None:
-                        on_row(row)
-                    if bar is not None:
-                        el = time.perf_counter() - t_start
-                        bar.set_postfix_str(
-                            f"failed {outcome.failed}, {outcome.flight_s / max(el, 1e-9):.2f} flight-s/s",
-                            refresh=False,
-                        )
-                        bar.update(1)
+                # a batch = the futures that finished together: stored before waiting again
+                for batch in as_completed(futures).batches():
+                    for fut in batch:
+                        row = _row_of(fut, by_key[fut.key], sweep_id)
+                        row["rerun_command"] = rerun_command(spec.path, by_key[fut.key].index)
+                        store.add(row, max_age_s=math.inf, max_rows=1 << 30)
+                        outcome.flown += 1
+                        if row.get("status") != "ok":
+                            outcome.failed += 1
+                        outcome.flight_s += float(row.get("sim_seconds") or 0.0)
+                        if on_row is not None:
+                            on_row(row)
+                        if bar is not None:
+                            el = time.perf_counter() - t_start
+                            bar.set_postfix_str(
+                                f"failed {outcome.failed}, "
+                                f"{outcome.flight_s / max(el, 1e-9):.2f} flight-s/s",
+                                refresh=False,
+                            )
+                            bar.update(1)
+                    store.flush()
             except KeyboardInterrupt:
                 outcome.interrupted = True
                 for f in futures:

@@ -5,7 +5,7 @@ Information: ``DIR`` holds
 * ``sweep.toml``: the sweep file as it was flown, and ``manifest.json`` (its
   SHA-256, the number of runs, when it was started): a directory belongs to one
   sweep file, and a different one is refused rather than mixed in;
-* ``rows/part-<seq>.parquet``: rows as runs finish. Each flush writes a new file
+* ``rows/part-<time>-<id>.parquet``: rows as runs finish. Each flush writes a new file
   (to a temporary name, then renamed, so a file under the dataset's name is
   always complete); nothing is ever rewritten. A run is *done* when a row with
   its ``run_index`` exists; resuming flies only the others.
