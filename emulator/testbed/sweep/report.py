@@ -106,7 +106,8 @@ def _by_axis(con: Any, df: Any, axis: str) -> Any:
                round(count(*) FILTER (WHERE status = 'ok' AND NOT crashed)::DOUBLE
                      / nullif(count(*) FILTER (WHERE status = 'ok'), 0), 3) AS survival_rate
                {extra}
-        FROM runs GROUP BY {axis}, scenario, controller ORDER BY scenario, controller, {axis}
+        FROM runs WHERE {axis} IS NOT NULL
+        GROUP BY {axis}, scenario, controller ORDER BY scenario, controller, {axis}
         """
     ).df()
 
@@ -285,7 +286,8 @@ def _plots(df: Any, by_axis: Any, maps: dict[str, Any], axes: list[str], out: Pa
         fig, axs = plt.subplots(1, len(metrics), figsize=(5 * len(metrics), 3.8), squeeze=False)
         for ax, m in zip(axs[0], metrics, strict=True):
             vals = sorted(ok[a].dropna().unique())
-            ax.boxplot([ok[ok[a] == v][m].dropna() for v in vals], labels=[f"{v:g}" for v in vals])
+            ax.boxplot([ok[ok[a] == v][m].dropna() for v in vals])
+            ax.set_xticks(range(1, len(vals) + 1), [f"{v:g}" for v in vals])
             ax.set_xlabel(a)
             ax.set_ylabel(m)
             ax.grid(True, alpha=0.3)

@@ -1,0 +1,52 @@
+"""``fcemu sweep-report`` on a made-up dataset: survival table, per-axis rows, stability maps."""
+
+from __future__ import annotations
+
+from emulator.testbed.cli import main as fcemu
+from emulator.testbed.sweep.report import build_report
+from emulator.testbed.sweep.store import Store
+
+
+def _dataset(root):
+    st = Store(root, "d", 12, "")
+    i = 0
+    for g in (0.5, 1.0, 2.0):
+        for mass in (0.9, 1.1):
+            for seed in (1, 2):
+                crashed = g >= 2.0 or (g == 1.0 and mass == 1.1)
+                st.add(
+                    {
+                        "run_index": i, "scenario": "dist-x", "controller": "baseline",
+                        "seed": seed, "disturbance_g": g, "plant_mass_scale": mass,
+                        "status": "ok", "error": None, "crashed": crashed, "survived": not crashed,
+                        "max_tilt_deg": 20.0 * g, "max_position_error_m": g,
+                        "settling_horizontal_s": None if crashed else 5.0 * g,
+                    },
+                    max_age_s=0.0,
+                )  # fmt: skip
+                i += 1
+    st.add({"run_index": i, "scenario": "dist-x", "controller": "baseline", "status": "timeout",
+            "error": "run exceeded the per-run timeout of 5 s", "survived": None}, max_age_s=0.0)  # fmt: skip
+
+
+def test_report_tables_and_stability_maps(tmp_path):
+    _dataset(tmp_path)
+    rep = build_report(tmp_path, plot=True)
+    surv = rep.survival.iloc[0]
+    assert (surv["runs"], surv["failed"], surv["survived"]) == (13, 1, 6)
+    assert surv["survival_rate"] == 0.5
+    m = rep.maps["disturbance_g"].set_index("value")["survival_rate"]
+    assert m.to_dict() == {0.5: 1.0, 1.0: 0.5, 2.0: 0.0}
+    by = rep.by_axis[rep.by_axis["axis"] == "plant_mass_scale"].set_index("value")
+    assert by.loc[1.1, "survived"] == 2
+    assert "run exceeded the per-run timeout" in rep.text
+    assert "| 0.5 | 1 |  |" in rep.text  # baseline beside an (empty) adaptive column
+    names = {p.name for p in rep.files}
+    assert {"report.md", "survival.csv", "by_axis.csv", "stability_disturbance_g.png"} <= names
+    assert "stability_disturbance_g_vs_plant_mass_scale.png" in names
+    assert "distribution_plant_mass_scale.png" in names
+
+
+def test_report_command_refuses_a_directory_without_results(tmp_path, capsys):
+    assert fcemu(["sweep-report", str(tmp_path)]) != 0
+    assert "no results" in capsys.readouterr().err
