@@ -9,7 +9,7 @@ For two run directories it prints the summaries' numbers beside each other
 attitude over their common time span, with the first time they part by more
 than 1 mm / 0.01 deg. For captures (or run directories, from their capture) it
 compares the DebugOut channels: rows, and per channel the largest difference
-over the common span. ``--plot OUT.png`` overlays the two.
+over the common span. ``--plot [OUT.png]`` overlays the two (default compare.png).
 """
 
 from __future__ import annotations
@@ -37,7 +37,13 @@ ANGLE_TOL_DEG = 0.01
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("run_a", type=Path, metavar="RUN_A", help="run directory or capture")
     parser.add_argument("run_b", type=Path, metavar="RUN_B", help="run directory or capture")
-    parser.add_argument("--plot", metavar="OUT.png", help="overlay plot")
+    parser.add_argument(
+        "--plot",
+        nargs="?",
+        const="compare.png",
+        metavar="OUT.png",
+        help="overlay plot (default file: compare.png)",
+    )
     parser.add_argument(
         "--channels", nargs="+", metavar="CH", help="debug channels to compare (labels)"
     )
