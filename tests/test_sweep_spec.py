@@ -135,3 +135,18 @@ def test_a_plant_axis_fixes_its_group_instead_of_drawing_it(tmp_path):
     row = base_row(run)
     assert row["plant_mass_scale"] == 1.1 and row["plant_mass_kg"] == pytest.approx(2.365)
     assert row["plant_inertia_xx_kg_m2"] != HEXA_XL.inertia_xx_kg_m2  # still drawn
+
+
+def test_grid_order_is_the_product_of_the_sorted_axes(tmp_path):
+    import itertools
+
+    s = _spec(
+        tmp_path,
+        '[sweep]\nscenario = "dist-x"\n[axes]\n"fault.rotor" = [1, 2, 3]\n"disturbance.g" = [0.5, 1.0]\n'
+        '"fault.effectiveness" = [0.0, 0.5]\n',
+    )
+    names = sorted(s.axes)
+    want = [
+        dict(zip(names, v, strict=True)) for v in itertools.product(*(s.axes[a] for a in names))
+    ]
+    assert [r.params for r in s.runs()] == want

@@ -33,7 +33,6 @@ sweep of 10 or of 10 000, and ``fcemu sweep SPEC --only i`` re-flies it alone.
 from __future__ import annotations
 
 import hashlib
-import itertools
 import json
 import math
 import tomllib
@@ -203,8 +202,12 @@ class SweepSpec:
             per_scenario = n // len(self.scenarios)
             scenario = self.scenarios[i // per_scenario]
             combo = (i % per_scenario) // self.samples
-            values = list(itertools.product(*(self.axes[a] for a in names)))[combo]
-            params = dict(zip(names, values, strict=True))
+            params = {}
+            for a in reversed(names):  # itertools.product order: the last axis varies fastest
+                vals = self.axes[a]
+                params[a] = vals[combo % len(vals)]
+                combo //= len(vals)
+            params = {a: params[a] for a in names}
         seed = int(params.pop("seed")) if "seed" in params else _derived(self.seed, i, 2)
         pv = _derived(self.seed, i, 3) if self.plant_variation else None
         return Run(i, scenario, seed, self.seconds, pv, dict(self.uncertainty), params, self.seed)
