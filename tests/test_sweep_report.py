@@ -34,7 +34,7 @@ def test_report_tables_and_stability_maps(tmp_path):
     rep = build_report(tmp_path, plot=True)
     surv = rep.survival.iloc[0]
     assert (surv["runs"], surv["failed"], surv["survived"]) == (13, 1, 6)
-    assert surv["survival_rate"] == 0.5
+    assert surv["survival_rate"] == 0.5 and surv["not_airborne"] == 0
     m = rep.maps["disturbance_g"].set_index("value")["survival_rate"]
     assert m.to_dict() == {0.5: 1.0, 1.0: 0.5, 2.0: 0.0}
     by = rep.by_axis[rep.by_axis["axis"] == "plant_mass_scale"].set_index("value")

@@ -59,6 +59,7 @@ def test_local_cluster_sweep_writes_one_row_per_run(tiny):
     assert df["plant_mass_kg"].nunique() == 4  # model mismatch on by default
     assert df["plant_variation_seed"].notna().all()
     assert df["survived"].all()
+    assert not df["took_off"].any() and (df["trial_height_m"].abs() < 0.05).all()
     assert df["rerun_command"][2].endswith("--only 2 --out runs/sweep-run-2")
     assert json.loads(df["summary_json"][0])["scenario"] == "hover"
 
@@ -84,7 +85,7 @@ def test_report_writes_the_survival_table(tiny, capsys):
     _, out = tiny
     assert fcemu(["sweep-report", str(out)]) == 0
     text = capsys.readouterr().out
-    assert "| dist-x | baseline | 2 | 0 | 2 | 1 |" in text
+    assert "| dist-x | baseline | 2 | 0 | 2 | 1 | 2 |" in text  # 1 s: still on the ground
     assert (out / "report" / "survival.csv").exists()
     assert "adaptive law" in text
 

@@ -53,6 +53,23 @@ PLANT_FIELDS: tuple[str, ...] = tuple(f for fields in GROUPS.values() for f in f
 """The plant parameters recorded per row (``plant_<field>``, the value flown)."""
 
 
+TOOK_OFF_M = 0.3
+"""Height above the resting height at the trial start above which a run counts as airborne, m
+(the pilot's take-off climbs about 2 m; a drawn plant too heavy for its rotors stays low)."""
+
+
+def trial_height_m(traj: dict[str, Any], trial_start_s: float) -> float:
+    """Height of the cg above its resting height at reset, at the trial start (m, up)."""
+    import numpy as np
+
+    t = traj["t_s"]
+    if not len(t):
+        return 0.0
+    i = min(int(np.searchsorted(t, trial_start_s)), len(t) - 1)
+    z = traj["pos_ned_m"][:, 2]
+    return float(z[0] - z[i])
+
+
 def axis_column(axis: str) -> str:
     """The dataset column of an axis: ``fault.rotor`` -> ``fault_rotor``, ``plant.mass`` ->
     ``plant_mass_scale``."""
@@ -207,6 +224,8 @@ def fly_run(run: Run, out_dir: Path | None = None) -> dict[str, Any]:
     finally:
         backend.close()
     result.summary["law_overrides"] = sorted(overrides)
+    result.summary["trial_height_m"] = trial_height_m(result.trajectory, scenario.trial_start_s)
+    result.summary["took_off"] = bool(result.summary["trial_height_m"] > TOOK_OFF_M)
     if out_dir is not None:
         runner.write_result(result, out_dir)
     return result.summary

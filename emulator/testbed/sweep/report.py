@@ -7,7 +7,9 @@ same SQL works on ``read_parquet('DIR/rows/*.parquet', union_by_name = true)``,
 
 * the survival table: per scenario and controller, runs, runs that failed
   (error or timeout: not flights, not counted in the rate), survivors
-  (``status = 'ok'`` and not ``crashed``) and the survival rate;
+  (``status = 'ok'`` and not ``crashed``), the survival rate, and the flown runs
+  that were not airborne at the trial start (``took_off`` false: a drawn plant
+  that could not climb survives by never flying, so look at this column);
 * per value of every swept axis (a column with more than one value): the
   survival rate and the median / 90th percentile / maximum of the max tilt, the
   max position error and each settling time (the median of the runs that
@@ -77,7 +79,9 @@ def _survival_sql(con: Any) -> Any:
                count(*) FILTER (WHERE status <> 'ok') AS failed,
                count(*) FILTER (WHERE status = 'ok' AND NOT crashed) AS survived,
                round(count(*) FILTER (WHERE status = 'ok' AND NOT crashed)::DOUBLE
-                     / nullif(count(*) FILTER (WHERE status = 'ok'), 0), 3) AS survival_rate
+                     / nullif(count(*) FILTER (WHERE status = 'ok'), 0), 3) AS survival_rate,
+               count(*) FILTER (WHERE status = 'ok' AND took_off IS NOT NULL AND NOT took_off)
+                   AS not_airborne
         FROM runs GROUP BY scenario, controller ORDER BY scenario, controller
         """
     ).df()
@@ -138,9 +142,10 @@ def build_report(root: Path, plot: bool = False) -> Report:
     df = read_pandas(root)
     if "crashed" not in df.columns:
         df["crashed"] = pd.NA
-    for c in ("controller",):
-        if c not in df.columns:
-            df[c] = "baseline"
+    if "controller" not in df.columns:
+        df["controller"] = "baseline"
+    if "took_off" not in df.columns:
+        df["took_off"] = pd.NA
     out = Path(root) / "report"
     out.mkdir(parents=True, exist_ok=True)
     con = duckdb.connect()

@@ -42,6 +42,7 @@ FIXED_TYPES: dict[str, pa.DataType] = {
     "error": pa.string(),
     "survived": pa.bool_(),
     "crashed": pa.bool_(),
+    "took_off": pa.bool_(),
     "plant_crashed_at_s": pa.float64(),
 }
 """Columns whose type must not depend on a batch's values (nullable ints and bools)."""
