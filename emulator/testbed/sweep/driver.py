@@ -70,7 +70,7 @@ def client_for(scheduler: str | None, workers: int | None) -> Iterator[Any]:
         processes=True,
         host="127.0.0.1",
         dashboard_address=":0",
-        silence_logs=40,
+        silence_logs=50,  # CRITICAL: a Ctrl-C makes the workers log lost heartbeats
     )
     client = Client(cluster)
     try:
