@@ -219,8 +219,15 @@ class FrameDecoder:
         """Bytes of the frame in progress."""
         return len(self._buf)
 
-    def feed(self, data: bytes) -> list[Frame]:
-        """Consume ``data``; return every frame it completed, in order."""
+    def feed(self, data: bytes | bytearray | memoryview) -> list[Frame]:
+        """Consume ``data`` (any bytes-like object); return every frame it completed, in order.
+
+        The work is linear in the bytes fed, whatever they hold: the position of
+        the next '\\r' is found once and reused for every '#' before it, so a
+        stream of '#' without '\\r' costs no more than ordinary frames.
+        """
+        if not isinstance(data, bytes):
+            data = bytes(data)
         c = self.counters
         c.bytes += len(data)
         out: list[Frame] = []
@@ -248,6 +255,7 @@ class FrameDecoder:
         append = out.append
         verify = self._verify
         find = data.find
+        cr = 0  # the first '\r' after pos (n: none in data); searched again only once passed
         while pos < n:
             if data[pos] != START:
                 h = find(b"#", pos)
@@ -257,23 +265,22 @@ class FrameDecoder:
                 c.garbage_bytes += h - pos
                 pos = h
             # data[pos] == '#': a frame starts here
-            cr = find(b"\r", pos + 1)
-            h = find(b"#", pos + 1)
-            if cr < 0 or (0 <= h < cr):
-                end = h if h >= 0 else n
-                if end - pos > maxlen:
+            if cr <= pos:
+                cr = find(b"\r", pos + 1)
+                if cr < 0:
+                    cr = n
+            if find(b"#", pos + 1, cr) >= 0:
+                # More '#' before the '\r': each but the last starts a frame cut off
+                # by the next '#' (over-long if that is more than maxlen bytes on).
+                pos = self._count_cut_off(data, pos, data.rfind(b"#", pos, cr))
+            if cr == n:
+                # neither '\r' nor '#' follows: the frame continues in the next data
+                if n - pos > maxlen:
                     c.overlong += 1
-                    if h < 0:
-                        self._skipping = True
-                        return out
-                    pos = h
-                    continue
-                if h < 0:
+                    self._skipping = True
+                else:
                     self._buf = data[pos:]
-                    return out
-                c.truncated += 1
-                pos = h
-                continue
+                return out
             if cr + 1 - pos > maxlen:
                 c.overlong += 1
             else:
@@ -282,6 +289,30 @@ class FrameDecoder:
                     append(frame)
             pos = cr + 1
         return out
+
+    def _count_cut_off(self, data: bytes, pos: int, last: int) -> int:
+        """Count the frames started by the '#' in ``data[pos:last]``; returns ``last``.
+
+        Each of them ends at the next '#': ``truncated``, or ``overlong`` when that
+        '#' is more than ``max_frame_bytes`` on. In bulk, at C speed: from a '#' at
+        ``p``, every '#' up to the last one within ``max_frame_bytes`` of ``p`` is
+        a truncated frame, and a '#' with none within that distance is over-long;
+        every two steps advance by more than ``max_frame_bytes``.
+        """
+        c = self.counters
+        maxlen = self.max_frame_bytes
+        cut = data.count(b"#", pos, last)
+        p = pos
+        while p < last:
+            r = data.rfind(b"#", p + 1, min(p + maxlen, last) + 1)
+            if r < 0:
+                c.overlong += 1
+                cut -= 1
+                p = data.find(b"#", p + 1, last + 1)
+            else:
+                p = r
+        c.truncated += cut
+        return last
 
     def _verify(self, raw: bytes) -> Frame | None:
         """Check one frame without its '\\r'; count and drop it if bad."""

@@ -233,3 +233,27 @@ def test_frames_and_counters_do_not_depend_on_chunking(parts, cuts):
     frames_bytes = [f for i in range(len(data)) for f in bytewise.feed(data[i : i + 1])]
     assert frames_whole == frames_pieces == frames_bytes
     assert whole.counters == pieces.counters == bytewise.counters
+
+
+@pytest.mark.parametrize("kind", [bytes, bytearray, memoryview])
+def test_feed_accepts_any_bytes_like_object(kind):
+    frame = encode_frame(1, "D", PAYLOAD_66)
+    dec = FrameDecoder()
+    got = dec.feed(kind(b"junk" + frame + frame[:10])) + dec.feed(kind(frame[10:]))
+    assert [f.payload[:66] for f in got] == [PAYLOAD_66, PAYLOAD_66]
+    assert dec.counters.garbage_bytes == 4 and dec.counters.truncated == 0
+
+
+def test_a_flood_of_start_bytes_is_counted_as_truncated_frames_in_bulk():
+    dec = FrameDecoder(max_frame_bytes=16)
+    frame = encode_frame(1, "V")
+    # 1000 '#' (999 cut off by the next, the last one cut off by the frame),
+    # then gaps of exactly 16 (truncated) and 17 bytes (over-long)
+    data = b"#" * 1000 + b"#" + b"a" * 15 + b"#" + b"a" * 16 + frame
+    assert dec.feed(data) == [(1, "V", b"")]
+    assert dec.counters.truncated == 1001
+    assert dec.counters.overlong == 1
+    # the same with no '\r' at all: the last '#' stays pending
+    dec = FrameDecoder(max_frame_bytes=16)
+    assert dec.feed(b"#" * 5000) == []
+    assert dec.counters.truncated == 4999 and dec.pending == 1
