@@ -309,21 +309,32 @@ def parse_emulator_tx(buf: bytes) -> CaptureContents:
         out.skipped.append(SkippedRange(0, total, "emulator capture header cut off"))
         return out
     _magic, f_cpu, n = _EMU_HEAD.unpack_from(buf, 0)
-    data_at = _EMU_HEAD.size
-    cycles_at = data_at + n
-    have = max(0, min(n, (total - cycles_at) // 8)) if total >= cycles_at else 0
     if f_cpu == 0:
         out.skipped.append(SkippedRange(0, total, "emulator capture with F_CPU 0"))
         return out
+    data_at = _EMU_HEAD.size
+    cycles_at = data_at + n
+    have = max(0, min(n, (total - cycles_at) // 8))
     out.header = CaptureHeader(0, NOMINAL_BAUD, 0)
-    if have < n:
+    # Every byte of the file is either used (header, timed data bytes, their
+    # timestamps) or reported: data bytes whose timestamp is missing, and
+    # whatever follows the last whole timestamp.
+    untimed_at = data_at + have
+    untimed = min(total, cycles_at) - untimed_at
+    if have < n and untimed > 0:
         out.skipped.append(
             SkippedRange(
-                data_at + have,
-                total - (data_at + have),
-                f"emulator capture cut off: timestamps for {have} of {n} bytes",
+                untimed_at, untimed, f"emulator capture cut off: timestamps for {have} of {n} bytes"
             )
         )
+    tail_at = max(cycles_at + 8 * have, data_at + have)
+    if tail_at < total:
+        reason = (
+            "emulator capture: bytes after the last timestamp"
+            if have == n
+            else "emulator capture cut off: partial timestamp"
+        )
+        out.skipped.append(SkippedRange(tail_at, total - tail_at, reason))
     data = bytes(buf[data_at : data_at + have])
     cycle_of = struct.Struct("<Q").unpack_from
     start = 0

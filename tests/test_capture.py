@@ -6,11 +6,12 @@ import io
 import struct
 
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from ground_station.capture import (
     CAPTURE_MAGIC,
+    EMULATOR_TX_MAGIC,
     HEADER_BYTES,
     RECORD_OVERHEAD_BYTES,
     RECORD_SYNC,
@@ -166,6 +167,9 @@ def test_garbage_between_records_is_skipped_exactly():
 
 @settings(max_examples=200, deadline=None)
 @given(st.binary(max_size=400), st.integers(min_value=0, max_value=600))
+# Found by hypothesis on a fresh clone: the noise turns the file into an
+# emulator capture, whose 16-byte header the accounting below did not know.
+@example(noise=EMULATOR_TX_MAGIC, where=0)
 def test_arbitrary_damage_never_raises_and_never_invents_records(noise, where):
     blob = bytearray(_capture(SAMPLE))
     where = min(where, len(blob))
@@ -173,6 +177,12 @@ def test_arbitrary_damage_never_raises_and_never_invents_records(noise, where):
     got = parse_capture(bytes(blob))
     if got.raw:  # the noise destroyed the magic: the file is plain serial bytes
         assert [r.data for r in got.records] == [bytes(blob)]
+        return
+    if blob.startswith(EMULATOR_TX_MAGIC):  # the noise made it the emulator's own capture
+        # every byte is the header, a timed data byte, its 8-byte timestamp, or skipped
+        timed = sum(len(r.data) for r in got.records)
+        assert b"".join(r.data for r in got.records) == bytes(blob[16 : 16 + timed])
+        assert 16 + 9 * timed + got.skipped_bytes == len(blob) or got.skipped[0].offset == 0
         return
     originals = {(d, t, x) for d, t, x in SAMPLE}
     for r in got.records:
