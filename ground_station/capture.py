@@ -27,6 +27,7 @@ begins a record whose CRC verifies, and reports the skipped byte range and why.
 
 from __future__ import annotations
 
+import bisect
 import contextlib
 import enum
 import gc
@@ -39,6 +40,9 @@ from pathlib import Path
 from typing import BinaryIO, NamedTuple
 
 import crcmod.predefined
+import numpy as np
+
+from ground_station import crc32_batch
 
 #: First 8 bytes of every capture file. The non-ASCII first byte and the CR LF
 #: pair (as in PNG) make a capture unmistakable for raw serial text and expose
@@ -374,7 +378,14 @@ def _parse_header(buf: bytes, out: CaptureContents) -> int:
 
 
 def _scan_records(buf: bytes, pos: int) -> tuple[list[CaptureRecord], list[SkippedRange]]:
-    """Walk the records from ``pos``; resynchronise past anything that fails."""
+    """Walk the records from ``pos``; resynchronise past anything that fails.
+
+    Until the first failure every record is checked on its own (each byte is
+    covered by one CRC). At the first failure the intact records of the rest of
+    the file are found all at once (:func:`_intact_record_starts`), so that
+    resynchronising never costs more than linear time, whatever lengths the
+    damaged or forged record heads claim.
+    """
     records: list[CaptureRecord] = []
     skipped: list[SkippedRange] = []
     mv = memoryview(buf)
@@ -383,6 +394,8 @@ def _scan_records(buf: bytes, pos: int) -> tuple[list[CaptureRecord], list[Skipp
     head_size = _RECORD_HEAD.size
     residue = CRC32_RESIDUE
     rx, tx = Direction.RX, Direction.TX
+    intact: set[int] | None = None  # record starts whose CRC verifies (after a failure)
+    intact_sorted: list[int] = []
     while pos < total:
         reason = None
         if total - pos < RECORD_OVERHEAD_BYTES:
@@ -398,36 +411,65 @@ def _scan_records(buf: bytes, pos: int) -> tuple[list[CaptureRecord], list[Skipp
                 reason = f"invalid length {length}"
             elif end + 4 > total:
                 reason = f"record cut off at end of file ({total - pos} of {end + 4 - pos} bytes)"
-            elif crc32(mv[pos : end + 4]) != residue:
-                reason = "record CRC mismatch"
-            else:
+            elif (crc32(mv[pos : end + 4]) == residue) if intact is None else (pos in intact):
                 data = bytes(mv[pos + head_size : end])
                 records.append(CaptureRecord(t_ns, tx if direction else rx, data, pos))
                 pos = end + 4
                 continue
-        nxt = _next_valid_record(mv, buf, pos + 1)
+            else:
+                reason = "record CRC mismatch"
+        if intact is None:
+            intact_sorted = _intact_record_starts(buf, pos + 1)
+            intact = set(intact_sorted)
+        k = bisect.bisect_left(intact_sorted, pos + 1)
+        nxt = intact_sorted[k] if k < len(intact_sorted) else total
         skipped.append(SkippedRange(pos, nxt - pos, reason))
         pos = nxt
     return records, skipped
 
 
-def _next_valid_record(mv: memoryview, buf: bytes, start: int) -> int:
-    """Offset of the next intact record at or after ``start`` (or the end)."""
+#: Candidate record starts examined per batch by :func:`_intact_record_starts`.
+_RESYNC_WINDOW_BYTES = 1 << 18
+
+
+def _intact_record_starts(buf: bytes, start: int) -> list[int]:
+    """Every offset at or after ``start`` where an intact record begins, in order.
+
+    A record is intact when its sync bytes, direction and length are valid, it
+    lies inside the file and its CRC verifies. The candidates are found with
+    numpy and all their CRCs checked together (``ground_station.crc32_batch``),
+    so the cost is linear in the file, independent of the lengths claimed.
+    """
     total = len(buf)
-    while True:
-        i = buf.find(RECORD_SYNC, start)
-        if i < 0 or total - i < RECORD_OVERHEAD_BYTES:
-            return total
-        _sync, direction, _flags, _t, length = _RECORD_HEAD.unpack_from(mv, i)
-        end = i + _RECORD_HEAD.size + length
-        if (
-            direction <= 1
-            and length <= MAX_RECORD_BYTES
-            and end + 4 <= total
-            and crc32(mv[i : end + 4]) == CRC32_RESIDUE
-        ):
-            return i
-        start = i + 1
+    last = total - RECORD_OVERHEAD_BYTES  # the last offset where a record fits
+    if start > last:
+        return []
+    a = np.frombuffer(buf, dtype=np.uint8)
+    prefix: crc32_batch.PrefixCrc | None = None
+    out: list[int] = []
+    for w0 in range(start, last + 1, _RESYNC_WINDOW_BYTES):
+        w1 = min(w0 + _RESYNC_WINDOW_BYTES, last + 1)
+        idx = np.flatnonzero((a[w0:w1] == RECORD_SYNC[0]) & (a[w0 + 1 : w1 + 1] == RECORD_SYNC[1]))
+        if idx.size == 0:
+            continue
+        idx = idx.astype(np.int64) + w0
+        idx = idx[a[idx + 2] <= 1]
+        length = (
+            a[idx + 12].astype(np.int64)
+            | (a[idx + 13].astype(np.int64) << 8)
+            | (a[idx + 14].astype(np.int64) << 16)
+            | (a[idx + 15].astype(np.int64) << 24)
+        )
+        ends = idx + RECORD_OVERHEAD_BYTES + length
+        keep = (length <= MAX_RECORD_BYTES) & (ends <= total)
+        idx, ends = idx[keep], ends[keep]
+        if idx.size == 0:
+            continue
+        if prefix is None:
+            prefix = crc32_batch.PrefixCrc(buf)
+        ok = crc32_batch.range_crcs(prefix, idx, ends) == CRC32_RESIDUE
+        out.extend(idx[ok].tolist())
+    return out
 
 
 def read_capture(path: str | os.PathLike[str]) -> CaptureContents:

@@ -254,3 +254,29 @@ def test_the_emulators_own_capture_is_read_with_its_cpu_clock(tmp_path):
     cut = parse_capture(blob[: -8 * 7])
     assert b"".join(r.data for r in cut.records) == data[: len(data) - 7]
     assert "timestamps for" in cut.skipped[0].reason
+
+
+def test_forged_record_heads_claiming_long_records_do_not_hide_the_next_record():
+    # each head claims a record running far past the real one after it: all are
+    # rejected by their CRC (checked in one batch, not one long CRC each)
+    forged = b"".join(
+        struct.pack("<2sBBQI", RECORD_SYNC, 0, 0, 0, 40_000 - 16 * k) for k in range(500)
+    )
+    real = encode_record(Direction.RX, 5, b"after the forgery")
+    blob = _capture(SAMPLE[:1]) + forged + real + bytes(40_000) + real
+    got = parse_capture(blob)
+    assert [r.data for r in got.records] == [SAMPLE[0][2]] + [b"after the forgery"] * 2
+    assert got.skipped[0].offset == HEADER_BYTES + RECORD_OVERHEAD_BYTES + len(SAMPLE[0][2])
+    assert got.skipped[0].length == len(forged)
+    assert got.skipped[0].reason == "record CRC mismatch"
+
+
+def test_forged_heads_between_intact_records_cost_one_range_each():
+    parts = []
+    for k in range(50):
+        parts.append(encode_record(Direction.TX, k, b"ok %d" % k))
+        parts.append(struct.pack("<2sBBQI", RECORD_SYNC, 1, 0, 0, 100_000))
+    blob = _capture([]) + b"".join(parts) + bytes(100_000)
+    got = parse_capture(blob)
+    assert [r.data for r in got.records][:50] == [b"ok %d" % k for k in range(50)]
+    assert [s.length for s in got.skipped[:49]] == [16] * 49
