@@ -31,18 +31,16 @@ import bisect
 import contextlib
 import enum
 import gc
+import io
 import os
+import stat
 import struct
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import BinaryIO, NamedTuple
 
 import crcmod.predefined
-import numpy as np
-
-from ground_station import crc32_batch
 
 #: First 8 bytes of every capture file. The non-ASCII first byte and the CR LF
 #: pair (as in PNG) make a capture unmistakable for raw serial text and expose
@@ -212,14 +210,21 @@ class CaptureWriter:
         self.records_written = 0
         self.bytes_written = 0
         if isinstance(target, (str, os.PathLike)):
+            self._name = os.fspath(target)
             try:
-                self._file: BinaryIO = open(target, "wb")  # noqa: SIM115 - closed in close()
+                # unbuffered: each record goes to the file in one write, nothing
+                # lingers in a buffer that a failed flush would leave behind
+                self._file: BinaryIO = open(target, "wb", buffering=0)  # noqa: SIM115 - closed in close()
             except OSError as exc:
-                raise CaptureError(f"cannot create capture {os.fspath(target)}: {exc}") from exc
+                raise CaptureError(
+                    f"cannot create capture {self._name}: {exc.strerror or exc}"
+                ) from exc
             self._owns = True
         else:
+            self._name = getattr(target, "name", "capture")
             self._file = target
             self._owns = False
+        self._failed = False
         start = time.time_ns() if start_unix_ns is None else start_unix_ns
         self._emit(encode_header(start, baud))
 
@@ -236,18 +241,48 @@ class CaptureWriter:
         return t_ns
 
     def _emit(self, blob: bytes) -> None:
+        """Write one header or record whole, or fail leaving the file as it was before it.
+
+        On an error (a full disk: ``ENOSPC``) the file is cut back to the end of
+        the last complete record, so a capture is valid up to its last record,
+        and :class:`CaptureError` says why; the writer then refuses further records.
+        """
+        if self._failed:
+            raise CaptureError(f"capture {self._name} stopped after an earlier write error")
         try:
-            self._file.write(blob)
+            view = memoryview(blob)
+            while view:
+                n = self._file.write(view)
+                if not n:  # None (non-blocking, nothing taken) or 0: no progress
+                    raise OSError(f"write accepted no bytes ({n!r})")
+                view = view[n:]
             self._file.flush()
             if self._fsync:
                 os.fsync(self._file.fileno())
         except OSError as exc:
-            raise CaptureError(f"cannot write capture: {exc}") from exc
+            self._failed = True
+            self._cut_back()
+            raise CaptureError(f"cannot write capture {self._name}: {exc.strerror or exc}") from exc
         self.bytes_written += len(blob)
 
+    def _cut_back(self) -> None:
+        """After a failed write: truncate a regular file to its last complete record."""
+        if not self._owns:
+            return
+        with contextlib.suppress(OSError, ValueError, io.UnsupportedOperation):
+            fd = self._file.fileno()
+            if stat.S_ISREG(os.fstat(fd).st_mode):
+                os.ftruncate(fd, self.bytes_written)
+
     def close(self) -> None:
+        """Close the file (if the writer opened it); :class:`CaptureError` if that fails."""
         if self._owns and not self._file.closed:
-            self._file.close()
+            try:
+                self._file.close()
+            except OSError as exc:
+                raise CaptureError(
+                    f"cannot close capture {self._name}: {exc.strerror or exc}"
+                ) from exc
 
     def __enter__(self) -> CaptureWriter:
         return self
@@ -377,14 +412,23 @@ def _parse_header(buf: bytes, out: CaptureContents) -> int:
     return HEADER_BYTES
 
 
+#: CRC bytes the reader may spend on records that fail, beyond twice the file
+#: size, before it switches to batched resynchronisation (see :func:`_scan_records`).
+_DIRECT_CRC_ALLOWANCE_BYTES = 1 << 16
+
+
 def _scan_records(buf: bytes, pos: int) -> tuple[list[CaptureRecord], list[SkippedRange]]:
     """Walk the records from ``pos``; resynchronise past anything that fails.
 
-    Until the first failure every record is checked on its own (each byte is
-    covered by one CRC). At the first failure the intact records of the rest of
-    the file are found all at once (:func:`_intact_record_starts`), so that
-    resynchronising never costs more than linear time, whatever lengths the
-    damaged or forged record heads claim.
+    Records are checked one at a time, each with one CRC over its own bytes,
+    and after damage the next intact record is looked for candidate by
+    candidate (:func:`_next_intact_record`). A candidate that fails its CRC
+    costs the length it claims, up to 1 MiB, so forged record heads could make
+    that quadratic: once the CRC bytes spent on failed candidates exceed twice
+    the file size (plus :data:`_DIRECT_CRC_ALLOWANCE_BYTES`), every intact record
+    start of the rest of the file is found in one batch
+    (:func:`_intact_record_starts`) and the walk continues on that list. Either
+    way the result is the same and the total cost linear in the file.
     """
     records: list[CaptureRecord] = []
     skipped: list[SkippedRange] = []
@@ -394,7 +438,8 @@ def _scan_records(buf: bytes, pos: int) -> tuple[list[CaptureRecord], list[Skipp
     head_size = _RECORD_HEAD.size
     residue = CRC32_RESIDUE
     rx, tx = Direction.RX, Direction.TX
-    intact: set[int] | None = None  # record starts whose CRC verifies (after a failure)
+    budget = [2 * total + _DIRECT_CRC_ALLOWANCE_BYTES]  # CRC bytes left for failures
+    intact: set[int] | None = None  # record starts whose CRC verifies (batched mode)
     intact_sorted: list[int] = []
     while pos < total:
         reason = None
@@ -418,14 +463,43 @@ def _scan_records(buf: bytes, pos: int) -> tuple[list[CaptureRecord], list[Skipp
                 continue
             else:
                 reason = "record CRC mismatch"
-        if intact is None:
-            intact_sorted = _intact_record_starts(buf, pos + 1)
-            intact = set(intact_sorted)
-        k = bisect.bisect_left(intact_sorted, pos + 1)
-        nxt = intact_sorted[k] if k < len(intact_sorted) else total
+                if intact is None:
+                    budget[0] -= end + 4 - pos
+        nxt = -1
+        if intact is None and budget[0] > 0:
+            nxt = _next_intact_record(mv, buf, pos + 1, budget)
+        if nxt < 0:
+            if intact is None:
+                intact_sorted = _intact_record_starts(buf, pos + 1)
+                intact = set(intact_sorted)
+            k = bisect.bisect_left(intact_sorted, pos + 1)
+            nxt = intact_sorted[k] if k < len(intact_sorted) else total
         skipped.append(SkippedRange(pos, nxt - pos, reason))
         pos = nxt
     return records, skipped
+
+
+def _next_intact_record(mv: memoryview, buf: bytes, start: int, budget: list[int]) -> int:
+    """Offset of the next intact record at or after ``start`` (or the end of the file).
+
+    Each candidate that fails its CRC is charged to ``budget[0]`` (bytes); -1
+    when the budget runs out before the answer is known.
+    """
+    total = len(buf)
+    head = _RECORD_HEAD.unpack_from
+    while True:
+        i = buf.find(RECORD_SYNC, start)
+        if i < 0 or total - i < RECORD_OVERHEAD_BYTES:
+            return total
+        _sync, direction, _flags, _t, length = head(mv, i)
+        end = i + _RECORD_HEAD.size + length + 4
+        if direction <= 1 and length <= MAX_RECORD_BYTES and end <= total:
+            if crc32(mv[i:end]) == CRC32_RESIDUE:
+                return i
+            budget[0] -= end - i
+            if budget[0] <= 0:
+                return -1
+        start = i + 1
 
 
 #: Candidate record starts examined per batch by :func:`_intact_record_starts`.
@@ -444,6 +518,11 @@ def _intact_record_starts(buf: bytes, start: int) -> list[int]:
     last = total - RECORD_OVERHEAD_BYTES  # the last offset where a record fits
     if start > last:
         return []
+    # numpy only here: an undamaged capture (and every `fcgs` start-up) does without it
+    import numpy as np
+
+    from ground_station import crc32_batch
+
     a = np.frombuffer(buf, dtype=np.uint8)
     prefix: crc32_batch.PrefixCrc | None = None
     out: list[int] = []
@@ -472,13 +551,86 @@ def _intact_record_starts(buf: bytes, start: int) -> list[int]:
     return out
 
 
+#: Largest file the reader loads (bytes): it holds a capture in memory. An hour
+#: of the debug stream at the line rate is about 25 MB: this is twenty hours.
+MAX_CAPTURE_FILE_BYTES = 512 << 20
+
+
+def _kind_of(mode: int) -> str | None:
+    """What a file that is not a regular file is, for the error message (None: regular)."""
+    if stat.S_ISREG(mode):
+        return None
+    if stat.S_ISDIR(mode):
+        return "a directory"
+    if stat.S_ISCHR(mode):
+        return "a character device (a serial port, a terminal or a device such as /dev/zero)"
+    if stat.S_ISFIFO(mode):
+        return "a FIFO (named pipe)"
+    if stat.S_ISSOCK(mode):
+        return "a socket"
+    return "not a regular file"
+
+
 def read_capture(path: str | os.PathLike[str]) -> CaptureContents:
-    """Read a capture (or plain raw serial bytes) from a file; see :func:`parse_capture`."""
+    """Read a capture (or plain raw serial bytes) from a file; see :func:`parse_capture`.
+
+    Only a regular file of at most :data:`MAX_CAPTURE_FILE_BYTES` is read; a
+    device (a live serial port or pty, ``/dev/zero``), a FIFO, a socket or a
+    directory is refused with :class:`CaptureError` before anything is read (a
+    FIFO without a writer would block forever, a device never ends). Record a
+    live port with ``fcgs log --capture``; pipe other streams to stdin.
+    """
+    name = os.fspath(path)
     try:
-        buf = Path(path).read_bytes()
+        with open(name, "rb", opener=_open_nonblocking) as f:
+            st = os.fstat(f.fileno())
+            kind = _kind_of(st.st_mode)
+            if kind is not None:
+                raise CaptureError(
+                    f"{name} is {kind}, not a capture file; record a live port with"
+                    " `fcgs log --capture FILE`, or pipe a stream to stdin with '-'"
+                )
+            if st.st_size > MAX_CAPTURE_FILE_BYTES:  # (read_bounded also stops a growing file)
+                raise CaptureError(_too_large(name, st.st_size))
+            buf = read_bounded(f, name)
     except OSError as exc:
-        raise CaptureError(f"cannot read {os.fspath(path)}: {exc.strerror or exc}") from exc
+        raise CaptureError(f"cannot read {name}: {exc.strerror or exc}") from exc
     return parse_capture(buf)
+
+
+def _open_nonblocking(path: str, flags: int) -> int:
+    """Open without blocking (a FIFO without a writer), then read blocking again."""
+    fd = os.open(path, flags | getattr(os, "O_NONBLOCK", 0))
+    if hasattr(os, "set_blocking"):
+        os.set_blocking(fd, True)
+    return fd
+
+
+def _too_large(name: str, size: int) -> str:
+    return (
+        f"{name} is too large ({size} bytes; the reader holds a capture in memory and"
+        f" reads at most {MAX_CAPTURE_FILE_BYTES} bytes)"
+    )
+
+
+def read_bounded(f: BinaryIO, name: str, limit: int | None = None) -> bytes:
+    """All of ``f``, or :class:`CaptureError` once more than ``limit`` bytes arrive.
+
+    For stdin as much as for files: ``fcgs replay - < /dev/zero`` stops with a
+    message instead of exhausting memory. ``limit`` defaults to
+    :data:`MAX_CAPTURE_FILE_BYTES`.
+    """
+    if limit is None:
+        limit = MAX_CAPTURE_FILE_BYTES
+    try:
+        buf = f.read(limit + 1)
+    except MemoryError:
+        raise CaptureError(f"not enough memory to read {name}") from None
+    if len(buf) > limit:
+        raise CaptureError(
+            f"{name} holds more than {limit} bytes (the reader holds a capture in memory)"
+        )
+    return buf
 
 
 def timed_chunks(

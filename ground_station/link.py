@@ -374,11 +374,22 @@ class Link:
             self._renew()
 
 
+#: pyserial's message when a read finds the port readable but gets no bytes:
+#: for a pty or USB adapter that is the other end closing or unplugging.
+_PYSERIAL_NO_DATA = "device reports readiness to read but returned no data"
+
+
 def _reason(exc: BaseException) -> str:
-    """The useful part of a pyserial / OS error message."""
+    """The useful part of a pyserial / OS error message.
+
+    pyserial's guess "(device disconnected or multiple access on port?)" is
+    replaced by what it nearly always means here: the other end went away.
+    """
     if isinstance(exc, OSError) and exc.strerror:
         return exc.strerror
     text = str(exc) or type(exc).__name__
+    if _PYSERIAL_NO_DATA in text:
+        return "the device disconnected (readable, but no data)"
     return text.split(": ", 1)[-1] if text.startswith("[Errno") else text
 
 

@@ -18,7 +18,9 @@ and only subcommands that exist are listed.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
+import os
 import pkgutil
 import sys
 from collections.abc import Sequence
@@ -74,15 +76,53 @@ def run_cli(prog: str, description: str, package: str, argv: Sequence[str] | Non
         parser.print_help()
         return 2
     try:
-        return int(args._run(args) or 0)
+        status = int(args._run(args) or 0)
+        sys.stdout.flush()  # here, not at exit, so that a failure is reported like any other
+        return status
     except KeyboardInterrupt:
         print(f"{prog}: interrupted", file=sys.stderr)
         return 130
     except BrokenPipeError:
+        silence_stdout()
         return 0
     except CliError as exc:
         print(f"{prog} {args.command}: error: {exc}", file=sys.stderr)
         return 1
+    except OSError as exc:
+        # An I/O error no subcommand anticipated (typically stdout on a full disk:
+        # ``> /dev/full``): still one line, no traceback.
+        if exc.filename:
+            where = f"{exc.filename}: "
+        else:
+            where = "cannot write stdout: " if _stdout_broken() else ""
+        print(f"{prog} {args.command}: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        silence_stdout()
+        return 1
+    except MemoryError:
+        print(f"{prog} {args.command}: error: out of memory", file=sys.stderr)
+        return 1
+
+
+def _stdout_broken() -> bool:
+    """True when flushing stdout fails (so it was stdout that could not be written)."""
+    try:
+        sys.stdout.flush()
+    except (OSError, ValueError):
+        return True
+    return False
+
+
+def silence_stdout() -> None:
+    """Point file descriptor 1 at /dev/null after a failed write to stdout.
+
+    The interpreter flushes ``sys.stdout`` once more at exit; with the output
+    broken (a full disk, a closed pipe) that flush would print a second error
+    with a traceback-like "Exception ignored" message.
+    """
+    with contextlib.suppress(OSError, ValueError, AttributeError):
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
 
 
 class CliError(Exception):

@@ -280,3 +280,27 @@ def test_forged_heads_between_intact_records_cost_one_range_each():
     got = parse_capture(blob)
     assert [r.data for r in got.records][:50] == [b"ok %d" % k for k in range(50)]
     assert [s.length for s in got.skipped[:49]] == [16] * 49
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    st.lists(st.tuples(st.integers(0, 700), st.binary(min_size=1, max_size=40)), max_size=6),
+    st.lists(st.integers(0, 700), max_size=4),
+)
+def test_batched_resynchronisation_finds_exactly_what_the_direct_walk_finds(edits, forged):
+    import ground_station.capture as cap
+
+    blob = bytearray(_capture(SAMPLE * 3))
+    for where, noise in edits:
+        blob[where:where] = noise
+    for where in forged:  # heads claiming records that run to (or past) the end
+        blob[where:where] = struct.pack("<2sBBQI", RECORD_SYNC, 0, 0, 0, len(blob) - where)
+    direct = parse_capture(bytes(blob))
+    saved = cap._DIRECT_CRC_ALLOWANCE_BYTES
+    cap._DIRECT_CRC_ALLOWANCE_BYTES = -(1 << 40)  # no budget: batched from the first failure
+    try:
+        batched = parse_capture(bytes(blob))
+    finally:
+        cap._DIRECT_CRC_ALLOWANCE_BYTES = saved
+    assert batched.records == direct.records
+    assert batched.skipped == direct.skipped

@@ -8,8 +8,8 @@ import sys
 from collections.abc import Mapping
 from typing import Any
 
-from ground_station.capture import Direction
-from ground_station.commands._common import load
+from ground_station.capture import CaptureContents, Direction
+from ground_station.commands._common import load, write_output
 from ground_station.debugstream import (
     DEBUG_OUT_BYTES,
     DebugTable,
@@ -19,7 +19,8 @@ from ground_station.debugstream import (
     format_time,
     write_table_csv,
 )
-from protocol.cli_support import CliError
+from protocol.cli_support import CliError, silence_stdout
+from protocol.framing import DecoderCounters
 from protocol.messages import MessageError, parse_frame, spec_for, unpack_debug_out
 
 NAME = "decode"
@@ -107,6 +108,23 @@ def run(args: argparse.Namespace) -> int:
     rx, rx_counters = decode_capture(contents, Direction.RX, args.checksum)
     tx, tx_counters = decode_capture(contents, Direction.TX, args.checksum)
     frames = sorted(rx + tx, key=lambda tf: tf.t_ns) if tx else rx
+    try:
+        return _print(args, contents, frames, rx, rx_counters, tx_counters)
+    except BrokenPipeError:
+        raise
+    except OSError as exc:
+        silence_stdout()
+        raise CliError(f"cannot write stdout: {exc.strerror or exc}") from None
+
+
+def _print(
+    args: argparse.Namespace,
+    contents: CaptureContents,
+    frames: list[TimedFrame],
+    rx: list[TimedFrame],
+    rx_counters: DecoderCounters,
+    tx_counters: DecoderCounters,
+) -> int:
     out = sys.stdout
     for tf in frames:
         rec = frame_record(tf)
@@ -121,11 +139,8 @@ def run(args: argparse.Namespace) -> int:
         }
     if args.csv:
         table = DebugTable().observe_all(rx)
-        try:
-            with open(args.csv, "w", newline="") as f:
-                summary["csv_rows"] = write_table_csv(table, f)
-        except OSError as exc:
-            raise CliError(f"cannot write {args.csv}: {exc.strerror or exc}") from None
+        write_output(args.csv, lambda f: write_table_csv(table, f))
+        summary["csv_rows"] = len(table.rows)
     if args.json:
         out.write(json.dumps({"summary": summary}) + "\n")
     else:
@@ -135,4 +150,5 @@ def run(args: argparse.Namespace) -> int:
                 out.write(f"summary {part}: {items}\n")
             else:
                 out.write(f"summary {part}: {d}\n")
+    out.flush()
     return 0

@@ -10,7 +10,7 @@ from typing import IO
 from ground_station.capture import CaptureError, CaptureWriter
 from ground_station.debugstream import DebugCsvWriter, DebugRow, DebugTable, debug_row
 from ground_station.link import Link, LinkError, Received, interval_for_rate
-from protocol.cli_support import CliError
+from protocol.cli_support import CliError, silence_stdout
 from protocol.messages import DEBUG_CHANNELS
 
 NAME = "log"
@@ -22,7 +22,10 @@ stream at --rate and write one CSV row per DebugOut: a receive-time column
 The subscription is renewed every second (the FlightCtrl drops it 4 s after
 the last request). A vanished port or a restarting peer is reported and
 reconnected. A live count of frames and errors goes to stderr. With
---capture, every byte received and sent is recorded (see docs/capture.md)."""
+--capture, every byte received and sent is recorded (see docs/capture.md).
+The CSV is flushed after every read from the port that produced rows, so a
+killed log loses at most the rows of the read in progress; a write error (a
+full disk) stops the log with a one-line error and exit status 1."""
 
 #: Seconds between two updates of the live status line (terminal) ...
 STATUS_PERIOD_TTY_S = 0.25
@@ -121,19 +124,39 @@ def run(args: argparse.Namespace) -> int:
             raise CliError(f"cannot write {args.out}: {exc.strerror or exc}") from None
     else:
         out = sys.stdout
+    where = args.out or "stdout"
     link = Link(args.url, capture=capture, status=status.message)
+    error: str | None = None
+    broken_pipe = False
     try:
         return _log(link, args, interval, out, status)
-    except CaptureError as exc:
-        raise CliError(str(exc)) from None
+    except (CliError, CaptureError) as exc:
+        error = str(exc)
+    except BrokenPipeError:
+        broken_pipe = True  # stdout's reader went away (`| head`): stop quietly
+    except OSError as exc:  # the CSV: a full disk, ...
+        error = f"cannot write {where}: {exc.strerror or exc}"
     finally:
+        # Close everything even after an error, then report the first error only:
+        # a close that fails after a failed write must not mask the reason.
         link.close()
         if capture:
-            capture.close()
-        if out is not sys.stdout:
-            out.close()
-        else:
-            out.flush()
+            try:
+                capture.close()
+            except CaptureError as exc:
+                error = error or str(exc)
+        try:
+            if out is not sys.stdout:
+                out.close()
+            elif not broken_pipe:
+                out.flush()
+        except OSError as exc:
+            error = error or f"cannot write {where}: {exc.strerror or exc}"
+        if out is sys.stdout and (error or broken_pipe):
+            silence_stdout()
+    if error:
+        raise CliError(error)
+    return 0
 
 
 def _log(link: Link, args: argparse.Namespace, interval: int, out: IO[str], status: _Status) -> int:
@@ -178,9 +201,13 @@ def _log(link: Link, args: argparse.Namespace, interval: int, out: IO[str], stat
     interrupted = False
     try:
         while deadline is None or time.monotonic() < deadline:
+            before = rows
             link.poll()
-            if status.update(_status_line(link, rows, time.monotonic() - start)):
+            if rows != before:
+                # Every read that produced rows is flushed at once: the CSV never
+                # lags the capture by more than the read in progress.
                 writer.flush()
+            status.update(_status_line(link, rows, time.monotonic() - start))
     except KeyboardInterrupt:
         interrupted = True
     writer.flush()

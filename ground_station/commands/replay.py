@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import argparse
+import io
 import json
+import os
 import sys
 
 from ground_station.capture import CaptureContents, Direction, timed_chunks
-from ground_station.commands._common import load
+from ground_station.commands._common import load, write_output, write_output_bytes
 from ground_station.debugstream import (
     ROW_ANALOG,
     ROW_T,
@@ -18,7 +20,7 @@ from ground_station.debugstream import (
     write_table_csv,
 )
 from ground_station.reemit import PtyEmitter, ReemitError
-from protocol.cli_support import CliError
+from protocol.cli_support import CliError, silence_stdout
 
 NAME = "replay"
 HELP = "decode a capture to CSV, plot channels, print statistics, or re-emit it on a pty"
@@ -83,6 +85,16 @@ def run(args: argparse.Namespace) -> int:
     contents = load(args.capture, "fcgs replay")
     if args.to_pty:
         return _to_pty(args, contents)
+    try:
+        return _replay(args, contents)
+    except BrokenPipeError:
+        raise
+    except OSError as exc:  # stdout (--csv -, the statistics) on a full disk
+        silence_stdout()
+        raise CliError(f"cannot write stdout: {exc.strerror or exc}") from None
+
+
+def _replay(args: argparse.Namespace, contents: CaptureContents) -> int:
     table, _counters = DebugTable.from_capture(contents)
     if args.csv:
         _write_csv(table, args.csv)
@@ -109,6 +121,7 @@ def run(args: argparse.Namespace) -> int:
                     f" {len(contents.skipped)} ranges",
                     file=out,
                 )
+    sys.stdout.flush()
     return 0
 
 
@@ -116,11 +129,7 @@ def _write_csv(table: DebugTable, path: str) -> None:
     if path == "-":
         write_table_csv(table, sys.stdout)
         return
-    try:
-        with open(path, "w", newline="") as f:
-            write_table_csv(table, f)
-    except OSError as exc:
-        raise CliError(f"cannot write {path}: {exc.strerror or exc}") from None
+    write_output(path, lambda f: write_table_csv(table, f))
 
 
 def resolve_channels(columns: list[str], wanted: list[str] | None) -> list[int]:
@@ -159,12 +168,17 @@ def _plot(table: DebugTable, path: str, wanted: list[str] | None) -> None:
         ax.grid(True, alpha=0.3)
     axes[-1].set_xlabel(f"{TIME_COLUMN} (receive time, s)")
     fig.tight_layout()
+    # Rendered in memory, then written whole: matplotlib does not report a write
+    # that fails when its file is closed (``--plot /dev/full`` "succeeded").
+    image = io.BytesIO()
+    fmt = os.path.splitext(path)[1][1:].lower() or "png"
     try:
-        fig.savefig(path, dpi=100)
-    except OSError as exc:
-        raise CliError(f"cannot write {path}: {exc.strerror or exc}") from None
+        fig.savefig(image, dpi=100, format=fmt)
+    except ValueError as exc:
+        raise CliError(f"cannot write {path}: {exc}") from None
     finally:
         plt.close(fig)
+    write_output_bytes(path, image.getvalue())
 
 
 def _to_pty(args: argparse.Namespace, contents: CaptureContents) -> int:
