@@ -20,8 +20,9 @@ Every stream goes through:
   emulator's magic): ``parse_capture`` never raises; every record it returns
   is the exact bytes at its offset; records, skipped ranges and header account
   for every byte; the result equals that of a plain reference reader that
-  checks every candidate record on its own (the resynchronisation of the real
-  reader is batched);
+  checks every candidate record on its own (every other stream is read with
+  the real reader's batched resynchronisation forced from the first failure,
+  so that both of its paths are compared with the reference);
 * ``decode_capture`` and ``DebugTable.from_capture`` on the recovered capture.
 
 Prints one summary line (streams, bytes, time, failures) and exits 1 on any
@@ -40,6 +41,7 @@ import sys
 import time
 import traceback
 
+import ground_station.capture as capture_mod
 from ground_station.capture import (
     CRC32_RESIDUE,
     EMULATOR_TX_MAGIC,
@@ -59,6 +61,7 @@ from protocol.framing import CHECKSUMS, FrameDecoder, encode_frame
 from protocol.messages import _SPECS, MessageError, parse_frame
 
 _HEAD = struct.Struct("<2sBBQI")
+_ALLOWANCE = capture_mod._DIRECT_CRC_ALLOWANCE_BYTES
 _KINDS = (bytes, bytearray, memoryview)
 
 
@@ -102,7 +105,7 @@ def _decode(data: bytes, checksum: str, cuts: list[int], kind: type) -> tuple[li
     for c in [*cuts, len(data)]:
         out.extend(dec.feed(kind(data[prev:c])))
         prev = c
-    return out, dec.counters.as_dict(), dec.pending
+    return out, dict(vars(dec.counters)), dec.pending
 
 
 def check_decoder(rnd: random.Random, data: bytes, checksum: str) -> list:
@@ -171,7 +174,7 @@ def _damage(rnd: random.Random, blob: bytearray) -> None:
             del blob[rnd.randrange(len(blob) + 1) :]
 
 
-def check_capture(rnd: random.Random, data: bytes, checksum: str) -> None:
+def check_capture(rnd: random.Random, data: bytes, checksum: str, batched: bool) -> None:
     buf = io.BytesIO()
     w = CaptureWriter(buf, start_unix_ns=rnd.randrange(1 << 62))
     pos = 0
@@ -184,7 +187,12 @@ def check_capture(rnd: random.Random, data: bytes, checksum: str) -> None:
     blob = bytearray(buf.getvalue())
     _damage(rnd, blob)
     b = bytes(blob)
-    got = parse_capture(b)
+    if batched:  # resynchronise in batch from the first failure (no direct-walk budget)
+        capture_mod._DIRECT_CRC_ALLOWANCE_BYTES = -(1 << 40)
+    try:
+        got = parse_capture(b)
+    finally:
+        capture_mod._DIRECT_CRC_ALLOWANCE_BYTES = _ALLOWANCE
     _check_contents(b, got)
     decode_capture(got, Direction.RX, checksum)
     decode_capture(got, Direction.TX, checksum)
@@ -222,7 +230,7 @@ def run_one(seed: int, i: int) -> int:
     checksum = rnd.choice(sorted(CHECKSUMS))
     data = _stream(rnd, checksum)
     check_decoder(rnd, data, checksum)
-    check_capture(rnd, data, checksum)
+    check_capture(rnd, data, checksum, batched=i % 2 == 1)
     return len(data)
 
 
