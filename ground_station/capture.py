@@ -129,9 +129,12 @@ def gc_paused() -> Iterator[None]:
             gc.enable()
 
 
-@dataclass(frozen=True, slots=True)
-class SkippedRange:
-    """A byte range of a capture that held no intact record."""
+class SkippedRange(NamedTuple):
+    """A byte range of a capture that held no intact record.
+
+    (A named tuple, as :class:`CaptureRecord`: a damaged or forged file can hold
+    one per record, and a frozen dataclass costs several times more to create.)
+    """
 
     offset: int
     length: int

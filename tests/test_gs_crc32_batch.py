@@ -33,8 +33,9 @@ def test_mulmod_matches_multiplication_by_x_one_bit_at_a_time():
 
 def test_shift_powers_are_crcs_of_zero_bytes():
     # x^(8n) applied to a CRC is the effect of n zero bytes on the register
-    powers = crc32_batch.byte_shift_powers(1000)
+    lengths = np.array([0, 1, 7, 256, 1000, 2047, 2048, 2049, 100_000, (1 << 20) + 20])
+    powers = crc32_batch.byte_shift_powers(lengths)
     z = np.uint32(0x12345678)
-    for n in (0, 1, 7, 256, 1000):
-        shifted = int(crc32_batch.mulmod(powers[n], z))
+    for n, power in zip(lengths.tolist(), powers, strict=True):
+        shifted = int(crc32_batch.mulmod(power, z))
         assert shifted ^ zlib.crc32(bytes(n)) == zlib.crc32(bytes(n), 0x12345678)
