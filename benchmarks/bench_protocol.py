@@ -83,7 +83,7 @@ ADVERSARIAL = {
     "flood": _repeat(b"#"),
     "flood_alternating": _repeat(b"#a"),
     "overlong": _repeat(b"#" + b"=" * 600),
-    "shortest_frames": _repeat(b"#aa==\r"),  # checksum of "#aa" is "@X", not "=="
+    "shortest_frames": _repeat(b"#aa==\r"),  # the checksum of "#aa" is "@b", not "=="
 }
 
 
