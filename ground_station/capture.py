@@ -27,15 +27,17 @@ begins a record whose CRC verifies, and reports the skipped byte range and why.
 
 from __future__ import annotations
 
+import bisect
 import contextlib
 import enum
 import gc
+import io
 import os
+import stat
 import struct
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import BinaryIO, NamedTuple
 
 import crcmod.predefined
@@ -127,9 +129,12 @@ def gc_paused() -> Iterator[None]:
             gc.enable()
 
 
-@dataclass(frozen=True, slots=True)
-class SkippedRange:
-    """A byte range of a capture that held no intact record."""
+class SkippedRange(NamedTuple):
+    """A byte range of a capture that held no intact record.
+
+    (A named tuple, as :class:`CaptureRecord`: a damaged or forged file can hold
+    one per record, and a frozen dataclass costs several times more to create.)
+    """
 
     offset: int
     length: int
@@ -208,14 +213,21 @@ class CaptureWriter:
         self.records_written = 0
         self.bytes_written = 0
         if isinstance(target, (str, os.PathLike)):
+            self._name = os.fspath(target)
             try:
-                self._file: BinaryIO = open(target, "wb")  # noqa: SIM115 - closed in close()
+                # unbuffered: each record goes to the file in one write, nothing
+                # lingers in a buffer that a failed flush would leave behind
+                self._file: BinaryIO = open(target, "wb", buffering=0)  # noqa: SIM115 - closed in close()
             except OSError as exc:
-                raise CaptureError(f"cannot create capture {os.fspath(target)}: {exc}") from exc
+                raise CaptureError(
+                    f"cannot create capture {self._name}: {exc.strerror or exc}"
+                ) from exc
             self._owns = True
         else:
+            self._name = getattr(target, "name", "capture")
             self._file = target
             self._owns = False
+        self._failed = False
         start = time.time_ns() if start_unix_ns is None else start_unix_ns
         self._emit(encode_header(start, baud))
 
@@ -232,18 +244,48 @@ class CaptureWriter:
         return t_ns
 
     def _emit(self, blob: bytes) -> None:
+        """Write one header or record whole, or fail leaving the file as it was before it.
+
+        On an error (a full disk: ``ENOSPC``) the file is cut back to the end of
+        the last complete record, so a capture is valid up to its last record,
+        and :class:`CaptureError` says why; the writer then refuses further records.
+        """
+        if self._failed:
+            raise CaptureError(f"capture {self._name} stopped after an earlier write error")
         try:
-            self._file.write(blob)
+            view = memoryview(blob)
+            while view:
+                n = self._file.write(view)
+                if not n:  # None (non-blocking, nothing taken) or 0: no progress
+                    raise OSError(f"write accepted no bytes ({n!r})")
+                view = view[n:]
             self._file.flush()
             if self._fsync:
                 os.fsync(self._file.fileno())
         except OSError as exc:
-            raise CaptureError(f"cannot write capture: {exc}") from exc
+            self._failed = True
+            self._cut_back()
+            raise CaptureError(f"cannot write capture {self._name}: {exc.strerror or exc}") from exc
         self.bytes_written += len(blob)
 
+    def _cut_back(self) -> None:
+        """After a failed write: truncate a regular file to its last complete record."""
+        if not self._owns:
+            return
+        with contextlib.suppress(OSError, ValueError, io.UnsupportedOperation):
+            fd = self._file.fileno()
+            if stat.S_ISREG(os.fstat(fd).st_mode):
+                os.ftruncate(fd, self.bytes_written)
+
     def close(self) -> None:
+        """Close the file (if the writer opened it); :class:`CaptureError` if that fails."""
         if self._owns and not self._file.closed:
-            self._file.close()
+            try:
+                self._file.close()
+            except OSError as exc:
+                raise CaptureError(
+                    f"cannot close capture {self._name}: {exc.strerror or exc}"
+                ) from exc
 
     def __enter__(self) -> CaptureWriter:
         return self
@@ -309,21 +351,32 @@ def parse_emulator_tx(buf: bytes) -> CaptureContents:
         out.skipped.append(SkippedRange(0, total, "emulator capture header cut off"))
         return out
     _magic, f_cpu, n = _EMU_HEAD.unpack_from(buf, 0)
-    data_at = _EMU_HEAD.size
-    cycles_at = data_at + n
-    have = max(0, min(n, (total - cycles_at) // 8)) if total >= cycles_at else 0
     if f_cpu == 0:
         out.skipped.append(SkippedRange(0, total, "emulator capture with F_CPU 0"))
         return out
+    data_at = _EMU_HEAD.size
+    cycles_at = data_at + n
+    have = max(0, min(n, (total - cycles_at) // 8))
     out.header = CaptureHeader(0, NOMINAL_BAUD, 0)
-    if have < n:
+    # Every byte of the file is either used (header, timed data bytes, their
+    # timestamps) or reported: data bytes whose timestamp is missing, and
+    # whatever follows the last whole timestamp.
+    untimed_at = data_at + have
+    untimed = min(total, cycles_at) - untimed_at
+    if have < n and untimed > 0:
         out.skipped.append(
             SkippedRange(
-                data_at + have,
-                total - (data_at + have),
-                f"emulator capture cut off: timestamps for {have} of {n} bytes",
+                untimed_at, untimed, f"emulator capture cut off: timestamps for {have} of {n} bytes"
             )
         )
+    tail_at = max(cycles_at + 8 * have, data_at + have)
+    if tail_at < total:
+        reason = (
+            "emulator capture: bytes after the last timestamp"
+            if have == n
+            else "emulator capture cut off: partial timestamp"
+        )
+        out.skipped.append(SkippedRange(tail_at, total - tail_at, reason))
     data = bytes(buf[data_at : data_at + have])
     cycle_of = struct.Struct("<Q").unpack_from
     start = 0
@@ -362,8 +415,24 @@ def _parse_header(buf: bytes, out: CaptureContents) -> int:
     return HEADER_BYTES
 
 
+#: CRC bytes the reader may spend on records that fail, beyond twice the file
+#: size, before it switches to batched resynchronisation (see :func:`_scan_records`).
+_DIRECT_CRC_ALLOWANCE_BYTES = 1 << 16
+
+
 def _scan_records(buf: bytes, pos: int) -> tuple[list[CaptureRecord], list[SkippedRange]]:
-    """Walk the records from ``pos``; resynchronise past anything that fails."""
+    """Walk the records from ``pos``; resynchronise past anything that fails.
+
+    Records are checked one at a time, each with one CRC over its own bytes,
+    and after damage the next intact record is looked for candidate by
+    candidate (:func:`_next_intact_record`). A candidate that fails its CRC
+    costs the length it claims, up to 1 MiB, so forged record heads could make
+    that quadratic: once the CRC bytes spent on failed candidates exceed twice
+    the file size (plus :data:`_DIRECT_CRC_ALLOWANCE_BYTES`), every intact record
+    start of the rest of the file is found in one batch
+    (:func:`_intact_record_starts`) and the walk continues on that list. Either
+    way the result is the same and the total cost linear in the file.
+    """
     records: list[CaptureRecord] = []
     skipped: list[SkippedRange] = []
     mv = memoryview(buf)
@@ -372,6 +441,9 @@ def _scan_records(buf: bytes, pos: int) -> tuple[list[CaptureRecord], list[Skipp
     head_size = _RECORD_HEAD.size
     residue = CRC32_RESIDUE
     rx, tx = Direction.RX, Direction.TX
+    budget = [2 * total + _DIRECT_CRC_ALLOWANCE_BYTES]  # CRC bytes left for failures
+    intact: set[int] | None = None  # record starts whose CRC verifies (batched mode)
+    intact_sorted: list[int] = []
     while pos < total:
         reason = None
         if total - pos < RECORD_OVERHEAD_BYTES:
@@ -387,45 +459,181 @@ def _scan_records(buf: bytes, pos: int) -> tuple[list[CaptureRecord], list[Skipp
                 reason = f"invalid length {length}"
             elif end + 4 > total:
                 reason = f"record cut off at end of file ({total - pos} of {end + 4 - pos} bytes)"
-            elif crc32(mv[pos : end + 4]) != residue:
-                reason = "record CRC mismatch"
-            else:
+            elif (crc32(mv[pos : end + 4]) == residue) if intact is None else (pos in intact):
                 data = bytes(mv[pos + head_size : end])
                 records.append(CaptureRecord(t_ns, tx if direction else rx, data, pos))
                 pos = end + 4
                 continue
-        nxt = _next_valid_record(mv, buf, pos + 1)
+            else:
+                reason = "record CRC mismatch"
+                if intact is None:
+                    budget[0] -= end + 4 - pos
+        nxt = -1
+        if intact is None and budget[0] > 0:
+            nxt = _next_intact_record(mv, buf, pos + 1, budget)
+        if nxt < 0:
+            if intact is None:
+                intact_sorted = _intact_record_starts(buf, pos + 1)
+                intact = set(intact_sorted)
+            k = bisect.bisect_left(intact_sorted, pos + 1)
+            nxt = intact_sorted[k] if k < len(intact_sorted) else total
         skipped.append(SkippedRange(pos, nxt - pos, reason))
         pos = nxt
     return records, skipped
 
 
-def _next_valid_record(mv: memoryview, buf: bytes, start: int) -> int:
-    """Offset of the next intact record at or after ``start`` (or the end)."""
+def _next_intact_record(mv: memoryview, buf: bytes, start: int, budget: list[int]) -> int:
+    """Offset of the next intact record at or after ``start`` (or the end of the file).
+
+    Each candidate that fails its CRC is charged to ``budget[0]`` (bytes); -1
+    when the budget runs out before the answer is known.
+    """
     total = len(buf)
+    head = _RECORD_HEAD.unpack_from
     while True:
         i = buf.find(RECORD_SYNC, start)
         if i < 0 or total - i < RECORD_OVERHEAD_BYTES:
             return total
-        _sync, direction, _flags, _t, length = _RECORD_HEAD.unpack_from(mv, i)
-        end = i + _RECORD_HEAD.size + length
-        if (
-            direction <= 1
-            and length <= MAX_RECORD_BYTES
-            and end + 4 <= total
-            and crc32(mv[i : end + 4]) == CRC32_RESIDUE
-        ):
-            return i
+        _sync, direction, _flags, _t, length = head(mv, i)
+        end = i + _RECORD_HEAD.size + length + 4
+        if direction <= 1 and length <= MAX_RECORD_BYTES and end <= total:
+            if crc32(mv[i:end]) == CRC32_RESIDUE:
+                return i
+            budget[0] -= end - i
+            if budget[0] <= 0:
+                return -1
         start = i + 1
 
 
+#: Candidate record starts examined per batch by :func:`_intact_record_starts`.
+_RESYNC_WINDOW_BYTES = 1 << 18
+
+
+def _intact_record_starts(buf: bytes, start: int) -> list[int]:
+    """Every offset at or after ``start`` where an intact record begins, in order.
+
+    A record is intact when its sync bytes, direction and length are valid, it
+    lies inside the file and its CRC verifies. The candidates are found with
+    numpy and all their CRCs checked together (``ground_station.crc32_batch``),
+    so the cost is linear in the file, independent of the lengths claimed.
+    """
+    total = len(buf)
+    last = total - RECORD_OVERHEAD_BYTES  # the last offset where a record fits
+    if start > last:
+        return []
+    # numpy only here: an undamaged capture (and every `fcgs` start-up) does without it
+    import numpy as np
+
+    from ground_station import crc32_batch
+
+    a = np.frombuffer(buf, dtype=np.uint8)
+    prefix: crc32_batch.PrefixCrc | None = None
+    out: list[int] = []
+    for w0 in range(start, last + 1, _RESYNC_WINDOW_BYTES):
+        w1 = min(w0 + _RESYNC_WINDOW_BYTES, last + 1)
+        idx = np.flatnonzero((a[w0:w1] == RECORD_SYNC[0]) & (a[w0 + 1 : w1 + 1] == RECORD_SYNC[1]))
+        if idx.size == 0:
+            continue
+        idx = idx.astype(np.int64) + w0
+        idx = idx[a[idx + 2] <= 1]
+        length = (
+            a[idx + 12].astype(np.int64)
+            | (a[idx + 13].astype(np.int64) << 8)
+            | (a[idx + 14].astype(np.int64) << 16)
+            | (a[idx + 15].astype(np.int64) << 24)
+        )
+        ends = idx + RECORD_OVERHEAD_BYTES + length
+        keep = (length <= MAX_RECORD_BYTES) & (ends <= total)
+        idx, ends = idx[keep], ends[keep]
+        if idx.size == 0:
+            continue
+        if prefix is None:
+            prefix = crc32_batch.PrefixCrc(buf)
+        ok = crc32_batch.range_crcs(prefix, idx, ends) == CRC32_RESIDUE
+        out.extend(idx[ok].tolist())
+    return out
+
+
+#: Largest file the reader loads (bytes): it holds a capture in memory. An hour
+#: of the debug stream at the line rate is about 25 MB: this is twenty hours.
+MAX_CAPTURE_FILE_BYTES = 512 << 20
+
+
+def _kind_of(mode: int) -> str | None:
+    """What a file that is not a regular file is, for the error message (None: regular)."""
+    if stat.S_ISREG(mode):
+        return None
+    if stat.S_ISDIR(mode):
+        return "a directory"
+    if stat.S_ISCHR(mode):
+        return "a character device (a serial port, a terminal or a device such as /dev/zero)"
+    if stat.S_ISFIFO(mode):
+        return "a FIFO (named pipe)"
+    if stat.S_ISSOCK(mode):
+        return "a socket"
+    return "not a regular file"
+
+
 def read_capture(path: str | os.PathLike[str]) -> CaptureContents:
-    """Read a capture (or plain raw serial bytes) from a file; see :func:`parse_capture`."""
+    """Read a capture (or plain raw serial bytes) from a file; see :func:`parse_capture`.
+
+    Only a regular file of at most :data:`MAX_CAPTURE_FILE_BYTES` is read; a
+    device (a live serial port or pty, ``/dev/zero``), a FIFO, a socket or a
+    directory is refused with :class:`CaptureError` before anything is read (a
+    FIFO without a writer would block forever, a device never ends). Record a
+    live port with ``fcgs log --capture``; pipe other streams to stdin.
+    """
+    name = os.fspath(path)
     try:
-        buf = Path(path).read_bytes()
+        with open(name, "rb", opener=_open_nonblocking) as f:
+            st = os.fstat(f.fileno())
+            kind = _kind_of(st.st_mode)
+            if kind is not None:
+                raise CaptureError(
+                    f"{name} is {kind}, not a capture file; record a live port with"
+                    " `fcgs log --capture FILE`, or pipe a stream to stdin with '-'"
+                )
+            if st.st_size > MAX_CAPTURE_FILE_BYTES:  # (read_bounded also stops a growing file)
+                raise CaptureError(_too_large(name, st.st_size))
+            buf = read_bounded(f, name)
     except OSError as exc:
-        raise CaptureError(f"cannot read {os.fspath(path)}: {exc.strerror or exc}") from exc
+        raise CaptureError(f"cannot read {name}: {exc.strerror or exc}") from exc
     return parse_capture(buf)
+
+
+def _open_nonblocking(path: str, flags: int) -> int:
+    """Open without blocking (a FIFO without a writer), then read blocking again."""
+    fd = os.open(path, flags | getattr(os, "O_NONBLOCK", 0))
+    if hasattr(os, "set_blocking"):
+        os.set_blocking(fd, True)
+    return fd
+
+
+def _too_large(name: str, size: int) -> str:
+    return (
+        f"{name} is too large ({size} bytes; the reader holds a capture in memory and"
+        f" reads at most {MAX_CAPTURE_FILE_BYTES} bytes)"
+    )
+
+
+def read_bounded(f: BinaryIO, name: str, limit: int | None = None) -> bytes:
+    """All of ``f``, or :class:`CaptureError` once more than ``limit`` bytes arrive.
+
+    For stdin as much as for files: ``fcgs replay - < /dev/zero`` stops with a
+    message instead of exhausting memory. ``limit`` defaults to
+    :data:`MAX_CAPTURE_FILE_BYTES`.
+    """
+    if limit is None:
+        limit = MAX_CAPTURE_FILE_BYTES
+    try:
+        buf = f.read(limit + 1)
+    except MemoryError:
+        raise CaptureError(f"not enough memory to read {name}") from None
+    if len(buf) > limit:
+        raise CaptureError(
+            f"{name} holds more than {limit} bytes (the reader holds a capture in memory)"
+        )
+    return buf
 
 
 def timed_chunks(

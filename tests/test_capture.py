@@ -6,11 +6,12 @@ import io
 import struct
 
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from ground_station.capture import (
     CAPTURE_MAGIC,
+    EMULATOR_TX_MAGIC,
     HEADER_BYTES,
     RECORD_OVERHEAD_BYTES,
     RECORD_SYNC,
@@ -166,6 +167,9 @@ def test_garbage_between_records_is_skipped_exactly():
 
 @settings(max_examples=200, deadline=None)
 @given(st.binary(max_size=400), st.integers(min_value=0, max_value=600))
+# Found by hypothesis on a fresh clone: the noise turns the file into an
+# emulator capture, whose 16-byte header the accounting below did not know.
+@example(noise=EMULATOR_TX_MAGIC, where=0)
 def test_arbitrary_damage_never_raises_and_never_invents_records(noise, where):
     blob = bytearray(_capture(SAMPLE))
     where = min(where, len(blob))
@@ -173,6 +177,12 @@ def test_arbitrary_damage_never_raises_and_never_invents_records(noise, where):
     got = parse_capture(bytes(blob))
     if got.raw:  # the noise destroyed the magic: the file is plain serial bytes
         assert [r.data for r in got.records] == [bytes(blob)]
+        return
+    if blob.startswith(EMULATOR_TX_MAGIC):  # the noise made it the emulator's own capture
+        # every byte is the header, a timed data byte, its 8-byte timestamp, or skipped
+        timed = sum(len(r.data) for r in got.records)
+        assert b"".join(r.data for r in got.records) == bytes(blob[16 : 16 + timed])
+        assert 16 + 9 * timed + got.skipped_bytes == len(blob) or got.skipped[0].offset == 0
         return
     originals = {(d, t, x) for d, t, x in SAMPLE}
     for r in got.records:
@@ -244,3 +254,53 @@ def test_the_emulators_own_capture_is_read_with_its_cpu_clock(tmp_path):
     cut = parse_capture(blob[: -8 * 7])
     assert b"".join(r.data for r in cut.records) == data[: len(data) - 7]
     assert "timestamps for" in cut.skipped[0].reason
+
+
+def test_forged_record_heads_claiming_long_records_do_not_hide_the_next_record():
+    # each head claims a record running far past the real one after it: all are
+    # rejected by their CRC (checked in one batch, not one long CRC each)
+    forged = b"".join(
+        struct.pack("<2sBBQI", RECORD_SYNC, 0, 0, 0, 40_000 - 16 * k) for k in range(500)
+    )
+    real = encode_record(Direction.RX, 5, b"after the forgery")
+    blob = _capture(SAMPLE[:1]) + forged + real + bytes(40_000) + real
+    got = parse_capture(blob)
+    assert [r.data for r in got.records] == [SAMPLE[0][2]] + [b"after the forgery"] * 2
+    assert got.skipped[0].offset == HEADER_BYTES + RECORD_OVERHEAD_BYTES + len(SAMPLE[0][2])
+    assert got.skipped[0].length == len(forged)
+    assert got.skipped[0].reason == "record CRC mismatch"
+
+
+def test_forged_heads_between_intact_records_cost_one_range_each():
+    parts = []
+    for k in range(50):
+        parts.append(encode_record(Direction.TX, k, b"ok %d" % k))
+        parts.append(struct.pack("<2sBBQI", RECORD_SYNC, 1, 0, 0, 100_000))
+    blob = _capture([]) + b"".join(parts) + bytes(100_000)
+    got = parse_capture(blob)
+    assert [r.data for r in got.records][:50] == [b"ok %d" % k for k in range(50)]
+    assert [s.length for s in got.skipped[:49]] == [16] * 49
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    st.lists(st.tuples(st.integers(0, 700), st.binary(min_size=1, max_size=40)), max_size=6),
+    st.lists(st.integers(0, 700), max_size=4),
+)
+def test_batched_resynchronisation_finds_exactly_what_the_direct_walk_finds(edits, forged):
+    import ground_station.capture as cap
+
+    blob = bytearray(_capture(SAMPLE * 3))
+    for where, noise in edits:
+        blob[where:where] = noise
+    for where in forged:  # heads claiming records that run to (or past) the end
+        blob[where:where] = struct.pack("<2sBBQI", RECORD_SYNC, 0, 0, 0, len(blob) - where)
+    direct = parse_capture(bytes(blob))
+    saved = cap._DIRECT_CRC_ALLOWANCE_BYTES
+    cap._DIRECT_CRC_ALLOWANCE_BYTES = -(1 << 40)  # no budget: batched from the first failure
+    try:
+        batched = parse_capture(bytes(blob))
+    finally:
+        cap._DIRECT_CRC_ALLOWANCE_BYTES = saved
+    assert batched.records == direct.records
+    assert batched.skipped == direct.skipped
