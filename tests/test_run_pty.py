@@ -90,18 +90,26 @@ def test_version_and_all_32_labels_over_a_real_pty():
         fc.finish()
 
 
+#: Emulated seconds of an unpaced run that counts a subscription's frames. The request is
+#: written once the pty opens, but unpaced the emulator may have run on by the time the
+#: bridge injects it (a loaded host: the run on 18 December saw 1.7 s); the 4 s window
+#: must still fit, so the run lasts far longer than 4 s (at 10x, 36 s of margin is 3.6 s
+#: of wall time for the write to land).
+UNPACED_RUN_S = 40
+
+
 def test_debug_every_100_ms_lasts_4_s_after_the_last_request():
     # unpaced: 4 s of subscription at 10 frames per emulated second, then silence
-    fc = Fc("--speed", "max", "--seconds", "7")
+    fc = Fc("--speed", "max", "--seconds", str(UNPACED_RUN_S))
     fc.send("d", interval=10)
     err = fc.finish()
     n = fc.count("D")
     assert 38 <= n <= 42, (n, fc.proc.returncode, err)
-    assert "stopped after 7.00 s" in err
+    assert f"stopped after {UNPACED_RUN_S}.00 s" in err
 
 
 def test_debug_every_10_ms_is_limited_by_the_line_rate():
-    fc = Fc("--speed", "max", "--seconds", "5.5")
+    fc = Fc("--speed", "max", "--seconds", str(UNPACED_RUN_S))
     fc.send("d", interval=1)
     fc.finish()
     n = fc.count("D")
