@@ -27,6 +27,7 @@ from dataclasses import asdict, dataclass
 from typing import NamedTuple
 
 import crcmod.predefined
+import numpy as np
 
 __all__ = [
     "ADDR_ANY",
@@ -81,6 +82,22 @@ _TO_B64 = bytes(_TO_B64)
 _FROM_B64 = bytes.maketrans(_B64, _MK)
 
 _crc16 = crcmod.predefined.mkPredefinedCrcFun("crc-ccitt-false")
+
+#: Bytes from which :meth:`FrameDecoder.feed` may locate and check the frames
+#: of its input all at once with numpy (``_feed_batch``) instead of one by one:
+#: below it, numpy's per-call overhead costs more than the Python loop.
+BATCH_MIN_BYTES = 256
+#: ... and it does when the piece holds a '\r' at least every this many bytes
+#: on average: many short frames, where the loop's cost per frame dominates.
+#: Ordinary streams (DebugOut frames are 94 bytes) are faster in the loop, and
+#: so are floods of '#' (counted in bulk by ``_count_cut_off``). Measured on
+#: 4 KiB pieces (``benchmarks/bench_protocol.py``): the loop decodes DebugOut
+#: frames at about 1.3x the batch's speed, the batch 6-byte frames at about 5x
+#: the loop's.
+BATCH_FRAME_SPACING = 32
+#: Largest piece the batched path takes at once (bounds its working arrays:
+#: about 20 bytes of index per input byte).
+BATCH_WINDOW_BYTES = 1 << 18
 
 
 class Frame(NamedTuple):
@@ -222,17 +239,32 @@ class FrameDecoder:
     def feed(self, data: bytes | bytearray | memoryview) -> list[Frame]:
         """Consume ``data`` (any bytes-like object); return every frame it completed, in order.
 
-        The work is linear in the bytes fed, whatever they hold: the position of
-        the next '\\r' is found once and reused for every '#' before it, so a
-        stream of '#' without '\\r' costs no more than ordinary frames.
+        The work is linear in the bytes fed, whatever they hold. Pieces of at
+        least :data:`BATCH_MIN_BYTES` dense with short frames
+        (:data:`BATCH_FRAME_SPACING`) are decoded in batch: every '#' and
+        '\\r' is located at once and, with the ``"mk"`` checksum, every
+        complete frame's checksum is checked at once from a prefix sum, so only
+        frames that pass cost Python work (a stream of tiny bad frames costs no
+        more per byte than ordinary frames). Other pieces take the byte-string
+        loop; both paths give the same frames and counters.
         """
         if not isinstance(data, bytes):
             data = bytes(data)
-        c = self.counters
-        c.bytes += len(data)
+        self.counters.bytes += len(data)
         out: list[Frame] = []
+        n = len(data)
+        if n <= BATCH_WINDOW_BYTES:
+            self._feed(data, out)
+        else:
+            for w in range(0, n, BATCH_WINDOW_BYTES):
+                self._feed(data[w : w + BATCH_WINDOW_BYTES], out)
+        return out
+
+    def _feed(self, data: bytes, out: list[Frame]) -> None:
+        """Decode one piece into ``out`` (``counters.bytes`` already counted)."""
+        c = self.counters
         if not data:
-            return out
+            return
         pos = 0
         n = len(data)
         if self._skipping:
@@ -244,13 +276,16 @@ class FrameDecoder:
             elif h >= 0:
                 pos = h
             else:
-                return out
+                return
             self._skipping = False
         buf = self._buf
         if buf:
             data = buf + data
             n = len(data)
             self._buf = b""
+        if n - pos >= BATCH_MIN_BYTES and (data.count(b"\r", pos) * BATCH_FRAME_SPACING > n - pos):
+            self._feed_batch(data, pos, out)
+            return
         maxlen = self.max_frame_bytes
         append = out.append
         verify = self._verify
@@ -261,7 +296,7 @@ class FrameDecoder:
                 h = find(b"#", pos)
                 if h < 0:
                     c.garbage_bytes += n - pos
-                    return out
+                    return
                 c.garbage_bytes += h - pos
                 pos = h
             # data[pos] == '#': a frame starts here
@@ -275,12 +310,8 @@ class FrameDecoder:
                 pos = self._count_cut_off(data, pos, data.rfind(b"#", pos, cr))
             if cr == n:
                 # neither '\r' nor '#' follows: the frame continues in the next data
-                if n - pos > maxlen:
-                    c.overlong += 1
-                    self._skipping = True
-                else:
-                    self._buf = data[pos:]
-                return out
+                self._hold(data, pos)
+                return
             if cr + 1 - pos > maxlen:
                 c.overlong += 1
             else:
@@ -288,7 +319,90 @@ class FrameDecoder:
                 if frame is not None:
                     append(frame)
             pos = cr + 1
-        return out
+
+    def _hold(self, data: bytes, pos: int) -> None:
+        """Keep the unfinished frame ``data[pos:]`` for the next piece (or skip it if over-long)."""
+        if len(data) - pos > self.max_frame_bytes:
+            self.counters.overlong += 1
+            self._skipping = True
+        else:
+            self._buf = data[pos:]
+
+    def _feed_batch(self, data: bytes, pos: int, out: list[Frame]) -> None:
+        """:meth:`_feed`'s loop for ``data[pos:]``, every frame located and checked at once.
+
+        From each '#' at ``h``, with ``nh`` the next '#' (or the end) and ``cr``
+        the next '\\r' (or the end): the frame is complete when ``cr < nh``
+        (the bytes from ``cr + 1`` to ``nh`` are garbage), cut off when
+        ``nh < cr`` (``truncated``, or ``overlong`` when ``nh - h`` exceeds
+        ``max_frame_bytes``), and held for the next piece when it is the last
+        and no '\\r' follows. With the ``"mk"`` checksum the sum of a body is
+        a difference of two prefix sums.
+        """
+        c = self.counters
+        maxlen = self.max_frame_bytes
+        nchk = self._nchk
+        n = len(data)
+        a = np.frombuffer(data, dtype=np.uint8)
+        seg = a[pos:]
+        hashes = np.flatnonzero(seg == START)
+        if hashes.size == 0:
+            c.garbage_bytes += n - pos
+            return
+        hashes += pos
+        first = int(hashes[0])
+        c.garbage_bytes += first - pos
+        crs = np.flatnonzero(seg == END) + pos
+        nh = np.empty_like(hashes)
+        nh[:-1] = hashes[1:]
+        nh[-1] = n
+        if crs.size:
+            k = np.searchsorted(crs, hashes)
+            cr = crs[np.minimum(k, crs.size - 1)]
+            cr[k >= crs.size] = n
+        else:
+            cr = np.full_like(hashes, n)
+        complete = cr < nh
+        cut = nh < cr
+        if cut.any():
+            dist = (nh - hashes)[cut]
+            long_cut = int(np.count_nonzero(dist > maxlen))
+            c.overlong += long_cut
+            c.truncated += int(dist.size) - long_cut
+        if not complete[-1]:
+            # the last '#' with no '\r' after it: the frame continues in the next piece
+            self._hold(data, int(hashes[-1]))
+        if not complete.any():
+            return
+        h = hashes[complete]
+        e = cr[complete]
+        c.garbage_bytes += int((nh[complete] - e - 1).sum())
+        length = e - h  # raw length without the '\r'
+        over = length + 1 > maxlen
+        c.overlong += int(np.count_nonzero(over))
+        shaped = ~over & (length >= 3 + nchk) & ((length - 3 - nchk) % 4 == 0)
+        c.malformed += int(np.count_nonzero(~over & ~shaped))
+        h = h[shaped]
+        e = e[shaped]
+        if h.size == 0:
+            return
+        if nchk == 2:
+            csum = np.zeros(n + 1, dtype=np.int64)
+            np.cumsum(a, out=csum[1:])
+            s = (csum[e - 2] - csum[h]) & 0xFFF
+            ok = (a[e - 2] == OFFSET + (s >> 6)) & (a[e - 1] == OFFSET + (s & 0x3F))
+            c.checksum_errors += int(h.size - np.count_nonzero(ok))
+            finish = self._finish
+            for hh, ee in zip(h[ok].tolist(), e[ok].tolist(), strict=True):
+                frame = finish(data[hh:ee])
+                if frame is not None:
+                    out.append(frame)
+        else:
+            verify = self._verify
+            for hh, ee in zip(h.tolist(), e.tolist(), strict=True):
+                frame = verify(data[hh:ee])
+                if frame is not None:
+                    out.append(frame)
 
     def _count_cut_off(self, data: bytes, pos: int, last: int) -> int:
         """Count the frames started by the '#' in ``data[pos:last]``; returns ``last``.
@@ -330,9 +444,14 @@ class FrameDecoder:
         if not ok:
             c.checksum_errors += 1
             return None
+        return self._finish(raw)
+
+    def _finish(self, raw: bytes) -> Frame | None:
+        """The frame of ``raw`` (well shaped, checksum verified), or None if malformed."""
+        c = self.counters
         addr = raw[1] - ADDR_BASE
         cmd = raw[2]
-        t = body[3:].translate(_TO_B64)
+        t = raw[3 : -self._nchk].translate(_TO_B64)
         if not 0 <= addr <= 25 or not (65 <= cmd <= 90 or 97 <= cmd <= 122) or b"!" in t:
             c.malformed += 1
             return None

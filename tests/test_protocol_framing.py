@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from protocol.framing import (
@@ -257,3 +257,55 @@ def test_a_flood_of_start_bytes_is_counted_as_truncated_frames_in_bulk():
     dec = FrameDecoder(max_frame_bytes=16)
     assert dec.feed(b"#" * 5000) == []
     assert dec.counters.truncated == 4999 and dec.pending == 1
+
+
+_PIECES = st.one_of(
+    st.tuples(st.integers(0, 25), letters, st.binary(max_size=40)).map(lambda t: encode_frame(*t)),
+    st.tuples(st.integers(0, 25), letters, st.binary(max_size=40)).map(
+        lambda t: encode_frame(*t, checksum="crc16")
+    ),
+    st.binary(max_size=30),
+    st.sampled_from([b"#", b"\r", b"#aa==\r", b"#bv@y\r", b"#b\r", b"#bD" + b"=" * 40 + b"\r"]),
+    st.integers(0, 40).map(lambda k: b"#" + b"a" * k),  # cut off near max_frame_bytes
+)
+
+
+@settings(max_examples=300)
+@example([b"#aaaaaaa", b"#bv@x\r"], "mk", 7, [])  # cut off one byte past max_frame_bytes
+@example([b"#aaaaaa", b"#bv@x\r"], "mk", 7, [])  # ... and exactly at it
+@example([b"#aa==\r"] * 3 + [b"x#bv@x\rjunk"], "mk", 512, [4])  # garbage after a frame
+@given(
+    st.lists(_PIECES, max_size=12),
+    st.sampled_from(sorted(CHECKSUMS)),
+    st.sampled_from([7, 16, 32, 512]),
+    st.lists(st.integers(0, 600)),
+)
+def test_batched_and_byte_loop_paths_give_the_same_frames_and_counters(
+    parts, checksum, maxlen, cuts
+):
+    """The numpy path (``_feed_batch``) is an optimisation only: same frames, same counts."""
+    from protocol import framing
+
+    data = b"".join(parts)
+    results = []
+    for batch_min, window in ((10**9, 10**9), (0, 10**9), (0, 37), (64, 101)):
+        with pytest.MonkeyPatch.context() as mp:
+            mp.setattr(framing, "BATCH_MIN_BYTES", batch_min)
+            mp.setattr(framing, "BATCH_FRAME_SPACING", 10**9)  # batch whenever long enough
+            mp.setattr(framing, "BATCH_WINDOW_BYTES", window)
+            dec = FrameDecoder(
+                checksum=checksum, max_frame_bytes=max(maxlen, 4 + CHECKSUMS[checksum])
+            )
+            frames = [f for part in chunked(data, cuts) for f in dec.feed(part)]
+        results.append((frames, dec.counters, dec.pending))
+    assert all(r == results[0] for r in results[1:])
+
+
+def test_a_stream_of_tiny_bad_frames_is_checked_in_batch():
+    """Each 6-byte frame is well shaped with a wrong checksum; all are counted, none delivered."""
+    good = encode_frame(1, "V")
+    dec = FrameDecoder()
+    got = dec.feed(b"#aa==\r" * 10_000 + good + b"#aa==\r" * 3)
+    assert got == [(1, "V", b"")]
+    assert dec.counters.checksum_errors == 10_003 and dec.counters.frames == 1
+    assert dec.counters.garbage_bytes == 0 and dec.counters.malformed == 0
