@@ -136,7 +136,8 @@ def test_bench_adversarial_resync(benchmark, normal_parse_mb_s, case):
     blob, intact = ADVERSARIAL[case]
     got = benchmark.pedantic(parse_capture, args=(blob,), rounds=3, iterations=1)
     assert len(got.records) == intact
-    mb_s = len(blob) / benchmark.stats.stats.mean / 1e6
+    # best of 3, the same statistic as the yardstick (the first round also pays warm-up)
+    mb_s = len(blob) / benchmark.stats.stats.min / 1e6
     ratio = mb_s / normal_parse_mb_s
     benchmark.extra_info.update(MB_per_s=round(mb_s, 1), ratio_to_normal=round(ratio, 2))
     print(

@@ -97,7 +97,8 @@ def test_bench_adversarial_decode(benchmark, normal_mb_s, case, how):
 
     fn = one_call if how == "one_call" else _decode_chunked
     assert benchmark.pedantic(fn, args=(data,), rounds=3, iterations=1) == 0
-    mb_s = len(data) / benchmark.stats.stats.mean / 1e6
+    # best of 3, the same statistic as the yardstick (the first round also pays warm-up)
+    mb_s = len(data) / benchmark.stats.stats.min / 1e6
     ratio = mb_s / normal_mb_s
     benchmark.extra_info.update(MB_per_s=round(mb_s, 1), ratio_to_normal=round(ratio, 2))
     print(

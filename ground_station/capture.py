@@ -14,8 +14,8 @@ short::
              crc32:u32                                  (20 bytes + data)
 
 All integers are little endian; CRC-32 is the ISO-HDLC CRC-32 (as zlib and
-Ethernet), computed with crcmod over every preceding byte of the header or
-record. ``t_ns`` is nanoseconds since the capture started (monotonic clock);
+Ethernet), computed with :func:`zlib.crc32` over every preceding byte of the
+header or record (crcmod's "crc-32" is the same function; a test checks). ``t_ns`` is nanoseconds since the capture started (monotonic clock);
 ``start_unix_ns`` is the wall-clock start (Unix epoch, nanoseconds).
 
 Design: the writer flushes every record, so a capture cut off by power loss or
@@ -36,11 +36,10 @@ import os
 import stat
 import struct
 import time
+import zlib
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import BinaryIO, NamedTuple
-
-import crcmod.predefined
 
 #: First 8 bytes of every capture file. The non-ASCII first byte and the CR LF
 #: pair (as in PNG) make a capture unmistakable for raw serial text and expose
@@ -72,8 +71,11 @@ _RECORD_HEAD = struct.Struct("<2sBBQI")  # sync, direction, flags, t_ns, length
 _RECORD_CRC = struct.Struct("<I")
 RECORD_OVERHEAD_BYTES = _RECORD_HEAD.size + _RECORD_CRC.size  # 20
 
-crc32: Callable[[bytes], int] = crcmod.predefined.mkCrcFun("crc-32")
-"""CRC-32 (ISO-HDLC, reflected polynomial 0x04C11DB7, init and xorout 0xFFFFFFFF)."""
+crc32: Callable[[bytes | memoryview], int] = zlib.crc32
+"""CRC-32 (ISO-HDLC, reflected polynomial 0x04C11DB7, init and xorout 0xFFFFFFFF).
+
+zlib's, which runs several times faster than crcmod's table loop (it checks
+every record of every capture read)."""
 #: CRC-32 of any message followed by its own CRC (little endian): checking a
 #: record is one CRC over the record including its CRC field.
 CRC32_RESIDUE = crc32(b"\0" + crc32(b"\0").to_bytes(4, "little"))  # 0x2144DF1C

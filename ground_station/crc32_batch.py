@@ -74,11 +74,6 @@ def _times_constant(values: U32, c: int) -> U32:
     return out
 
 
-#: ``x^(8 n)`` for n = ``n_hi * 2**_LOW_BITS + n_lo`` is ``_LOW[n_lo] * _HIGH[n_hi]``.
-_LOW_BITS = 11
-_tables: tuple[U32, U32] | None = None
-
-
 def _powers(count: int, step: int) -> U32:
     """``step^k`` modulo the polynomial for k = 0 .. count-1 (count a power of two), by doubling."""
     out = np.array([_ONE], dtype=np.uint32)
@@ -89,29 +84,76 @@ def _powers(count: int, step: int) -> U32:
     return out
 
 
-def _shift_tables() -> tuple[U32, U32]:
-    """The two small tables of :func:`byte_shift_powers` (built once, about 4,000 entries)."""
-    global _tables
-    if _tables is None:
-        x8 = _ONE >> 8  # x^8
-        low = _powers(1 << _LOW_BITS, x8)
-        x8_block = int(mulmod(low[-1], np.uint32(x8)))  # x^(8 * 2**_LOW_BITS)
-        high = _powers(1 << (32 - _LOW_BITS - 10), x8_block)  # lengths below 2**22
-        _tables = (low, high)
-    return _tables
+def _byte_tables(constants: U32) -> U32:
+    """Byte tables of multiplication by each of ``constants``: shape (len, 4, 256).
+
+    ``v * c`` is the XOR over the four bytes ``j`` of ``v`` of
+    ``tables[c, j, (v >> 8 j) & 255]`` (multiplication by ``c`` is linear over
+    GF(2)); each table is the XOR combinations of ``c`` times the byte's 8 bits.
+    """
+    c = np.asarray(constants, dtype=np.uint32)[:, None]
+    bits = mulmod(c, np.uint32(1) << np.arange(32, dtype=np.uint32)[None, :])  # (len, 32)
+    out = np.zeros((len(c), 4, 256), dtype=np.uint32)
+    for j in range(4):
+        table = np.zeros((len(c), 1), dtype=np.uint32)
+        for k in range(8):
+            table = np.concatenate([table, table ^ bits[:, 8 * j + k, None]], axis=1)
+        out[:, j, :] = table
+    return out
+
+
+#: A shift by ``n`` bytes, ``n`` below ``2**(_SHIFT_DIGIT_BITS * _SHIFT_DIGITS)``
+#: (2 MiB, beyond the longest record), is a product of one table entry per
+#: 7-bit digit of ``n``: ``x^(8 n) = prod_d x^(8 * digit_d * 128**d)``.
+_SHIFT_DIGIT_BITS = 7
+_SHIFT_DIGITS = 3
+_shift_tables_cache: U32 | None = None
+
+
+def _shift_tables() -> U32:
+    """Byte tables of ``x^(8 * k * 128**d)`` for every digit ``d`` and ``k`` < 128 (1.5 MB, once)."""
+    global _shift_tables_cache
+    if _shift_tables_cache is None:
+        radix = 1 << _SHIFT_DIGIT_BITS
+        step = _ONE >> 8  # x^8
+        levels = []
+        for _d in range(_SHIFT_DIGITS):
+            powers = _powers(radix, step)  # step^k, k < radix
+            levels.append(_byte_tables(powers))
+            step = int(mulmod(powers[-1], np.uint32(step)))  # step^radix
+        _shift_tables_cache = np.stack(levels).reshape(-1)  # [d, k, j, byte]
+    return _shift_tables_cache
+
+
+def shift_by_bytes(values: U32, lengths: I64) -> U32:
+    """``values * x^(8 n)`` modulo the polynomial for ``n`` of ``lengths`` (each below 2 MiB).
+
+    The effect on a CRC register of ``n`` zero bytes, element by element: one
+    table multiplication per 7-bit digit of ``n`` (four byte look-ups each), so
+    the cost per element does not depend on ``n``.
+    """
+    v = np.asarray(values, dtype=np.uint32)
+    n = np.asarray(lengths, dtype=np.int64)
+    if len(n) and (int(n.max()) >> (_SHIFT_DIGIT_BITS * _SHIFT_DIGITS) or int(n.min()) < 0):
+        raise ValueError("byte shift outside 0 .. 2 MiB")
+    v = np.ascontiguousarray(np.broadcast_to(v, n.shape), dtype="<u4")
+    tables = _shift_tables()
+    radix = 1 << _SHIFT_DIGIT_BITS
+    for d in range(_SHIFT_DIGITS):
+        digit = (n >> np.int64(_SHIFT_DIGIT_BITS * d)) & np.int64(radix - 1)
+        row = (digit + np.int64(d * radix)) * np.int64(1024)  # [d, k, j, byte]
+        four = v.view(np.uint8).reshape(-1, 4)  # each value's bytes, little endian
+        acc = tables[row + four[:, 0]]
+        for j in range(1, 4):
+            row += 256
+            acc ^= tables[row + four[:, j]]
+        v = acc
+    return v
 
 
 def byte_shift_powers(lengths: I64) -> U32:
-    """``x^(8 n)`` modulo the polynomial for every ``n`` of ``lengths`` (each below 2**22).
-
-    Two tables, of ``x^(8 n_lo)`` and ``x^(8 * 2048 * n_hi)``, and one product per
-    element: no table as long as the longest record.
-    """
-    low, high = _shift_tables()
-    if len(lengths) and int(lengths.max()) >= len(high) << _LOW_BITS:
-        raise ValueError("range longer than 4 MiB")
-    mask = np.int64((1 << _LOW_BITS) - 1)
-    return mulmod(low[lengths & mask], high[lengths >> np.int64(_LOW_BITS)])
+    """``x^(8 n)`` modulo the polynomial for every ``n`` of ``lengths`` (each below 2 MiB)."""
+    return shift_by_bytes(np.uint32(_ONE), lengths)
 
 
 def _byte_table() -> U32:
@@ -126,9 +168,17 @@ def _byte_table() -> U32:
 
 
 _BYTE_TABLE = _byte_table()
-#: Positions in one checkpoint block from which stepping the block is cheaper
-#: than one zlib call per position.
-_DENSE_POSITIONS = 2
+#: A checkpoint block holding at least this many of the positions asked for is
+#: stepped byte by byte (all such blocks at once, with numpy) rather than given
+#: one zlib call per position: stepping a block costs about as much as a few
+#: zlib calls.
+_DENSE_POSITIONS = 8
+#: ... provided at least this many positions fall in such blocks (the stepping's
+#: per-step numpy overhead is paid once for all of them).
+_DENSE_MIN_TOTAL = 2048
+#: Blocks are counted with one bincount over the span of the positions when
+#: that span is at most 4 blocks per position plus this many; else by sorting.
+_BINCOUNT_SLACK_BLOCKS = 65_536
 
 
 class PrefixCrc:
@@ -147,67 +197,93 @@ class PrefixCrc:
             table.append(z)
         self._table = table
         self._table_np = np.array(table, dtype=np.uint32)
+        self._rows: npt.NDArray[np.uint8] | None = None
 
     def at(self, positions: I64) -> U32:
-        """``Z`` at every position of ``positions`` (each 0 .. len(buf)).
+        """``Z`` at every position of ``positions`` (each 0 .. len(buf), any order).
 
-        Positions alone in their block cost one :func:`zlib.crc32` call each;
-        blocks holding several positions are stepped byte by byte, all such
-        blocks at once (numpy), recording the CRC as each position is reached.
+        Positions in blocks with few others cost one :func:`zlib.crc32` call
+        each; blocks holding many (:data:`_DENSE_POSITIONS`) are stepped byte by
+        byte, all such blocks at once, keeping the CRC at every offset.
         """
+        positions = np.asarray(positions, dtype=np.int64)
         out = np.zeros(len(positions), dtype=np.uint32)
         if len(positions) == 0:
             return out
         sh = _CHECKPOINT_SHIFT
-        uniq, inverse = np.unique(positions, return_inverse=True)
-        blocks = uniq >> sh
-        ublocks, first, counts = np.unique(blocks, return_index=True, return_counts=True)
-        dense_block = np.repeat(counts >= _DENSE_POSITIONS, counts)
-        z = np.zeros(len(uniq), dtype=np.uint32)
-        sparse = np.flatnonzero(~dense_block)
+        blocks = positions >> sh
+        b0 = int(blocks.min())
+        span = int(blocks.max()) - b0 + 1
+        if span * _DENSE_POSITIONS <= len(positions) and len(positions) >= _DENSE_MIN_TOTAL:
+            # dense throughout: step every block of the span, no selection needed
+            z = self._step_blocks(np.arange(b0, b0 + span, dtype=np.int64), CHECKPOINT_BYTES - 1)
+            return ~z[positions & np.int64(CHECKPOINT_BYTES - 1), blocks - b0]
+        by_count = span <= 4 * len(positions) + _BINCOUNT_SLACK_BLOCKS
+        if by_count:
+            rel = blocks - b0
+            counts = np.bincount(rel, minlength=span)
+        else:  # few positions spread over a long buffer: number the blocks used
+            used, rel, counts = np.unique(blocks, return_inverse=True, return_counts=True)
+            rel = rel.reshape(-1)
+        dense_blocks = np.flatnonzero(counts >= _DENSE_POSITIONS)
+        dense = counts[rel] >= _DENSE_POSITIONS
+        if np.count_nonzero(dense) < _DENSE_MIN_TOTAL:
+            dense[:] = False
+            dense_blocks = dense_blocks[:0]
+        sparse = np.flatnonzero(~dense)
         if len(sparse):
             crc = zlib.crc32
             mv = self._mv
             table = self._table
-            z[sparse] = [
-                crc(mv[(p >> sh) << sh : p], table[p >> sh]) for p in uniq[sparse].tolist()
+            out[sparse] = [
+                crc(mv[(p >> sh) << sh : p], table[p >> sh]) for p in positions[sparse].tolist()
             ]
-        dense = np.flatnonzero(dense_block)
-        if len(dense):
-            z[dense] = self._step_blocks(uniq[dense])
-        out[:] = z[inverse.reshape(-1)]
+        if len(dense_blocks):
+            dense_at = np.flatnonzero(dense)
+            slot_of = np.full(len(counts), -1, dtype=np.int64)
+            slot_of[dense_blocks] = np.arange(len(dense_blocks))
+            first = positions[dense_at]
+            offsets = first & np.int64(CHECKPOINT_BYTES - 1)
+            ub = (dense_blocks + b0) if by_count else used[dense_blocks]
+            z = self._step_blocks(ub, int(offsets.max()))
+            out[dense_at] = ~z[offsets, slot_of[rel[dense_at]]]
         return out
 
-    def _step_blocks(self, positions: I64) -> U32:
-        """``Z`` at sorted ``positions`` by stepping their blocks together, a byte per step."""
-        sh = _CHECKPOINT_SHIFT
-        blocks = positions >> sh
-        ublocks, slot = np.unique(blocks, return_inverse=True)
-        slot = slot.reshape(-1)
-        offsets = positions - (blocks << sh)
-        order = np.argsort(offsets, kind="stable")
-        sorted_offsets = offsets[order]
-        top = int(sorted_offsets[-1])
-        bounds = np.searchsorted(sorted_offsets, np.arange(top + 2))
-        reg = ~self._table_np[ublocks]  # the CRC register at each block's start
-        base = ublocks << sh
-        data = self._bytes
-        last = len(data) - 1
-        table = _BYTE_TABLE
-        m = np.uint32(255)
-        eight = np.uint32(8)
-        out = np.zeros(len(positions), dtype=np.uint32)
-        for j in range(top + 1):
-            lo, hi = bounds[j], bounds[j + 1]
-            if hi > lo:
-                sel = order[lo:hi]
-                out[sel] = ~reg[slot[sel]]
-            if j == top:
-                break
-            # bytes past the end only ever feed blocks with no position left to reach
-            byte = data[np.minimum(base + j, last)] if last >= 0 else np.zeros(1, np.uint8)
-            reg = table[(reg ^ byte) & m] ^ (reg >> eight)
-        return out
+    def _blocks_2d(self) -> npt.NDArray[np.uint8]:
+        """The buffer as rows of 256 bytes, zero-padded by one row (made on first use).
+
+        Bytes past the end only ever feed offsets that no position asks for.
+        """
+        if self._rows is None:
+            n = len(self._bytes)
+            rows = np.zeros(((n >> _CHECKPOINT_SHIFT) + 2, CHECKPOINT_BYTES), dtype=np.uint8)
+            rows.reshape(-1)[:n] = self._bytes
+            self._rows = rows
+        return self._rows
+
+    def _step_blocks(self, blocks: I64, top: int) -> U32:
+        """The CRC registers (``~Z``) at offsets 0..``top`` of each of ``blocks``.
+
+        Shape (top + 1, len(blocks)). All blocks are stepped together, one byte
+        per step, from their checkpoints, in place (five passes per step).
+        """
+        z = np.empty((top + 1, len(blocks)), dtype=np.uint32)
+        np.invert(self._table_np[blocks], out=z[0])  # the register at each block's start
+        if top:
+            data = self._blocks_2d()[blocks, :top].T.astype(np.uint32)  # (top, len)
+            table = _BYTE_TABLE
+            m = np.uint32(255)
+            eight = np.uint32(8)
+            idx = np.empty(len(blocks), dtype=np.uint32)
+            looked_up = np.empty(len(blocks), dtype=np.uint32)
+            for j in range(top):
+                reg, nxt = z[j], z[j + 1]
+                np.bitwise_and(reg, m, out=idx)
+                np.bitwise_xor(idx, data[j], out=idx)
+                table.take(idx, out=looked_up)
+                np.right_shift(reg, eight, out=nxt)
+                np.bitwise_xor(nxt, looked_up, out=nxt)
+        return z
 
 
 def range_crcs(prefix: PrefixCrc, starts: I64, ends: I64) -> U32:
@@ -215,4 +291,4 @@ def range_crcs(prefix: PrefixCrc, starts: I64, ends: I64) -> U32:
     if len(starts) == 0:
         return np.zeros(0, dtype=np.uint32)
     z = prefix.at(np.concatenate([ends, starts]))
-    return z[: len(ends)] ^ mulmod(byte_shift_powers(ends - starts), z[len(ends) :])
+    return z[: len(ends)] ^ shift_by_bytes(z[len(ends) :], ends - starts)

@@ -83,6 +83,18 @@ def test_crc32_is_the_standard_iso_hdlc_check_value():
     assert crc32(b"123456789") == 0xCBF43926
 
 
+def test_crc32_agrees_with_crcmods_crc32_on_any_bytes():
+    import random
+
+    import crcmod.predefined
+
+    reference = crcmod.predefined.mkPredefinedCrcFun("crc-32")
+    rnd = random.Random(3)
+    for n in (0, 1, 2, 3, 19, 20, 255, 4096, 100_001):
+        data = rnd.randbytes(n)
+        assert crc32(data) == reference(data)
+
+
 def test_writer_flushes_each_record_before_returning(tmp_path):
     path = tmp_path / "c.hxcap"
     w = CaptureWriter(path)

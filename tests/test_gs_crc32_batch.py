@@ -6,6 +6,7 @@ import random
 import zlib
 
 import numpy as np
+import pytest
 
 from ground_station import crc32_batch
 from ground_station.capture import crc32
@@ -39,3 +40,28 @@ def test_shift_powers_are_crcs_of_zero_bytes():
     for n, power in zip(lengths.tolist(), powers, strict=True):
         shifted = int(crc32_batch.mulmod(power, z))
         assert shifted ^ zlib.crc32(bytes(n)) == zlib.crc32(bytes(n), 0x12345678)
+
+
+def test_prefix_crcs_are_zlibs_on_every_path(monkeypatch):
+    """Dense blocks (stepped together), sparse ones (one zlib call each), counted or sorted."""
+    rnd = random.Random(11)
+    buf = rnd.randbytes(40_000)
+    prefix = crc32_batch.PrefixCrc(buf)
+    dense = [rnd.randrange(8192, 9000) for _ in range(3000)]  # many per block
+    sparse = [rnd.randrange(40_001) for _ in range(200)] + [0, 40_000, 39_999, 256, 255]
+    positions = np.array(dense + sparse, dtype=np.int64)
+    want = [zlib.crc32(buf[:p]) for p in positions.tolist()]
+    assert crc32_batch.PrefixCrc(buf).at(positions).tolist() == want
+    monkeypatch.setattr(crc32_batch, "_BINCOUNT_SLACK_BLOCKS", -(10**9))  # number blocks by sorting
+    assert prefix.at(positions).tolist() == want
+    monkeypatch.setattr(crc32_batch, "_DENSE_MIN_TOTAL", 10**9)  # every position alone
+    assert prefix.at(positions).tolist() == want
+
+
+def test_byte_shifts_cover_every_digit_up_to_two_mebibytes():
+    lengths = np.array([0, 127, 128, 16_383, 16_384, (1 << 21) - 1], dtype=np.int64)
+    z = np.uint32(0x0BADF00D)
+    got = crc32_batch.shift_by_bytes(np.full(len(lengths), z), lengths).tolist()
+    assert got == [zlib.crc32(bytes(n), int(z)) ^ zlib.crc32(bytes(n)) for n in lengths.tolist()]
+    with pytest.raises(ValueError, match="2 MiB"):
+        crc32_batch.shift_by_bytes(z, np.array([1 << 21]))
