@@ -118,22 +118,27 @@ def test_debug_every_10_ms_is_limited_by_the_line_rate():
 
 
 def test_real_time_run_is_paced_to_the_wall_clock_and_stops_cleanly_on_ctrl_c():
+    # Paced means never ahead of the wall clock: the emulated seconds the exit line
+    # reports are at most the wall seconds the process lived. (Counting frames in a
+    # wall-clock window is not that property: an emulator held back by a loaded
+    # machine catches up, legitimately, faster than real time.)
+    started = time.monotonic()
     fc = Fc("--speed", "1")
     try:
         fc.send("v")
-        fc.wait("V", 10.0)  # boot (0.7 s emulated) then the answer
+        fc.wait("V", 30.0)  # boot (0.7 s emulated) then the answer
         fc.send("d", interval=10)
-        t0 = time.monotonic()
+        fc.wait("D", 30.0)
         fc.pump(1.5)
-        n = fc.count("D")
-        elapsed = time.monotonic() - t0
-        # never ahead of the wall clock: at most 10 frames per wall second (+1 for phase)
-        assert 1 <= n <= 10 * elapsed + 2
+        assert fc.count("D") >= 1
     finally:
         fc.proc.send_signal(2)  # SIGINT, as Ctrl-C
+        wall_s = time.monotonic() - started
         err = fc.finish(20)
     assert fc.proc.returncode == 0
     assert "fcemu run: interrupted after" in err and "Traceback" not in err
+    emulated_s = float(err.split("interrupted after ", 1)[1].split(" s emulated", 1)[0])
+    assert 0.7 < emulated_s <= wall_s + 0.2, (emulated_s, wall_s)
 
 
 def test_link_makes_a_symlink_and_bad_arguments_give_one_line_errors(tmp_path):
