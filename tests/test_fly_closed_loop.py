@@ -88,27 +88,35 @@ def test_disturbance_trial_settles_back_into_its_bands(name):
     assert not unsettled, f"not settled: {unsettled} (bands {s['settle_bands']})"
 
 
-def test_yaw_18_deg_s2_trial_is_recorded_whatever_it_does():
+def test_yaw_18_deg_s2_disturbance_is_rejected_by_the_baseline_law():
+    # The thesis calls its *adaptive* response to this push unstable (fig. 6.16,
+    # THESIS_GAPS EXP-12); the baseline LQG is a stable design with yaw authority to
+    # spare (18 deg/s^2 = 0.31 rad/s^2, well inside the mixer's yaw range), so the
+    # baseline must ride it out and settle back into the scenario's yaw band.
     res = _fly("dist-yaw18", seconds=get("dist-yaw18").default_seconds)
+    s = res.summary
     assert len(res.trajectory["t_s"]) == pytest.approx(
         get("dist-yaw18").default_seconds * runner.SAMPLE_HZ, abs=2
     )
-    assert "yaw" in res.summary["settling_s"]
+    assert not s["crashed"], s.get("crash_reason")
+    assert s["settling_s"]["yaw"] is not None, f"yaw not settled (bands {s['settle_bands']})"
 
 
-def test_total_loss_of_propeller_1_is_recorded_and_plotted(prop1_loss):
+def test_total_loss_of_propeller_1_without_reconfiguration_crashes(prop1_loss):
+    # THESIS_GAPS 1.4.6: without rotor 1 the pitch balance needs (T2+T6)-(T3+T5) = 2 T4
+    # and the yaw balance (T2+T6)-(T3+T5) = -T4, so hovering needs T4 = 0; the
+    # hardware-faithful plant cannot reverse and the law keeps every running rotor at
+    # or above idle (0.3 x hover speed), so no hover equilibrium exists and the
+    # baseline with the nominal mixer must leave hover and crash.
     res, files = prop1_loss
     sc = res.scenario
     t = res.trajectory["t_s"]
-    assert t[-1] >= sc.default_seconds - 1.0 / runner.SAMPLE_HZ
     assert files["figure"].read_bytes()[:4] == b"\x89PNG"
-    assert isinstance(res.summary["crashed"], bool)
-    # the loss has an effect: the attitude moves more after the event than before it
     ev = sc.trial_start_s + sc.events[0].t_s
     tilt = np.degrees(np.abs(res.trajectory["euler_rad"][:, :2])).max(axis=1)
-    before = tilt[(t >= sc.trial_start_s) & (t < ev)].max()
-    after = tilt[t >= ev].max()
-    assert after > before
+    assert tilt[(t >= sc.trial_start_s) & (t < ev)].max() < 5.0, "level hover before the loss"
+    assert res.summary["crashed"] is True, "no hover equilibrium exists without rotor 1"
+    assert res.summary["plant_crashed_at_s"] > ev
 
 
 _REPLAYS: dict[str, tuple[dict[str, float], dict[str, float], int, int, object]] = {}

@@ -106,9 +106,14 @@ def test_sustained_half_g_along_x_is_rejected_by_position_hold():
 
     log = fly(takeoff_then(position_hold), 30.0, event=push)
     excursion = at(log, 5.0)[:, 1].max()
-    assert 1.0 < excursion < 4.0  # pushed, then caught by the bias feedforward and integrator
+    # regression pin, not a derived bound: 2.92 m measured on this check model
+    # (18 December 2026); the band catches a loop that no longer reacts or reacts wrongly
+    assert 1.0 < excursion < 4.0
     assert abs(log[-1, 1]) < 0.3  # and came back
-    assert abs(log[-1, 8]) > 20  # holding the tilt that cancels 0.5 g
+    # Holding still against a body-x push D = m g / 2 needs, from the balance of
+    # thrust, push and weight in the earth frame (the push tilts with the body),
+    # sin(pitch) = D / (m g): pitch = asin(0.5) = 30 deg, not atan(0.5).
+    assert abs(abs(log[-1, 8]) - math.degrees(math.asin(0.5))) < 1.0
 
 
 def test_roll_acceleration_disturbance_of_figure_6_13_settles():
