@@ -268,3 +268,53 @@ def test_to_pty_gives_up_when_no_client_comes(tmp_path):
     assert res.returncode == 1
     assert res.stdout.startswith("serial: ")
     assert "no client opened" in res.stderr
+
+
+@pytest.mark.parametrize(
+    "content",
+    [b"", b"hello, this is a text file\n" * 40, bytes(range(256)) * 4],
+    ids=["empty", "text", "binary"],
+)
+def test_a_file_that_is_neither_a_capture_nor_serial_frames_is_refused(tmp_path, content):
+    bad = tmp_path / "notes.txt"
+    bad.write_bytes(content)
+    res = _replay(str(bad), "--stats")
+    assert res.returncode == 1
+    assert res.stderr.strip().count("\n") == 0, res.stderr
+    assert res.stderr.startswith(f"fcgs replay: error: {bad} is not a capture"), res.stderr
+
+
+def test_fcgs_log_against_a_replay_logs_rows_under_the_capture_labels(tmp_path):
+    cap = tmp_path / "c.hxcap"
+    _make_capture(cap, n=150, labels=True)  # 150 DebugOut over ~3 s
+    proc, path = _start_to_pty(str(cap))
+    out = tmp_path / "log.csv"
+    try:
+        res = subprocess.run(
+            [*FCGS, "log", path, "--seconds", "2", "--out", str(out), "--quiet"],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+    finally:
+        _o, err = proc.communicate(timeout=30)
+    assert res.returncode == 0, res.stderr
+    table = _csv(out)
+    assert table[0] == ["t_s", *LABELS]
+    assert len(table) > 20  # rows, not only the header
+    analog = {tuple(_analog(k)) for k in range(150)}
+    assert all(tuple(int(v) for v in row[1:]) in analog for row in table[1:])
+    assert re.search(r"(3[2-9]|[4-9]\d|\d{3,}) requests answered, 0 without", err), err
+
+
+def test_replay_leaves_requests_it_has_no_answer_for_unanswered(tmp_path):
+    cap = tmp_path / "c.hxcap"
+    _make_capture(cap, n=100, labels=False)
+    proc, path = _start_to_pty(str(cap))
+    try:
+        with Link(path, reconnect=False, status=lambda s: None) as link:
+            with pytest.raises(Exception, match="no 'V' answer"):
+                link.request("v", b"", "V", timeout_s=0.2, attempts=1)
+    finally:
+        _o, err = proc.communicate(timeout=30)
+    assert "0 requests answered, 1 without an answer" in err, err

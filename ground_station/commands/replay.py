@@ -19,7 +19,7 @@ from ground_station.debugstream import (
     stream_stats,
     write_table_csv,
 )
-from ground_station.reemit import PtyEmitter, ReemitError
+from ground_station.reemit import CaptureAnswers, PtyEmitter, ReemitError
 from protocol.cli_support import CliError, silence_stdout
 
 NAME = "replay"
@@ -35,7 +35,14 @@ Read CAPTURE (written by `fcgs log --capture`, or a plain raw-byte file such as
                  (the default when nothing else is asked)
   --to-pty       re-emit the received bytes on a new virtual serial port with
                  the recorded timing divided by --speed; prints `serial: PATH`
-                 first, waits for a client, stops when done or when it closes
+                 first, waits for a client, stops when done or when it closes.
+                 Label ('a') and version ('v') requests are answered with the
+                 capture's own 'A' and 'V' frames, so `fcgs log PATH` works
+                 against the replay as against the board
+
+A file without the capture header is read as raw serial bytes; one in which
+no MikroKopter frame ('#' ... '\r' with a good checksum) can be found is not
+a capture either way, and is refused with a one-line error.
 
 Damaged or truncated captures replay every intact record; what was skipped is
 reported on stderr."""
@@ -83,6 +90,8 @@ def run(args: argparse.Namespace) -> int:
     if args.channels and not args.plot:
         raise CliError("--channels needs --plot")
     contents = load(args.capture, "fcgs replay")
+    if contents.raw:
+        _require_frames(args.capture, contents)
     if args.to_pty:
         return _to_pty(args, contents)
     try:
@@ -92,6 +101,17 @@ def run(args: argparse.Namespace) -> int:
     except OSError as exc:  # stdout (--csv -, the statistics) on a full disk
         silence_stdout()
         raise CliError(f"cannot write stdout: {exc.strerror or exc}") from None
+
+
+def _require_frames(path: str, contents: CaptureContents) -> None:
+    """A raw byte file must hold at least one good frame to count as serial bytes."""
+    frames, _counters = decode_capture(contents, Direction.RX)
+    if frames:
+        return
+    what = "empty" if not contents.total_bytes else f"{contents.total_bytes} bytes"
+    raise CliError(
+        f"{path} is not a capture: no capture header, and no MikroKopter frame in it ({what})"
+    )
 
 
 def _replay(args: argparse.Namespace, contents: CaptureContents) -> int:
@@ -183,23 +203,28 @@ def _plot(table: DebugTable, path: str, wanted: list[str] | None) -> None:
 
 def _to_pty(args: argparse.Namespace, contents: CaptureContents) -> int:
     chunks = list(timed_chunks(contents, Direction.RX))
+    frames, _counters = decode_capture(contents, Direction.RX)
+    answers = CaptureAnswers(f.frame for f in frames)
     try:
         emitter = PtyEmitter(args.link)
     except ReemitError as exc:
         raise CliError(str(exc)) from None
     with emitter:
         print(f"serial: {emitter.link or emitter.path}", flush=True)
+        held = f"{len(answers.labels)} labels" + (", the version" if answers.version else "")
         print(
-            f"replay: {len(chunks)} records; waiting for a client to open the port", file=sys.stderr
+            f"replay: {len(chunks)} records; answers {held}; waiting for a client to open the port",
+            file=sys.stderr,
         )
         if not emitter.wait_for_client(args.wait):
             raise CliError(f"no client opened {emitter.path} within {args.wait:g} s")
-        report = emitter.emit(chunks, speed=args.speed)
-        emitter.linger()
+        report = emitter.emit(chunks, speed=args.speed, respond=answers)
+        emitter.linger(respond=answers)
     how = "client closed the port; stopped" if report.client_closed else "done"
     print(
         f"replay: {how}: {report.records} of {len(chunks)} records, {report.bytes} bytes,"
-        f" worst lateness {report.max_late_ns / 1e6:.3f} ms",
+        f" worst lateness {report.max_late_ns / 1e6:.3f} ms; {answers.answered} requests"
+        f" answered, {answers.unanswered} without an answer in the capture",
         file=sys.stderr,
     )
     return 0
