@@ -20,7 +20,7 @@ from ground_station.capture import (
     CaptureWriter,
     Direction,
 )
-from ground_station.link import Link
+from ground_station.link import Link, LinkError
 from protocol.framing import FrameDecoder
 from protocol.messages import build_frame
 
@@ -312,9 +312,11 @@ def test_replay_leaves_requests_it_has_no_answer_for_unanswered(tmp_path):
     _make_capture(cap, n=100, labels=False)
     proc, path = _start_to_pty(str(cap))
     try:
-        with Link(path, reconnect=False, status=lambda s: None) as link:
-            with pytest.raises(Exception, match="no 'V' answer"):
-                link.request("v", b"", "V", timeout_s=0.2, attempts=1)
+        with (
+            Link(path, reconnect=False, status=lambda s: None) as link,
+            pytest.raises(LinkError, match="no 'V' answer"),
+        ):
+            link.request("v", b"", "V", timeout_s=0.2, attempts=1)
     finally:
         _o, err = proc.communicate(timeout=30)
     assert "0 requests answered, 1 without an answer" in err, err
