@@ -24,6 +24,10 @@ command -v avr-gcc >/dev/null 2>&1 || need_apt+=(gcc-avr)
 [ -e /usr/lib/avr/include/avr/io.h ] || need_apt+=(avr-libc)
 command -v simavr >/dev/null 2>&1 || need_apt+=(simavr)
 [ -e /usr/include/simavr/sim_avr.h ] || need_apt+=(libsimavr-dev)
+# sigrok-cli: tests/test_vcd_sigrok.py decodes the VCD trace's UART with it;
+# tmux: tests/test_rc_keyboard.py drives the `fcgs rc` keyboard UI in it
+command -v sigrok-cli >/dev/null 2>&1 || need_apt+=(sigrok-cli)
+command -v tmux >/dev/null 2>&1 || need_apt+=(tmux)
 if [ -z "${HEXAMAC_BASE_PYTHON:-}" ]; then
     # Debian's interpreter, its venv module and its headers (mypyc compiles against them)
     [ -x /usr/bin/python3 ] || need_apt+=(python3)

@@ -1,5 +1,6 @@
-"""VCD tracing: the file parses with a VCD reader; TXD0 transitions decode back to the
-bytes sent; handlers, TWI, setpoints and LEDs appear; tracing off leaves no hooks."""
+"""VCD tracing: both files parse with a VCD reader; TXD0 transitions decode back to the
+bytes sent in either; handlers, TWI, setpoints and LEDs appear in the CPU file; the pins
+file holds only one-bit wires at 1 us; tracing off leaves no hooks."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ from vcd.reader import TokenKind, tokenize
 from emulator.chip.mcu import Mcu
 from emulator.devices.board import FlightCtrlBoard
 from emulator.devices.rc import ScriptedSticks
-from emulator.host.vcd import TICKS_PER_CYCLE, VcdTracer
+from emulator.host.vcd import PIN_CYCLES_PER_TICK, TICKS_PER_CYCLE, VcdTracer, cpu_path
 from emulator.testbed.testprog import make_entry
 
 
@@ -78,19 +79,44 @@ def test_vcd_parses_and_txd0_decodes_to_the_bytes_sent(tmp_path):
     with VcdTracer(m, path, board):
         m.boot(entry)
         m.run_seconds(0.05)
-    names, changes = _parse(path)
+    names, changes = _parse(cpu_path(path))
     txd = _series(names, changes, "usart0.TXD0")
     got = _decode_uart(txd, 344 * TICKS_PER_CYCLE)
     assert len(sent) > 100
     assert got[: len(sent)] == bytes(sent)
+    # the pins file: the same bytes at 1 us (edges rounded down to the microsecond)
+    pin_names, pin_changes = _parse(path)
+    pin_txd = _series(pin_names, pin_changes, "usart0.TXD0")
+    assert _decode_uart(pin_txd, 344 // PIN_CYCLES_PER_TICK)[: len(sent)] == bytes(sent)
     # the timer tick handler shows as pulses of 13 + 40 cycles every 2,000 cycles
     tick = _series(names, changes, "isr.TIMER2_COMPA")
     rises = [t for t, v in tick if str(v) == "1"]
     assert [b - a for a, b in zip(rises, rises[1:], strict=False)][:5] == [2000 * 5] * 5
     sp = _series(names, changes, "motors.setpoint0")
     assert sp and int(sp[-1][1]) == board.motors[0].setpoint
-    assert _series(names, changes, "twi.event")
+    assert {int(v) for _t, v in _series(names, changes, "twi.event")} >= {1, 2, 3, 4}
+    assert _series(names, changes, "twi.ack")
     assert _series(names, changes, "usart1.RXD1")  # S.Bus bits
+    assert _series(pin_names, pin_changes, "usart1.RXD1")
+
+
+def test_the_pins_file_has_only_one_bit_wires_and_no_strings(tmp_path):
+    path = tmp_path / "p.vcd"
+    m = Mcu()
+    board = FlightCtrlBoard(m, sticks=ScriptedSticks(), rc="sbus")
+    entry, _st = make_entry()
+    with VcdTracer(m, path, board):
+        m.boot(entry)
+        m.run_seconds(0.01)
+    head = path.read_text().split("$enddefinitions")[0]
+    assert "$timescale 1 us $end" in head
+    decls = [ln.split() for ln in head.splitlines() if ln.startswith("$var")]
+    assert {(d[1], d[2]) for d in decls} == {("wire", "1")}
+    assert sorted(d[4] for d in decls) == sorted(
+        ["TXD0", "RXD0", "TXD1", "RXD1", "led_green", "led_red", "buzzer"]
+    )
+    cpu_head = cpu_path(path).read_text().split("$enddefinitions")[0]
+    assert "string" not in cpu_head and "$timescale 10 ns $end" in cpu_head
 
 
 def test_leds_appear_in_the_trace(tmp_path):
@@ -103,9 +129,12 @@ def test_leds_appear_in_the_trace(tmp_path):
         m.run_for(100)
         m.PORTB = 0x00
         m.run_for(100)
-    names, changes = _parse(path)
+    names, changes = _parse(cpu_path(path))
     green = _series(names, changes, "board.led_green")
     assert [(t, int(v)) for t, v in green] == [(0, 1), (100 * TICKS_PER_CYCLE, 0)]
+    names, changes = _parse(path)
+    green = _series(names, changes, "board.led_green")
+    assert [(t, int(v)) for t, v in green] == [(0, 1), (100 // PIN_CYCLES_PER_TICK, 0)]
 
 
 def test_tracing_off_by_default_and_detached_after_close(tmp_path):

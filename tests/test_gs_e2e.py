@@ -27,8 +27,8 @@ from protocol.messages import parse_frame, unpack_debug_out
 
 FCGS = [sys.executable, "-m", "ground_station"]
 FCEMU = [sys.executable, "-m", "emulator"]
-#: VCD time unit of the emulator's traces (s): its header says "10 ns".
-VCD_TICK_S = 10e-9
+#: VCD time unit of the emulator's pins trace (s): its header says "1 us".
+VCD_TICK_S = 1e-6
 
 
 def _rows(path: Path) -> tuple[list[str], list[list[str]]]:

@@ -41,6 +41,8 @@ def test_tcp_server_answers_version_and_writes_a_vcd(tmp_path):
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 0 and "stopped after 1.20 s" in err
-    text = vcd.read_text()
+    text = vcd.with_name("run.cpu.vcd").read_text()
     assert "$enddefinitions" in text and "$scope module isr" in text
     assert "TIMER2_COMPA" in text and "led_green" in text
+    pins = vcd.read_text()
+    assert "$timescale 1 us $end" in pins and "TXD0" in pins and "isr" not in pins
