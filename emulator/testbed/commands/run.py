@@ -39,7 +39,8 @@ socket:// URL) with your tool, e.g. pyserial or `fcgs log`.
 examples:
   fcemu run --pty                       # real time, until Ctrl-C
   fcemu run --pty --link /tmp/fc --eeprom fc.eep
-  fcemu run --tcp 127.0.0.1:5760 --seconds 60 --speed 4"""
+  fcemu run --tcp 127.0.0.1:5760 --seconds 60 --speed 4
+  fcemu run --pty --rc pty              # sticks from outside: fcgs rc <the rc: path>"""
 
 
 def _hostport(text: str) -> tuple[str, int]:
@@ -77,7 +78,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--eeprom", metavar="FILE", help="EEPROM image file (4096 bytes; created if missing)"
     )
-    parser.add_argument("--vcd", metavar="FILE", help="write a VCD trace of the run")
+    parser.add_argument(
+        "--vcd",
+        metavar="FILE",
+        help="write VCD traces of the run: FILE the pins (1 us, for PulseView/sigrok), "
+        "FILE's .cpu.vcd sibling the handlers, TWI and setpoints (10 ns, for GTKWave)",
+    )
     parser.add_argument(
         "--seed", default="0", metavar="N", help=f"plant seed, 0..{_args.SEED_MAX} (default 0)"
     )
@@ -86,6 +92,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         choices=("sbus", "ppm"),
         default="sbus",
         help="which R/C receiver model is connected (default sbus)",
+    )
+    parser.add_argument(
+        "--rc",
+        metavar="pty|tcp:PORT",
+        help="take the receiver's sticks from S.Bus frames on a pty or TCP port (printed as "
+        "`rc: <path>` after the serial line; docs/emulator.md, 'R/C port'); without it the "
+        "sticks rest (throttle closed)",
     )
     parser.add_argument(
         "--log", action="store_true", help="print the emulator log (init steps, warnings) on stderr"
@@ -118,6 +131,7 @@ def run(args: argparse.Namespace) -> int:
     if args.link and args.tcp:
         raise CliError("--link only applies to --pty")
     tcp = _hostport(args.tcp) if args.tcp else None
+    rc_kind, rc_port_no = _rc_spec(args.rc) if args.rc else (None, 0)
     seconds = _args.seconds("--seconds", args.seconds)
     speed = _args.speed("--speed", args.speed)
     seed = _args.seed("--seed", args.seed)
@@ -125,7 +139,10 @@ def run(args: argparse.Namespace) -> int:
     if eeprom is not None:
         _args.check_output_file("--eeprom", eeprom)
     if args.vcd:
+        from emulator.host.vcd import cpu_path
+
         _args.check_output_file("--vcd", Path(args.vcd))
+        _args.check_output_file("--vcd", cpu_path(args.vcd))
     eeprom_existed = eeprom is not None and eeprom.exists()
 
     log_sink = None
@@ -145,7 +162,7 @@ def run(args: argparse.Namespace) -> int:
         try:
             tracer = VcdTracer(rig.mcu, args.vcd, rig.board)
         except OSError as exc:
-            raise CliError(f"--vcd {args.vcd}: {exc.strerror}") from None
+            raise CliError(f"--vcd {exc.filename or args.vcd}: {exc.strerror}") from None
     # the port appears once the firmware's USART0 is listening (init step 3, < 1 ms),
     # so a client that talks at once is heard, as it would be by a powered board
     try:
@@ -160,7 +177,22 @@ def run(args: argparse.Namespace) -> int:
     except (BridgeError, OSError, EepromImageError) as exc:
         _close_tracer(tracer)
         raise CliError(f"cannot open the serial endpoint: {exc}") from None
+    rc_port = None
+    if rc_kind is not None:
+        from emulator.host.rc_port import RcPort, RcPortError
+
+        try:
+            rc_port = RcPort(lambda: rig.mcu.cycles, rc_kind, port=rc_port_no)
+        except RcPortError as exc:
+            bridge.close()
+            _close_tracer(tracer)
+            raise CliError(f"--rc: {exc}") from None
+        receiver = rig.board.sbus or rig.board.ppm
+        assert receiver is not None  # the rig always connects one
+        receiver.sticks = rc_port
     print(f"serial: {name}", flush=True)
+    if rc_port is not None:
+        print(f"rc: {rc_port.name}", flush=True)
     if isinstance(bridge, PtyBridge) and bridge.took_over:
         _warn(f"--link {bridge.link} pointed to {bridge.took_over}, a live pty; it now points here")
 
@@ -184,7 +216,8 @@ def run(args: argparse.Namespace) -> int:
     interrupted = False
     failure: str | None = None
     try:
-        run_paced(rig.mcu, seconds, [bridge], speed=speed, should_stop=should_stop)
+        ports: list[Bridge] = [bridge] if rc_port is None else [bridge, rc_port]  # type: ignore[list-item]
+        run_paced(rig.mcu, seconds, ports, speed=speed, should_stop=should_stop)
     except KeyboardInterrupt:
         interrupted = True
     except EepromImageError as exc:
@@ -194,6 +227,8 @@ def run(args: argparse.Namespace) -> int:
     finally:
         signal.signal(signal.SIGTERM, old)
         bridge.close()
+        if rc_port is not None:
+            rc_port.close()
         closed = _close_tracer(tracer)
         if failure is None and closed is not None:
             failure = closed
@@ -202,13 +237,31 @@ def run(args: argparse.Namespace) -> int:
     print(
         f"fcemu run: {how} after {rig.time_s:.2f} s "
         f"emulated; {c['loops']} main loops, {c['overruns']} overruns, worst loop "
-        f"{c['loop_max_us']} us, {c['serial_errors']} serial errors; {link_report(bridge, rig)}",
+        f"{c['loop_max_us']} us, {c['serial_errors']} serial errors; {link_report(bridge, rig)}"
+        + (_rc_report(rc_port.counters()) if rc_port is not None else ""),
         file=sys.stderr,
         flush=True,
     )
     if failure:
         raise CliError(failure)
     return 0
+
+
+def _rc_spec(text: str) -> tuple[str, int]:
+    """``--rc pty`` or ``--rc tcp:PORT`` -> (kind, port)."""
+    if text == "pty":
+        return "pty", 0
+    kind, sep, port = text.partition(":")
+    if kind == "tcp" and sep and port.isdigit() and 0 <= int(port) <= 65535:
+        return "tcp", int(port)
+    raise CliError(f"--rc expects 'pty' or 'tcp:PORT', got {text!r}")
+
+
+def _rc_report(c: dict[str, int]) -> str:
+    return (
+        f"; rc: {c['frames']} S.Bus frames in, {c['frames_flagged_lost']} flagged lost,"
+        f" {c['garbage_bytes']} bytes skipped"
+    )
 
 
 def _close_tracer(tracer: VcdTracer | None) -> str | None:
