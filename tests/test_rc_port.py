@@ -4,6 +4,7 @@ board receiver's sticks, and a silent port reaches the firmware as a lost R/C li
 from __future__ import annotations
 
 import os
+import time
 
 import pytest
 
@@ -102,4 +103,43 @@ def test_a_frame_the_transmitter_flags_failsafe_counts_as_a_lost_link():
         assert port.signal_lost(0) and port.counters()["frames_flagged_lost"] == 1
     finally:
         os.close(fd)
+        port.close()
+
+
+def test_with_the_ppm_receiver_the_port_drives_the_timer1_capture_path():
+    rig = Rig(seed=0, rc_receiver="ppm")
+    rig.run_until(0.8)  # initialised, settings loaded
+    rig.fw.settings.rc_receiver = 0  # the FlightCtrl set to a PPM receiver
+    port = RcPort(lambda: rig.mcu.cycles)
+    assert rig.board.ppm is not None
+    rig.board.ppm.sticks = port
+    fd = os.open(port.name, os.O_WRONLY)
+    try:
+        _fly(rig, port, fd, Sticks(roll=50, pitch=-30, throttle=40), 0.3)
+        fw = rig.fw
+        assert not fw.modes.rc_lost and fw.rc.ppm_errors == 0
+        assert fw.rc.channels[:4] == [500, -300, -200, 0]  # 1750, 1350, 1300, 1500 us
+        _fly(rig, port, fd, None, LINK_TIMEOUT_S + 0.6)  # silent port: the line goes idle
+        assert fw.modes.rc_lost
+    finally:
+        os.close(fd)
+        port.close()
+
+
+def test_the_tcp_port_takes_frames_from_one_client():
+    import socket
+
+    port = RcPort(lambda: 0, "tcp")
+    try:
+        host, _, num = port.name.removeprefix("socket://").rpartition(":")
+        with socket.create_connection((host, int(num)), timeout=5) as client:
+            client.sendall(frame(Sticks(yaw=-100)))
+            for _ in range(200):
+                port.poll()
+                if port.counters()["frames"]:
+                    break
+                time.sleep(0.01)
+        assert port.counters()["frames"] == 1
+        assert port.channels_us(0)[SETTINGS_DEFAULTS["ch_yaw"]] == 1000
+    finally:
         port.close()

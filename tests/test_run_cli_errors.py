@@ -51,6 +51,8 @@ def _errors(stderr: str) -> list[str]:
         (["--vcd", "/proc/x/t.vcd"], "is missing or not writable"),
         (["--eeprom", "/proc/x/fc.eep"], "is missing or not writable"),
         (["--eeprom", "/dev/full"], "not a regular file"),
+        (["--rc", "udp:5"], "--rc expects 'pty' or 'tcp:PORT'"),
+        (["--rc", "tcp:99999"], "--rc expects 'pty' or 'tcp:PORT'"),
     ],
 )
 def test_range_errors_are_one_line_and_status_1(argv, message):
