@@ -146,3 +146,21 @@ def test_tracing_off_by_default_and_detached_after_close(tmp_path):
     assert not m.dispatch_observers and not m.usart0.tx_frame_observers
     m.sei()
     m.run_for(10)  # no hook left behind to fail on a closed file
+
+
+def test_a_ppm_receivers_pulse_train_is_in_both_files(tmp_path):
+    path = tmp_path / "ppm.vcd"
+    m = Mcu()
+    board = FlightCtrlBoard(m, sticks=ScriptedSticks(), rc="ppm")
+    assert board.ppm is not None
+    original = board.ppm.pin
+    with VcdTracer(m, path, board):
+        m.run_seconds(0.05)
+    assert board.ppm.pin is original  # unhooked on close
+    for file, per_us in ((path, 1), (cpu_path(path), 100)):
+        names, changes = _parse(file)
+        ppm = _series(names, changes, "board.PPM")
+        falls = [t for t, v in ppm if str(v) == "0"]
+        # 8 centred channels: falling edges 1500 us apart, frames 22.5 ms apart
+        assert [b - a for a, b in zip(falls, falls[1:], strict=False)][:8] == [1500 * per_us] * 8
+        assert falls[9] - falls[0] == 22_500 * per_us

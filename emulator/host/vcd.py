@@ -10,7 +10,7 @@ lists (docs/emulator.md, "Hooks") and writes two IEEE 1364 VCD files:
   ``usart0.TXD0`` / ``usart0.RXD0`` (the MikroKopter link, 58,140 baud 8N1),
   ``usart1.TXD1`` / ``usart1.RXD1`` (RXD1: the S.Bus receiver after the board's
   inverter, 100,000 baud 8E2), ``board.led_green``, ``board.led_red``,
-  ``board.buzzer``. One-bit ``wire`` variables only, timescale 1 us (the change at
+  ``board.buzzer`` and, with a PPM receiver, ``board.PPM`` (its sum signal on ICP1). One-bit ``wire`` variables only, timescale 1 us (the change at
   cycle c is written at ``c // 20`` us). sigrok's VCD input turns the timescale into
   its sample rate, so 1 us means 1 MHz: 17.2 samples per bit at 58,140 baud, 10 per
   S.Bus bit, and a minute of trace is 60 M samples of one byte (7 channels), which
@@ -120,6 +120,7 @@ class VcdTracer:
         self._twi_ack = w.register_var("twi", "ack", "wire", size=1, init=0)
         self._listen(mcu.twi.bus_observers, self._on_twi)
         self._setpoints = []
+        self._ppm: tuple[Any, Any] | None = None
         self._leds: dict[tuple[str, int], tuple[Any, Any]] = {}
         if board is not None:
             for dev in board.motors:
@@ -139,6 +140,19 @@ class VcdTracer:
                 )
             for letter in {p[0] for p in self._leds}:
                 self._listen(mcu.ports[letter].output_observers, self._on_port)
+            if board.ppm is not None:  # the PPM sum signal on ICP1 (idle high)
+                ppm_vars = (
+                    w.register_var("board", "PPM", "wire", size=1, init=1),
+                    pins.register_var("board", "PPM", "wire", size=1, init=1),
+                )
+                self._ppm = (board.ppm, board.ppm.pin)
+                receiver_pin = board.ppm.pin
+
+                def ppm_pin(level: int) -> None:
+                    self._add(mcu.cycles, ppm_vars[0], level, ppm_vars[1])
+                    receiver_pin(level)
+
+                board.ppm.pin = ppm_pin
         self._listen(mcu.dispatch_observers, self._on_dispatch)
         self._listen(mcu.main_piece_observers, self._on_piece)
         self._listen(mcu.iflag_observers, self._on_iflag)
@@ -225,6 +239,9 @@ class VcdTracer:
         for observers, fn in self._detach:
             if fn in observers:
                 observers.remove(fn)
+        if self._ppm is not None:
+            receiver, pin = self._ppm
+            receiver.pin = pin
         try:
             self._flush(None)
             end = max(m.cycles, self._last_cycle)
