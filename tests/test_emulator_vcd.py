@@ -4,6 +4,10 @@ file holds only one-bit wires at 1 us; tracing off leaves no hooks."""
 
 from __future__ import annotations
 
+import shutil
+import subprocess
+
+import pytest
 from vcd.reader import TokenKind, tokenize
 
 from emulator.chip.mcu import Mcu
@@ -164,3 +168,28 @@ def test_a_ppm_receivers_pulse_train_is_in_both_files(tmp_path):
         # 8 centred channels: falling edges 1500 us apart, frames 22.5 ms apart
         assert [b - a for a, b in zip(falls, falls[1:], strict=False)][:8] == [1500 * per_us] * 8
         assert falls[9] - falls[0] == 22_500 * per_us
+
+
+@pytest.mark.skipif(
+    shutil.which("vcd2fst") is None or shutil.which("fst2vcd") is None,
+    reason="GTKWave's vcd2fst/fst2vcd are not installed (Debian package gtkwave)",
+)
+def test_gtkwaves_reader_takes_both_files_and_keeps_txd0(tmp_path):
+    path = tmp_path / "trace.vcd"
+    m = Mcu()
+    board = FlightCtrlBoard(m, sticks=ScriptedSticks(), rc="sbus")
+    sent = bytearray()
+    m.usart0.tx_observers.append(sent.append)
+    entry, _st = make_entry()
+    with VcdTracer(m, path, board):
+        m.boot(entry)
+        m.run_seconds(0.02)
+    assert len(sent) > 20
+    for file, bit_ticks in ((path, 344 // PIN_CYCLES_PER_TICK), (cpu_path(path), 344 * 5)):
+        fst, back = tmp_path / "t.fst", tmp_path / "back.vcd"
+        subprocess.run(["vcd2fst", str(file), str(fst)], check=True, capture_output=True)
+        with open(back, "wb") as out:
+            subprocess.run(["fst2vcd", str(fst)], check=True, stdout=out, stderr=subprocess.PIPE)
+        names, changes = _parse(back)
+        got = _decode_uart(_series(names, changes, "usart0.TXD0"), bit_ticks)
+        assert got[: len(sent)] == bytes(sent), file.name
