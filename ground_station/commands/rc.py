@@ -112,8 +112,8 @@ class Transmitter:
 
 
 def run(args: argparse.Namespace) -> int:
-    if not args.speed > 0:
-        raise CliError(f"--speed {args.speed} must be positive")
+    if not 0 < args.speed < 1000:
+        raise CliError(f"--speed {args.speed} must be a number above 0 and below 1000")
     if args.ramp and not args.script:
         raise CliError("--ramp needs --script")
     script = None
