@@ -75,10 +75,17 @@ def test_keys_move_the_sticks_on_screen_and_in_the_emulator(tmp_path):
               f"env {env} {sys.executable} -m ground_station rc {rc_path} --keyboard")  # fmt: skip
         _wait_for("the UI", lambda: "transmitter on" in _screen())
         _tmux("send-keys", "-t", "ui", *["w"] * 4, "Up", "Up", "Right", "d")
-        screen = _wait_for("the keys on screen", lambda: (s := _screen()) and "20 %" in s and s)
-        lines = {ln.split()[0]: ln for ln in str(screen).splitlines() if ln.strip()}
-        assert lines["throttle"].rstrip().endswith("20 %   w/s")
-        assert "+20 %" in lines["pitch"] and "+10 %" in lines["roll"] and "+10 %" in lines["yaw"]
+
+        def all_keys_shown() -> bool:
+            lines = {ln.split()[0]: ln for ln in _screen().splitlines() if ln.strip()}
+            return (
+                lines["throttle"].rstrip().endswith("20 %   w/s")
+                and "+20 %" in lines["pitch"]
+                and "+10 %" in lines["roll"]
+                and "+10 %" in lines["yaw"]
+            )
+
+        _wait_for("the keys on screen", all_keys_shown)
 
         with Link(serial_path, reconnect=False, status=lambda s: None) as link:
             link.subscribe_debug(5)
