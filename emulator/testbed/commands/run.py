@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import signal
 import sys
+import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -213,6 +214,7 @@ def run(args: argparse.Namespace) -> int:
         return stop["flag"]
 
     old = signal.signal(signal.SIGTERM, on_term)
+    wall0, emulated0 = time.monotonic(), rig.time_s
     interrupted = False
     failure: str | None = None
     try:
@@ -238,7 +240,8 @@ def run(args: argparse.Namespace) -> int:
         f"fcemu run: {how} after {rig.time_s:.2f} s "
         f"emulated; {c['loops']} main loops, {c['overruns']} overruns, worst loop "
         f"{c['loop_max_us']} us, {c['serial_errors']} serial errors; {link_report(bridge, rig)}"
-        + (_rc_report(rc_port.counters()) if rc_port is not None else ""),
+        + (_rc_report(rc_port.counters()) if rc_port is not None else "")
+        + _pace_report(rig.time_s - emulated0, time.monotonic() - wall0),
         file=sys.stderr,
         flush=True,
     )
@@ -255,6 +258,13 @@ def _rc_spec(text: str) -> tuple[str, int]:
     if kind == "tcp" and sep and port.isdigit() and 0 <= int(port) <= 65535:
         return "tcp", int(port)
     raise CliError(f"--rc expects 'pty' or 'tcp:PORT', got {text!r}")
+
+
+def _pace_report(emulated_s: float, wall_s: float) -> str:
+    """How the run kept pace: a client paced by wall time (``fcgs rc --script``) needs to
+    know when the emulator fell behind real time."""
+    factor = emulated_s / wall_s if wall_s > 0 else 0.0
+    return f"; {factor:.2f}x real time ({wall_s:.1f} s wall)"
 
 
 def _rc_report(c: dict[str, int]) -> str:
