@@ -1,6 +1,7 @@
 """``fcemu run``: the emulated FlightCtrl on a virtual serial port, resting on the ground.
 
-Prints ``serial: <path>`` as its first line (flushed), then serves any serial
+Prints ``serial: <path>`` as its first line (flushed; with ``--rc``, ``rc: <path>`` of
+the R/C port as its second, ``emulator/host/rc_port.py``), then serves any serial
 client (pty or TCP) in real time (or ``--speed`` times real time) until
 stopped; Ctrl-C ends cleanly with a short summary on stderr: the firmware's
 counters and every serial drop (host bytes the link could not hold, receiver
