@@ -27,9 +27,11 @@ INV_EPS_Q14: Final = 12729
 """RU -> Q14 fraction of eps (real factor 24.861912)"""
 INV_EPS_Q14_SHIFT: Final = 9
 """shift of INV_EPS_Q14"""
+ADAPT_PERIOD: Final = 4
+"""Frames per update of 3.41."""
 TG: Final = 8192
-"""T gamma, Q14 -> Q16 (real factor 0.0625)"""
-TG_SHIFT: Final = 17
+"""T gamma, Q14 -> Q16 (real factor 0.25)"""
+TG_SHIFT: Final = 15
 """shift of TG"""
 PRED_W: Final = 1041
 """sum_i E2[0][i] r_i (RU) -> Q12 (real factor 0.508148676)"""
@@ -124,7 +126,7 @@ E2: Final = (
     2,
 )
 """E2[6*a + i] = 2 E[a][i] / D_a: rows (w, p, q, r), rotors 1..6."""
-MIXER_PERIOD: Final = 8
+MIXER_PERIOD: Final = 16
 """Frames per recomputation of 3.42."""
 PIVOT_MIN_Q24: Final = 262144
 """Smallest pivot of the sweep, Q24."""

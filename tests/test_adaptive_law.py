@@ -101,7 +101,7 @@ def test_opposite_candidates_tie_exactly_and_the_nominal_error_decides():
 
 # --------------------------------------------------------------------------- mixer 3.42
 def _mixer_of(lam: np.ndarray, *, want_flags: bool = False):
-    """Run the integer unit 8 frames from stage 0 on the ground (no adaptation) with
+    """Run the integer unit one recomputation (MIXER_PERIOD frames) from stage 0 on the ground (no adaptation) with
     these estimates; the published mixer in LawState units, the state, the abandoned
     mask (and the OR of the frames' flags)."""
     st = adaptive_reset()
@@ -109,7 +109,7 @@ def _mixer_of(lam: np.ndarray, *, want_flags: bool = False):
         setattr(st, LAM[i], int(round(lam[i] * 65536)))
     inp = AdaptiveInputs(armed=1, in_air=0, enabled=1)
     flags = 0
-    for _ in range(8):
+    for _ in range(A.MIXER_PERIOD):
         out, st = adaptive_step(inp, st)
         flags |= out.flags
     assert flags & AFLAG_PUBLISHED

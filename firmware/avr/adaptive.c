@@ -91,12 +91,87 @@ static inline __attribute__((always_inline)) int32_t addmul_small(int32_t acc, i
 	return acc + v;
 }
 
-/* (int32_t)(((int64_t)a * b + (1LL << (s - 1))) >> s), 1 <= s <= 62 (firmware.cint.mulsr64) */
+/*
+ * The 64-bit products of the solve without libgcc's 64-bit multiply and shifts
+ * (several hundred cycles each on the AVR): the exact product as hi:lo from
+ * 16x16 -> 32 pieces, then the rounded shift read out of its bytes.  Same bits as
+ * firmware.cint.mulsr64 for every int32 a, b and 1 <= s <= 40 (the law uses
+ * s <= 27): (v + 2**(s-1)) >> s = ((v >> (s-1)) + 1) >> 1, of which only bits
+ * 0..32 of v >> (s-1) reach the int32 result.
+ */
+static int32_t wide_sr(uint32_t lo, int32_t hi, uint8_t s)
+{
+	uint8_t b[9];
+	memcpy(b, &lo, 4);
+	memcpy(b + 4, &hi, 4);
+	b[8] = (uint8_t)(hi < 0 ? 0xFFu : 0u);
+	uint8_t q = (uint8_t)((s - 1u) >> 3); /* <= 4 */
+	uint32_t v;
+	memcpy(&v, b + q, 4);
+	uint8_t top = b[q + 4u];
+	for (uint8_t m = (uint8_t)((s - 1u) & 7u); m; m--) {
+		v >>= 1;
+		if (top & 1u)
+			v |= 0x80000000UL;
+		top >>= 1;
+	}
+	v++; /* t = v + 2**32 (top & 1); (t + 1) >> 1, modulo 2**32 */
+	if (v == 0)
+		top++;
+	v >>= 1;
+	if (top & 1u)
+		v |= 0x80000000UL;
+	return (int32_t)v;
+}
+
+/* 16x16 -> 32 unsigned product (libgcc __umulhisi3) */
+static inline __attribute__((always_inline)) uint32_t umul16(uint16_t a, uint16_t b)
+{
+	return (uint32_t)a * b;
+}
+
+/*
+ * mulsr64(a, b, s) for int32 a, b: |a| |b| from four unsigned 16x16 pieces (two when
+ * |b| < 2**16), the 64-bit negation when the signs differ, then wide_sr.
+ */
 static int32_t mulsr64(int32_t a, int32_t b, uint8_t s)
 {
-	int64_t p = (int64_t)a * b + ((int64_t)1 << (s - 1u));
-	return (int32_t)(uint32_t)(uint64_t)(p >> s);
+	uint8_t neg = 0;
+	uint32_t ua = (uint32_t)a, ub = (uint32_t)b;
+	if (a < 0) {
+		ua = 0u - ua;
+		neg = 1;
+	}
+	if (b < 0) {
+		ub = 0u - ub;
+		neg ^= 1u;
+	}
+	uint16_t al = (uint16_t)ua, ah = (uint16_t)(ua >> 16);
+	uint16_t bl = (uint16_t)ub, bh = (uint16_t)(ub >> 16);
+	uint32_t lo = umul16(al, bl);
+	uint32_t hi = umul16(ah, bl);
+	uint32_t mid = (hi << 16);
+	hi >>= 16;
+	lo += mid;
+	if (lo < mid)
+		hi++;
+	if (bh) {
+		hi += umul16(ah, bh);
+		uint32_t x = umul16(al, bh);
+		mid = x << 16;
+		hi += x >> 16;
+		lo += mid;
+		if (lo < mid)
+			hi++;
+	}
+	if (neg) {
+		lo = 0u - lo;
+		hi = lo ? ~hi : 0u - hi;
+	}
+	return wide_sr(lo, (int32_t)hi, s);
 }
+
+#define mulsr64_16(a, b, s) mulsr64((a), (int32_t)(b), (s))
 
 static inline int32_t clamp32(int32_t x, int32_t lo, int32_t hi)
 {
@@ -141,17 +216,27 @@ uint16_t adaptive_recip30(uint16_t d)
 
 uint16_t adaptive_recip_norm(uint32_t v, uint8_t *e)
 {
+	/* the same d and n as firmware.cint.recip_norm, whole bytes first */
 	int8_t n = 0;
+	while (v >= 0x1000000UL) {
+		v >>= 8;
+		n += 8;
+	}
 	while (v >= 0x10000UL) {
 		v >>= 1;
 		n++;
 	}
-	while (v < 0x8000UL) {
-		v <<= 1;
+	uint16_t d = (uint16_t)v;
+	if (d < 0x80u) {
+		d = (uint16_t)(d << 8);
+		n -= 8;
+	}
+	while (d < 0x8000u) {
+		d = (uint16_t)(d << 1);
 		n--;
 	}
 	*e = (uint8_t)(30 + n);
-	return adaptive_recip30((uint16_t)v);
+	return adaptive_recip30(d);
 }
 
 void adaptive_reset(adaptive_state_t *st)
@@ -168,71 +253,209 @@ void adaptive_reset(adaptive_state_t *st)
 		}
 }
 
-/* h(e) of 3.40 (adaptive.py project_q10): returns k, sets *uk_out, *un_out. */
+/* |a - b| of two int16_t, exact in uint16_t */
+static inline uint16_t absdiff16(int16_t a, int16_t b)
+{
+	return a >= b ? (uint16_t)((uint16_t)a - (uint16_t)b) : (uint16_t)((uint16_t)b - (uint16_t)a);
+}
+
+/*
+ * h(e) of 3.40 (adaptive.py project_q10): returns k, sets *uk_out, *un_out.  Every
+ * x_a and d_a is within +-2 X_MAX = +-32000 (int16_t), |d_a - d_b| within 64000
+ * (uint16_t), the >> 3 of it within 8000: the squares are 16x16 products.
+ */
 static uint8_t project_q10(const int16_t eh[4], int16_t *uk_out, int16_t *un_out)
 {
-	int32_t x[4];
-	int32_t var[N_ROTORS];
-	int16_t uk[N_ROTORS];
-	int16_t un[N_ROTORS];
+	int16_t x[4];
 	for (uint8_t a = 0; a < 4; a++)
-		x[a] = clamp32(mulsr16(eh[a], x_k[a], x_s[a]), -X_MAX, X_MAX);
-	int32_t s_val = HE_W_SIGN * x[0];
+		x[a] = (int16_t)clamp32(mulsr16(eh[a], x_k[a], x_s[a]), -X_MAX, X_MAX);
+	int16_t s_val = (int16_t)(HE_W_SIGN * x[0]);
+	uint8_t best = 0;
+	int32_t best_var = 0;
+	int16_t best_uk = 0, best_un = 0;
+	int32_t k3_var[3];
+	int16_t k3_un[3], k3_uk[3];
 	for (uint8_t k = 0; k < 3; k++) {
-		int32_t d[3] = {0, 0, 0};
+		int16_t d[3] = {0, 0, 0};
 		uint8_t n = 0;
 		for (uint8_t a = 0; a < 3; a++) {
 			int8_t c = he_coef[3 * a + k];
 			if (c != 0) {
-				d[n] = addmul_small(0, c, x[a + 1]);
+				int16_t v = x[a + 1];
+				if (c < 0)
+					v = (int16_t)-v;
+				if (c == 2 || c == -2)
+					v = (int16_t)(v << 1);
+				d[n] = v;
 				n++;
 			}
 		}
 		int32_t v, m;
 		if (n == 2) {
-			int16_t t = (int16_t)(abs32(d[0] - d[1]) >> 3); /* <= 8000 */
-			int32_t q = (int32_t)t * t;
+			uint16_t t = (uint16_t)(absdiff16(d[0], d[1]) >> 3); /* <= 8000 */
+			int32_t q = (int32_t)(uint32_t)t * t;
 			v = (q << 3) + q;
-			m = mulsr(d[0] + d[1], 1, 1);
+			m = ((int32_t)d[0] + d[1] + 1) >> 1; /* mulsr(., 1, 1) */
 		} else {
-			int16_t t0 = (int16_t)(abs32(d[0] - d[1]) >> 3);
-			int16_t t1 = (int16_t)(abs32(d[0] - d[2]) >> 3);
-			int16_t t2 = (int16_t)(abs32(d[1] - d[2]) >> 3);
-			v = ((int32_t)t0 * t0 + (int32_t)t1 * t1 + (int32_t)t2 * t2) << 2;
-			m = mulsr(d[0] + d[1] + d[2], INV3, INV3_SHIFT);
+			uint16_t t0 = (uint16_t)(absdiff16(d[0], d[1]) >> 3);
+			uint16_t t1 = (uint16_t)(absdiff16(d[0], d[2]) >> 3);
+			uint16_t t2 = (uint16_t)(absdiff16(d[1], d[2]) >> 3);
+			v = (int32_t)(((uint32_t)t0 * t0 + (uint32_t)t1 * t1 + (uint32_t)t2 * t2) << 2);
+			m = mulsr((int32_t)d[0] + d[1] + d[2], INV3, INV3_SHIFT);
 		}
-		var[k] = v;
-		var[k + 3] = v;
-		int32_t u0 = mulsr(s_val - m, INV6, INV6_SHIFT);
-		int32_t u3 = mulsr(s_val + m, INV6, INV6_SHIFT);
-		un[k] = (int16_t)u0;
-		uk[k] = sat16(u0 + m);
-		un[k + 3] = (int16_t)u3;
-		uk[k + 3] = sat16(u3 - m);
-	}
-	uint8_t best = 0;
-	for (uint8_t k = 1; k < N_ROTORS; k++) {
-		if (var[k] < var[best] ||
-		    (var[k] == var[best] && abs32(un[k]) < abs32(un[best])))
+		/* candidate k now, k + 3 (the exact negative) in the second loop: the
+		 * Python's scan order 0..5 */
+		int16_t u0 = (int16_t)mulsr((int32_t)s_val - m, INV6, INV6_SHIFT);
+		int16_t uk0 = sat16((int32_t)u0 + m);
+		if (k == 0) {
+			best_var = v;
+			best_un = u0;
+			best_uk = uk0;
+		} else if (v < best_var || (v == best_var && abs32(u0) < abs32(best_un))) {
 			best = k;
+			best_var = v;
+			best_un = u0;
+			best_uk = uk0;
+		}
+		int16_t u3 = (int16_t)mulsr((int32_t)s_val + m, INV6, INV6_SHIFT);
+		k3_var[k] = v;
+		k3_un[k] = u3;
+		k3_uk[k] = sat16((int32_t)u3 - m);
 	}
-	*uk_out = uk[best];
-	*un_out = un[best];
+	for (uint8_t k = 0; k < 3; k++) {
+		int32_t v = k3_var[k];
+		if (v < best_var || (v == best_var && abs32(k3_un[k]) < abs32(best_un))) {
+			best = (uint8_t)(k + 3u);
+			best_var = v;
+			best_un = k3_un[k];
+			best_uk = k3_uk[k];
+		}
+	}
+	*uk_out = best_uk;
+	*un_out = best_un;
 	return best;
 }
 
-/* e_u g(r, eps) of 3.10, Q14 (adaptive.py _ratio_q14) */
-static int16_t ratio_q14(int16_t eu, int32_t r)
+/* e_u g(r, eps) of 3.10, Q14 (adaptive.py _ratio_q14); 0 <= r <= ADA_R_MAX */
+static int16_t ratio_q14(int16_t eu, int16_t r)
 {
 	if (r > EPS_RU) {
 		uint8_t e;
-		uint16_t rec = adaptive_recip_norm((uint32_t)r, &e);
-		int32_t p = (int32_t)eu * (int16_t)rec + ((int32_t)1 << (e - 15u)); /* rec < 2**15 */
+		uint16_t rec = adaptive_recip_norm((uint32_t)(uint16_t)r, &e);
+		/* r < 2**15: e - 14 in 10..15; rec < 2**15 */
+		int32_t p = (int32_t)eu * (int16_t)rec + ((int32_t)1 << (e - 15u));
 		return sat16(asr32(p, (uint8_t)(e - 14u)));
 	}
 	int16_t a = sat16(mulsr16(eu, INV_EPS_Q14, INV_EPS_Q14_SHIFT));
-	int32_t b = mulsr16((int16_t)r, INV_EPS_Q14, INV_EPS_Q14_SHIFT); /* 0 <= r <= EPS_RU */
-	return sat16(mulsr16(a, (int16_t)b, 14));                        /* b <= 2**14 */
+	int32_t b = mulsr16(r, INV_EPS_Q14, INV_EPS_Q14_SHIFT); /* 0 <= r <= EPS_RU */
+	return sat16(mulsr16(a, (int16_t)b, 14));               /* b <= 2**14 */
+}
+
+/* 3.41 for every rotor (slot 1), gated by the caller; returns AFLAG_CLAMP or 0 */
+static uint8_t update_341(adaptive_state_t *s, const int16_t r[N_ROTORS], const int16_t lam14[N_ROTORS])
+{
+	uint8_t flags = 0;
+	for (uint8_t i = 0; i < N_ROTORS; i++) {
+		int16_t eu = (i == s->he_k) ? s->he_uk : s->he_un;
+		int16_t ratio = ratio_q14(eu, r[i]);
+		/* |lam14 ratio| >> 14 < 2**16, times TG (<= 2**14) < 2**30 */
+		int32_t step = mulsr(mulsr16(lam14[i], ratio, 14), TG, TG_SHIFT);
+		int32_t lam = s->lam_q16[i] + step;
+		if (lam <= LAMBDA_MIN_Q16) {
+			lam = LAMBDA_MIN_Q16;
+			flags = AFLAG_CLAMP;
+		} else if (lam >= LAMBDA_MAX_Q16) {
+			lam = LAMBDA_MAX_Q16;
+			flags = AFLAG_CLAMP;
+		}
+		s->lam_q16[i] = lam;
+	}
+	return flags;
+}
+
+/* mixer stage 0: snapshot (abandoned -> 0) and N2 = E2 diag(snap^2) E2^T, adds only */
+static void stage_snapshot(adaptive_state_t *s)
+{
+	int32_t mu[N_ROTORS];
+	for (uint8_t i = 0; i < N_ROTORS; i++) {
+		int16_t l14 = (int16_t)(s->lam_q16[i] >> 2);
+		if (l14 < ABANDON_Q14)
+			l14 = 0;
+		s->snap_q14[i] = l14;
+		mu[i] = ((int32_t)l14 * l14) >> 4; /* 16x16 */
+	}
+	for (uint8_t a = 0; a < 4; a++)
+		for (uint8_t b = a; b < 4; b++) {
+			int32_t acc = 0;
+			for (uint8_t i = 0; i < N_ROTORS; i++) {
+				int8_t c = (int8_t)(e2[N_ROTORS * a + i] * e2[N_ROTORS * b + i]);
+				acc = addmul_small(acc, c, mu[i]);
+			}
+			s->n[nidx[a][b]] = acc;
+		}
+	s->solve_ok = 1;
+	s->clip = 0;
+}
+
+/* mixer stages 1-4: one symmetric sweep pivot kp into -N2^-1 */
+static void stage_pivot(adaptive_state_t *s, uint8_t kp)
+{
+	int32_t piv = s->n[nidx[kp][kp]];
+	if (piv < PIVOT_MIN_Q24) {
+		s->solve_ok = 0;
+		return;
+	}
+	uint8_t e;
+	uint16_t rec = adaptive_recip_norm((uint32_t)piv, &e); /* piv >= 2**18: e in 33..45 */
+	int32_t t[4] = {0, 0, 0, 0};
+	for (uint8_t i = 0; i < 4; i++)
+		if (i != kp)
+			t[i] = mulsr64_16(s->n[nidx[i][kp]], (int16_t)rec, (uint8_t)(e - 24u)); /* rec < 2**15 */
+	for (uint8_t i = 0; i < 4; i++) {
+		if (i == kp)
+			continue;
+		for (uint8_t j = i; j < 4; j++) {
+			if (j == kp)
+				continue;
+			int32_t prod = mulsr64(s->n[nidx[i][kp]], t[j], 24);
+			s->n[nidx[i][j]] = (int32_t)((uint32_t)s->n[nidx[i][j]] - (uint32_t)prod);
+		}
+	}
+	for (uint8_t i = 0; i < 4; i++)
+		if (i != kp)
+			s->n[nidx[i][kp]] = t[i];
+	s->n[nidx[kp][kp]] = -((int32_t)rec << (48u - e));
+}
+
+/* mixer stage 5: G = -N2^-1 times the column constants */
+static void stage_columns(adaptive_state_t *s)
+{
+	for (uint8_t a = 0; a < 4; a++)
+		for (uint8_t j = 0; j < MIX_COLS; j++) {
+			int32_t xa = (int32_t)(0u - (uint32_t)s->n[nidx[a][j]]);
+			s->g[a][j] = mulsr64(xa, mixc_k[j], mixc_s[j]);
+		}
+}
+
+/* mixer stages 6, 7: rows first .. first + 2 of Lambda E2^T G */
+static void stage_rows(adaptive_state_t *s, uint8_t first)
+{
+	for (uint8_t i = first; i < first + 3u; i++) {
+		int16_t lam_s = s->snap_q14[i];
+		for (uint8_t j = 0; j < MIX_COLS; j++) {
+			int32_t y = 0;
+			for (uint8_t a = 0; a < 4; a++) {
+				int8_t c = e2[N_ROTORS * a + i];
+				uint32_t g = (uint32_t)s->g[a][j];
+				uint32_t p = c == 0 ? 0u : (c == 1 || c == -1) ? g : g << 1;
+				y = (c < 0) ? (int32_t)((uint32_t)y - p) : wadd32(y, (int32_t)p);
+			}
+			int32_t v = mulsr64_16(y, lam_s, 18);
+			if (v > 32767L || v < -32768L)
+				s->clip = 1;
+			s->next[i][j] = sat16(v);
+		}
+	}
 }
 
 void adaptive_step(const adaptive_inputs_t *in, adaptive_state_t *s, adaptive_outputs_t *out)
@@ -245,28 +468,29 @@ void adaptive_step(const adaptive_inputs_t *in, adaptive_state_t *s, adaptive_ou
 		out->rotor = 0;
 		out->e_uk = 0;
 		out->e_un = 0;
-		for (uint8_t i = 0; i < N_ROTORS; i++)
-			for (uint8_t j = 0; j < MIX_COLS; j++)
-				out->mix[i][j] = s->mix[i][j];
+		memcpy(out->mix, s->mix, sizeof(out->mix));
 		out->abandoned = 0;
 		out->flags = 0;
 		return;
 	}
 
+	/*PROF*/
 	/* 2. r = lambda_hat ulag (RU); the lag then takes this frame's command */
-	int32_t r[N_ROTORS];
+	int16_t r[N_ROTORS];
 	int16_t lam14[N_ROTORS];
 	for (uint8_t i = 0; i < N_ROTORS; i++) {
-		lam14[i] = (int16_t)(s->lam_q16[i] >> 2);
+		int16_t l14 = (int16_t)(s->lam_q16[i] >> 2);
+		lam14[i] = l14;
 		int32_t ul = s->ulag[i];
-		int32_t ur = clamp32(ul >> 4, 0, ADA_R_MAX);
+		int16_t ur = (int16_t)clamp32(ul >> 4, 0, ADA_R_MAX);
 		/* ur <= ADA_R_MAX and lam14 <= 24576 fit int16_t */
-		r[i] = clamp32(mulsr16((int16_t)ur, lam14[i], 14), 0, ADA_R_MAX);
+		r[i] = (int16_t)clamp32(mulsr16(ur, l14, 14), 0, ADA_R_MAX);
 		int32_t u16 = in->u_q4[i] >> ULAG_SHIFT;
 		ul = ul + mulsr16(sat16((u16 - ul) >> 4), LAG, LAG_SHIFT);
 		s->ulag[i] = ul;
 	}
 
+	/*PROF*/
 	/* 3. model, error, filter */
 	const int16_t meas8[4] = {in->wdot_q8, in->pdot_q8, in->qdot_q8, in->rdot_q8};
 	int32_t *const errp[4] = {&s->err_w_q12, &s->err_p_q12, &s->err_q_q12, &s->err_r_q12};
@@ -283,120 +507,46 @@ void adaptive_step(const adaptive_inputs_t *in, adaptive_state_t *s, adaptive_ou
 		eh[a] = sat16(err >> 2);
 	}
 
-	/* 4. h(e) */
-	int16_t e_uk, e_un;
-	uint8_t k = project_q10(eh, &e_uk, &e_un);
-
-	/* 5. 3.41, gated */
-	if (in->in_air && in->enabled && !in->saturated) {
-		flags |= AFLAG_ADAPTED;
-		for (uint8_t i = 0; i < N_ROTORS; i++) {
-			int16_t eu = (i == k) ? e_uk : e_un;
-			int16_t ratio = ratio_q14(eu, r[i]);
-			int32_t step = mulsr(mulsr16(lam14[i], ratio, 14), TG, TG_SHIFT);
-			int32_t lam = s->lam_q16[i] + step;
-			if (lam <= LAMBDA_MIN_Q16) {
-				lam = LAMBDA_MIN_Q16;
-				flags |= AFLAG_CLAMP;
-			} else if (lam >= LAMBDA_MAX_Q16) {
-				lam = LAMBDA_MAX_Q16;
-				flags |= AFLAG_CLAMP;
+	/*PROF*/
+	/* 4., 5. the slot of this frame: 0 h(e), 1 3.41, 2 and 3 a mixer stage each */
+	uint8_t slot = (uint8_t)(s->frame & 3u);
+	if (slot == 0) {
+		int16_t e_uk, e_un;
+		s->he_k = project_q10(eh, &e_uk, &e_un);
+		s->he_uk = e_uk;
+		s->he_un = e_un;
+	} else if (slot == 1) {
+		if (in->in_air && in->enabled && !in->saturated)
+			flags = (uint8_t)(AFLAG_ADAPTED | update_341(s, r, lam14));
+	} else {
+		/* 6. one stage of 3.42 */
+		uint8_t stage = (uint8_t)(((s->frame >> 2) << 1) | (slot - 2u));
+		if (stage == 0)
+			stage_snapshot(s);
+		else if (!s->solve_ok)
+			;
+		else if (stage <= 4)
+			stage_pivot(s, (uint8_t)(stage - 1u));
+		else if (stage == 5)
+			stage_columns(s);
+		else {
+			stage_rows(s, stage == 6 ? 0 : 3);
+			if (stage == 7) {
+				uint8_t mask = 0;
+				for (uint8_t i = 0; i < N_ROTORS; i++)
+					if (s->snap_q14[i] == 0)
+						mask |= (uint8_t)(1u << i);
+				memcpy(s->mix, s->next, sizeof(s->mix));
+				s->abandoned = mask;
+				flags |= AFLAG_PUBLISHED;
 			}
-			s->lam_q16[i] = lam;
 		}
 	}
-
-	/* 6. one stage of 3.42 */
-	uint8_t stage = s->frame;
-	if (stage == 0) {
-		int32_t mu[N_ROTORS];
-		for (uint8_t i = 0; i < N_ROTORS; i++) {
-			int16_t l14 = (int16_t)(s->lam_q16[i] >> 2);
-			if (l14 < ABANDON_Q14)
-				l14 = 0;
-			s->snap_q14[i] = l14;
-			mu[i] = ((int32_t)l14 * l14) >> 4; /* 16x16 */
-		}
-		for (uint8_t a = 0; a < 4; a++)
-			for (uint8_t b = a; b < 4; b++) {
-				int32_t acc = 0;
-				for (uint8_t i = 0; i < N_ROTORS; i++) {
-					int8_t c = (int8_t)(e2[N_ROTORS * a + i] * e2[N_ROTORS * b + i]);
-					acc = addmul_small(acc, c, mu[i]);
-				}
-				s->n[nidx[a][b]] = acc;
-			}
-		s->solve_ok = 1;
-		s->clip = 0;
-	} else if (stage <= 4) {
-		if (s->solve_ok) {
-			uint8_t kp = (uint8_t)(stage - 1u);
-			int32_t piv = s->n[nidx[kp][kp]];
-			if (piv < PIVOT_MIN_Q24) {
-				s->solve_ok = 0;
-			} else {
-				uint8_t e;
-				uint16_t rec = adaptive_recip_norm((uint32_t)piv, &e);
-				int32_t t[4] = {0, 0, 0, 0};
-				for (uint8_t i = 0; i < 4; i++)
-					if (i != kp)
-						t[i] = mulsr64(s->n[nidx[i][kp]], rec, (uint8_t)(e - 24u));
-				for (uint8_t i = 0; i < 4; i++) {
-					if (i == kp)
-						continue;
-					for (uint8_t j = i; j < 4; j++) {
-						if (j == kp)
-							continue;
-						int32_t prod = mulsr64(s->n[nidx[i][kp]], t[j], 24);
-						s->n[nidx[i][j]] = (int32_t)((uint32_t)s->n[nidx[i][j]] - (uint32_t)prod);
-					}
-				}
-				for (uint8_t i = 0; i < 4; i++)
-					if (i != kp)
-						s->n[nidx[i][kp]] = t[i];
-				s->n[nidx[kp][kp]] = -((int32_t)rec << (48u - e));
-			}
-		}
-	} else if (stage == 5) {
-		if (s->solve_ok) {
-			for (uint8_t a = 0; a < 4; a++)
-				for (uint8_t j = 0; j < MIX_COLS; j++) {
-					int32_t xa = (int32_t)(0u - (uint32_t)s->n[nidx[a][j]]);
-					s->g[a][j] = mulsr64(xa, mixc_k[j], mixc_s[j]);
-				}
-		}
-	} else if (stage <= 7 && s->solve_ok) {
-		uint8_t first = (stage == 6) ? 0 : 3;
-		for (uint8_t i = first; i < first + 3u; i++) {
-			int16_t lam_s = s->snap_q14[i];
-			for (uint8_t j = 0; j < MIX_COLS; j++) {
-				int32_t y = 0;
-				for (uint8_t a = 0; a < 4; a++) {
-					int8_t c = e2[N_ROTORS * a + i];
-					uint32_t g = (uint32_t)s->g[a][j];
-					uint32_t p = c == 0 ? 0u : (c == 1 || c == -1) ? g : g << 1;
-					y = (c < 0) ? (int32_t)((uint32_t)y - p) : wadd32(y, (int32_t)p);
-				}
-				int32_t v = mulsr64(y, lam_s, 18);
-				if (v > 32767L || v < -32768L)
-					s->clip = 1;
-				s->next[i][j] = sat16(v);
-			}
-		}
-		if (stage == 7) {
-			uint8_t mask = 0;
-			for (uint8_t i = 0; i < N_ROTORS; i++)
-				if (s->snap_q14[i] == 0)
-					mask |= (uint8_t)(1u << i);
-			memcpy(s->mix, s->next, sizeof(s->mix));
-			s->abandoned = mask;
-			flags |= AFLAG_PUBLISHED;
-		}
-	}
-	stage++;
-	if (stage >= MIXER_PERIOD)
-		stage = 0;
-	s->frame = stage;
+	/*PROF*/
+	uint8_t frame = (uint8_t)(s->frame + 1u);
+	if (frame >= MIXER_PERIOD)
+		frame = 0;
+	s->frame = frame;
 	if (!s->solve_ok)
 		flags |= AFLAG_SINGULAR;
 	if (s->clip)
@@ -404,9 +554,9 @@ void adaptive_step(const adaptive_inputs_t *in, adaptive_state_t *s, adaptive_ou
 
 	for (uint8_t i = 0; i < N_ROTORS; i++)
 		out->lam_q14[i] = (int16_t)(s->lam_q16[i] >> 2);
-	out->rotor = (uint8_t)(k + 1u);
-	out->e_uk = e_uk;
-	out->e_un = e_un;
+	out->rotor = (uint8_t)(s->he_k + 1u);
+	out->e_uk = s->he_uk;
+	out->e_un = s->he_un;
 	memcpy(out->mix, s->mix, sizeof(out->mix));
 	out->abandoned = s->abandoned;
 	out->flags = flags;

@@ -13,8 +13,9 @@
 #define EPS_RU (659L) /* int32_t: eps of 3.10 (21079.4 (rad/s)^2), RU. */
 #define INV_EPS_Q14 (12729L) /* int32_t: RU -> Q14 fraction of eps (real factor 24.861912) */
 #define INV_EPS_Q14_SHIFT (9) /* uint8_t: shift of INV_EPS_Q14 */
-#define TG (8192L) /* int32_t: T gamma, Q14 -> Q16 (real factor 0.0625) */
-#define TG_SHIFT (17) /* uint8_t: shift of TG */
+#define ADAPT_PERIOD (4) /* uint8_t: Frames per update of 3.41. */
+#define TG (8192L) /* int32_t: T gamma, Q14 -> Q16 (real factor 0.25) */
+#define TG_SHIFT (15) /* uint8_t: shift of TG */
 #define PRED_W (1041L) /* int32_t: sum_i E2[0][i] r_i (RU) -> Q12 (real factor 0.508148676) */
 #define PRED_W_SHIFT (11) /* uint8_t: shift of PRED_W */
 #define PRED_P (1758L) /* int32_t: sum_i E2[1][i] r_i (RU) -> Q12 (real factor 6.8672161) */
@@ -42,7 +43,7 @@
 #define INV3_SHIFT (15) /* uint8_t: shift of INV3 */
 #define INV6 (10923L) /* int32_t: 1/6 (real factor 0.166666667) */
 #define INV6_SHIFT (16) /* uint8_t: shift of INV6 */
-#define MIXER_PERIOD (8) /* uint8_t: Frames per recomputation of 3.42. */
+#define MIXER_PERIOD (16) /* uint8_t: Frames per recomputation of 3.42. */
 #define PIVOT_MIN_Q24 (262144L) /* int32_t: Smallest pivot of the sweep, Q24. */
 #define MIXC_0 (8254088L) /* int32_t: N2^-1 (Q24) -> mixer LSB x 16, column 0 (real factor 0.122995499) */
 #define MIXC_0_SHIFT (26) /* uint8_t: shift of MIXC_0 */
@@ -91,6 +92,9 @@ typedef struct {
     int32_t err_q_q12;
     int32_t err_r_q12;
     uint8_t frame;
+    uint8_t he_k;
+    int16_t he_uk;
+    int16_t he_un;
     uint8_t solve_ok;
     int16_t snap_q14[6];
     int32_t n[10];

@@ -66,8 +66,11 @@ class AdaptiveParams:
     (``firmware/law/adaptive.py``) applies to the error between the measured rates and
     the lagged model prediction, i.e. to both alike (THESIS_GAPS 1.6.2); not given by
     the thesis: short against ``1/gamma`` so it delays the 95 % time by ~0.03 s only.
+    ``adapt_period_frames``: the integer law runs h(e) and 3.41 once per this many
+    128 Hz frames (32 Hz; the AVR's cycle budget, docs/control.md): frame mod 4 is
+    0 h(e), 1 3.41, 2 and 3 one mixer stage each.
     ``mixer_period_frames``: the integer law recomputes 3.42 over this many 128 Hz
-    frames (THESIS_GAPS 1.7: 16 Hz), one stage of the 4x4 solve per frame.
+    frames (8 Hz), eight stages of the 4x4 solve, two per ``adapt_period_frames``.
     """
 
     gamma_per_s: float = 2.0
@@ -77,7 +80,8 @@ class AdaptiveParams:
     abandon_below: float = 0.1
     tie_rel: float = 1e-9
     meas_filter_tau_s: float = 0.025
-    mixer_period_frames: int = 8
+    adapt_period_frames: int = 4
+    mixer_period_frames: int = 16
 
     def eps(self, params: HexacopterParams = HEXA_XL) -> float:
         """``eps`` of 3.10 in (rad/s)^2."""

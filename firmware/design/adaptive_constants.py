@@ -127,7 +127,11 @@ def constants(params: AdaptiveParams = DEFAULT, phys: Physical | None = None) ->
     eps_ru = round(params.eps() / RU)
     c("EPS_RU", eps_ru, f"eps of 3.10 ({params.eps():.1f} (rad/s)^2), RU.")
     k("INV_EPS_Q14", 2.0**Q_LAM_MUL / eps_ru, 16383, "RU -> Q14 fraction of eps")
-    k("TG", t_s * params.gamma_per_s * 2 ** (Q_LAM - Q_LAM_MUL), 16383, "T gamma, Q14 -> Q16")
+    if (params.adapt_period_frames, params.mixer_period_frames) != (4, 16):
+        raise ValueError("the integer law's schedule is fixed: 3.41 every 4 frames, 3.42 in 16")
+    c("ADAPT_PERIOD", params.adapt_period_frames, "Frames per update of 3.41.", "uint8_t")
+    t_upd = t_s * params.adapt_period_frames
+    k("TG", t_upd * params.gamma_per_s * 2 ** (Q_LAM - Q_LAM_MUL), 16383, "T gamma, Q14 -> Q16")
     # model prediction E r (Q12) from sum2_a = sum_i E2_ai r_i (RU): E r = D_a (sum2/2) RU
     for a, row in enumerate("WPQR"):
         k(
@@ -184,8 +188,6 @@ def constants(params: AdaptiveParams = DEFAULT, phys: Physical | None = None) ->
         shift_j = getattr(LC, f"MIX_SHIFT_{j}")
         cj = 2.0 ** (shift_j - 3) / d[j]
         k(f"MIXC_{j}", cj * 16 / 2**Q_N, K_MAX_WIDE, f"N2^-1 (Q24) -> mixer LSB x 16, column {j}")
-    if params.mixer_period_frames < 8:
-        raise ValueError("the mixer recomputation needs 8 frames (stages 0..7)")
     return out
 
 

@@ -203,11 +203,17 @@ def adaptive_step(inp: AdaptiveInputs, st: AdaptiveState) -> tuple[AdaptiveOutpu
         setattr(s, ERR[a], err)
         eh[a] = sat16(err >> 2)  # Q10
 
-    # ------------------------------------------------ 4. h(e)
-    k, e_uk, e_un = project_q10(eh)
-
-    # ------------------------------------------------ 5. 3.41, gated
-    if inp.in_air and inp.enabled and not inp.saturated:
+    # ------------------------------------------------ 4., 5. the slot of this frame
+    # frame mod 4: 0 h(e), 1 3.41, 2 and 3 one mixer stage each (the cycle budget)
+    slot = s.frame & 3
+    if slot == 0:
+        k, e_uk, e_un = project_q10(eh)
+        s.he_k = k
+        s.he_uk = e_uk
+        s.he_un = e_un
+    else:
+        k, e_uk, e_un = s.he_k, s.he_uk, s.he_un
+    if slot == 1 and inp.in_air and inp.enabled and not inp.saturated:
         flags |= AFLAG_ADAPTED
         for i in range(N_ROTORS):
             eu = e_uk if i == k else e_un
@@ -223,7 +229,7 @@ def adaptive_step(inp: AdaptiveInputs, st: AdaptiveState) -> tuple[AdaptiveOutpu
             setattr(s, LAM[i], lam)
 
     # ------------------------------------------------ 6. one stage of 3.42
-    stage = s.frame
+    stage = ((s.frame >> 2) << 1) | (slot - 2) if slot >= 2 else -1
     if stage == 0:
         mu = [0] * N_ROTORS
         for i in range(N_ROTORS):
@@ -240,7 +246,7 @@ def adaptive_step(inp: AdaptiveInputs, st: AdaptiveState) -> tuple[AdaptiveOutpu
                 setattr(s, _n_name(a, b), acc)
         s.solve_ok = 1
         s.clip = 0
-    elif stage <= 4:
+    elif 1 <= stage <= 4:
         if s.solve_ok:
             kp = stage - 1
             piv = getattr(s, _n_name(kp, kp))
@@ -271,7 +277,7 @@ def adaptive_step(inp: AdaptiveInputs, st: AdaptiveState) -> tuple[AdaptiveOutpu
                 for j in range(MIX_COLS):
                     xa = wrap32(-getattr(s, _n_name(a, j)))  # N2^-1, Q24
                     setattr(s, G[4 * a + j], mulsr64(xa, MIXC[j][0], MIXC[j][1]))
-    elif stage <= 7 and s.solve_ok:
+    elif stage >= 6 and s.solve_ok:
         first = 0 if stage == 6 else 3
         for i in range(first, first + 3):
             lam_s = getattr(s, SNAP[i])
@@ -292,10 +298,10 @@ def adaptive_step(inp: AdaptiveInputs, st: AdaptiveState) -> tuple[AdaptiveOutpu
                 setattr(s, MIX[n], getattr(s, NEXT[n]))
             s.abandoned = mask
             flags |= AFLAG_PUBLISHED
-    stage += 1
-    if stage >= A.MIXER_PERIOD:
-        stage = 0
-    s.frame = stage
+    frame = s.frame + 1
+    if frame >= A.MIXER_PERIOD:
+        frame = 0
+    s.frame = frame
     if not s.solve_ok:
         flags |= AFLAG_SINGULAR
     if s.clip:

@@ -66,7 +66,11 @@ class AdaptiveState(_Codec):
     * ``err_w_q12``, ``err_p_q12``, ``err_q_q12``, ``err_r_q12``: measured rate minus
       the model ``E diag(lambda_hat) ulag``, through the measurement low-pass
       (``meas_filter_tau_s``), m/s^2 and rad/s^2, Q12.
-    * ``frame``: stage of the mixer recomputation, 0 .. ``MIXER_PERIOD - 1``.
+    * ``frame``: position in the schedule, 0 .. ``MIXER_PERIOD - 1`` (16): ``frame & 3``
+      is the slot (0 h(e), 1 3.41, 2 and 3 a mixer stage), ``2 (frame >> 2) + slot - 2``
+      the mixer stage 0..7.
+    * ``he_k``, ``he_uk``, ``he_un``: the latest h(e) (slot 0): rotor 0..5 and its
+      contributions in RU, used by the next 3.41 (slot 1) and output every frame.
     * ``solve_ok``: 1 while the recomputation in progress is valid (0 after a
       pivot below ``PIVOT_MIN_Q24``: that round publishes nothing).
     * ``snap_q14_1`` .. ``snap_q14_6``: the estimates (Q14) the recomputation in
@@ -101,6 +105,9 @@ class AdaptiveState(_Codec):
     err_q_q12: I32 = 0
     err_r_q12: I32 = 0
     frame: U8 = 0
+    he_k: U8 = 0
+    he_uk: I16 = 0
+    he_un: I16 = 0
     solve_ok: U8 = 0
     snap_q14_1: I16 = 0
     snap_q14_2: I16 = 0
