@@ -44,18 +44,92 @@ static const uint8_t mixc_s[4] = {MIXC_0_SHIFT, MIXC_1_SHIFT, MIXC_2_SHIFT, MIXC
 /* index of the upper-triangle entry (a, b) of the work matrix in state->n */
 static const uint8_t nidx[4][4] = {{0, 1, 2, 3}, {1, 4, 5, 6}, {2, 5, 7, 8}, {3, 6, 8, 9}};
 
-/* v >> s (arithmetic) with byte moves first (see law.c asr32). */
-static inline __attribute__((always_inline)) int32_t asr32(int32_t v, uint8_t s)
+#define AI inline __attribute__((always_inline))
+
+/*
+ * Shifts.  avr-gcc -Os turns every constant shift of an int32_t that is not a
+ * multiple of 8 into a loop of one bit per pass (6 cycles a bit), and folds
+ * (v >> 8) >> 6 back into one loop of 14.  KEEP is an empty asm that takes the
+ * value in and out of registers: it ends the folding, so a shift by 8 or 16 stays
+ * the byte moves it is, and only the remainder loops (or a 16-bit shift does).
+ */
+#define KEEP(v) __asm__("" : "+r"(v))
+
+static AI int32_t sr8(int32_t v)
+{
+	v >>= 8;
+	KEEP(v);
+	return v;
+}
+
+static AI int16_t sr16(int32_t v)
+{
+	int16_t h = (int16_t)(v >> 16);
+	KEEP(h);
+	return h;
+}
+
+/* v >> s (arithmetic), byte moves first */
+static AI int32_t asr32(int32_t v, uint8_t s)
 {
 	if (s >= 16u)
-		return (int32_t)(int16_t)((int16_t)(v >> 16) >> (s - 16u));
+		return (int32_t)(int16_t)(sr16(v) >> (s - 16u));
 	if (s >= 8u)
-		return (v >> 8) >> (s - 8u);
+		return sr8(v) >> (s - 8u);
 	return v >> s;
 }
 
+/*
+ * v >> s for 8 <= s <= 16 where the result fits int16_t (each caller says why):
+ * v = h 2**16 + m 2**8 + l gives v >> s = h 2**(16-s) + (m >> (s-8)), the second
+ * term below 2**(16-s), so the two are one 16-bit word and no 32-bit shift is done.
+ */
+static AI int16_t asr32_16(int32_t v, uint8_t s)
+{
+	uint16_t h = (uint16_t)sr16(v);
+	uint8_t m = (uint8_t)sr8(v);
+	return (int16_t)((uint16_t)(h << (16u - s)) | (uint8_t)(m >> (s - 8u)));
+}
+
+/* v >> s for 0 <= s <= 8 where the result fits int16_t: as asr32_16, h = v >> 8 */
+static AI int16_t asr32_16lo(int32_t v, uint8_t s)
+{
+	uint16_t h = (uint16_t)sr8(v);
+	uint8_t m = (uint8_t)v;
+	if (s == 0)
+		return (int16_t)v;
+	return (int16_t)((uint16_t)(h << (8u - s)) | (uint8_t)(m >> s));
+}
+
+/* 16x16 -> 32 unsigned product (libgcc __umulhisi3) */
+static AI uint32_t umul16(uint16_t a, uint16_t b)
+{
+	/*
+	 * Four MULs inline: avr-gcc -Os otherwise widens both operands and calls the
+	 * 32x32 __mulsi3 (about 45 cycles plus the moves) for this product.
+	 */
+	uint32_t p;
+	__asm__("mul %A1, %A2\n\t"
+		"movw %A0, r0\n\t"
+		"mul %B1, %B2\n\t"
+		"movw %C0, r0\n\t"
+		"mul %A1, %B2\n\t"
+		"add %B0, r0\n\t"
+		"adc %C0, r1\n\t"
+		"clr r1\n\t"
+		"adc %D0, r1\n\t"
+		"mul %B1, %A2\n\t"
+		"add %B0, r0\n\t"
+		"adc %C0, r1\n\t"
+		"clr r1\n\t"
+		"adc %D0, r1"
+		: "=&r"(p)
+		: "r"(a), "r"(b));
+	return p;
+}
+
 /* (int32_t)(((int32_t)x * k + (1L << (s - 1))) >> s), or x * k for s == 0 */
-static inline __attribute__((always_inline)) int32_t mulsr(int32_t x, int32_t k, uint8_t s)
+static AI int32_t mulsr(int32_t x, int32_t k, uint8_t s)
 {
 	uint32_t p = (uint32_t)x * (uint32_t)k;
 	if (s == 0)
@@ -69,7 +143,7 @@ static inline __attribute__((always_inline)) int32_t mulsr(int32_t x, int32_t k,
  * the 32x32 one.  Same bits as mulsr wherever the Python's operands fit int16_t
  * (each call site says why), since then |x k| < 2**30 and nothing wraps.
  */
-static inline __attribute__((always_inline)) int32_t mulsr16(int16_t x, int16_t k, uint8_t s)
+static AI int32_t mulsr16(int16_t x, int16_t k, uint8_t s)
 {
 	int32_t p = (int32_t)x * k;
 	return asr32(p + ((int32_t)1 << (s - 1u)), s);
@@ -124,11 +198,6 @@ static int32_t wide_sr(uint32_t lo, int32_t hi, uint8_t s)
 	return (int32_t)v;
 }
 
-/* 16x16 -> 32 unsigned product (libgcc __umulhisi3) */
-static inline __attribute__((always_inline)) uint32_t umul16(uint16_t a, uint16_t b)
-{
-	return (uint32_t)a * b;
-}
 
 /*
  * mulsr64(a, b, s) for int32 a, b: |a| |b| from four unsigned 16x16 pieces (two when
@@ -458,6 +527,40 @@ static void stage_rows(adaptive_state_t *s, uint8_t first)
 	}
 }
 
+/*
+ * One row of the model and its error filter (adaptive.py step 3), inlined with a
+ * constant row a so that the E2 entries and the shifts are constants: the row sum
+ * is adds only.  |sum2| <= 12 ADA_R_MAX < 2**19; meas - pred - err below 2**21.
+ */
+static AI int16_t model_axis(uint8_t a, const int16_t r[N_ROTORS], int16_t meas8, int32_t *errp)
+{
+	const int8_t *row = &e2[N_ROTORS * a];
+	int32_t sum2 = addmul_small(0, row[0], r[0]);
+	sum2 = addmul_small(sum2, row[1], r[1]);
+	sum2 = addmul_small(sum2, row[2], r[2]);
+	sum2 = addmul_small(sum2, row[3], r[3]);
+	sum2 = addmul_small(sum2, row[4], r[4]);
+	sum2 = addmul_small(sum2, row[5], r[5]);
+	int32_t pred = mulsr(sum2, pred_k[a], pred_s[a]);
+	int32_t meas = (int32_t)meas8 << 4;
+	int32_t err = *errp;
+	int32_t x = meas - pred - err;
+	int16_t d;
+	if (x >= (32768L << 2))
+		d = 32767;
+	else if (x < -(32768L << 2))
+		d = -32768;
+	else
+		d = asr32_16lo(x, 2);
+	err = err + mulsr16(d, MEAS, MEAS_SHIFT);
+	*errp = err;
+	if (err >= (32768L << 2))
+		return 32767;
+	if (err < -(32768L << 2))
+		return -32768;
+	return asr32_16lo(err, 2);
+}
+
 void adaptive_step(const adaptive_inputs_t *in, adaptive_state_t *s, adaptive_outputs_t *out)
 {
 	uint8_t flags = 0;
@@ -479,33 +582,46 @@ void adaptive_step(const adaptive_inputs_t *in, adaptive_state_t *s, adaptive_ou
 	int16_t r[N_ROTORS];
 	int16_t lam14[N_ROTORS];
 	for (uint8_t i = 0; i < N_ROTORS; i++) {
-		int16_t l14 = (int16_t)(s->lam_q16[i] >> 2);
+		int16_t l14 = (int16_t)(s->lam_q16[i] >> 2); /* 0 .. 24576 */
 		lam14[i] = l14;
 		int32_t ul = s->ulag[i];
-		int16_t ur = (int16_t)clamp32(ul >> 4, 0, ADA_R_MAX);
-		/* ur <= ADA_R_MAX and lam14 <= 24576 fit int16_t */
-		r[i] = (int16_t)clamp32(mulsr16(ur, l14, 14), 0, ADA_R_MAX);
-		int32_t u16 = in->u_q4[i] >> ULAG_SHIFT;
-		ul = ul + mulsr16(sat16((u16 - ul) >> 4), LAG, LAG_SHIFT);
+		/* ur = clamp(ul >> 4, 0, ADA_R_MAX): below 2**19 the shift is 16-bit */
+		int16_t ur;
+		if (ul < 0)
+			ur = 0;
+		else if (ul >= ((ADA_R_MAX + 1) << 4))
+			ur = ADA_R_MAX;
+		else
+			ur = asr32_16lo(ul, 4);
+		/* r = clamp((ur l14 + 2**13) >> 14, 0, ADA_R_MAX); l14 <= 0 gives <= 0 */
+		if (l14 <= 0) {
+			r[i] = 0;
+		} else {
+			uint32_t p = umul16((uint16_t)ur, (uint16_t)l14) + 8192u; /* < 2**30 */
+			uint16_t q = (uint16_t)asr32_16((int32_t)p, 14);           /* < 2**16 */
+			r[i] = q > (uint16_t)ADA_R_MAX ? (int16_t)ADA_R_MAX : (int16_t)q;
+		}
+		/* d = sat16(((u_q4 >> 5) - ul) >> 4) */
+		int32_t u = in->u_q4[i];
+		int32_t x = ((sr8(u) << 3) | (uint8_t)((uint8_t)u >> 5)) - ul; /* u_q4 >> ULAG_SHIFT */
+		int16_t d;
+		if (x >= (32768L << 4))
+			d = 32767;
+		else if (x < -(32768L << 4))
+			d = -32768;
+		else
+			d = asr32_16lo(x, 4);
+		ul = ul + mulsr16(d, LAG, LAG_SHIFT);
 		s->ulag[i] = ul;
 	}
 
 	/*PROF*/
 	/* 3. model, error, filter */
-	const int16_t meas8[4] = {in->wdot_q8, in->pdot_q8, in->qdot_q8, in->rdot_q8};
-	int32_t *const errp[4] = {&s->err_w_q12, &s->err_p_q12, &s->err_q_q12, &s->err_r_q12};
 	int16_t eh[4];
-	for (uint8_t a = 0; a < 4; a++) {
-		int32_t sum2 = 0;
-		for (uint8_t i = 0; i < N_ROTORS; i++)
-			sum2 = addmul_small(sum2, e2[N_ROTORS * a + i], r[i]);
-		int32_t pred = mulsr(sum2, pred_k[a], pred_s[a]);
-		int32_t meas = (int32_t)meas8[a] << 4;
-		int32_t err = *errp[a];
-		err = err + mulsr16(sat16((meas - pred - err) >> 2), MEAS, MEAS_SHIFT);
-		*errp[a] = err;
-		eh[a] = sat16(err >> 2);
-	}
+	eh[0] = model_axis(0, r, in->wdot_q8, &s->err_w_q12);
+	eh[1] = model_axis(1, r, in->pdot_q8, &s->err_p_q12);
+	eh[2] = model_axis(2, r, in->qdot_q8, &s->err_q_q12);
+	eh[3] = model_axis(3, r, in->rdot_q8, &s->err_r_q12);
 
 	/*PROF*/
 	/* 4., 5. the slot of this frame: 0 h(e), 1 3.41, 2 and 3 a mixer stage each */
