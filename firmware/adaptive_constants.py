@@ -49,11 +49,9 @@ PRED_R: Final = 1668
 """sum_i E2[3][i] r_i (RU) -> Q12 (real factor 0.203588923)"""
 PRED_R_SHIFT: Final = 13
 """shift of PRED_R"""
-ULAG_SHIFT: Final = 5
-"""u_q4 >> this: the lag state's format, RU x 16."""
 LAG: Final = 9480
-"""motor lag tau 0.05 s (real factor 2.31447476)"""
-LAG_SHIFT: Final = 12
+"""motor lag tau 0.05 s, alpha Q16 (real 0.144654673)"""
+LAG_SHIFT: Final = 16
 """shift of LAG"""
 MEAS: Final = 8794
 """measurement low-pass tau 0.025 s (real factor 1.07353748)"""

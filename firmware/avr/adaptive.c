@@ -584,34 +584,26 @@ void adaptive_step(const adaptive_inputs_t *in, adaptive_state_t *s, adaptive_ou
 	for (uint8_t i = 0; i < N_ROTORS; i++) {
 		int16_t l14 = (int16_t)(s->lam_q16[i] >> 2); /* 0 .. 24576 */
 		lam14[i] = l14;
-		int32_t ul = s->ulag[i];
-		/* ur = clamp(ul >> 4, 0, ADA_R_MAX): below 2**19 the shift is 16-bit */
-		int16_t ur;
-		if (ul < 0)
-			ur = 0;
-		else if (ul >= ((ADA_R_MAX + 1) << 4))
-			ur = ADA_R_MAX;
-		else
-			ur = asr32_16lo(ul, 4);
-		/* r = clamp((ur l14 + 2**13) >> 14, 0, ADA_R_MAX); l14 <= 0 gives <= 0 */
+		int16_t ul = s->ulag[i]; /* RU, 0 .. ADA_R_MAX */
+		/* r = clamp((ul l14 + 2**13) >> 14, 0, ADA_R_MAX); l14 <= 0 gives <= 0 */
 		if (l14 <= 0) {
 			r[i] = 0;
 		} else {
-			uint32_t p = umul16((uint16_t)ur, (uint16_t)l14) + 8192u; /* < 2**30 */
+			uint32_t p = umul16((uint16_t)ul, (uint16_t)l14) + 8192u; /* < 2**30 */
 			uint16_t q = (uint16_t)asr32_16((int32_t)p, 14);           /* < 2**16 */
 			r[i] = q > (uint16_t)ADA_R_MAX ? (int16_t)ADA_R_MAX : (int16_t)q;
 		}
-		/* d = sat16(((u_q4 >> 5) - ul) >> 4) */
-		int32_t u = in->u_q4[i];
-		int32_t x = ((sr8(u) << 3) | (uint8_t)((uint8_t)u >> 5)) - ul; /* u_q4 >> ULAG_SHIFT */
-		int16_t d;
-		if (x >= (32768L << 4))
-			d = 32767;
-		else if (x < -(32768L << 4))
-			d = -32768;
+		/* u = clamp(u_q4 >> 9, 0, ADA_R_MAX): below 2**24, u_q4 >> 8 fits 16 bits */
+		int32_t uq = in->u_q4[i];
+		int16_t u;
+		if (uq < 0)
+			u = 0;
+		else if (uq >= ((ADA_R_MAX + 1) << ADA_U_SHIFT))
+			u = ADA_R_MAX;
 		else
-			d = asr32_16lo(x, 4);
-		ul = ul + mulsr16(d, LAG, LAG_SHIFT);
+			u = (int16_t)((uint16_t)sr8(uq) >> (ADA_U_SHIFT - 8u));
+		/* ul moves toward u and stays in 0 .. ADA_R_MAX: the difference fits int16 */
+		ul = (int16_t)(ul + sr16((int32_t)(int16_t)(u - ul) * LAG + 32768L));
 		s->ulag[i] = ul;
 	}
 

@@ -24,9 +24,8 @@
 #define PRED_Q_SHIFT (8) /* uint8_t: shift of PRED_Q */
 #define PRED_R (1668L) /* int32_t: sum_i E2[3][i] r_i (RU) -> Q12 (real factor 0.203588923) */
 #define PRED_R_SHIFT (13) /* uint8_t: shift of PRED_R */
-#define ULAG_SHIFT (5) /* uint8_t: u_q4 >> this: the lag state's format, RU x 16. */
-#define LAG (9480L) /* int32_t: motor lag tau 0.05 s (real factor 2.31447476) */
-#define LAG_SHIFT (12) /* uint8_t: shift of LAG */
+#define LAG (9480L) /* int32_t: motor lag tau 0.05 s, alpha Q16 (real 0.144654673) */
+#define LAG_SHIFT (16) /* uint8_t: shift of LAG */
 #define MEAS (8794L) /* int32_t: measurement low-pass tau 0.025 s (real factor 1.07353748) */
 #define MEAS_SHIFT (13) /* uint8_t: shift of MEAS */
 #define X_W (16121L) /* int32_t: error Q10 / D_W -> RU (real factor 3.93585597) */
@@ -86,7 +85,7 @@ typedef struct {
 
 typedef struct {
     int32_t lam_q16[6];
-    int32_t ulag[6];
+    int16_t ulag[6];
     int32_t err_w_q12;
     int32_t err_p_q12;
     int32_t err_q_q12;

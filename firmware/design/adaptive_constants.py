@@ -144,8 +144,13 @@ def constants(params: AdaptiveParams = DEFAULT, phys: Physical | None = None) ->
     # increment per RU of difference), the measurement low-pass (Q12 per Q10)
     alpha_lag = 1.0 - math.exp(-t_s / phys.motor_tau_s)
     alpha_meas = 1.0 - math.exp(-t_s / params.meas_filter_tau_s)
-    c("ULAG_SHIFT", U_SHIFT - 4, "u_q4 >> this: the lag state's format, RU x 16.", "uint8_t")
-    k("LAG", alpha_lag * 16, 16383, f"motor lag tau {phys.motor_tau_s} s")
+    # the lag state is RU (int16): ul += mulsr(u - ul, LAG, 16); LAG < 2**15 keeps the
+    # step below |u - ul| (no overshoot) and the product of two int16 below 2**30
+    lag_q16 = round(alpha_lag * 2**16)
+    if not 0 < lag_q16 < 2**15:
+        raise ValueError("the motor lag's alpha no longer fits the int16 lag step")
+    c("LAG", lag_q16, f"motor lag tau {phys.motor_tau_s} s, alpha Q16 (real {alpha_lag:.9g})")
+    c("LAG_SHIFT", 16, "shift of LAG", "uint8_t")
     k(
         "MEAS",
         alpha_meas * 2 ** (Q_ERR - Q_ERR_H),

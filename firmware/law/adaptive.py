@@ -183,11 +183,11 @@ def adaptive_step(inp: AdaptiveInputs, st: AdaptiveState) -> tuple[AdaptiveOutpu
     lam14 = [0] * N_ROTORS
     for i in range(N_ROTORS):
         lam14[i] = getattr(s, LAM[i]) >> 2
-        ul = getattr(s, ULAG[i])
-        ur = clamp(ul >> 4, 0, A.ADA_R_MAX)
-        r[i] = clamp(mulsr(ur, lam14[i], 14), 0, A.ADA_R_MAX)  # ur lam14 < 2**30
-        u16 = getattr(inp, U[i]) >> A.ULAG_SHIFT
-        ul = ul + mulsr(sat16((u16 - ul) >> 4), A.LAG, A.LAG_SHIFT)
+        ul = getattr(s, ULAG[i])  # RU, 0 .. ADA_R_MAX
+        r[i] = clamp(mulsr(ul, lam14[i], 14), 0, A.ADA_R_MAX)  # ul lam14 < 2**30
+        u = clamp(getattr(inp, U[i]) >> A.ADA_U_SHIFT, 0, A.ADA_R_MAX)
+        # between ul and u (LAG < 2**15), so within 0 .. ADA_R_MAX; |u - ul| LAG < 2**30
+        ul = ul + mulsr(u - ul, A.LAG, A.LAG_SHIFT)
         setattr(s, ULAG[i], ul)
 
     # ------------------------------------------------ 3. model, error, filter

@@ -60,9 +60,11 @@ class AdaptiveState(_Codec):
 
     * ``lam_q16_1`` .. ``lam_q16_6``: effectiveness estimates lambda_hat, Q16
       (65536 = 1), clamped to ``[LAMBDA_MIN_Q16, LAMBDA_MAX_Q16]``.
-    * ``ulag_1`` .. ``ulag_6``: the commanded rotor speed squared through the
-      first-order motor lag (2.17, tau of ``plant.params``), i.e. what the rotors
-      deliver: RU x 16 = 2 (rad/s)^2 per LSB (``u_q4 >> 5``).
+    * ``ulag_1`` .. ``ulag_6``: the commanded rotor speed squared (clamped to
+      ``0 .. ADA_R_MAX``) through the first-order motor lag (2.17, tau of
+      ``plant.params``), i.e. what the rotors deliver: RU = 32 (rad/s)^2 per LSB
+      (``u_q4 >> 9``), int16. Rounding leaves the lag within ``0.5 / alpha`` (3 RU,
+      0.05 % of the hover value) of a constant command (docs/control.md).
     * ``err_w_q12``, ``err_p_q12``, ``err_q_q12``, ``err_r_q12``: measured rate minus
       the model ``E diag(lambda_hat) ulag``, through the measurement low-pass
       (``meas_filter_tau_s``), m/s^2 and rad/s^2, Q12.
@@ -94,12 +96,12 @@ class AdaptiveState(_Codec):
     lam_q16_4: I32 = 0
     lam_q16_5: I32 = 0
     lam_q16_6: I32 = 0
-    ulag_1: I32 = 0
-    ulag_2: I32 = 0
-    ulag_3: I32 = 0
-    ulag_4: I32 = 0
-    ulag_5: I32 = 0
-    ulag_6: I32 = 0
+    ulag_1: I16 = 0
+    ulag_2: I16 = 0
+    ulag_3: I16 = 0
+    ulag_4: I16 = 0
+    ulag_5: I16 = 0
+    ulag_6: I16 = 0
     err_w_q12: I32 = 0
     err_p_q12: I32 = 0
     err_q_q12: I32 = 0
