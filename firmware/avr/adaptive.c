@@ -173,16 +173,34 @@ static inline __attribute__((always_inline)) int32_t addmul_small(int32_t acc, i
  * s <= 27): (v + 2**(s-1)) >> s = ((v >> (s-1)) + 1) >> 1, of which only bits
  * 0..32 of v >> (s-1) reach the int32 result.
  */
-static int32_t wide_sr(uint32_t lo, int32_t hi, uint8_t s)
+static AI int32_t wide_sr(uint32_t lo, int32_t hi, uint8_t s)
 {
-	uint8_t b[9];
-	memcpy(b, &lo, 4);
-	memcpy(b + 4, &hi, 4);
-	b[8] = (uint8_t)(hi < 0 ? 0xFFu : 0u);
-	uint8_t q = (uint8_t)((s - 1u) >> 3); /* <= 4 */
+	/* v = the 40 bits from bit 8 q of hi:lo (sign-extended), q = (s - 1) / 8 <= 4 */
 	uint32_t v;
-	memcpy(&v, b + q, 4);
-	uint8_t top = b[q + 4u];
+	uint8_t top;
+	uint8_t sx = (uint8_t)(hi < 0 ? 0xFFu : 0u);
+	switch ((uint8_t)((s - 1u) >> 3)) {
+	case 0:
+		v = lo;
+		top = (uint8_t)hi;
+		break;
+	case 1:
+		v = (lo >> 8) | ((uint32_t)hi << 24);
+		top = (uint8_t)((uint32_t)hi >> 8);
+		break;
+	case 2:
+		v = (lo >> 16) | ((uint32_t)hi << 16);
+		top = (uint8_t)((uint32_t)hi >> 16);
+		break;
+	case 3:
+		v = (lo >> 24) | ((uint32_t)hi << 8);
+		top = (uint8_t)((uint32_t)hi >> 24);
+		break;
+	default:
+		v = (uint32_t)hi;
+		top = sx;
+		break;
+	}
 	for (uint8_t m = (uint8_t)((s - 1u) & 7u); m; m--) {
 		v >>= 1;
 		if (top & 1u)
@@ -198,12 +216,11 @@ static int32_t wide_sr(uint32_t lo, int32_t hi, uint8_t s)
 	return (int32_t)v;
 }
 
-
 /*
  * mulsr64(a, b, s) for int32 a, b: |a| |b| from four unsigned 16x16 pieces (two when
  * |b| < 2**16), the 64-bit negation when the signs differ, then wide_sr.
  */
-static int32_t mulsr64(int32_t a, int32_t b, uint8_t s)
+static AI int32_t mulsr64(int32_t a, int32_t b, uint8_t s)
 {
 	uint8_t neg = 0;
 	uint32_t ua = (uint32_t)a, ub = (uint32_t)b;
@@ -240,7 +257,28 @@ static int32_t mulsr64(int32_t a, int32_t b, uint8_t s)
 	return wide_sr(lo, (int32_t)hi, s);
 }
 
-#define mulsr64_16(a, b, s) mulsr64((a), (int32_t)(b), (s))
+/* mulsr64(a, b, s) for 0 <= b < 2**16: two pieces */
+static AI int32_t mulsr64_u16(int32_t a, uint16_t b, uint8_t s)
+{
+	uint8_t neg = 0;
+	uint32_t ua = (uint32_t)a;
+	if (a < 0) {
+		ua = 0u - ua;
+		neg = 1;
+	}
+	uint32_t lo = umul16((uint16_t)ua, b);
+	uint32_t x = umul16((uint16_t)(ua >> 16), b);
+	uint32_t mid = x << 16;
+	uint32_t hi = x >> 16;
+	lo += mid;
+	if (lo < mid)
+		hi++;
+	if (neg) {
+		lo = 0u - lo;
+		hi = lo ? ~hi : 0u - hi;
+	}
+	return wide_sr(lo, (int32_t)hi, s);
+}
 
 static inline int32_t clamp32(int32_t x, int32_t lo, int32_t hi)
 {
@@ -333,7 +371,7 @@ static inline uint16_t absdiff16(int16_t a, int16_t b)
  * x_a and d_a is within +-2 X_MAX = +-32000 (int16_t), |d_a - d_b| within 64000
  * (uint16_t), the >> 3 of it within 8000: the squares are 16x16 products.
  */
-static uint8_t project_q10(const int16_t eh[4], int16_t *uk_out, int16_t *un_out)
+static __attribute__((noinline)) uint8_t project_q10(const int16_t eh[4], int16_t *uk_out, int16_t *un_out)
 {
 	int16_t x[4];
 	for (uint8_t a = 0; a < 4; a++)
@@ -421,7 +459,7 @@ static int16_t ratio_q14(int16_t eu, int16_t r)
 }
 
 /* 3.41 for every rotor (slot 1), gated by the caller; returns AFLAG_CLAMP or 0 */
-static uint8_t update_341(adaptive_state_t *s, const int16_t r[N_ROTORS], const int16_t lam14[N_ROTORS])
+static __attribute__((noinline)) uint8_t update_341(adaptive_state_t *s, const int16_t r[N_ROTORS], const int16_t lam14[N_ROTORS])
 {
 	uint8_t flags = 0;
 	for (uint8_t i = 0; i < N_ROTORS; i++) {
@@ -442,8 +480,20 @@ static uint8_t update_341(adaptive_state_t *s, const int16_t r[N_ROTORS], const 
 	return flags;
 }
 
+/* entry (a, b) of N2, inlined with constant a, b: the E2 products fold to shifts and adds */
+static AI int32_t n2_entry(uint8_t a, uint8_t b, const int32_t mu[N_ROTORS])
+{
+	const int8_t *ra = &e2[N_ROTORS * a], *rb = &e2[N_ROTORS * b];
+	int32_t acc = addmul_small(0, (int8_t)(ra[0] * rb[0]), mu[0]);
+	acc = addmul_small(acc, (int8_t)(ra[1] * rb[1]), mu[1]);
+	acc = addmul_small(acc, (int8_t)(ra[2] * rb[2]), mu[2]);
+	acc = addmul_small(acc, (int8_t)(ra[3] * rb[3]), mu[3]);
+	acc = addmul_small(acc, (int8_t)(ra[4] * rb[4]), mu[4]);
+	return addmul_small(acc, (int8_t)(ra[5] * rb[5]), mu[5]);
+}
+
 /* mixer stage 0: snapshot (abandoned -> 0) and N2 = E2 diag(snap^2) E2^T, adds only */
-static void stage_snapshot(adaptive_state_t *s)
+static __attribute__((noinline)) void stage_snapshot(adaptive_state_t *s)
 {
 	int32_t mu[N_ROTORS];
 	for (uint8_t i = 0; i < N_ROTORS; i++) {
@@ -453,21 +503,22 @@ static void stage_snapshot(adaptive_state_t *s)
 		s->snap_q14[i] = l14;
 		mu[i] = ((int32_t)l14 * l14) >> 4; /* 16x16 */
 	}
-	for (uint8_t a = 0; a < 4; a++)
-		for (uint8_t b = a; b < 4; b++) {
-			int32_t acc = 0;
-			for (uint8_t i = 0; i < N_ROTORS; i++) {
-				int8_t c = (int8_t)(e2[N_ROTORS * a + i] * e2[N_ROTORS * b + i]);
-				acc = addmul_small(acc, c, mu[i]);
-			}
-			s->n[nidx[a][b]] = acc;
-		}
+	s->n[0] = n2_entry(0, 0, mu);
+	s->n[1] = n2_entry(0, 1, mu);
+	s->n[2] = n2_entry(0, 2, mu);
+	s->n[3] = n2_entry(0, 3, mu);
+	s->n[4] = n2_entry(1, 1, mu);
+	s->n[5] = n2_entry(1, 2, mu);
+	s->n[6] = n2_entry(1, 3, mu);
+	s->n[7] = n2_entry(2, 2, mu);
+	s->n[8] = n2_entry(2, 3, mu);
+	s->n[9] = n2_entry(3, 3, mu);
 	s->solve_ok = 1;
 	s->clip = 0;
 }
 
 /* mixer stages 1-4: one symmetric sweep pivot kp into -N2^-1 */
-static void stage_pivot(adaptive_state_t *s, uint8_t kp)
+static __attribute__((noinline)) void stage_pivot(adaptive_state_t *s, uint8_t kp)
 {
 	int32_t piv = s->n[nidx[kp][kp]];
 	if (piv < PIVOT_MIN_Q24) {
@@ -479,7 +530,7 @@ static void stage_pivot(adaptive_state_t *s, uint8_t kp)
 	int32_t t[4] = {0, 0, 0, 0};
 	for (uint8_t i = 0; i < 4; i++)
 		if (i != kp)
-			t[i] = mulsr64_16(s->n[nidx[i][kp]], (int16_t)rec, (uint8_t)(e - 24u)); /* rec < 2**15 */
+			t[i] = mulsr64_u16(s->n[nidx[i][kp]], rec, (uint8_t)(e - 24u));
 	for (uint8_t i = 0; i < 4; i++) {
 		if (i == kp)
 			continue;
@@ -496,34 +547,54 @@ static void stage_pivot(adaptive_state_t *s, uint8_t kp)
 	s->n[nidx[kp][kp]] = -((int32_t)rec << (48u - e));
 }
 
-/* mixer stage 5: G = -N2^-1 times the column constants */
-static void stage_columns(adaptive_state_t *s)
+/* -N2^-1 (a, j) times column j's constant, inlined with a constant j (its shift) */
+static AI int32_t g_entry(const adaptive_state_t *s, uint8_t a, uint8_t j)
 {
-	for (uint8_t a = 0; a < 4; a++)
-		for (uint8_t j = 0; j < MIX_COLS; j++) {
-			int32_t xa = (int32_t)(0u - (uint32_t)s->n[nidx[a][j]]);
-			s->g[a][j] = mulsr64(xa, mixc_k[j], mixc_s[j]);
-		}
+	int32_t xa = (int32_t)(0u - (uint32_t)s->n[nidx[a][j]]);
+	return mulsr64(xa, mixc_k[j], mixc_s[j]);
 }
 
-/* mixer stages 6, 7: rows first .. first + 2 of Lambda E2^T G */
-static void stage_rows(adaptive_state_t *s, uint8_t first)
+/* mixer stage 5: G = -N2^-1 times the column constants */
+static __attribute__((noinline)) void stage_columns(adaptive_state_t *s)
 {
-	for (uint8_t i = first; i < first + 3u; i++) {
-		int16_t lam_s = s->snap_q14[i];
-		for (uint8_t j = 0; j < MIX_COLS; j++) {
-			int32_t y = 0;
-			for (uint8_t a = 0; a < 4; a++) {
-				int8_t c = e2[N_ROTORS * a + i];
-				uint32_t g = (uint32_t)s->g[a][j];
-				uint32_t p = c == 0 ? 0u : (c == 1 || c == -1) ? g : g << 1;
-				y = (c < 0) ? (int32_t)((uint32_t)y - p) : wadd32(y, (int32_t)p);
-			}
-			int32_t v = mulsr64_16(y, lam_s, 18);
-			if (v > 32767L || v < -32768L)
-				s->clip = 1;
-			s->next[i][j] = sat16(v);
+	for (uint8_t a = 0; a < 4; a++) {
+		s->g[a][0] = g_entry(s, a, 0);
+		s->g[a][1] = g_entry(s, a, 1);
+		s->g[a][2] = g_entry(s, a, 2);
+		s->g[a][3] = g_entry(s, a, 3);
+	}
+}
+
+/* row i of Lambda E2^T G (mixer stages 6, 7), inlined with a constant i: E2 folds */
+static AI void mixer_row(adaptive_state_t *s, uint8_t i)
+{
+	uint16_t lam_s = (uint16_t)s->snap_q14[i]; /* 0 .. 24576 */
+	for (uint8_t j = 0; j < MIX_COLS; j++) {
+		int32_t y = 0;
+		for (uint8_t a = 0; a < 4; a++) {
+			int8_t c = e2[N_ROTORS * a + i];
+			uint32_t g = (uint32_t)s->g[a][j];
+			uint32_t p = c == 0 ? 0u : (c == 1 || c == -1) ? g : g << 1;
+			y = (c < 0) ? (int32_t)((uint32_t)y - p) : wadd32(y, (int32_t)p);
 		}
+		int32_t v = mulsr64_u16(y, lam_s, 18);
+		if (v > 32767L || v < -32768L)
+			s->clip = 1;
+		s->next[i][j] = sat16(v);
+	}
+}
+
+/* mixer stages 6, 7: rows 1-3, 4-6 */
+static __attribute__((noinline)) void stage_rows(adaptive_state_t *s, uint8_t first)
+{
+	if (first == 0) {
+		mixer_row(s, 0);
+		mixer_row(s, 1);
+		mixer_row(s, 2);
+	} else {
+		mixer_row(s, 3);
+		mixer_row(s, 4);
+		mixer_row(s, 5);
 	}
 }
 
