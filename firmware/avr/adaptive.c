@@ -303,21 +303,37 @@ static inline int32_t wadd32(int32_t a, int32_t b)
 uint16_t adaptive_recip30(uint16_t d)
 {
 	/*
-	 * The partial remainder is below 2 d < 2**17: kept in 16 bits, its 17th bit is
-	 * the carry out of the shift (then it exceeds d for sure, and rem - d, below d,
-	 * is exact modulo 2**16).
+	 * Restoring shift-subtract, one quotient bit per pass, as firmware.cint.recip30:
+	 * the partial remainder (below 2 d < 2**17) is shifted left with the next
+	 * numerator bit (always 1) coming in; the bit shifted out (its 17th) means it
+	 * exceeds d for sure, and rem - d, below d, is then exact modulo 2**16.  In
+	 * assembly (about 12 cycles a pass against about 20 from avr-gcc -Os).
 	 */
 	uint16_t rem = 32767u; /* (2**30 - 1) >> 15, below d */
 	uint16_t q = 0;
-	for (uint8_t n = 0; n < 15u; n++) {
-		uint8_t carry = (uint8_t)(rem >> 15);
-		rem = (uint16_t)((rem << 1) | 1u);
-		q = (uint16_t)(q << 1);
-		if (carry || rem >= d) {
-			rem = (uint16_t)(rem - d);
-			q |= 1u;
-		}
-	}
+	uint8_t n = 15;
+	__asm__("1:\n\t"
+		"sec\n\t"
+		"rol %A0\n\t"
+		"rol %B0\n\t"
+		"brcs 2f\n\t"
+		"cp %A0, %A3\n\t"
+		"cpc %B0, %B3\n\t"
+		"brcs 3f\n\t"
+		"2:\n\t"
+		"sub %A0, %A3\n\t"
+		"sbc %B0, %B3\n\t"
+		"sec\n\t"
+		"rjmp 4f\n\t"
+		"3:\n\t"
+		"clc\n\t"
+		"4:\n\t"
+		"rol %A1\n\t"
+		"rol %B1\n\t"
+		"dec %2\n\t"
+		"brne 1b"
+		: "+r"(rem), "+r"(q), "+r"(n)
+		: "r"(d));
 	return q;
 }
 
@@ -447,26 +463,59 @@ static __attribute__((noinline)) uint8_t project_q10(const int16_t eh[4], int16_
 static int16_t ratio_q14(int16_t eu, int16_t r)
 {
 	if (r > EPS_RU) {
-		uint8_t e;
-		uint16_t rec = adaptive_recip_norm((uint32_t)(uint16_t)r, &e);
-		/* r < 2**15: e - 14 in 10..15; rec < 2**15 */
-		int32_t p = (int32_t)eu * (int16_t)rec + ((int32_t)1 << (e - 15u));
-		return sat16(asr32(p, (uint8_t)(e - 14u)));
+		/*
+		 * recip_norm of EPS_RU < r < 2**15 normalised here in 16 bits: d = r 2**k,
+		 * k = 1..7, e = 30 - k; then (eu rec + 2**(e-15)) >> (e-14), e - 14 = 16 - k:
+		 * that is (p << k) >> 16 once |p| is below 2**(31-k), i.e. p >> 16 within
+		 * +-2**(15-k) (otherwise the result saturates).
+		 */
+		uint16_t d = (uint16_t)r;
+		uint8_t k = 0;
+		while (d < 0x8000u) {
+			d = (uint16_t)(d << 1);
+			k++;
+		}
+		uint16_t rec = adaptive_recip30(d);                                  /* < 2**15 */
+		int32_t p = (int32_t)eu * (int16_t)rec + ((int32_t)1 << (15u - k)); /* |p| < 2**30 */
+		int16_t h = sr16(p);
+		int16_t lim = (int16_t)(1 << (15u - k));
+		if (h >= lim)
+			return 32767;
+		if (h < -lim)
+			return -32768;
+		for (uint8_t n = k; n; n--)
+			p <<= 1;
+		return sr16(p);
 	}
 	int16_t a = sat16(mulsr16(eu, INV_EPS_Q14, INV_EPS_Q14_SHIFT));
 	int32_t b = mulsr16(r, INV_EPS_Q14, INV_EPS_Q14_SHIFT); /* 0 <= r <= EPS_RU */
 	return sat16(mulsr16(a, (int16_t)b, 14));               /* b <= 2**14 */
 }
 
+/*
+ * mulsr(x, TG, TG_SHIFT) for |x TG| < 2**30; when TG = 2**t (today 2**13, shift 15)
+ * it is (x + 2**(TG_SHIFT-1-t)) >> (TG_SHIFT - t) exactly (x 2**t + 2**(S-1) is
+ * 2**t (x + 2**(S-1-t))), which needs no multiply.  Constant-folded either way.
+ */
+static AI int32_t mulsr_tg(int32_t x)
+{
+	if ((TG & (TG - 1)) == 0 && TG > 0 && __builtin_ctzl(TG) < TG_SHIFT) {
+		uint8_t sh = (uint8_t)(TG_SHIFT - __builtin_ctzl(TG));
+		return (x + ((int32_t)1 << (sh - 1u))) >> sh;
+	}
+	return mulsr(x, TG, TG_SHIFT);
+}
+
 /* 3.41 for every rotor (slot 1), gated by the caller; returns AFLAG_CLAMP or 0 */
-static __attribute__((noinline)) uint8_t update_341(adaptive_state_t *s, const int16_t r[N_ROTORS], const int16_t lam14[N_ROTORS])
+static __attribute__((noinline)) uint8_t update_341(adaptive_state_t *s, const int16_t r[N_ROTORS])
 {
 	uint8_t flags = 0;
 	for (uint8_t i = 0; i < N_ROTORS; i++) {
 		int16_t eu = (i == s->he_k) ? s->he_uk : s->he_un;
 		int16_t ratio = ratio_q14(eu, r[i]);
 		/* |lam14 ratio| >> 14 < 2**16, times TG (<= 2**14) < 2**30 */
-		int32_t step = mulsr(mulsr16(lam14[i], ratio, 14), TG, TG_SHIFT);
+		int16_t lam14 = (int16_t)(s->lam_q16[i] >> 2);
+		int32_t step = mulsr_tg(mulsr16(lam14, ratio, 14));
 		int32_t lam = s->lam_q16[i] + step;
 		if (lam <= LAMBDA_MIN_Q16) {
 			lam = LAMBDA_MIN_Q16;
@@ -632,29 +681,11 @@ static AI int16_t model_axis(uint8_t a, const int16_t r[N_ROTORS], int16_t meas8
 	return asr32_16lo(err, 2);
 }
 
-void adaptive_step(const adaptive_inputs_t *in, adaptive_state_t *s, adaptive_outputs_t *out)
+/* step 2 (adaptive.py): r_i = lambda_hat_i ulag_i, then the lag takes the command */
+static __attribute__((noinline)) void frame_lag(const adaptive_inputs_t *in, adaptive_state_t *s, int16_t r[N_ROTORS])
 {
-	uint8_t flags = 0;
-	if (!in->armed) {
-		adaptive_reset(s);
-		for (uint8_t i = 0; i < N_ROTORS; i++)
-			out->lam_q14[i] = (int16_t)(LAMBDA_ONE_Q16 >> 2);
-		out->rotor = 0;
-		out->e_uk = 0;
-		out->e_un = 0;
-		memcpy(out->mix, s->mix, sizeof(out->mix));
-		out->abandoned = 0;
-		out->flags = 0;
-		return;
-	}
-
-	/*PROF*/
-	/* 2. r = lambda_hat ulag (RU); the lag then takes this frame's command */
-	int16_t r[N_ROTORS];
-	int16_t lam14[N_ROTORS];
 	for (uint8_t i = 0; i < N_ROTORS; i++) {
 		int16_t l14 = (int16_t)(s->lam_q16[i] >> 2); /* 0 .. 24576 */
-		lam14[i] = l14;
 		int16_t ul = s->ulag[i]; /* RU, 0 .. ADA_R_MAX */
 		/* r = clamp((ul l14 + 2**13) >> 14, 0, ADA_R_MAX); l14 <= 0 gives <= 0 */
 		if (l14 <= 0) {
@@ -678,13 +709,42 @@ void adaptive_step(const adaptive_inputs_t *in, adaptive_state_t *s, adaptive_ou
 		s->ulag[i] = ul;
 	}
 
-	/*PROF*/
-	/* 3. model, error, filter */
-	int16_t eh[4];
+}
+
+/* step 3: the four rows of the model and their error filters */
+static __attribute__((noinline)) void frame_model(const adaptive_inputs_t *in, adaptive_state_t *s, const int16_t r[N_ROTORS], int16_t eh[4])
+{
 	eh[0] = model_axis(0, r, in->wdot_q8, &s->err_w_q12);
 	eh[1] = model_axis(1, r, in->pdot_q8, &s->err_p_q12);
 	eh[2] = model_axis(2, r, in->qdot_q8, &s->err_q_q12);
 	eh[3] = model_axis(3, r, in->rdot_q8, &s->err_r_q12);
+}
+
+void adaptive_step(const adaptive_inputs_t *in, adaptive_state_t *s, adaptive_outputs_t *out)
+{
+	uint8_t flags = 0;
+	if (!in->armed) {
+		adaptive_reset(s);
+		for (uint8_t i = 0; i < N_ROTORS; i++)
+			out->lam_q14[i] = (int16_t)(LAMBDA_ONE_Q16 >> 2);
+		out->rotor = 0;
+		out->e_uk = 0;
+		out->e_un = 0;
+		memcpy(out->mix, s->mix, sizeof(out->mix));
+		out->abandoned = 0;
+		out->flags = 0;
+		return;
+	}
+
+	/*PROF*/
+	/* 2. r = lambda_hat ulag (RU); the lag then takes this frame's command */
+	int16_t r[N_ROTORS];
+	frame_lag(in, s, r);
+
+	/*PROF*/
+	/* 3. model, error, filter */
+	int16_t eh[4];
+	frame_model(in, s, r, eh);
 
 	/*PROF*/
 	/* 4., 5. the slot of this frame: 0 h(e), 1 3.41, 2 and 3 a mixer stage each */
@@ -696,7 +756,7 @@ void adaptive_step(const adaptive_inputs_t *in, adaptive_state_t *s, adaptive_ou
 		s->he_un = e_un;
 	} else if (slot == 1) {
 		if (in->in_air && in->enabled && !in->saturated)
-			flags = (uint8_t)(AFLAG_ADAPTED | update_341(s, r, lam14));
+			flags = (uint8_t)(AFLAG_ADAPTED | update_341(s, r));
 	} else {
 		/* 6. one stage of 3.42 */
 		uint8_t stage = (uint8_t)(((s->frame >> 2) << 1) | (slot - 2u));
