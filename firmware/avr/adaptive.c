@@ -614,19 +614,26 @@ static __attribute__((noinline)) void stage_columns(adaptive_state_t *s)
 	}
 }
 
+/* y + c g modulo 2**32 for c in {0, +-1, +-2} (the Python's wrap32 sums) */
+static AI uint32_t wterm(uint32_t y, int8_t c, uint32_t g)
+{
+	if (c == 0)
+		return y;
+	if (c == 2 || c == -2)
+		g <<= 1;
+	return c < 0 ? y - g : y + g;
+}
+
 /* row i of Lambda E2^T G (mixer stages 6, 7), inlined with a constant i: E2 folds */
 static AI void mixer_row(adaptive_state_t *s, uint8_t i)
 {
 	uint16_t lam_s = (uint16_t)s->snap_q14[i]; /* 0 .. 24576 */
 	for (uint8_t j = 0; j < MIX_COLS; j++) {
-		int32_t y = 0;
-		for (uint8_t a = 0; a < 4; a++) {
-			int8_t c = e2[N_ROTORS * a + i];
-			uint32_t g = (uint32_t)s->g[a][j];
-			uint32_t p = c == 0 ? 0u : (c == 1 || c == -1) ? g : g << 1;
-			y = (c < 0) ? (int32_t)((uint32_t)y - p) : wadd32(y, (int32_t)p);
-		}
-		int32_t v = mulsr64_u16(y, lam_s, 18);
+		uint32_t y = wterm(0, e2[i], (uint32_t)s->g[0][j]);
+		y = wterm(y, e2[N_ROTORS + i], (uint32_t)s->g[1][j]);
+		y = wterm(y, e2[2 * N_ROTORS + i], (uint32_t)s->g[2][j]);
+		y = wterm(y, e2[3 * N_ROTORS + i], (uint32_t)s->g[3][j]);
+		int32_t v = mulsr64_u16((int32_t)y, lam_s, 18);
 		if (v > 32767L || v < -32768L)
 			s->clip = 1;
 		s->next[i][j] = sat16(v);

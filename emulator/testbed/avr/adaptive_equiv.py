@@ -7,7 +7,7 @@ each step is recorded per mixer stage (the ``frame`` the step starts in).
 
 Vector sources:
 
-* :func:`random_cases`: chains of ``CHAIN`` steps (three whole mixer periods) from the
+* :func:`random_cases`: chains of ``CHAIN`` steps (two whole mixer periods) from the
   reset state with random estimates (uniform on ``[0, LAMBDA_MAX]``, sometimes one or
   more below the abandonment threshold, sometimes all below it: singular solves), the
   inputs drawn over their C types' full range or near a hover, the gate bits random;
@@ -42,9 +42,10 @@ from firmware.law.adaptive import (
     adaptive_step,
 )
 
-CHAIN = 24
+STAGES = A.MIXER_PERIOD
+"""Frames of the schedule (docs/control.md): slot ``frame & 3`` is h(e), 3.41 or a mixer stage."""
+CHAIN = 2 * STAGES
 BATCH = 2000
-STAGES = 8
 
 
 @dataclass
@@ -184,7 +185,7 @@ def branch_cases() -> list[Case]:
         st = adaptive_reset()
         for i, v in enumerate(lam):
             setattr(st, f"lam_q16_{i + 1}", round(v * 65536))
-        for step in range(3 * STAGES):  # every stage, three periods (the filters move)
+        for step in range(2 * STAGES):  # every frame of the schedule, twice (the filters move)
             cases.append(Case(f"branch {name} step {step}", inp, st))
             _, st = adaptive_step(inp, st)
     return cases
@@ -295,19 +296,30 @@ def recip_check(harness: AvrHarness, values: Iterable[int]) -> tuple[int, int]:
 def format_report(rep: Report) -> str:
     lines = [f"vectors: {rep.vectors}, mismatches: {len(rep.mismatches)}"]
     lines += [f"  {m}" for m in rep.mismatches[:10]]
-    lines.append("| stage (frame mod 8) | work | steps | mean cycles | worst cycles | worst case |")
+    lines.append(
+        f"| frame (mod {STAGES}) | work besides the lag, model and filters | steps "
+        "| mean cycles | worst cycles | worst case |"
+    )
     lines.append("|---|---|---|---|---|---|")
-    work = {
-        -1: "disarmed (reset)",
-        0: "h(e), 3.41, snapshot, N2",
-        1: "h(e), 3.41, pivot 1",
-        2: "h(e), 3.41, pivot 2",
-        3: "h(e), 3.41, pivot 3",
-        4: "h(e), 3.41, pivot 4",
-        5: "h(e), 3.41, column scaling G",
-        6: "h(e), 3.41, rows 1-3",
-        7: "h(e), 3.41, rows 4-6, publish",
-    }
+    mixer = (
+        "snapshot, N2",
+        "pivot 1",
+        "pivot 2",
+        "pivot 3",
+        "pivot 4",
+        "column scaling G",
+        "rows 1-3",
+        "rows 4-6, publish",
+    )
+    work = {-1: "disarmed (reset)"}
+    for f in range(STAGES):
+        slot = f & 3
+        if slot == 0:
+            work[f] = "h(e)"
+        elif slot == 1:
+            work[f] = "3.41 (when the gate is open)"
+        else:
+            work[f] = f"mixer stage {2 * (f >> 2) + slot - 2}: {mixer[2 * (f >> 2) + slot - 2]}"
     for stage in sorted(rep.cycles_max):
         mean = rep.cycles_sum[stage] / rep.count[stage]
         lines.append(
