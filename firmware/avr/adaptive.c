@@ -382,79 +382,104 @@ static inline uint16_t absdiff16(int16_t a, int16_t b)
 	return a >= b ? (uint16_t)((uint16_t)a - (uint16_t)b) : (uint16_t)((uint16_t)b - (uint16_t)a);
 }
 
+/* mulsr(x, k, s) for |x| < 2**17 and 0 <= k < 2**15 (|x k| < 2**32 before the sign) */
+static AI int32_t mulsr_small(int32_t x, uint16_t k, uint8_t s)
+{
+	uint32_t ux = x < 0 ? 0u - (uint32_t)x : (uint32_t)x;
+	uint32_t p = umul16((uint16_t)ux, k);
+	if ((uint16_t)(ux >> 16))
+		p += (uint32_t)k << 16;
+	int32_t sp = x < 0 ? (int32_t)(0u - p) : (int32_t)p;
+	return asr32(sp + ((int32_t)1 << (s - 1u)), s);
+}
+
+/* x_a of h(e): clamp(mulsr(e_a, X_a, S_a), +-X_MAX); inlined with a constant a */
+static AI int16_t he_x(const int16_t eh[4], uint8_t a)
+{
+	return (int16_t)clamp32(mulsr16(eh[a], x_k[a], x_s[a]), -X_MAX, X_MAX);
+}
+
+/* the j-th usable d of candidate k (d = HE_COEF x), inlined with constants k, j */
+static AI int16_t he_d(const int16_t x[4], uint8_t k, uint8_t j)
+{
+	uint8_t n = 0;
+	for (uint8_t a = 0; a < 3; a++) {
+		int8_t c = he_coef[3 * a + k];
+		if (c == 0)
+			continue;
+		if (n++ != j)
+			continue;
+		int16_t v = x[a + 1];
+		if (c < 0)
+			v = (int16_t)-v;
+		if (c == 2 || c == -2)
+			v = (int16_t)(v << 1);
+		return v;
+	}
+	return 0;
+}
+
+/* number of usable rows of candidate k (2 or 3), a constant once inlined */
+static AI uint8_t he_n(uint8_t k)
+{
+	return (uint8_t)((he_coef[k] != 0) + (he_coef[3 + k] != 0) + (he_coef[6 + k] != 0));
+}
+
 /*
- * h(e) of 3.40 (adaptive.py project_q10): returns k, sets *uk_out, *un_out.  Every
- * x_a and d_a is within +-2 X_MAX = +-32000 (int16_t), |d_a - d_b| within 64000
- * (uint16_t), the >> 3 of it within 8000: the squares are 16x16 products.
+ * Score (36 var(d) on |d_a - d_b| >> 3) and mean of candidate k, inlined with a
+ * constant k: every x_a and d_a is within +-2 X_MAX = +-32000 (int16_t),
+ * |d_a - d_b| within 64000 (uint16_t), its >> 3 within 8000.
  */
+static AI int32_t he_score(const int16_t x[4], uint8_t k, int32_t *m)
+{
+	int16_t d0 = he_d(x, k, 0), d1 = he_d(x, k, 1);
+	if (he_n(k) == 2) {
+		uint16_t t = (uint16_t)(absdiff16(d0, d1) >> 3);
+		uint32_t q = umul16(t, t);
+		*m = ((int32_t)d0 + d1 + 1) >> 1; /* mulsr(., 1, 1) */
+		return (int32_t)((q << 3) + q);
+	}
+	int16_t d2 = he_d(x, k, 2);
+	uint16_t t0 = (uint16_t)(absdiff16(d0, d1) >> 3);
+	uint16_t t1 = (uint16_t)(absdiff16(d0, d2) >> 3);
+	uint16_t t2 = (uint16_t)(absdiff16(d1, d2) >> 3);
+	*m = mulsr_small((int32_t)d0 + d1 + d2, INV3, INV3_SHIFT);
+	return (int32_t)((umul16(t0, t0) + umul16(t1, t1) + umul16(t2, t2)) << 2);
+}
+
+/* h(e) of 3.40 (adaptive.py project_q10): returns k, sets *uk_out, *un_out. */
 static __attribute__((noinline)) uint8_t project_q10(const int16_t eh[4], int16_t *uk_out, int16_t *un_out)
 {
 	int16_t x[4];
-	for (uint8_t a = 0; a < 4; a++)
-		x[a] = (int16_t)clamp32(mulsr16(eh[a], x_k[a], x_s[a]), -X_MAX, X_MAX);
-	int16_t s_val = (int16_t)(HE_W_SIGN * x[0]);
+	x[0] = he_x(eh, 0);
+	x[1] = he_x(eh, 1);
+	x[2] = he_x(eh, 2);
+	x[3] = he_x(eh, 3);
+	int32_t s_val = HE_W_SIGN * x[0];
+	int32_t var[3], m[3];
+	var[0] = he_score(x, 0, &m[0]);
+	var[1] = he_score(x, 1, &m[1]);
+	var[2] = he_score(x, 2, &m[2]);
+	/* the Python's scan order 0..5: candidates k, then k + 3 (exact negatives) */
 	uint8_t best = 0;
-	int32_t best_var = 0;
-	int16_t best_uk = 0, best_un = 0;
-	int32_t k3_var[3];
-	int16_t k3_un[3], k3_uk[3];
-	for (uint8_t k = 0; k < 3; k++) {
-		int16_t d[3] = {0, 0, 0};
-		uint8_t n = 0;
-		for (uint8_t a = 0; a < 3; a++) {
-			int8_t c = he_coef[3 * a + k];
-			if (c != 0) {
-				int16_t v = x[a + 1];
-				if (c < 0)
-					v = (int16_t)-v;
-				if (c == 2 || c == -2)
-					v = (int16_t)(v << 1);
-				d[n] = v;
-				n++;
-			}
-		}
-		int32_t v, m;
-		if (n == 2) {
-			uint16_t t = (uint16_t)(absdiff16(d[0], d[1]) >> 3); /* <= 8000 */
-			int32_t q = (int32_t)(uint32_t)t * t;
-			v = (q << 3) + q;
-			m = ((int32_t)d[0] + d[1] + 1) >> 1; /* mulsr(., 1, 1) */
-		} else {
-			uint16_t t0 = (uint16_t)(absdiff16(d[0], d[1]) >> 3);
-			uint16_t t1 = (uint16_t)(absdiff16(d[0], d[2]) >> 3);
-			uint16_t t2 = (uint16_t)(absdiff16(d[1], d[2]) >> 3);
-			v = (int32_t)(((uint32_t)t0 * t0 + (uint32_t)t1 * t1 + (uint32_t)t2 * t2) << 2);
-			m = mulsr((int32_t)d[0] + d[1] + d[2], INV3, INV3_SHIFT);
-		}
-		/* candidate k now, k + 3 (the exact negative) in the second loop: the
-		 * Python's scan order 0..5 */
-		int16_t u0 = (int16_t)mulsr((int32_t)s_val - m, INV6, INV6_SHIFT);
-		int16_t uk0 = sat16((int32_t)u0 + m);
-		if (k == 0) {
-			best_var = v;
-			best_un = u0;
-			best_uk = uk0;
-		} else if (v < best_var || (v == best_var && abs32(u0) < abs32(best_un))) {
+	int32_t best_var = var[0];
+	int16_t best_un = (int16_t)mulsr_small(s_val - m[0], INV6, INV6_SHIFT); /* |s - m| <= 48000 */
+	int32_t best_m = m[0];
+	for (uint8_t k = 1; k < N_ROTORS; k++) {
+		uint8_t kk = k < 3 ? k : (uint8_t)(k - 3u);
+		int32_t mk = k < 3 ? m[kk] : -m[kk];
+		int32_t v = var[kk];
+		if (v > best_var)
+			continue;
+		int16_t un = (int16_t)mulsr_small(s_val - mk, INV6, INV6_SHIFT);
+		if (v < best_var || abs32(un) < abs32(best_un)) {
 			best = k;
 			best_var = v;
-			best_un = u0;
-			best_uk = uk0;
-		}
-		int16_t u3 = (int16_t)mulsr((int32_t)s_val + m, INV6, INV6_SHIFT);
-		k3_var[k] = v;
-		k3_un[k] = u3;
-		k3_uk[k] = sat16((int32_t)u3 - m);
-	}
-	for (uint8_t k = 0; k < 3; k++) {
-		int32_t v = k3_var[k];
-		if (v < best_var || (v == best_var && abs32(k3_un[k]) < abs32(best_un))) {
-			best = (uint8_t)(k + 3u);
-			best_var = v;
-			best_un = k3_un[k];
-			best_uk = k3_uk[k];
+			best_un = un;
+			best_m = mk;
 		}
 	}
-	*uk_out = best_uk;
+	*uk_out = sat16((int32_t)best_un + best_m);
 	*un_out = best_un;
 	return best;
 }
