@@ -531,6 +531,21 @@ static AI int32_t mulsr_tg(int32_t x)
 	return mulsr(x, TG, TG_SHIFT);
 }
 
+/*
+ * The step of 3.41, mulsr(mulsr(lam14, ratio, 14), TG, TG_SHIFT).  When TG = 2**t
+ * the two roundings are one: with p = lam14 ratio + 2**13 and h = TG_SHIFT - t,
+ * floor((floor(p / 2**14) + 2**(h-1)) / 2**h) = floor((p + 2**(13+h)) / 2**(14+h))
+ * (an integer added inside nested floors), which for h = 2 is the high word.
+ */
+static AI int32_t step_341(int16_t lam14, int16_t ratio)
+{
+	if ((TG & (TG - 1)) == 0 && TG > 0 && TG_SHIFT - __builtin_ctzl(TG) == 2) {
+		int32_t p = (int32_t)lam14 * ratio + 8192;
+		return sr16(p + 32768L);
+	}
+	return mulsr_tg(mulsr16(lam14, ratio, 14));
+}
+
 /* 3.41 for every rotor (slot 1), gated by the caller; returns AFLAG_CLAMP or 0 */
 static __attribute__((noinline)) uint8_t update_341(adaptive_state_t *s, const int16_t r[N_ROTORS])
 {
@@ -539,9 +554,9 @@ static __attribute__((noinline)) uint8_t update_341(adaptive_state_t *s, const i
 		int16_t eu = (i == s->he_k) ? s->he_uk : s->he_un;
 		int16_t ratio = ratio_q14(eu, r[i]);
 		/* |lam14 ratio| >> 14 < 2**16, times TG (<= 2**14) < 2**30 */
-		int16_t lam14 = (int16_t)(s->lam_q16[i] >> 2);
-		int32_t step = mulsr_tg(mulsr16(lam14, ratio, 14));
-		int32_t lam = s->lam_q16[i] + step;
+		int32_t lam = s->lam_q16[i];
+		int16_t lam14 = asr32_16lo(lam, 2); /* 0 <= lam <= LAMBDA_MAX_Q16 < 2**17 */
+		lam += step_341(lam14, ratio);
 		if (lam <= LAMBDA_MIN_Q16) {
 			lam = LAMBDA_MIN_Q16;
 			flags = AFLAG_CLAMP;
