@@ -1,6 +1,6 @@
 """The adaptive law's C twin on simavr computes the Python's bits, and what it costs.
 
-CI runs 20,000 random vectors (chains of three mixer periods from random estimates),
+CI runs 20,000 random vectors (chains of two mixer periods from random estimates),
 the branch search (every gate, clamp, dead zone, saturation, abandonment, singular and
 clipped solve, disarm, at every mixer stage), two scripted flights through time with
 the state carried by the AVR, and every normalised divisor of the reciprocal. The

@@ -19,6 +19,7 @@
  */
 #include "adaptive.h"
 
+#include <avr/pgmspace.h>
 #include <string.h>
 
 #include "law_constants.h"
@@ -35,6 +36,8 @@
 static const int16_t nominal[MIXERS_LEN] = MIXERS_INIT;
 static const int8_t e2[E2_LEN] = E2_INIT;
 static const int8_t he_coef[HE_COEF_LEN] = HE_COEF_INIT;
+static const uint16_t recip_seed[RECIP_SEED_LEN] PROGMEM = RECIP_SEED_INIT;
+#define RECIP_NUM_30 ((uint32_t)0x3FFFFFFFUL) /* 2**30 - 1 (firmware.cint.RECIP_NUM) */
 static const int16_t pred_k[4] = {PRED_W, PRED_P, PRED_Q, PRED_R};
 static const uint8_t pred_s[4] = {PRED_W_SHIFT, PRED_P_SHIFT, PRED_Q_SHIFT, PRED_R_SHIFT};
 static const int16_t x_k[4] = {X_W, X_P, X_Q, X_R};
@@ -303,37 +306,22 @@ static inline int32_t wadd32(int32_t a, int32_t b)
 uint16_t adaptive_recip30(uint16_t d)
 {
 	/*
-	 * Restoring shift-subtract, one quotient bit per pass, as firmware.cint.recip30:
-	 * the partial remainder (below 2 d < 2**17) is shifted left with the next
-	 * numerator bit (always 1) coming in; the bit shifted out (its 17th) means it
-	 * exceeds d for sure, and rem - d, below d, is then exact modulo 2**16.  In
-	 * assembly (about 12 cycles a pass against about 20 from avr-gcc -Os).
+	 * floor((2**30 - 1) / d) (firmware.cint.recip30) without a bit-by-bit division:
+	 * a seed t for d's top byte (RECIP_SEED, within 129 of the quotient), one Newton
+	 * step with t / 2**30 for 1/d, then one correction by the remainder; the
+	 * generator (recip_seeds) proves the step lands within one of the quotient for
+	 * every d.  |e| < 2**22, t < 2**15: the products are 16x16.
 	 */
-	uint16_t rem = 32767u; /* (2**30 - 1) >> 15, below d */
-	uint16_t q = 0;
-	uint8_t n = 15;
-	__asm__("1:\n\t"
-		"sec\n\t"
-		"rol %A0\n\t"
-		"rol %B0\n\t"
-		"brcs 2f\n\t"
-		"cp %A0, %A3\n\t"
-		"cpc %B0, %B3\n\t"
-		"brcs 3f\n\t"
-		"2:\n\t"
-		"sub %A0, %A3\n\t"
-		"sbc %B0, %B3\n\t"
-		"sec\n\t"
-		"rjmp 4f\n\t"
-		"3:\n\t"
-		"clc\n\t"
-		"4:\n\t"
-		"rol %A1\n\t"
-		"rol %B1\n\t"
-		"dec %2\n\t"
-		"brne 1b"
-		: "+r"(rem), "+r"(q), "+r"(n)
-		: "r"(d));
+	uint16_t t = pgm_read_word(&recip_seed[(uint8_t)(d >> 8) - 128u]);
+	int32_t e = (int32_t)(RECIP_NUM_30 - umul16(t, d));
+	int16_t eh = (int16_t)(sr8(e) >> 1);                        /* e >> 9, |.| < 2**13 */
+	int16_t step = (int16_t)(sr16((int32_t)eh * (int16_t)t) >> 5); /* >> 21 */
+	uint16_t q = (uint16_t)(t + step);
+	int32_t r = (int32_t)(RECIP_NUM_30 - umul16(q, d));
+	if (r < 0)
+		q--;
+	else if (r >= (int32_t)d)
+		q++;
 	return q;
 }
 
@@ -501,9 +489,9 @@ static int16_t ratio_q14(int16_t eu, int16_t r)
 			k++;
 		}
 		uint16_t rec = adaptive_recip30(d);                                  /* < 2**15 */
-		int32_t p = (int32_t)eu * (int16_t)rec + ((int32_t)1 << (15u - k)); /* |p| < 2**30 */
+		int16_t lim = (int16_t)(0x8000u >> k);                   /* 2**(15-k), k >= 1 */
+		int32_t p = (int32_t)eu * (int16_t)rec + (uint16_t)lim; /* |p| < 2**30 */
 		int16_t h = sr16(p);
-		int16_t lim = (int16_t)(1 << (15u - k));
 		if (h >= lim)
 			return 32767;
 		if (h < -lim)

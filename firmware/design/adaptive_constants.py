@@ -85,6 +85,26 @@ def qk_bounded(f: float, k_max: int, s_max: int = 62) -> tuple[int, int]:
     return k, s
 
 
+def recip_seeds() -> tuple[int, ...]:
+    """Seeds of the AVR's ``adaptive_recip30`` (firmware/avr/adaptive.c): for a divisor
+    ``d`` with top byte ``128 + i``, ``t = floor(N / (256 (i + 128) + 128))`` (the middle
+    of its 256), ``N = 2**30 - 1``. The C then takes ``e = N - t d``,
+    ``q = t + (((e >> 9) t) >> 21)`` (one Newton step, ``t / 2**30 ~ 1/d``) and moves ``q``
+    by one toward ``floor(N / d)`` by the sign of ``N - q d`` and ``d``. Checked here for
+    all 32,768 divisors (``ValueError`` otherwise): ``|e >> 9| < 2**13`` and the step
+    lands within one of the quotient, so the C is exact (tests/test_adaptive_equiv.py
+    checks it on simavr for every divisor too)."""
+    num = (1 << 30) - 1
+    seeds = tuple(num // (256 * (i + 128) + 128) for i in range(128))
+    for d in range(1 << 15, 1 << 16):
+        t = seeds[(d >> 8) - 128]
+        e = num - t * d
+        q = t + (((e >> 9) * t) >> 21)
+        if abs(e >> 9) >= 1 << 13 or abs(num // d - q) > 1:
+            raise ValueError(f"recip30 seed and Newton step miss the quotient at d = {d}")
+    return seeds
+
+
 def structure(e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``(D, E2)``: row scales and the integer matrix ``E2 = 2 E / D`` (see module doc)."""
     d = np.max(np.abs(e), axis=1)
@@ -174,6 +194,16 @@ def constants(params: AdaptiveParams = DEFAULT, phys: Physical | None = None) ->
             "int8_t",
             "h(e): d_a = HE_COEF[3*(a-1) + k] x_a for rows a = p, q, r and candidates "
             "k = 0..2 (0 = row unusable); candidate k+3 has -d.",
+        )
+    )
+    out.append(
+        Constant(
+            "RECIP_SEED",
+            recip_seeds(),
+            "uint16_t",
+            "C only: seeds of adaptive_recip30, floor((2**30 - 1) / (256 (i + 128) + 128)) for "
+            "the divisors with top byte i + 128; one Newton step and one correction from there "
+            "give firmware.cint.recip30 exactly (recip_seeds).",
         )
     )
     k("INV3", 1.0 / 3.0, 16383, "1/3")
