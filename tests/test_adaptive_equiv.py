@@ -71,10 +71,20 @@ def test_reciprocal_matches_for_every_normalised_divisor(avr):
     assert worst < 400
 
 
+ADAPTIVE_CEILING_CYCLES = 8_000
+"""Ratchet on the adaptive unit's worst frame over the CI vectors: measured 7,835 after
+the issue-16 item-3 work (docs/control.md, "C twin and cost on simavr"); a change that
+makes the unit dearer again fails here before it reaches the budget test below."""
+
+
+def test_adaptive_worst_frame_stays_below_its_measured_ceiling(ci_report):
+    assert ci_report.worst <= ADAPTIVE_CEILING_CYCLES, ae.format_report(ci_report)
+
+
 @pytest.mark.xfail(
     strict=True,
-    reason="cycle budget NOT met yet: the adaptive unit's worst frame is ~28,800 cycles "
-    "on simavr against ~6,400 left by the LQG law (docs/control.md, integer port: cost)",
+    reason="cycle budget NOT met yet: the adaptive unit's worst frame is ~7,800 cycles "
+    "on simavr against ~6,440 left by the LQG law (docs/control.md, C twin and cost)",
 )
 def test_lqg_plus_adaptive_worst_frame_fits_a_quarter_of_the_frame(ci_report):
     assert LQG_WORST_CYCLES + ci_report.worst <= FRAME_BUDGET_CYCLES

@@ -3,14 +3,23 @@
  *
  * Information
  * -----------
- * Line-by-line port of firmware/law/adaptive.py; read that file for the why
- * of each line (lagged model, measurement filter, closed-form h(e), gated
- * 3.41 with the protected inverse, the mixer 3.42 solved one stage per
- * frame).  What C adds to compute the same bits:
+ * Port of firmware/law/adaptive.py; read that file for the why of each line
+ * (lagged model, measurement filter, closed-form h(e), gated 3.41 with the
+ * protected inverse, the mixer 3.42 solved one stage per slot, the 16-frame
+ * schedule).  What C adds to compute the same bits, and cheaply (the cycle
+ * budget: docs/control.md, "C twin and cost on simavr"):
  *
  *   * avr-gcc's int is 16 bits: every sum is int32_t with the first operand
- *     cast; products that the Python bounds below 2**30 are int32_t, the
- *     solve's are int64_t (mulsr64);
+ *     cast; products that the Python bounds below 2**30 are 16x16 -> 32 where
+ *     the operands fit int16_t (each site says why); the solve's 64-bit
+ *     products (mulsr64) are built from 16x16 pieces and read out by bytes,
+ *     never with libgcc's 64-bit multiply and shifts;
+ *   * -Os makes every 32-bit shift that is not a multiple of 8 a bit loop: the
+ *     shifts are split into byte moves (KEEP stops gcc from re-merging them) and
+ *     16-bit pieces where the result fits; rows of constant tables (E2, HE_COEF,
+ *     the shifts) are unrolled in always_inline helpers so they fold;
+ *   * recip30 starts from a generated seed table and takes one Newton step
+ *     (exact for every divisor: the generator proves it, the harness checks it);
  *   * where the Python wraps (wrap32) the C adds or subtracts in uint32_t,
  *     whose wrap-around is defined, and converts back (gcc: modulo 2**32);
  *   * >> of a negative value is arithmetic in gcc, as firmware.cint.asr;
@@ -771,17 +780,14 @@ void adaptive_step(const adaptive_inputs_t *in, adaptive_state_t *s, adaptive_ou
 		return;
 	}
 
-	/*PROF*/
 	/* 2. r = lambda_hat ulag (RU); the lag then takes this frame's command */
 	int16_t r[N_ROTORS];
 	frame_lag(in, s, r);
 
-	/*PROF*/
 	/* 3. model, error, filter */
 	int16_t eh[4];
 	frame_model(in, s, r, eh);
 
-	/*PROF*/
 	/* 4., 5. the slot of this frame: 0 h(e), 1 3.41, 2 and 3 a mixer stage each */
 	uint8_t slot = (uint8_t)(s->frame & 3u);
 	if (slot == 0) {
@@ -816,7 +822,6 @@ void adaptive_step(const adaptive_inputs_t *in, adaptive_state_t *s, adaptive_ou
 			}
 		}
 	}
-	/*PROF*/
 	uint8_t frame = (uint8_t)(s->frame + 1u);
 	if (frame >= MIXER_PERIOD)
 		frame = 0;

@@ -19,28 +19,34 @@ One frame:
 
 1. not armed: everything back to the power-up state (every estimate 1, nominal mixer);
 2. ``r_i = lambda_hat_i ulag_i`` (3.4) in RU = 32 (rad/s)^2, ``ulag`` the command
-   through the motor lag;
+   through the motor lag (int16 state in RU);
 3. model prediction ``E r`` (Q12) from the integer ``E2 = 2 E / D``, with ``r`` formed
    from the command *through the motor lag* (2.17: what the rotors deliver; the
    estimate itself does not lag); the measured rate minus that prediction passes the
    measurement low-pass, so model and measurement see the same filters (THESIS_GAPS
    1.6.2) and the lag does not read as lost effectiveness;
-4. h(e) (3.40) in closed form (THESIS_GAPS 1.4.2): ``x_a = e_a / D_a``, ``s = e_w /
+Steps 2 and 3 run every frame; the rest by the slot ``frame & 3`` of a 16-frame
+schedule (``MIXER_PERIOD``), so that no frame carries more than one of them (the
+AVR's cycle budget, docs/control.md):
+
+4. slot 0 (32 Hz): h(e) (3.40) in closed form (THESIS_GAPS 1.4.2): ``x_a = e_a / D_a``, ``s = e_w /
    E_w``, for candidate k the usable attitude rows give ``d_a = x_a / E_bar_ak``;
    variance of the pairwise solutions ``= 26/36 var(d)``, the smallest wins, a tie
    (always between opposite rotors, whose ``d`` are computed as exact negatives) goes
-   to the smallest ``|e_un| = |s - mean d| / 6``;
-5. 3.41 forward Euler, gated (armed, in the air, enabled, mixer not saturated):
+   to the smallest ``|e_un| = |s - mean d| / 6``; held in the state for the next
+   3.41 and output until the next h(e);
+5. slot 1 (32 Hz, ``T`` = 4 frames in ``TG``): 3.41 forward Euler with the held h(e), gated (armed, in the air, enabled, mixer not saturated):
    ``lambda_hat_i += T gamma lambda_hat_i e_u,i g(r_i, eps)`` with the protected
    inverse 3.10 through ``firmware.cint.recip_norm``, clamped to
    ``[LAMBDA_MIN, LAMBDA_MAX]``;
-6. one stage of the mixer 3.42 per frame, ``MIXER_PERIOD`` = 8 frames per mixer:
+6. slots 2 and 3: one stage of the mixer 3.42 each, stage ``2 (frame >> 2) + slot - 2``,
+   eight stages per ``MIXER_PERIOD`` = 16 frames (8 Hz):
    stage 0 snapshots the estimates (below ``ABANDON`` -> 0, abandoned) and builds
    ``N2 = E2 diag(lambda^2) E2^T`` (adds only); stages 1-4 sweep one pivot each (one
    reciprocal, nine 64-bit products) into ``-N2^-1``; stage 5 scales by the mixer
    format's column constants; stages 6-7 assemble rows 1-3 and 4-6 of
    ``pinv(E Lambda) = Lambda E^T (E Lambda^2 E^T)^-1`` and stage 7 publishes it. A
-   published mixer uses the estimates of 7 frames earlier (55 ms).
+   published mixer uses the estimates of 13 frames earlier (102 ms).
 
 Formats: estimates Q16 in the state (Q14 as operands and outputs); rotor speed
 squared in RU (``u_q4 >> 9``); model, error filters Q12; h(e) reads the error in Q10;
