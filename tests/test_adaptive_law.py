@@ -227,7 +227,10 @@ def test_step_to_half_effectiveness_reaches_95_percent_in_1_5_s(k):
     assert lk[-1] == pytest.approx(0.5, abs=0.01)
     others = [getattr(outs[-1], f"lam_q14_{i + 1}") / 16384.0 for i in range(6) if i != k]
     assert np.allclose(others, 1.0, atol=0.01)
-    assert all(o.rotor == k + 1 for o in outs[t0 + 2 : t0 + 128])  # while the error lasts
+    # while the error lasts; t0 is a multiple of ADAPT_PERIOD, so h(e) runs on the
+    # fault's frame (otherwise its choice would show up to 3 frames later)
+    assert t0 % A.ADAPT_PERIOD == 0
+    assert all(o.rotor == k + 1 for o in outs[t0 + 2 : t0 + 128])
 
 
 @pytest.mark.parametrize("gate", ["in_air", "enabled", "saturated"])
@@ -236,6 +239,27 @@ def test_no_adaptation_unless_in_the_air_enabled_and_not_saturated(gate):
     kw[gate] = 1 - kw[gate]
     outs, _ = _fly(lambda f: np.array([0.5, 1, 1, 1, 1, 1]), 200, np.full(6, W2_HOVER), **kw)
     assert all(o.lam_q14_1 == 16384 and not o.flags & AFLAG_ADAPTED for o in outs)
+
+
+def test_estimates_move_only_in_the_3_41_slot_of_the_schedule():
+    """3.41 runs in slot 1 of every ADAPT_PERIOD frames (docs/control.md, the schedule)."""
+    outs, _ = _fly(lambda f: np.array([0.5, 1, 1, 1, 1, 1]), 64, np.full(6, W2_HOVER))
+    adapted = [f for f, o in enumerate(outs) if o.flags & AFLAG_ADAPTED]
+    assert adapted == [f for f in range(64) if f % A.ADAPT_PERIOD == 1]
+    lam = [o.lam_q14_1 for o in outs]
+    assert all(lam[f] == lam[f - 1] for f in range(1, 64) if f % A.ADAPT_PERIOD != 1)
+    assert lam[-1] < 16384  # and they do move
+
+
+def test_the_motor_lag_settles_within_3_ru_of_a_constant_command():
+    """The int16 lag state's rounding dead band: alpha |u - ul| < 1/2 (docs/control.md)."""
+    alpha = A.LAG / 2**A.LAG_SHIFT
+    for w2 in (0.3 * W2_HOVER, W2_HOVER, 2.0 * W2_HOVER):
+        _, st = _fly(lambda f: np.ones(6), 300, np.full(6, w2))
+        u_ru = int(round(w2 * 16)) >> A.ADA_U_SHIFT
+        for i in range(6):
+            err = abs(getattr(st, f"ulag_{i + 1}") - u_ru)
+            assert err < 0.5 / alpha and err <= 3
 
 
 def test_disarm_resets_every_estimate_and_the_nominal_mixer():

@@ -200,10 +200,12 @@ class AdaptiveOutputs(_Codec):
     """What the adaptive law hands back each frame.
 
     * ``lam_q14_1`` .. ``lam_q14_6``: lambda_hat, Q14 (16384 = 1; telemetry).
-    * ``rotor``: the rotor h(e) (3.40) chose as the deviant one this frame, 1..6
-      (0 when not armed).
+    * ``rotor``: the rotor h(e) (3.40) chose as the deviant one, 1..6 (0 when not
+      armed). h(e) runs every ``ADAPT_PERIOD`` = 4 frames (slot 0 of the schedule);
+      in between this is its latest choice, at most 3 frames old.
     * ``e_uk``, ``e_un``: its error contributions (the chosen rotor's own and the
-      other five's), (rad/s)^2 in units of 32 (``ADA_U_SHIFT``: ``u_q4 >> 9``).
+      other five's), (rad/s)^2 in units of 32 (``ADA_U_SHIFT``: ``u_q4 >> 9``), of
+      the same h(e).
     * ``mix_<i>_<j>``: the reconfigured mixer 3.42 ``(E Lambda_hat)^+``, the format
       of ``LawState.mix_<i>_<j>``; the main loop copies these 24 fields into the
       law state each frame (see docs/control.md). Nominal ``MIXERS[0]`` when not
