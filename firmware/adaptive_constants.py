@@ -27,9 +27,11 @@ INV_EPS_Q14: Final = 12729
 """RU -> Q14 fraction of eps (real factor 24.861912)"""
 INV_EPS_Q14_SHIFT: Final = 9
 """shift of INV_EPS_Q14"""
+ADAPT_PERIOD: Final = 4
+"""Frames per update of 3.41."""
 TG: Final = 8192
-"""T gamma, Q14 -> Q16 (real factor 0.0625)"""
-TG_SHIFT: Final = 17
+"""T gamma, Q14 -> Q16 (real factor 0.25)"""
+TG_SHIFT: Final = 15
 """shift of TG"""
 PRED_W: Final = 1041
 """sum_i E2[0][i] r_i (RU) -> Q12 (real factor 0.508148676)"""
@@ -47,11 +49,9 @@ PRED_R: Final = 1668
 """sum_i E2[3][i] r_i (RU) -> Q12 (real factor 0.203588923)"""
 PRED_R_SHIFT: Final = 13
 """shift of PRED_R"""
-ULAG_SHIFT: Final = 5
-"""u_q4 >> this: the lag state's format, RU x 16."""
 LAG: Final = 9480
-"""motor lag tau 0.05 s (real factor 2.31447476)"""
-LAG_SHIFT: Final = 12
+"""motor lag tau 0.05 s, alpha Q16 (real 0.144654673)"""
+LAG_SHIFT: Final = 16
 """shift of LAG"""
 MEAS: Final = 8794
 """measurement low-pass tau 0.025 s (real factor 1.07353748)"""
@@ -89,6 +89,137 @@ HE_COEF: Final = (
     -1,
 )
 """h(e): d_a = HE_COEF[3*(a-1) + k] x_a for rows a = p, q, r and candidates k = 0..2 (0 = row unusable); candidate k+3 has -d."""
+RECIP_SEED: Final = (
+    32640,
+    32388,
+    32140,
+    31895,
+    31655,
+    31418,
+    31184,
+    30954,
+    30727,
+    30504,
+    30283,
+    30066,
+    29852,
+    29641,
+    29433,
+    29228,
+    29026,
+    28826,
+    28630,
+    28435,
+    28244,
+    28055,
+    27869,
+    27685,
+    27503,
+    27324,
+    27147,
+    26973,
+    26800,
+    26630,
+    26462,
+    26296,
+    26132,
+    25970,
+    25811,
+    25653,
+    25497,
+    25343,
+    25191,
+    25040,
+    24892,
+    24745,
+    24600,
+    24456,
+    24314,
+    24174,
+    24036,
+    23899,
+    23763,
+    23629,
+    23497,
+    23366,
+    23237,
+    23109,
+    22982,
+    22857,
+    22733,
+    22610,
+    22489,
+    22369,
+    22250,
+    22133,
+    22017,
+    21902,
+    21788,
+    21675,
+    21564,
+    21454,
+    21345,
+    21236,
+    21129,
+    21024,
+    20919,
+    20815,
+    20712,
+    20610,
+    20510,
+    20410,
+    20311,
+    20213,
+    20116,
+    20020,
+    19925,
+    19831,
+    19737,
+    19645,
+    19553,
+    19463,
+    19373,
+    19284,
+    19195,
+    19108,
+    19021,
+    18935,
+    18850,
+    18766,
+    18682,
+    18600,
+    18517,
+    18436,
+    18355,
+    18275,
+    18196,
+    18117,
+    18040,
+    17962,
+    17886,
+    17810,
+    17734,
+    17660,
+    17586,
+    17512,
+    17439,
+    17367,
+    17296,
+    17225,
+    17154,
+    17084,
+    17015,
+    16946,
+    16878,
+    16810,
+    16743,
+    16677,
+    16611,
+    16545,
+    16480,
+    16416,
+)
+"""C only: seeds of adaptive_recip30, floor((2**30 - 1) / (256 (i + 128) + 128)) for the divisors with top byte i + 128; one Newton step and one correction from there give firmware.cint.recip30 exactly (recip_seeds)."""
 INV3: Final = 10923
 """1/3 (real factor 0.333333333)"""
 INV3_SHIFT: Final = 15
@@ -124,7 +255,7 @@ E2: Final = (
     2,
 )
 """E2[6*a + i] = 2 E[a][i] / D_a: rows (w, p, q, r), rotors 1..6."""
-MIXER_PERIOD: Final = 8
+MIXER_PERIOD: Final = 16
 """Frames per recomputation of 3.42."""
 PIVOT_MIN_Q24: Final = 262144
 """Smallest pivot of the sweep, Q24."""

@@ -13,8 +13,9 @@
 #define EPS_RU (659L) /* int32_t: eps of 3.10 (21079.4 (rad/s)^2), RU. */
 #define INV_EPS_Q14 (12729L) /* int32_t: RU -> Q14 fraction of eps (real factor 24.861912) */
 #define INV_EPS_Q14_SHIFT (9) /* uint8_t: shift of INV_EPS_Q14 */
-#define TG (8192L) /* int32_t: T gamma, Q14 -> Q16 (real factor 0.0625) */
-#define TG_SHIFT (17) /* uint8_t: shift of TG */
+#define ADAPT_PERIOD (4) /* uint8_t: Frames per update of 3.41. */
+#define TG (8192L) /* int32_t: T gamma, Q14 -> Q16 (real factor 0.25) */
+#define TG_SHIFT (15) /* uint8_t: shift of TG */
 #define PRED_W (1041L) /* int32_t: sum_i E2[0][i] r_i (RU) -> Q12 (real factor 0.508148676) */
 #define PRED_W_SHIFT (11) /* uint8_t: shift of PRED_W */
 #define PRED_P (1758L) /* int32_t: sum_i E2[1][i] r_i (RU) -> Q12 (real factor 6.8672161) */
@@ -23,9 +24,8 @@
 #define PRED_Q_SHIFT (8) /* uint8_t: shift of PRED_Q */
 #define PRED_R (1668L) /* int32_t: sum_i E2[3][i] r_i (RU) -> Q12 (real factor 0.203588923) */
 #define PRED_R_SHIFT (13) /* uint8_t: shift of PRED_R */
-#define ULAG_SHIFT (5) /* uint8_t: u_q4 >> this: the lag state's format, RU x 16. */
-#define LAG (9480L) /* int32_t: motor lag tau 0.05 s (real factor 2.31447476) */
-#define LAG_SHIFT (12) /* uint8_t: shift of LAG */
+#define LAG (9480L) /* int32_t: motor lag tau 0.05 s, alpha Q16 (real 0.144654673) */
+#define LAG_SHIFT (16) /* uint8_t: shift of LAG */
 #define MEAS (8794L) /* int32_t: measurement low-pass tau 0.025 s (real factor 1.07353748) */
 #define MEAS_SHIFT (13) /* uint8_t: shift of MEAS */
 #define X_W (16121L) /* int32_t: error Q10 / D_W -> RU (real factor 3.93585597) */
@@ -42,7 +42,7 @@
 #define INV3_SHIFT (15) /* uint8_t: shift of INV3 */
 #define INV6 (10923L) /* int32_t: 1/6 (real factor 0.166666667) */
 #define INV6_SHIFT (16) /* uint8_t: shift of INV6 */
-#define MIXER_PERIOD (8) /* uint8_t: Frames per recomputation of 3.42. */
+#define MIXER_PERIOD (16) /* uint8_t: Frames per recomputation of 3.42. */
 #define PIVOT_MIN_Q24 (262144L) /* int32_t: Smallest pivot of the sweep, Q24. */
 #define MIXC_0 (8254088L) /* int32_t: N2^-1 (Q24) -> mixer LSB x 16, column 0 (real factor 0.122995499) */
 #define MIXC_0_SHIFT (26) /* uint8_t: shift of MIXC_0 */
@@ -56,6 +56,10 @@
 /* h(e): d_a = HE_COEF[3*(a-1) + k] x_a for rows a = p, q, r and candidates k = 0..2 (0 = row unusable); candidate k+3 has -d. */
 #define HE_COEF_LEN 9
 #define HE_COEF_INIT { 0, -1, -1, 1, 2, -2, -1, 1, -1 }
+
+/* C only: seeds of adaptive_recip30, floor((2**30 - 1) / (256 (i + 128) + 128)) for the divisors with top byte i + 128; one Newton step and one correction from there give firmware.cint.recip30 exactly (recip_seeds). */
+#define RECIP_SEED_LEN 128
+#define RECIP_SEED_INIT { 32640, 32388, 32140, 31895, 31655, 31418, 31184, 30954, 30727, 30504, 30283, 30066, 29852, 29641, 29433, 29228, 29026, 28826, 28630, 28435, 28244, 28055, 27869, 27685, 27503, 27324, 27147, 26973, 26800, 26630, 26462, 26296, 26132, 25970, 25811, 25653, 25497, 25343, 25191, 25040, 24892, 24745, 24600, 24456, 24314, 24174, 24036, 23899, 23763, 23629, 23497, 23366, 23237, 23109, 22982, 22857, 22733, 22610, 22489, 22369, 22250, 22133, 22017, 21902, 21788, 21675, 21564, 21454, 21345, 21236, 21129, 21024, 20919, 20815, 20712, 20610, 20510, 20410, 20311, 20213, 20116, 20020, 19925, 19831, 19737, 19645, 19553, 19463, 19373, 19284, 19195, 19108, 19021, 18935, 18850, 18766, 18682, 18600, 18517, 18436, 18355, 18275, 18196, 18117, 18040, 17962, 17886, 17810, 17734, 17660, 17586, 17512, 17439, 17367, 17296, 17225, 17154, 17084, 17015, 16946, 16878, 16810, 16743, 16677, 16611, 16545, 16480, 16416 }
 
 /* E2[6*a + i] = 2 E[a][i] / D_a: rows (w, p, q, r), rotors 1..6. */
 #define E2_LEN 24
@@ -85,12 +89,15 @@ typedef struct {
 
 typedef struct {
     int32_t lam_q16[6];
-    int32_t ulag[6];
+    int16_t ulag[6];
     int32_t err_w_q12;
     int32_t err_p_q12;
     int32_t err_q_q12;
     int32_t err_r_q12;
     uint8_t frame;
+    uint8_t he_k;
+    int16_t he_uk;
+    int16_t he_un;
     uint8_t solve_ok;
     int16_t snap_q14[6];
     int32_t n[10];

@@ -60,13 +60,19 @@ class AdaptiveState(_Codec):
 
     * ``lam_q16_1`` .. ``lam_q16_6``: effectiveness estimates lambda_hat, Q16
       (65536 = 1), clamped to ``[LAMBDA_MIN_Q16, LAMBDA_MAX_Q16]``.
-    * ``ulag_1`` .. ``ulag_6``: the commanded rotor speed squared through the
-      first-order motor lag (2.17, tau of ``plant.params``), i.e. what the rotors
-      deliver: RU x 16 = 2 (rad/s)^2 per LSB (``u_q4 >> 5``).
+    * ``ulag_1`` .. ``ulag_6``: the commanded rotor speed squared (clamped to
+      ``0 .. ADA_R_MAX``) through the first-order motor lag (2.17, tau of
+      ``plant.params``), i.e. what the rotors deliver: RU = 32 (rad/s)^2 per LSB
+      (``u_q4 >> 9``), int16. Rounding leaves the lag within ``0.5 / alpha`` (3 RU,
+      0.05 % of the hover value) of a constant command (docs/control.md).
     * ``err_w_q12``, ``err_p_q12``, ``err_q_q12``, ``err_r_q12``: measured rate minus
       the model ``E diag(lambda_hat) ulag``, through the measurement low-pass
       (``meas_filter_tau_s``), m/s^2 and rad/s^2, Q12.
-    * ``frame``: stage of the mixer recomputation, 0 .. ``MIXER_PERIOD - 1``.
+    * ``frame``: position in the schedule, 0 .. ``MIXER_PERIOD - 1`` (16): ``frame & 3``
+      is the slot (0 h(e), 1 3.41, 2 and 3 a mixer stage), ``2 (frame >> 2) + slot - 2``
+      the mixer stage 0..7.
+    * ``he_k``, ``he_uk``, ``he_un``: the latest h(e) (slot 0): rotor 0..5 and its
+      contributions in RU, used by the next 3.41 (slot 1) and output every frame.
     * ``solve_ok``: 1 while the recomputation in progress is valid (0 after a
       pivot below ``PIVOT_MIN_Q24``: that round publishes nothing).
     * ``snap_q14_1`` .. ``snap_q14_6``: the estimates (Q14) the recomputation in
@@ -90,17 +96,20 @@ class AdaptiveState(_Codec):
     lam_q16_4: I32 = 0
     lam_q16_5: I32 = 0
     lam_q16_6: I32 = 0
-    ulag_1: I32 = 0
-    ulag_2: I32 = 0
-    ulag_3: I32 = 0
-    ulag_4: I32 = 0
-    ulag_5: I32 = 0
-    ulag_6: I32 = 0
+    ulag_1: I16 = 0
+    ulag_2: I16 = 0
+    ulag_3: I16 = 0
+    ulag_4: I16 = 0
+    ulag_5: I16 = 0
+    ulag_6: I16 = 0
     err_w_q12: I32 = 0
     err_p_q12: I32 = 0
     err_q_q12: I32 = 0
     err_r_q12: I32 = 0
     frame: U8 = 0
+    he_k: U8 = 0
+    he_uk: I16 = 0
+    he_un: I16 = 0
     solve_ok: U8 = 0
     snap_q14_1: I16 = 0
     snap_q14_2: I16 = 0
@@ -191,10 +200,12 @@ class AdaptiveOutputs(_Codec):
     """What the adaptive law hands back each frame.
 
     * ``lam_q14_1`` .. ``lam_q14_6``: lambda_hat, Q14 (16384 = 1; telemetry).
-    * ``rotor``: the rotor h(e) (3.40) chose as the deviant one this frame, 1..6
-      (0 when not armed).
+    * ``rotor``: the rotor h(e) (3.40) chose as the deviant one, 1..6 (0 when not
+      armed). h(e) runs every ``ADAPT_PERIOD`` = 4 frames (slot 0 of the schedule);
+      in between this is its latest choice, at most 3 frames old.
     * ``e_uk``, ``e_un``: its error contributions (the chosen rotor's own and the
-      other five's), (rad/s)^2 in units of 32 (``ADA_U_SHIFT``: ``u_q4 >> 9``).
+      other five's), (rad/s)^2 in units of 32 (``ADA_U_SHIFT``: ``u_q4 >> 9``), of
+      the same h(e).
     * ``mix_<i>_<j>``: the reconfigured mixer 3.42 ``(E Lambda_hat)^+``, the format
       of ``LawState.mix_<i>_<j>``; the main loop copies these 24 fields into the
       law state each frame (see docs/control.md). Nominal ``MIXERS[0]`` when not
