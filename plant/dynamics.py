@@ -139,6 +139,7 @@ def derivative_source(p: HexacopterParams, with_inflow: bool = False) -> str:
         f"    fz = {k['mg']} * r22 - {k['dz']} * wa * abs(wa) + h[23]",
         "    mx = h[24]; my = h[25]; mz = h[26]",
     ]
+    rev = p.reversible_rotor - 1  # index of the reversible rotor, -1: none (the hardware)
     gsum, gdot = [], []
     for i, ((lx, ly), d) in enumerate(zip(p.rotor_positions_m(), p.rotor_spin, strict=True)):
         lx = 0.0 if abs(lx) < 1e-12 else lx
@@ -177,7 +178,15 @@ def derivative_source(p: HexacopterParams, with_inflow: bool = False) -> str:
                 f"    wh = {wh}",
                 "    vh2 = un * un + vn * vn",
                 f"    vg = v_now[{i}]",
-                f"    if {fast}:",
+            ]
+            if rev == i:
+                # reversed: the mirror image of a forward rotor (z flipped), see below
+                lines += [
+                    f"    if o{i} <= -{k['w_stop']}:",
+                    f"        vg, reg = solve_inflow(rotor_c, -o{i}, vh2, -wh, vg, 1e-4)",
+                ]
+            lines += [
+                f"    {'elif' if rev == i else 'if'} {fast}:",
                 "        # climb or hover: Newton from the previous solution (tracking)",
                 f"        ut = o{i} * {k['R']}",
                 f"        t0 = {k['t_tt']} * ut * ut + {k['t_hh']} * vh2",
@@ -234,8 +243,14 @@ def derivative_source(p: HexacopterParams, with_inflow: bool = False) -> str:
                 f"    h[{6 + i}] = v{i}",
             ]
             un_line, vn_line, up = "", "", f"v{i} - wh"
+            up_rev = f"v{i} + wh"
         else:
             un_line, vn_line = f"        un = {un}", f"        vn = {vn}"
+            up_rev = f"v{i} + wa"
+            if ly:
+                up_rev += f" + pr * {_lit(ly)}"
+            if lx:
+                up_rev += f" - qr * {_lit(lx)}"
         lines += [
             f"    if o{i} >= {k['w_stop']} and e{i} != 0.0:",
             *([un_line, vn_line] if un_line else []),
@@ -255,6 +270,31 @@ def derivative_source(p: HexacopterParams, with_inflow: bool = False) -> str:
             f"        mz += {q_sign} e{i} * ({k['q_pt']} * up * ut - {k['q_pp']} * up * up"
             f" + {k['q_d']} * (ut * ut + vh2)){mz_arm}",
         ]
+        if rev == i:
+            # Reversible rotor (NOT THE HARDWARE, HexacopterParams.reversible_rotor): at
+            # omega < 0 it is a forward rotor seen in a mirror through the disc plane:
+            # the same blade-element loads of |omega| with the axial flow reversed
+            # (inflow solved for -w), thrust pushing down (+z), the reaction torque and
+            # rolling moment of the opposite spin; the H-force still opposes V_h.
+            lines += [
+                f"    elif o{i} <= -{k['w_stop']} and e{i} != 0.0:",
+                *([un_line, vn_line] if un_line else []),
+                f"        ut = -o{i} * {k['R']}",
+                f"        up = {up_rev}",
+                *([] if with_inflow else ["        vh2 = un * un + vn * vn"]),
+                f"        th = e{i} * ({k['t_tt']} * ut * ut + {k['t_hh']} * vh2 - {k['t_tp']} * ut * up)",
+                f"        kh = e{i} * ({k['h_p']} * up + {k['h_t']} * ut)",
+                f"        kp = {'-' if kp_sign == '' else ''}e{i} * ({k['p_t']} * ut - {k['p_p']} * up)",
+                "        hx = -kh * un",
+                "        hy = -kh * vn",
+                "        fx += hx",
+                "        fy += hy",
+                "        fz += th",
+                f"        mx += kp * un{mx_arm.replace(' - ', ' + ', 1) if ly else ''}",
+                f"        my += kp * vn{my_arm.replace(' + ', ' - ', 1) if lx else ''}",
+                f"        mz += {'+' if q_sign == '-' else '-'} e{i} * ({k['q_pt']} * up * ut"
+                f" - {k['q_pp']} * up * up + {k['q_d']} * (ut * ut + vh2)){mz_arm}",
+            ]
     lines += [
         f"    gsum = {''.join(gsum)}",
         f"    gdot = {''.join(gdot)}",
@@ -266,13 +306,42 @@ def derivative_source(p: HexacopterParams, with_inflow: bool = False) -> str:
         "            u, v, w, pr, qr, rr, z, r00, r01, r02, r10, r11, r12, r20, r21, r22,",
         "            fx, fy, fz, mx, my, mz)",
         "    t1 = qr * sph + rr * cph",
+    ]
+    if p.inertia_xy_kg_m2 == 0.0:  # principal body axes (the intact airframe)
+        rot = [
+            f"        (mx + {k['iyy_izz']} * qr * rr) * {k['inv_ixx']},",
+            f"        (my + {k['izz_ixx']} * pr * rr) * {k['inv_iyy']},",
+            f"        (mz + {k['ixx_iyy']} * pr * qr) * {k['inv_izz']},",
+        ]
+    else:
+        # J_xy != 0 (after an arm drop): J omega_dot = M - omega x (J omega), with
+        # J = [[Ixx, Jxy, 0], [Jxy, Iyy, 0], [0, 0, Izz]]
+        ixx, iyy, izz, jxy = (
+            p.inertia_xx_kg_m2,
+            p.inertia_yy_kg_m2,
+            p.inertia_zz_kg_m2,
+            p.inertia_xy_kg_m2,
+        )
+        det = ixx * iyy - jxy * jxy
+        lines += [
+            f"    hwx = {_lit(ixx)} * pr + {_lit(jxy)} * qr",
+            f"    hwy = {_lit(jxy)} * pr + {_lit(iyy)} * qr",
+            f"    hwz = {_lit(izz)} * rr",
+            "    tx = mx - (qr * hwz - rr * hwy)",
+            "    ty = my - (rr * hwx - pr * hwz)",
+            "    tz = mz - (pr * hwy - qr * hwx)",
+        ]
+        rot = [
+            f"        ({_lit(iyy / det)} * tx - {_lit(jxy / det)} * ty),",
+            f"        ({_lit(ixx / det)} * ty - {_lit(jxy / det)} * tx),",
+            f"        tz * {_lit(1.0 / izz)},",
+        ]
+    lines += [
         "    return [",
         f"        fx * {k['inv_m']} + v * rr - w * qr,",
         f"        fy * {k['inv_m']} - u * rr + w * pr,",
         f"        fz * {k['inv_m']} + u * qr - v * pr,",
-        f"        (mx + {k['iyy_izz']} * qr * rr) * {k['inv_ixx']},",
-        f"        (my + {k['izz_ixx']} * pr * rr) * {k['inv_iyy']},",
-        f"        (mz + {k['ixx_iyy']} * pr * qr) * {k['inv_izz']},",
+        *rot,
         "        r00 * u + r10 * v + r20 * w,",
         "        r01 * u + r11 * v + r21 * w,",
         "        r02 * u + r12 * v + r22 * w,",

@@ -62,6 +62,22 @@ class RotorEffectiveness:
 
 
 @dataclass(frozen=True)
+class ArmDrop:
+    """At ``t_s`` the arm of rotor ``rotor`` (1..6) leaves with its rotor, motor and
+    BL-Ctrl (thesis 7.2.1): the rotor's loads and speed go to zero for good, and the
+    body's mass, cg and inertia become ``plant.params.arm_drop_params`` (derived in
+    docs/plant.md). One arm per flight."""
+
+    t_s: float
+    rotor: int
+
+    def __post_init__(self) -> None:
+        _check_time(self.t_s)
+        if not (isinstance(self.rotor, int) and 1 <= self.rotor <= ROTOR_COUNT):
+            raise ValueError(f"rotor must be an integer 1..{ROTOR_COUNT}, got {self.rotor!r}")
+
+
+@dataclass(frozen=True)
 class BodyAcceleration:
     """A force m * ``vector_m_s2`` in the body frame during [t_s, t_s + duration_s)
     (e.g. 0.5 g along x, along y, or opposite z: ``(0, 0, -0.5 * g)``)."""
@@ -116,5 +132,5 @@ class Wind:
         )
 
 
-Event = RotorEffectiveness | BodyAcceleration | AngularAcceleration | Wind
+Event = RotorEffectiveness | ArmDrop | BodyAcceleration | AngularAcceleration | Wind
 """Any schedulable plant event."""

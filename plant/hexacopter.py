@@ -48,6 +48,7 @@ from plant.params import (
     HEXA_XL,
     ROTOR_COUNT,
     HexacopterParams,
+    arm_drop_params,
     hover_rotor_speed_rad_s,
 )
 from plant.rotor import (
@@ -130,6 +131,12 @@ class Hexacopter:
         if not (isinstance(rate_hz, (int, float)) and math.isfinite(rate_hz) and rate_hz >= 100.0):
             raise ValueError(f"rate_hz must be a finite number >= 100, got {rate_hz!r}")
         self.params = params
+        """The body's parameters now (they change at an ``ArmDrop``; see ``params_initial``)."""
+        self.params_initial = params
+        """The parameters the plant was built with."""
+        self.dropped_rotor = 0
+        """The rotor (1..6) whose arm has dropped (``ArmDrop``), 0 while all six are on."""
+        self._rev = params.reversible_rotor - 1
         self.rate_hz = float(rate_hz)
         self.dt_s = 1.0 / self.rate_hz
         """Integration step [s]."""
@@ -216,13 +223,26 @@ class Hexacopter:
         return self._steps * self.dt_s
 
     def set_motor_setpoints(self, setpoints: Sequence[int]) -> None:
-        """Six BL-Ctrl setpoints 0..255 for motors 1..6, held until changed."""
+        """Six BL-Ctrl setpoints 0..255 for motors 1..6, held until changed.
+
+        The reversible rotor (``params.reversible_rotor``, NOT THE HARDWARE) also takes
+        -255..-1: reverse at that magnitude. A dropped arm's setpoint is ignored.
+        """
         if len(setpoints) != ROTOR_COUNT:
             raise ValueError(f"need {ROTOR_COUNT} setpoints (motors 1..6), got {len(setpoints)}")
         top = self.params.setpoint_max
         new = []
-        for sp in setpoints:
-            if isinstance(sp, bool) or not isinstance(sp, (int, np.integer)) or not 0 <= sp <= top:
+        for i, sp in enumerate(setpoints):
+            if (
+                isinstance(sp, bool)
+                or not isinstance(sp, (int, np.integer))
+                or not ((-top if i == self._rev else 0) <= sp <= top)
+            ):
+                if isinstance(sp, (int, np.integer)) and not isinstance(sp, bool) and sp < 0:
+                    raise ValueError(
+                        f"setpoint {int(sp)} of motor {i + 1}: only the reversible rotor"
+                        f" (params.reversible_rotor = {self._rev + 1}) takes a negative setpoint"
+                    )
                 raise ValueError(f"setpoints must be integers 0..{top}, got {list(setpoints)!r}")
             new.append(int(sp))
         if new != self._setpoints:
@@ -259,7 +279,14 @@ class Hexacopter:
     def schedule(self, event: ev.Event) -> None:
         """Queue a fault or disturbance (``plant.events``); it applies from its ``t_s``."""
         if not isinstance(
-            event, (ev.RotorEffectiveness, ev.BodyAcceleration, ev.AngularAcceleration, ev.Wind)
+            event,
+            (
+                ev.RotorEffectiveness,
+                ev.ArmDrop,
+                ev.BodyAcceleration,
+                ev.AngularAcceleration,
+                ev.Wind,
+            ),
         ):
             raise TypeError(f"not a plant event: {event!r}")
         self._pending.append(event)
@@ -268,6 +295,11 @@ class Hexacopter:
             self._apply_events()
 
     # ------------------------------------------------------------------ outputs
+    @property
+    def rotor_effectiveness(self) -> tuple[float, ...]:
+        """True effectiveness factor of rotors 1..6 now (1 nominal, 0 lost or dropped)."""
+        return tuple(self._h[12:18])
+
     @property
     def battery_voltage_v(self) -> float:
         """Battery terminal voltage [V]."""
@@ -502,6 +534,8 @@ class Hexacopter:
                     w = m.steady_speed_rad_s(sp, v)
                     memo[sp] = w
                 out.append(w)
+            if self.dropped_rotor:
+                out[self.dropped_rotor - 1] = 0.0
             self._om_ss = out
         self._h[0:6] = self._om_ss
 
@@ -516,11 +550,16 @@ class Hexacopter:
         decay = math.exp(-dt / p.motor_thermal_time_constant_s)
         for i, ((lx, ly), d) in enumerate(self._geom):
             sp = self._setpoints[i]
-            running = self._om_ss[i] > 0.0 or self._om[i] > 1.0
+            running = self._om_ss[i] != 0.0 or abs(self._om[i]) > 1.0
             un, vn, wn = ua - rr * ly, va + rr * lx, wa + pr * ly - qr * lx
-            loads = rotor_loads(c, self._om[i], un, vn, wn, self._h[6 + i], d)
-            torque = -d * loads[5] * self._h[12 + i]
-            cur = self._motor.current_a(torque, self._omd[i], running and sp > 0)
+            if self._om[i] < 0.0:  # the reversible rotor in reverse: its mirror image
+                loads = rotor_loads(c, -self._om[i], un, vn, -wn, self._h[6 + i], -d)
+                torque = d * loads[5] * self._h[12 + i]
+            else:
+                loads = rotor_loads(c, self._om[i], un, vn, wn, self._h[6 + i], d)
+                torque = -d * loads[5] * self._h[12 + i]
+            om_dot = -self._omd[i] if self._om[i] < 0.0 else self._omd[i]
+            cur = self._motor.current_a(torque, om_dot, running and sp != 0)
             self._motor_current[i] = cur
             total += self._motor.duty(sp) * cur
             t_target = p.ambient_temperature_c + p.motor_thermal_resistance_k_per_w * (
@@ -538,10 +577,56 @@ class Hexacopter:
         while self._pending and self._pending[0].t_s <= now:
             e = self._pending.pop(0)
             if isinstance(e, ev.RotorEffectiveness):
-                self._h[12 + e.rotor - 1] = float(e.factor)
+                if e.rotor != self.dropped_rotor:
+                    self._h[12 + e.rotor - 1] = float(e.factor)
+            elif isinstance(e, ev.ArmDrop):
+                self._drop_arm(e.rotor)
             else:
                 self._active.append(e)
         self._recompute_disturbances()
+
+    def _drop_arm(self, rotor: int) -> None:
+        """The arm of ``rotor`` leaves (``ev.ArmDrop``): new body parameters and derivative,
+        the rotor's loads, speed and target zeroed for good, the state moved to the new cg."""
+        if self.dropped_rotor:
+            raise ValueError(
+                f"arm {self.dropped_rotor} has already dropped: one arm drop per flight"
+            )
+        old = self.params
+        new = arm_drop_params(old, rotor)
+        i = rotor - 1
+        # the remaining body keeps its motion: the new cg is at c (body frame) from the old
+        cx, cy = new.cg_offset_m
+        s = self._s
+        pr, qr, rr = s[3], s[4], s[5]
+        phi, th, psi = s[9], s[10], s[11]
+        sph, cph, sth, cth = math.sin(phi), math.cos(phi), math.sin(th), math.cos(th)
+        sps, cps = math.sin(psi), math.cos(psi)
+        s[6] += cth * cps * cx + (sph * sth * cps - cph * sps) * cy
+        s[7] += cth * sps * cx + (sph * sth * sps + cph * cps) * cy
+        s[8] += -sth * cx + sph * cth * cy
+        s[0] += -rr * cy  # omega x c, c = (cx, cy, 0)
+        s[1] += rr * cx
+        s[2] += pr * cy - qr * cx
+        self.params = new
+        self.dropped_rotor = rotor
+        self._f = make_derivative(new)
+        self._f1 = make_derivative_with_inflow(new)
+        self._arms = new.rotor_positions_m()
+        self._geom_cache = list(zip(self._arms, new.rotor_spin, strict=True))
+        self._ip_over_izz = new.rotor_inertia_kg_m2 / new.inertia_zz_kg_m2
+        self._reach_m = max(
+            max(math.sqrt(f[0] ** 2 + f[1] ** 2 + f[2] ** 2) for f in new.leg_feet_m),
+            max(math.hypot(x, y) for x, y in self._arms) + new.rotor_radius_m,
+        )
+        self._h[12 + i] = 0.0
+        self._om = list(self._om)
+        self._om[i] = 0.0
+        self._vi_now = list(self._vi_now)
+        self._vi_now[i] = 0.0
+        self._motor_current[i] = 0.0
+        self._update_steady_speeds()
+        self._k1 = None
 
     def _expire_events(self) -> None:
         now = self.time_s + 1e-12

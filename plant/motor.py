@@ -4,7 +4,10 @@ Information
 -----------
 The BL-Ctrl switches the battery onto the motor with a duty cycle
 duty = setpoint / 255 (below ``setpoint_min_running`` it does not commutate and
-the motor stops; it never reverses). A DC-motor balance at steady state,
+the motor stops; it never reverses: the reversible rotor of
+``HexacopterParams.reversible_rotor``, NOT THE HARDWARE, takes a signed setpoint
+-255..255 and runs the mirror image, ``steady_speed_rad_s(-s) = -steady_speed_rad_s(s)``).
+A DC-motor balance at steady state,
 
     duty * V_batt = k_e omega + R_m I,     k_t (I - I_0) = c_Q omega^2,
 
@@ -36,13 +39,19 @@ class MotorModel:
         self._inv_max = 1.0 / params.setpoint_max
 
     def duty(self, setpoint: int) -> float:
-        """PWM duty cycle 0..1 of the BL-Ctrl for ``setpoint`` (0 below the running threshold)."""
+        """PWM duty cycle 0..1 of the BL-Ctrl for ``setpoint`` (0 below the running threshold;
+        a negative setpoint of the reversible rotor: the duty of its magnitude)."""
+        if setpoint < 0:
+            setpoint = -setpoint
         if setpoint < self._p.setpoint_min_running:
             return 0.0
         return setpoint * self._inv_max
 
     def steady_speed_rad_s(self, setpoint: int, battery_v: float) -> float:
-        """Steady-state rotor speed [rad/s] for a setpoint 0..255 at ``battery_v`` volts."""
+        """Steady-state rotor speed [rad/s] for a setpoint 0..255 at ``battery_v`` volts
+        (a negative setpoint, reversible rotor only: the same speed, negative)."""
+        if setpoint < 0:
+            return -self.steady_speed_rad_s(-setpoint, battery_v)
         d = self.duty(setpoint)
         c = self._r * self._i0 - d * battery_v
         if c >= 0.0:

@@ -57,10 +57,35 @@ class HexacopterParams:
     """Arm azimuth of rotors 1..6, from +x towards +y (clockwise seen from above)."""
     rotor_spin: tuple[int, ...] = (1, -1, 1, -1, 1, -1)
     """Spin sign d_n of rotors 1..6: +1 right-handed about +z (clockwise from above)."""
+    cg_offset_m: tuple[float, float] = (0.0, 0.0)
+    """Body-frame (x, y) position of the cg relative to the hub-circle centre [m]:
+    (0, 0) for the intact airframe; non-zero after an arm drop (``arm_drop_params``).
+    Rotor positions are the arm positions minus this offset."""
+    inertia_xy_kg_m2: float = 0.0
+    """Off-diagonal entry J_xy = J_yx = -integral(x y dm) of the inertia tensor about
+    the cg [kg m^2]: 0 for the intact airframe (body axes principal); non-zero after
+    an arm drop on an arm off the x axis (``arm_drop_params``)."""
+    reversible_rotor: int = 0
+    """NOT THE HARDWARE. 0: no rotor can reverse (the MK BL-Ctrls cannot). 1..6: that
+    rotor's BL-Ctrl and motor run both ways (signed setpoint -255..255; thrust about
+    omega |omega|, docs/plant.md "Plant configurations for total loss")."""
     gravity_m_s2: float = STANDARD_GRAVITY_M_S2
     """Gravitational acceleration of the simulated world."""
     air_density_kg_m3: float = 1.225
     """Air density rho (ISA sea level)."""
+
+    # ---------------------------------------------------------------- one arm's parts (arm drop)
+    arm_drop_motor_mass_kg: float = 0.095
+    """Motor + propeller + mount of one arm, a point at the hub (docs/plant.md breakdown)."""
+    arm_drop_arm_mass_kg: float = 0.040
+    """One aluminium arm, a thin rod from arm_drop_arm_root_m to the hub (breakdown)."""
+    arm_drop_arm_root_m: float = 0.05
+    """Radius at which an arm leaves the centre plates [m] (breakdown)."""
+    arm_drop_blctrl_mass_kg: float = 0.012
+    """One BL-Ctrl with its leads, a point at arm_drop_blctrl_radius_m (chosen,
+    docs/plant.md "Arm drop": on the droppable arm it rides at the arm root)."""
+    arm_drop_blctrl_radius_m: float = 0.08
+    """Radius of the BL-Ctrl on a droppable arm [m] (chosen, docs/plant.md)."""
 
     # ---------------------------------------------------------------- rotor (blade element)
     rotor_radius_m: float = 0.1651
@@ -257,12 +282,107 @@ class HexacopterParams:
         return self.blade_count * self.blade_chord_m / (math.pi * self.rotor_radius_m)
 
     def rotor_positions_m(self) -> list[tuple[float, float]]:
-        """Body-frame hub positions (l_x, l_y) of rotors 1..6 in metres."""
+        """Body-frame hub positions (l_x, l_y) of rotors 1..6 relative to the cg, metres."""
         out = []
+        cx, cy = self.cg_offset_m
         for az in self.rotor_azimuth_deg:
             a = math.radians(az)
-            out.append((self.arm_length_m * math.cos(a), self.arm_length_m * math.sin(a)))
+            x = self.arm_length_m * math.cos(a)
+            y = self.arm_length_m * math.sin(a)
+            if cx or cy:  # (the intact airframe's values stay bit-identical)
+                x, y = x - cx, y - cy
+            out.append((x, y))
         return out
+
+
+def opposite_rotor(rotor: int) -> int:
+    """The rotor on the opposite arm (k + 3, numbered 1..6): 1<->4, 2<->5, 3<->6."""
+    if not (isinstance(rotor, int) and 1 <= rotor <= ROTOR_COUNT):
+        raise ValueError(f"rotor must be an integer 1..{ROTOR_COUNT}, got {rotor!r}")
+    return (rotor + 2) % ROTOR_COUNT + 1
+
+
+@dataclass(frozen=True)
+class ArmDropChange:
+    """What leaves with one arm and where the body ends up (``arm_drop_change``).
+
+    ``mass_kg``: mass that leaves; ``cg_shift_m``: (x, y) move of the cg, body frame
+    [m]; ``inertia_kg_m2``: the remaining body's (J_xx, J_yy, J_zz, J_xy) about its
+    new cg.
+    """
+
+    mass_kg: float
+    cg_shift_m: tuple[float, float]
+    inertia_kg_m2: tuple[float, float, float, float]
+
+
+def arm_drop_change(params: HexacopterParams, rotor: int) -> ArmDropChange:
+    """Mass, cg and inertia after the arm of ``rotor`` (1..6) leaves (thesis 7.2.1).
+
+    The parts that leave (motor + propeller + mount at the hub, the arm as a thin
+    rod from ``arm_drop_arm_root_m`` to the hub, the BL-Ctrl at
+    ``arm_drop_blctrl_radius_m``) lie along the arm in the cg plane (the plant
+    takes the hubs in the cg plane, docs/plant.md), so the cg moves in x-y only and
+    J_xz = J_yz stay 0. With S = sum m p p^T of the parts about the old cg and the
+    new cg c = -(sum m p) / (M - m): J_new = J_old - (tr(S) 1 - S)
+    - (M - m)(|c|^2 1 - c c^T). Derived with numbers in docs/plant.md.
+    """
+    if not (isinstance(rotor, int) and 1 <= rotor <= ROTOR_COUNT):
+        raise ValueError(f"rotor must be an integer 1..{ROTOR_COUNT}, got {rotor!r}")
+    p = params
+    if p.cg_offset_m != (0.0, 0.0) or p.inertia_xy_kg_m2 != 0.0:
+        raise ValueError("an arm drop is modelled on the intact airframe only (one arm)")
+    a = math.radians(p.rotor_azimuth_deg[rotor - 1])
+    ex, ey = math.cos(a), math.sin(a)
+    r1, r2 = p.arm_drop_arm_root_m, p.arm_length_m
+    m_mot, m_arm, m_esc = (
+        p.arm_drop_motor_mass_kg,
+        p.arm_drop_arm_mass_kg,
+        p.arm_drop_blctrl_mass_kg,
+    )
+    m = m_mot + m_arm + m_esc
+    if not 0.0 < m < p.mass_kg:
+        raise ValueError(
+            f"the arm's parts ({m:g} kg) must weigh more than 0 and less than the body"
+        )
+    # first and second moments along the arm (a rod's: m (r2^2 - r1^2)/(2 (r2 - r1)), m (r2^3 - r1^3)/(3 (r2 - r1)))
+    first = m_mot * r2 + m_arm * 0.5 * (r1 + r2) + m_esc * p.arm_drop_blctrl_radius_m
+    second = (
+        m_mot * r2 * r2
+        + m_arm * (r2**3 - r1**3) / (3.0 * (r2 - r1))
+        + m_esc * p.arm_drop_blctrl_radius_m**2
+    )
+    m_rest = p.mass_kg - m
+    cx, cy = -first * ex / m_rest, -first * ey / m_rest
+    sxx, syy, sxy = second * ex * ex, second * ey * ey, second * ex * ey
+    # parts' inertia about the old cg: (tr S) 1 - S with S_zz = 0
+    jxx = p.inertia_xx_kg_m2 - syy - m_rest * cy * cy
+    jyy = p.inertia_yy_kg_m2 - sxx - m_rest * cx * cx
+    jzz = p.inertia_zz_kg_m2 - (sxx + syy) - m_rest * (cx * cx + cy * cy)
+    jxy = sxy + m_rest * cx * cy  # J_xy = -integral(x y dm): removing parts adds +S_xy
+    return ArmDropChange(m, (cx, cy), (jxx, jyy, jzz, jxy))
+
+
+def arm_drop_params(params: HexacopterParams, rotor: int) -> HexacopterParams:
+    """``params`` of the body left after the arm of ``rotor`` dropped (``arm_drop_change``):
+    mass, cg offset, inertia and the feet (relative to the new cg) change; the rotor
+    itself is removed by the plant (its loads and speed are zeroed)."""
+    import dataclasses
+
+    ch = arm_drop_change(params, rotor)
+    cx, cy = ch.cg_shift_m
+    jxx, jyy, jzz, jxy = ch.inertia_kg_m2
+    feet = tuple((fx - cx, fy - cy, fz) for fx, fy, fz in params.leg_feet_m)
+    return dataclasses.replace(
+        params,
+        mass_kg=params.mass_kg - ch.mass_kg,
+        cg_offset_m=(cx, cy),
+        inertia_xx_kg_m2=jxx,
+        inertia_yy_kg_m2=jyy,
+        inertia_zz_kg_m2=jzz,
+        inertia_xy_kg_m2=jxy,
+        leg_feet_m=feet,
+    )
 
 
 HEXA_XL = HexacopterParams()

@@ -48,11 +48,18 @@ PINNED_LAW_TRACE_SHA256 = "e21e6568dfd022fe4a0f67ba60e3675d79ddeb0cee4d1410d2524
 PINNED_CORE_SHA256 = "a23caeb6e359a016fc999021aca92f7bd96c38c1a6bd696e56f81e43f789a0a3"
 
 
-def _npz_digest(path: Path) -> str:
-    """SHA-256 over every array's name, dtype and bytes (the zip container has timestamps)."""
+NEW_TRAJECTORY_COLUMNS = ("rotor_effectiveness_true",)
+"""Columns added to trajectory.npz after the pin (issue 16): left out of the digest, so
+the pin still covers every byte of every column it was taken over; the test checks
+them on their own."""
+
+
+def _npz_digest(path: Path, skip: tuple[str, ...] = ()) -> str:
+    """SHA-256 over every array's name, dtype and bytes (the zip container has timestamps),
+    except the arrays named in ``skip``."""
     h = hashlib.sha256()
     with np.load(path) as z:
-        for name in sorted(z.files):
+        for name in sorted(n for n in z.files if n not in skip):
             a = z[name]
             h.update(name.encode())
             h.update(str(a.dtype).encode())
@@ -75,9 +82,11 @@ def _flight_digests(out_dir: Path, monkeypatch: pytest.MonkeyPatch) -> tuple[str
     finally:
         be.close()
     files = runner.write_result(res, out_dir)
+    with np.load(files["trajectory"]) as z:  # a hover: every rotor fully effective throughout
+        assert np.all(z["rotor_effectiveness_true"] == 1.0)
     return (
         file_digest(files["serial"]),
-        _npz_digest(files["trajectory"]),
+        _npz_digest(files["trajectory"], skip=NEW_TRAJECTORY_COLUMNS),
         _npz_digest(files["law_trace"]),
     )
 

@@ -19,6 +19,16 @@ the instant the byte is acknowledged; tracing observes it through
 ``setpoint_observers``). Current and temperature come from the plant through the
 ``telemetry(motor, cycle) -> (amps, celsius)`` wire (unwired: 0 A, 25 deg C).
 
+Reversible controller (NOT THE HARDWARE: MK BL-Ctrls cannot reverse; the plant
+configuration "reversible rotor" of docs/plant.md): with ``reversible = True`` a write
+whose second byte is a direction marker, ``DIRECTION_FORWARD`` (0xE0) or
+``DIRECTION_REVERSE`` (0xE1), sets the direction, which holds for later writes until
+changed; the setpoint byte stays the magnitude 0..255. ``on_setpoint`` then receives
+the signed command (-255..255): at the setpoint byte with the held direction and, when
+the marker changes the direction, again at the marker byte. A controller without
+``reversible`` acknowledges and ignores the markers like any other extra byte, which is
+what the real hardware does.
+
 Faults: ``present=False`` / ``answering = False`` (never answers), ``nack_from_cycle``
 (stops answering, NACKing its address, from that CPU cycle on), ``max_command`` (reports
 a limit). ``effective_setpoint`` is the setpoint clipped to the reported limit, which is
@@ -37,11 +47,15 @@ PARAM_MARKER: Final = 0xC5
 """Second byte of a write transfer that starts a parameter block."""
 PARAM_BLOCK_BYTES: Final = 6
 """Marker, four parameters, checksum."""
+DIRECTION_FORWARD: Final = 0xE0
+"""Second byte of a write to a reversible controller: run forward (NOT THE HARDWARE)."""
+DIRECTION_REVERSE: Final = 0xE1
+"""Second byte of a write to a reversible controller: run in reverse (NOT THE HARDWARE)."""
 
 Telemetry = Callable[[int, int], tuple[float, float]]
 """``telemetry(motor, cycle) -> (current_a, temperature_c)``."""
 SetpointCallback = Callable[[int, int, int], None]
-"""``on_setpoint(motor, setpoint_0_255, cycle)``."""
+"""``on_setpoint(motor, setpoint, cycle)``: 0..255 (-255..255 from a reversible controller)."""
 
 
 def _idle_telemetry(_motor: int, _cycle: int) -> tuple[float, float]:
@@ -79,6 +93,8 @@ class BlCtrl:
         "bitconfig",
         "param_writes",
         "setpoint_observers",
+        "reversible",
+        "reverse",
     )
 
     def __init__(
@@ -114,6 +130,10 @@ class BlCtrl:
         self.param_writes = 0
         self.setpoint_observers: list[SetpointCallback] = []
         """Observers of setpoint writes (tracing), called after ``on_setpoint``."""
+        self.reversible = False
+        """Honour the direction markers (NOT THE HARDWARE; see the module docstring)."""
+        self.reverse = False
+        """Direction held by a reversible controller (True: the signed command is negative)."""
 
     @property
     def answering(self) -> bool:
@@ -165,9 +185,17 @@ class BlCtrl:
             self.setpoint_cycle = cycle
             self.writes += 1
             if self.on_setpoint is not None:
-                self.on_setpoint(self.motor, byte, cycle)
+                self.on_setpoint(self.motor, -byte if self.reverse else byte, cycle)
             for fn in self.setpoint_observers:
                 fn(self.motor, byte, cycle)
+            return True
+        if i == 1 and self.reversible and byte in (DIRECTION_FORWARD, DIRECTION_REVERSE):
+            self._block = []
+            rev = byte == DIRECTION_REVERSE
+            if rev != self.reverse:
+                self.reverse = rev
+                if self.on_setpoint is not None:
+                    self.on_setpoint(self.motor, -self.setpoint if rev else self.setpoint, cycle)
             return True
         if i == 1:
             self._block = [byte] if byte == PARAM_MARKER else []

@@ -153,6 +153,8 @@ class Rig:
         for b in self.blctrl:
             b.telemetry = self._telemetry
             b.on_setpoint = self._on_setpoint
+        if params.reversible_rotor:  # NOT THE HARDWARE (docs/plant.md): a signed command
+            self.blctrl[params.reversible_rotor - 1].reversible = True
         # plant steps
         m.schedule(self.plant_step_cycles, self._plant_step)
         # firmware

@@ -39,6 +39,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--plot", action="store_true", help="also write PNG figures")
     parser.add_argument(
+        "--compare",
+        type=Path,
+        action="append",
+        metavar="RUN_DIR",
+        help="with --plot: overlay this earlier run of the same scenario (or its baseline)"
+        " and seed, e.g. runs/fail-prop1 beside fail-prop1-adaptive (repeatable)",
+    )
+    parser.add_argument(
         "--pty",
         action="store_true",
         help="expose USART0 on a pseudo-terminal and pace to real time (prints 'serial: <path>')",
@@ -61,13 +69,28 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from emulator.testbed.flight import runner
-    from emulator.testbed.flight.scenarios import UnknownScenario, get
+    from emulator.testbed.flight.scenarios import (
+        UnknownScenario,
+        controller_available,
+        controller_of,
+        get,
+    )
     from emulator.testbed.flight.summary import format_summary
 
     try:
         scenario = get(args.scenario)
     except UnknownScenario as exc:
         raise CliError(str(exc)) from None
+    if not controller_available(scenario):
+        raise CliError(
+            f"scenario {scenario.name} needs the {controller_of(scenario)} controller, which"
+            " this firmware does not have yet (issue 16); fly its baseline instead"
+        )
+    if args.compare and not args.plot:
+        raise CliError("--compare only draws into the --plot figure; add --plot")
+    for d in args.compare or []:
+        if not (d / "summary.json").is_file():
+            raise CliError(f"--compare {d}: no summary.json there (not a fcemu fly run)")
     seconds = _args.seconds("--seconds", args.seconds)
     speed = _args.speed("--speed", args.speed, allow_max=False)
     seed = _args.seed("--seed", args.seed)
@@ -82,7 +105,7 @@ def run(args: argparse.Namespace) -> int:
             flush=True,
         )
     try:
-        from emulator.testbed.flight.backend import RigBackend
+        from emulator.testbed.flight.backend import RigBackend, plant_params
     except ImportError as exc:
         raise CliError(f"the rig is not available: {exc}") from None
 
@@ -96,6 +119,11 @@ def run(args: argparse.Namespace) -> int:
         from emulator.testbed.sweep.variation import draw_params
 
         rig_kwargs["params"], variation = draw_params(args.plant_variation)
+    if scenario.reversible_rotor:  # NOT THE HARDWARE (docs/plant.md)
+        if "params" in rig_kwargs:
+            rig_kwargs["params"] = plant_params(scenario, rig_kwargs["params"])  # type: ignore[arg-type]
+        else:
+            rig_kwargs["params"] = plant_params(scenario)
     try:
         backend = RigBackend(
             seed=seed,
@@ -137,7 +165,11 @@ def run(args: argparse.Namespace) -> int:
         result.summary["plant_variation_seed"] = args.plant_variation
         result.summary["plant_params"] = variation
     try:
-        files = runner.write_result(result, out_dir, plot=args.plot)
+        compared = [runner.load_compared(d, result) for d in args.compare or []]
+    except ValueError as exc:
+        raise CliError(f"--compare: {exc}") from None
+    try:
+        files = runner.write_result(result, out_dir, plot=args.plot, compare=compared)
     except OSError as exc:  # a full disk: whole files only, no temporaries left
         raise CliError(f"cannot write to {out_dir}: {exc.strerror or exc}") from None
     print(format_summary(result.summary))

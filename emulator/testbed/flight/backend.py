@@ -18,6 +18,7 @@ default; ``sensor_noise`` is passed on when the rig accepts it.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from typing import Any
@@ -25,8 +26,9 @@ from typing import Any
 from emulator.host.bridges import PtyBridge
 from emulator.testbed import rig as rig_mod
 from emulator.testbed.flight.pilot import PilotSticks
-from emulator.testbed.flight.scenarios import PlantEventSpec
+from emulator.testbed.flight.scenarios import PlantEventSpec, Scenario
 from plant import events as pev
+from plant.params import HEXA_XL, HexacopterParams
 
 _AXES = {"x": 0, "y": 1, "z": 2}
 RC_UPDATE_S = 0.002
@@ -38,6 +40,8 @@ def plant_event(spec: PlantEventSpec, t_abs_s: float) -> pev.Event:
     """The ``plant.events`` object of ``spec`` at emulated ``t_abs_s`` (s since reset)."""
     if spec.kind == "propeller_effectiveness":
         return pev.RotorEffectiveness(t_abs_s, spec.propeller, spec.effectiveness)
+    if spec.kind == "arm_drop":
+        return pev.ArmDrop(t_abs_s, spec.propeller)
     vec = [0.0, 0.0, 0.0]
     if spec.axis not in _AXES:
         raise ValueError(f"event axis must be x, y or z, got {spec.axis!r}")
@@ -48,6 +52,15 @@ def plant_event(spec: PlantEventSpec, t_abs_s: float) -> pev.Event:
         vec[_AXES[spec.axis]] = spec.accel_rad_s2
         return pev.AngularAcceleration(t_abs_s, math.inf, (vec[0], vec[1], vec[2]))
     raise ValueError(f"unknown plant event kind {spec.kind!r}")
+
+
+def plant_params(scenario: Scenario, base: HexacopterParams = HEXA_XL) -> HexacopterParams:
+    """The plant's parameters for ``scenario``'s plant configuration: ``base`` with its
+    reversible rotor (NOT THE HARDWARE) when the scenario names one. (An arm drop is an
+    event, not a parameter: the plant derives the new body when it happens.)"""
+    if scenario.reversible_rotor:
+        return dataclasses.replace(base, reversible_rotor=scenario.reversible_rotor)
+    return base
 
 
 class RigBackend:
@@ -134,6 +147,15 @@ class RigBackend:
             "rates": tr.body_rates_rad_s,
             "rotor": tr.rotor_speed_rad_s,
         }
+
+    def rotor_effectiveness(self) -> tuple[float, ...]:
+        """The plant's true effectiveness of rotors 1..6 now (0 = lost or dropped)."""
+        return self.rig.plant.rotor_effectiveness
+
+    def adaptive_out(self) -> Any:
+        """The firmware's ``AdaptiveOutputs`` of its latest frame, or None (no adaptive law
+        in this firmware, or not armed): ``fw.adaptive_out``, set by the firmware wiring."""
+        return getattr(self.rig.fw, "adaptive_out", None)
 
     def fc_mode(self) -> int:
         return int(self.rig.fw.modes.mode)

@@ -6,8 +6,10 @@ with the adaptive controller solid and the non-adaptive baseline dashed.
 Each figure here has the same time axis and one panel per quantity: attitude
 (roll, pitch, yaw in deg), position (north, east, up in m, relative to the
 hold point), angular rates (deg/s) and the six propeller commands (BL-Ctrl
-setpoints). :func:`plot_trials` overlays several runs (e.g. baseline dashed,
-adaptive solid once that controller exists).
+setpoints). :func:`plot_trials` overlays several runs (the adaptive law solid,
+the baseline dashed, same scenario and seed) and, when a run has the adaptive
+law's outputs, adds a panel of lambda_hat per rotor (solid) against the plant's
+true effectiveness (dotted, same colour).
 """
 
 from __future__ import annotations
@@ -23,6 +25,15 @@ import numpy as np  # noqa: E402
 
 BASELINE_STYLE = "--"
 """Line style of the non-adaptive baseline (dashed, as in the thesis)."""
+ADAPTIVE_STYLE = "-"
+"""Line style of the adaptive law (solid, as in the thesis)."""
+ROTOR_COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown")
+"""Colours of rotors 1..6 in the lambda_hat panel."""
+
+
+def style_of(controller: str) -> str:
+    """Line style of a run flown by ``controller``: baseline dashed, the adaptive law solid."""
+    return BASELINE_STYLE if controller == "baseline" else ADAPTIVE_STYLE
 
 
 def plot_trials(
@@ -31,10 +42,17 @@ def plot_trials(
     title: str,
     path: Path,
     event_s: float | None = 1.0,
+    adaptive: Mapping[str, Mapping[str, np.ndarray] | None] | None = None,
 ) -> Path:
-    """Write one figure of ``runs`` = [(label, trajectory, line style)], return its path."""
-    fig, axes = plt.subplots(4, 1, figsize=(8.0, 10.0), sharex=True)
-    ax_att, ax_pos, ax_rate, ax_mot = axes
+    """Write one figure of ``runs`` = [(label, trajectory, line style)], return its path.
+
+    ``adaptive``: per run label, its ``adaptive_trace.npz`` arrays (or None); any run
+    that has them adds the lambda_hat panel (estimate solid, truth dotted).
+    """
+    lam_runs = [(lb, a) for lb, a in (adaptive or {}).items() if a is not None and len(a["t_s"])]
+    n_ax = 5 if lam_runs else 4
+    fig, axes = plt.subplots(n_ax, 1, figsize=(8.0, 12.0 if lam_runs else 10.0), sharex=True)
+    ax_att, ax_pos, ax_rate, ax_mot = axes[:4]
     colours = ("tab:blue", "tab:orange", "tab:green")
     for label, traj, style in runs:
         t = traj["t_s"] - trial_start_s
@@ -55,11 +73,33 @@ def plot_trials(
         mot = traj["motor_setpoint"][sel]
         for k in range(mot.shape[1] if mot.ndim == 2 else 0):
             ax_mot.plot(t, mot[:, k], style, linewidth=0.8, label=f"#{k + 1}" if k < 6 else None)
+    if lam_runs:
+        ax_lam = axes[4]
+        truth_done = False
+        for label, a in lam_runs:
+            ta = a["t_s"] - trial_start_s
+            sel = ta >= -1.0
+            lam = np.asarray(a["lambda_q14"], dtype=float)[sel] / 16384.0
+            for k in range(6):
+                ax_lam.plot(
+                    ta[sel], lam[:, k], ADAPTIVE_STYLE, color=ROTOR_COLOURS[k], linewidth=0.9,
+                    label=f"lambda_hat {k + 1} ({label})",
+                )  # fmt: skip
+            run = dict(runs_by_label(runs)).get(label)
+            if run is not None and "rotor_effectiveness_true" in run and not truth_done:
+                tt = run["t_s"] - trial_start_s
+                st = tt >= -1.0
+                eff = run["rotor_effectiveness_true"][st]
+                for k in range(6):
+                    ax_lam.plot(tt[st], eff[:, k], ":", color=ROTOR_COLOURS[k], linewidth=1.2)
+                truth_done = True
+        ax_lam.set_ylabel("lambda_hat (solid)\ntrue effectiveness (dotted)")
+        ax_lam.set_ylim(-0.05, 1.6)
     ax_att.set_ylabel("attitude (deg)")
     ax_pos.set_ylabel("position from hold (m)")
     ax_rate.set_ylabel("body rate (deg/s)")
     ax_mot.set_ylabel("propeller command\n(BL-Ctrl setpoint)")
-    ax_mot.set_xlabel("time from trial start (s)")
+    axes[-1].set_xlabel("time from trial start (s)")
     for ax in axes:
         ax.grid(True, alpha=0.3)
         if event_s is not None:
@@ -70,6 +110,13 @@ def plot_trials(
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return Path(path)
+
+
+def runs_by_label(
+    runs: Sequence[tuple[str, Mapping[str, np.ndarray], str]],
+) -> list[tuple[str, Mapping[str, np.ndarray]]]:
+    """(label, trajectory) of each run."""
+    return [(label, traj) for label, traj, _ in runs]
 
 
 def plot_overview(traj: Mapping[str, np.ndarray], title: str, path: Path) -> Path:

@@ -62,13 +62,15 @@ TRAJECTORY_COLUMNS: dict[str, int] = {
     "est_climb_m_s": 1,
     "law_mode": 1,
     "fc_mode": 1,
+    "rotor_effectiveness_true": 6,
 }
 """Trajectory columns and their widths. Truth: ``pos_ned_m`` (NED, m), ``vel_ned_m_s``,
 ``euler_rad`` (roll, pitch, yaw), ``rates_rad_s`` (body p, q, r), ``rotor_rad_s``;
 commands: ``motor_setpoint`` (BL-Ctrl 0..255); ``target_ned_m`` (the vision target, NaN
 when none); estimates from the law's outputs: ``est_euler_rad``, ``est_rates_rad_s``,
 ``est_alt_m`` (up, above the ground reference), ``est_climb_m_s`` (up); ``law_mode`` (the
-law's mode output), ``fc_mode`` (the firmware's motor mode)."""
+law's mode output), ``fc_mode`` (the firmware's motor mode); ``rotor_effectiveness_true``
+(the plant's true effectiveness factor of rotors 1..6: 1 nominal, 0 lost or dropped)."""
 
 
 class LawRecord(Protocol):
@@ -181,6 +183,50 @@ class LawTraceRecorder:
     def save(self, path: Path) -> None:
         """Write ``law_trace.npz``."""
         save_npz(path, self.arrays())
+
+
+LAMBDA_ONE_Q14 = 16384
+"""lambda_hat = 1 in the firmware's Q14 (``AdaptiveOutputs.lam_q14_*``)."""
+
+
+class AdaptiveTraceRecorder:
+    """One row per law step while the firmware has adaptive outputs (``adaptive_trace.npz``).
+
+    Arrays: ``cycle`` (int64, CPU cycle of the law step), ``t_s`` (cycle / F_CPU, s),
+    ``lambda_q14`` (int32, n x 6: ``lam_q14_1..6``, Q14, 16384 = 1) and ``rotor``
+    (int8: the rotor 1..6 h(e) chose, 0 when not armed). The firmware's
+    ``fw.adaptive_out`` (``firmware/law/adaptive_structs.py``) is read at the law hook.
+    """
+
+    def __init__(self, f_cpu: int) -> None:
+        self.f_cpu = f_cpu
+        self.cycles: list[int] = []
+        self.lam: list[tuple[int, ...]] = []
+        self.rotor: list[int] = []
+
+    def append(self, cycle: int, out: Any) -> None:
+        """One frame's ``AdaptiveOutputs`` (attributes ``lam_q14_1..6`` and ``rotor``)."""
+        self.cycles.append(cycle)
+        self.lam.append(
+            (
+                int(out.lam_q14_1), int(out.lam_q14_2), int(out.lam_q14_3),
+                int(out.lam_q14_4), int(out.lam_q14_5), int(out.lam_q14_6),
+            )
+        )  # fmt: skip
+        self.rotor.append(int(out.rotor))
+
+    def __len__(self) -> int:
+        return len(self.cycles)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The arrays of ``adaptive_trace.npz`` (see the class docstring)."""
+        cyc = np.asarray(self.cycles, dtype=np.int64)
+        return {
+            "cycle": cyc,
+            "t_s": cyc / float(self.f_cpu),
+            "lambda_q14": np.asarray(self.lam, dtype=np.int32).reshape(len(cyc), 6),
+            "rotor": np.asarray(self.rotor, dtype=np.int8),
+        }
 
 
 def save_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:

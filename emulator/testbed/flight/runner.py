@@ -36,6 +36,7 @@ import numpy as np
 import accel
 from emulator.testbed.flight.pilot import PilotSticks
 from emulator.testbed.flight.recording import (
+    AdaptiveTraceRecorder,
     LawTraceRecorder,
     TrajectoryRecorder,
     write_raw_capture,
@@ -106,6 +107,9 @@ class FlightResult:
     tx_cycles: list[int]
     f_cpu: int
     files: dict[str, Path] = field(default_factory=dict)
+    adaptive: dict[str, np.ndarray] | None = None
+    """``adaptive_trace.npz``'s arrays (``AdaptiveTraceRecorder``), None when the
+    firmware gave no adaptive outputs (the baseline law)."""
 
 
 class _Periodic:
@@ -157,6 +161,11 @@ class _Flight:
         self.f_cpu = backend.f_cpu
         self.traj = TrajectoryRecorder()
         self.trace = LawTraceRecorder()
+        self.adaptive = AdaptiveTraceRecorder(backend.f_cpu)
+        ao = getattr(backend, "adaptive_out", None)
+        self._adaptive_out: Callable[[], Any] | None = ao if callable(ao) else None
+        eff = getattr(backend, "rotor_effectiveness", None)
+        self._effectiveness: Callable[[], Any] | None = eff if callable(eff) else None
         self.tx_bytes = bytearray()
         self.tx_cycles: list[int] = []
         self.last_out: Any = None
@@ -194,6 +203,9 @@ class _Flight:
             "rotor_rad_s": tr["rotor"],
             "target_ned_m": target,
             "fc_mode": self.b.fc_mode(),
+            "rotor_effectiveness_true": (
+                self._effectiveness() if self._effectiveness is not None else None
+            ),
         }
         if out is not None:
             row["motor_setpoint"] = (
@@ -211,6 +223,10 @@ class _Flight:
     def law_step(self, cycle: int, inputs: Any, state: Any, outputs: Any, state_next: Any) -> None:
         self.trace.append(cycle, inputs, state, outputs, state_next)
         self.last_out = outputs
+        if self._adaptive_out is not None:
+            ao = self._adaptive_out()
+            if ao is not None:
+                self.adaptive.append(cycle, ao)
 
     def tx(self, byte: int) -> None:
         self.tx_bytes.append(byte)
@@ -295,8 +311,13 @@ def fly(
             "python": f"{platform.python_version()} ({sys.executable})",
         },
     )
-    summary = summarize(scenario, traj, counters, plant_crashed=backend.plant_crashed())
-    return FlightResult(scenario, seed, summary, traj, fl.trace, fl.tx_bytes, fl.tx_cycles, f)
+    adaptive = fl.adaptive.arrays() if len(fl.adaptive) else None
+    summary = summarize(
+        scenario, traj, counters, plant_crashed=backend.plant_crashed(), adaptive=adaptive
+    )
+    return FlightResult(
+        scenario, seed, summary, traj, fl.trace, fl.tx_bytes, fl.tx_cycles, f, adaptive=adaptive
+    )
 
 
 def _atomic(path: Path, write: Callable[[Path], object]) -> None:
@@ -312,8 +333,60 @@ def _atomic(path: Path, write: Callable[[Path], object]) -> None:
         raise
 
 
-def write_result(result: FlightResult, out_dir: Path, plot: bool = False) -> dict[str, Path]:
+@dataclass
+class ComparedRun:
+    """A recorded run drawn beside this one in ``--plot`` (``load_compared``)."""
+
+    label: str
+    controller: str
+    trajectory: dict[str, np.ndarray]
+    adaptive: dict[str, np.ndarray] | None
+
+
+def load_compared(run_dir: Path, result: FlightResult) -> ComparedRun:
+    """The run in ``run_dir`` (``summary.json`` + ``trajectory.npz``, optional
+    ``adaptive_trace.npz``) to overlay on ``result``: it must be the same scenario (or
+    its baseline, ``<name>-adaptive`` beside ``<name>``) and the same seed and trial start;
+    ``ValueError`` with a one-line reason otherwise."""
+    import json
+
+    from emulator.testbed.flight.scenarios import baseline_of
+
+    try:
+        summ = json.loads((run_dir / "summary.json").read_text())
+        with np.load(run_dir / "trajectory.npz") as z:
+            traj = {k: z[k] for k in z.files}
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"{run_dir}: not a readable fcemu fly run ({exc})") from None
+    mine = baseline_of(result.scenario)
+    theirs = str(summ.get("scenario", ""))
+    if theirs.removesuffix("-adaptive-frozen").removesuffix("-adaptive") != mine:
+        raise ValueError(f"{run_dir} flew {theirs!r}, not {result.scenario.name!r} or its baseline")
+    if summ.get("seed") != result.seed:
+        raise ValueError(
+            f"{run_dir} was flown with seed {summ.get('seed')}, this run {result.seed}"
+        )
+    if summ.get("trial_start_s") != result.scenario.trial_start_s:
+        raise ValueError(f"{run_dir} has another trial start ({summ.get('trial_start_s')} s)")
+    adaptive = None
+    ap = run_dir / "adaptive_trace.npz"
+    if ap.exists():
+        with np.load(ap) as z:
+            adaptive = {k: z[k] for k in z.files}
+    controller = str(summ.get("controller") or ("adaptive" if adaptive is not None else "baseline"))
+    return ComparedRun(f"{controller} ({run_dir.name})", controller, traj, adaptive)
+
+
+def write_result(
+    result: FlightResult,
+    out_dir: Path,
+    plot: bool = False,
+    compare: list[ComparedRun] | None = None,
+) -> dict[str, Path]:
     """Write summary.json, serial_tx.hxraw, trajectory.npz, law_trace.npz (and PNGs) to ``out_dir``.
+
+    With ``plot``, the trial figure overlays the ``compare`` runs (adaptive solid,
+    baseline dashed) and adds the lambda_hat panel when a run has adaptive outputs.
 
     Each file is written to ``<stem>.tmp<suffix>`` and renamed when complete, so an
     ``OSError`` (a full disk) leaves only whole files and no temporary; ``summary.json``
@@ -339,10 +412,21 @@ def write_result(result: FlightResult, out_dir: Path, plot: bool = False) -> dic
     _atomic(files["trajectory"], lambda p: save_npz(p, result.trajectory))
     files["law_trace"] = out_dir / "law_trace.npz"
     _atomic(files["law_trace"], result.law_trace.save)
+    adaptive = result.adaptive
+    if adaptive is not None:
+        files["adaptive_trace"] = out_dir / "adaptive_trace.npz"
+        _atomic(files["adaptive_trace"], lambda p: save_npz(p, adaptive))
     if plot:
-        from emulator.testbed.flight.plots import plot_overview, plot_trials
+        from emulator.testbed.flight.plots import plot_overview, plot_trials, style_of
+        from emulator.testbed.flight.scenarios import controller_of
 
         sc = result.scenario
+        me = controller_of(sc)
+        runs = [(me, result.trajectory, style_of(me))]
+        lam = {me: result.adaptive}
+        for c in compare or []:
+            runs.append((c.label, c.trajectory, style_of(c.controller)))
+            lam[c.label] = c.adaptive
         title = f"{sc.name}: {sc.description}" + (
             f" (cf. thesis figure {sc.figure})" if sc.figure else ""
         )
@@ -352,13 +436,7 @@ def write_result(result: FlightResult, out_dir: Path, plot: bool = False) -> dic
         files["figure"] = out_dir / f"{sc.name}.png"
         _atomic(
             files["figure"],
-            lambda p: plot_trials(
-                [("baseline", result.trajectory, "--")],
-                sc.trial_start_s,
-                title,
-                p,
-                event_s=event,
-            ),
+            lambda p: plot_trials(runs, sc.trial_start_s, title, p, event_s=event, adaptive=lam),
         )
         files["overview"] = out_dir / "overview.png"
         _atomic(files["overview"], lambda p: plot_overview(result.trajectory, title, p))

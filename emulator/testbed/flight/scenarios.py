@@ -21,6 +21,7 @@ band (integral action absorbs the sustained disturbance).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import Literal
@@ -67,11 +68,15 @@ class PlantEventSpec:
     * ``"body_acceleration"``: a force of ``mass * accel_m_s2`` along the body
       ``axis`` ("x", "y", "z"; negative = opposite the axis);
     * ``"angular_acceleration"``: a moment of ``inertia * accel_rad_s2`` about
-      the body ``axis`` ("x" roll, "y" pitch, "z" yaw).
+      the body ``axis`` ("x" roll, "y" pitch, "z" yaw);
+    * ``"arm_drop"``: the arm of ``propeller`` leaves with its rotor, motor and
+      BL-Ctrl (thesis 7.2.1; mass, cg and inertia change, docs/plant.md).
     """
 
     t_s: float
-    kind: Literal["propeller_effectiveness", "body_acceleration", "angular_acceleration"]
+    kind: Literal[
+        "propeller_effectiveness", "body_acceleration", "angular_acceleration", "arm_drop"
+    ]
     propeller: int = 0
     effectiveness: float = 1.0
     axis: Literal["", "x", "y", "z"] = ""
@@ -82,6 +87,8 @@ class PlantEventSpec:
         """One line for logs and the summary."""
         if self.kind == "propeller_effectiveness":
             return f"t={self.t_s:g}s propeller {self.propeller} at {self.effectiveness:.0%}"
+        if self.kind == "arm_drop":
+            return f"t={self.t_s:g}s arm {self.propeller} dropped (rotor, motor, BL-Ctrl)"
         if self.kind == "body_acceleration":
             return f"t={self.t_s:g}s {self.accel_m_s2 / G_M_S2:+.2f} g along body {self.axis}"
         return (
@@ -121,11 +128,24 @@ class Scenario:
     trial_s: float
     vision: VisionPlan | None = None
     events: tuple[PlantEventSpec, ...] = ()
+    reversible_rotor: int = 0
+    """NOT THE HARDWARE when non-zero: this rotor (1..6) may run in reverse (plant
+    configuration "reversible", docs/plant.md); 0 = the hardware's BL-Ctrls."""
     settle: tuple[SettleSpec, ...] = ()
     sensor_noise: bool = True
     expect_stable: bool = True
     notes: str = ""
     extra: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def plant_config(self) -> str:
+        """``"reversible"`` (a rotor may reverse), ``"arm-drop"`` (an arm drops) or
+        ``"hardware"`` (hardware-faithful: no rotor reverses, all arms stay)."""
+        if self.reversible_rotor:
+            return "reversible"
+        if any(e.kind == "arm_drop" for e in self.events):
+            return "arm-drop"
+        return "hardware"
 
     @property
     def trial_start_s(self) -> float:
@@ -358,7 +378,129 @@ def _build() -> dict[str, Scenario]:
                 notes="" if vxy < 2 else "the thesis reports this response as nearly unstable",
             )
         )
+    # --- plant configurations for a total loss (FTC-8, thesis 1.4.6 and 7.2.1) ----------
+    for k, fig in ((1, "6.7"), (2, "6.8")):
+        opp = (k + 2) % 6 + 1
+        out.append(
+            _trial_hover(
+                f"fail-prop{k}-armdrop",
+                f"propeller {k} lost at t=1 s together with its arm, motor and BL-Ctrl"
+                " (arm drop, thesis 7.2.1): mass, cg and inertia change",
+                fig,
+                TRIAL_S,
+                events=(PlantEventSpec(EVENT_S, "arm_drop", propeller=k),),
+                expect_stable=False,
+                notes="hardware-faithful BL-Ctrls; the cg moves away from the lost rotor",
+            )
+        )
+        out.append(
+            dataclasses.replace(
+                get_from(out, f"fail-prop{k}"),
+                name=f"fail-prop{k}-reversible",
+                description=f"total loss of propeller {k} at t=1 s; rotor {opp} may reverse"
+                " (NOT THE HARDWARE: MK BL-Ctrls cannot)",
+                reversible_rotor=opp,
+            )
+        )
+    ptt = (
+        PlantEventSpec(EVENT_S, "propeller_effectiveness", propeller=1, effectiveness=0.5),
+        PlantEventSpec(4.0, "propeller_effectiveness", propeller=1, effectiveness=0.0),
+    )
+    out.append(
+        _trial_hover(
+            "fail-prop1-partial-then-total",
+            "propeller 1 at 50 % at t=1 s, then 0 % at t=4 s (thesis 7.1.1), hardware plant",
+            "",
+            TRIAL_S,
+            events=ptt,
+            expect_stable=False,
+        )
+    )
+    out.append(
+        dataclasses.replace(
+            out[-1],
+            name="fail-prop1-partial-then-total-reversible",
+            description="propeller 1 at 50 % at t=1 s, then 0 % at t=4 s; rotor 4 may reverse"
+            " (NOT THE HARDWARE)",
+            reversible_rotor=4,
+        )
+    )
+    out.append(
+        _trial_hover(
+            "fail-prop1-partial-then-armdrop",
+            "propeller 1 at 50 % at t=1 s, then its arm drops at t=4 s (thesis 7.1.1, 7.2.1)",
+            "",
+            TRIAL_S,
+            events=(ptt[0], PlantEventSpec(4.0, "arm_drop", propeller=1)),
+            expect_stable=False,
+        )
+    )
+
+    # --- the same trials flown by the adaptive law (thesis chapter 3, issue 16) ---------
+    base = [s for s in out if s.figure or s.name.startswith("fail-prop1-partial")]
+    base.insert(0, out[0])  # hover: the 60 s hover with adaptation on
+    for sc in base:
+        out.append(with_controller(sc, "adaptive"))
+    out.append(with_controller(get_from(out, "transit-fast"), "adaptive-frozen"))
     return {s.name: s for s in out}
+
+
+CONTROLLERS = ("baseline", "adaptive", "adaptive-frozen")
+"""The FlightCtrl laws a scenario can name (``Scenario.controller`` once the firmware
+wiring lands; see :func:`with_controller`)."""
+_INTENDED_CONTROLLER: dict[str, str] = {}
+"""Scenario name -> controller, for variants made while ``Scenario`` has no
+``controller`` field yet (:func:`controller_of`)."""
+
+
+def get_from(scenarios: list[Scenario], name: str) -> Scenario:
+    """The scenario called ``name`` in ``scenarios`` (while the registry is being built)."""
+    return next(s for s in scenarios if s.name == name)
+
+
+def has_controller_field() -> bool:
+    """Whether ``Scenario`` has the ``controller`` field (the firmware wiring has landed)."""
+    return "controller" in {f.name for f in dataclasses.fields(Scenario)}
+
+
+def with_controller(sc: Scenario, controller: str) -> Scenario:
+    """``sc`` flown by ``controller``, named ``<name>-<controller>``.
+
+    The one place that sets the controller of a variant: it passes
+    ``controller=`` when ``Scenario`` has that field and otherwise records the
+    intent, which :func:`controller_of` reports and ``fcemu fly`` refuses to fly
+    (a baseline flight must not be labelled adaptive).
+    """
+    if controller not in CONTROLLERS:
+        raise ValueError(f"controller must be one of {CONTROLLERS}, got {controller!r}")
+    name = f"{sc.name}-{controller}"
+    what = "adaptive law" if controller == "adaptive" else "adaptive law, adaptation frozen"
+    desc = sc.description.replace("non-adaptive baseline", what)
+    if desc == sc.description:
+        desc = f"{sc.description}; {what}"
+    kw: dict[str, object] = {"name": name, "description": desc}
+    if has_controller_field():
+        kw["controller"] = controller
+    else:
+        _INTENDED_CONTROLLER[name] = controller
+    return dataclasses.replace(sc, **kw)  # type: ignore[arg-type]
+
+
+def controller_of(sc: Scenario) -> str:
+    """The controller ``sc`` is meant to be flown with (``"baseline"`` unless it says)."""
+    return str(getattr(sc, "controller", None) or _INTENDED_CONTROLLER.get(sc.name, "baseline"))
+
+
+def controller_available(sc: Scenario) -> bool:
+    """Whether this build can fly ``sc`` with its controller (the baseline always can)."""
+    return controller_of(sc) == "baseline" or has_controller_field()
+
+
+def baseline_of(sc: Scenario) -> str:
+    """Name of the baseline scenario ``sc`` is a controller variant of (``sc.name`` if none)."""
+    c = controller_of(sc)
+    suffix = f"-{c}"
+    return sc.name[: -len(suffix)] if c != "baseline" and sc.name.endswith(suffix) else sc.name
 
 
 SCENARIOS: dict[str, Scenario] = _build()

@@ -26,6 +26,15 @@ the plant) or taken from the emulator's counters; nothing is estimated.
   the firmware left unanswered because its answer queue was full
   (``answers_dropped``), the firmware's error channel (``serial_errors``,
   DebugOut channel 30) and transmitted bytes nobody read (``tx_unread``).
+* ``controller``: the law flown (``"baseline"``, ``"adaptive"``, ``"adaptive-frozen"``):
+  the runner's word if it gives one, else the scenario's, else ``"adaptive"`` when the
+  firmware gave adaptive outputs.
+* ``plant_config``: ``"hardware"``, ``"reversible"`` (NOT THE HARDWARE: a rotor may
+  reverse) or ``"arm-drop"`` (``Scenario.plant_config``).
+* The adaptive law's figures (:func:`adaptive_summary`, from the per-frame
+  ``adaptive_trace.npz``; all None when the firmware gave no adaptive outputs, i.e. the
+  baseline law): ``fault_rotor``, ``identified_rotor``, ``identified_at_s``,
+  ``lambda_hat_final``, ``lambda_below_0_2_at_s``.
 """
 
 from __future__ import annotations
@@ -37,7 +46,7 @@ from typing import Any
 
 import numpy as np
 
-from emulator.testbed.flight.scenarios import Scenario, SettleSpec
+from emulator.testbed.flight.scenarios import Scenario, SettleSpec, controller_of
 
 CRASH_TILT_DEG = 80.0
 """Tilt beyond which the flight counts as crashed (deg)."""
@@ -122,11 +131,104 @@ class RunCounters:
     extra: dict[str, Any]
 
 
+IDENTIFY_LAMBDA_MAX = 0.9
+"""A rotor counts as identified only while its lambda_hat is below this (it has
+been seen losing effectiveness, not merely chosen by h(e) on noise)."""
+IDENTIFY_HOLD_S = 0.25
+"""...and only if h(e) keeps choosing it, with lambda_hat below IDENTIFY_LAMBDA_MAX,
+for this long without a break (32 frames at 128 Hz)."""
+LAMBDA_LOW = 0.2
+"""The ``lambda_below_0_2_at_s`` threshold (issue 16: lambda_hat_k < 0.2)."""
+Q14_ONE = 16384.0
+"""lambda_hat = 1 in the firmware's Q14."""
+
+
+def fault_of(scenario: Scenario) -> tuple[int, float] | None:
+    """(rotor 1..6, time s since the trial start) of the scenario's first effectiveness
+    fault (a ``propeller_effectiveness`` below 100 % or an ``arm_drop``); among faults at
+    that instant, the rotor left with the lowest effectiveness. None without one."""
+    faults = [
+        (e.t_s, 0.0 if e.kind == "arm_drop" else e.effectiveness, e.propeller)
+        for e in scenario.events
+        if e.kind == "arm_drop" or (e.kind == "propeller_effectiveness" and e.effectiveness < 1)
+    ]
+    if not faults:
+        return None
+    t_first = min(f[0] for f in faults)
+    _, _, rotor = min(f for f in faults if f[0] == t_first)
+    return rotor, t_first
+
+
+def adaptive_summary(
+    scenario: Scenario, adaptive: Mapping[str, np.ndarray] | None
+) -> dict[str, Any]:
+    """The adaptive law's summary fields from its per-frame outputs (``adaptive_trace.npz``).
+
+    * ``fault_rotor``: the rotor of :func:`fault_of` (None without a fault).
+    * ``identified_rotor``: the first rotor j that, at or after the fault, h(e) chooses in
+      every frame for at least :data:`IDENTIFY_HOLD_S` while lambda_hat_j stays below
+      :data:`IDENTIFY_LAMBDA_MAX`; None if no rotor does (or no fault).
+      ``identified_at_s``: s from the fault to the first frame of that run.
+    * ``lambda_hat_final``: the six lambda_hat of the last frame (Q14 / 16384).
+    * ``lambda_below_0_2_at_s``: s from the fault until lambda_hat of the fault rotor
+      is below :data:`LAMBDA_LOW` and stays there to the end; None if it is not
+      below at the end.
+
+    All None when ``adaptive`` is None or empty (the baseline law has no such outputs).
+    """
+    out: dict[str, Any] = {
+        "fault_rotor": None,
+        "identified_rotor": None,
+        "identified_at_s": None,
+        "lambda_hat_final": None,
+        "lambda_below_0_2_at_s": None,
+    }
+    fault = fault_of(scenario)
+    out["fault_rotor"] = fault[0] if fault else None
+    if adaptive is None or len(adaptive["t_s"]) == 0:
+        return out
+    t = np.asarray(adaptive["t_s"], dtype=float)
+    lam = np.asarray(adaptive["lambda_q14"], dtype=float) / Q14_ONE
+    rot = np.asarray(adaptive["rotor"], dtype=int)
+    out["lambda_hat_final"] = [float(x) for x in lam[-1]]
+    if fault is None:
+        return out
+    k, t_rel = fault
+    tf = scenario.trial_start_s + t_rel
+    i = int(np.searchsorted(t, tf - 1e-9))
+    n = len(t)
+    # runs of frames with the same chosen rotor j and lambda_hat_j below the threshold
+    ok = np.zeros(n, dtype=bool)
+    valid = (rot >= 1) & (rot <= 6)
+    ok[valid] = lam[np.nonzero(valid)[0], rot[valid] - 1] < IDENTIFY_LAMBDA_MAX
+    start = i
+    while start < n:
+        if not ok[start]:
+            start += 1
+            continue
+        j = rot[start]
+        end = start
+        while end + 1 < n and ok[end + 1] and rot[end + 1] == j:
+            end += 1
+        if t[end] - t[start] >= IDENTIFY_HOLD_S - 1e-9:
+            out["identified_rotor"] = int(j)
+            out["identified_at_s"] = float(t[start] - tf)
+            break
+        start = end + 1
+    below = lam[i:, k - 1] < LAMBDA_LOW
+    if len(below) and below[-1]:
+        above = np.nonzero(~below)[0]
+        first = int(above[-1]) + 1 if len(above) else 0
+        out["lambda_below_0_2_at_s"] = float(t[i + first] - tf)
+    return out
+
+
 def summarize(
     scenario: Scenario,
     traj: Mapping[str, np.ndarray],
     counters: RunCounters,
     plant_crashed: bool = False,
+    adaptive: Mapping[str, np.ndarray] | None = None,
 ) -> dict[str, Any]:
     """The ``summary.json`` dictionary (see the module docstring)."""
     t = traj["t_s"]
@@ -187,8 +289,14 @@ def summarize(
         "events_not_reached": [
             e.describe() for e in scenario.events if t0 + e.t_s > counters.sim_seconds
         ],
+        "plant_config": scenario.plant_config,
     }
+    out.update(adaptive_summary(scenario, adaptive))
     out.update(counters.extra)
+    named = controller_of(scenario)
+    # a scenario named for the baseline but flown with adaptive outputs (a controller
+    # chosen on the command line) reports "adaptive" unless the runner said which
+    out.setdefault("controller", "adaptive" if named == "baseline" and adaptive else named)
     return out
 
 
@@ -227,6 +335,22 @@ def format_summary(summary: Mapping[str, Any]) -> str:
         f" main loop max {summary.get('main_loop_max_cycles')} cycles;"
         f" handler load {f('handler_load', '.1%')}",
     ]
+    if summary.get("plant_config") not in (None, "hardware"):
+        lines.append(f"  plant configuration: {summary['plant_config']}")
+    if summary.get("lambda_hat_final") is not None:
+        lam = ", ".join(f"{x:.2f}" for x in summary["lambda_hat_final"])
+        ident = summary.get("identified_rotor")
+        lines.append(
+            f"  adaptive: lambda_hat at the end [{lam}]; identified rotor"
+            f" {ident if ident is not None else 'none'}"
+            + (f" {summary['identified_at_s']:.2f} s after the fault" if ident is not None else "")
+            + (
+                f"; lambda_hat_{summary['fault_rotor']} below {LAMBDA_LOW} from"
+                f" {summary['lambda_below_0_2_at_s']:.2f} s"
+                if summary.get("lambda_below_0_2_at_s") is not None
+                else ""
+            )
+        )
     if summary.get("trial_reached") is False:
         lines.append(
             f"  WARNING: the run ends at {f('sim_seconds', '.1f', ' s')}, before the trial"
