@@ -5,7 +5,10 @@ from __future__ import annotations
 import argparse
 
 NAME = "scenarios"
-HELP = "list the flight scenarios (name, thesis figure, emulated length, description)"
+HELP = (
+    "list the flight scenarios (name, thesis figure, emulated length, plant configuration,"
+    " description)"
+)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -24,5 +27,8 @@ def run(args: argparse.Namespace) -> int:
     width = max(len(n) for n in SCENARIOS)
     for s in SCENARIOS.values():
         fig = f"fig {s.figure}" if s.figure else ""
-        print(f"{s.name:<{width}}  {fig:<8} {s.default_seconds:6.1f} s  {s.description}")
+        print(
+            f"{s.name:<{width}}  {fig:<8} {s.default_seconds:6.1f} s  {s.plant_config:<10}"
+            f"  {s.description}"
+        )
     return 0
