@@ -151,3 +151,12 @@ def test_the_fault_is_the_first_loss_and_its_weakest_rotor():
     assert fault_of(get("fail-prop2-armdrop")) == (2, 1.0)
     assert fault_of(get("dist-x")) is None
     assert len(SCENARIOS) == len(set(SCENARIOS))
+
+
+def test_fcemu_fly_compare_needs_plot_and_a_run(tmp_path, capsys):
+    args = ["fly", "--scenario", "fail-prop1", "--out", str(tmp_path / "x")]
+    assert fcemu_main([*args, "--compare", str(tmp_path)]) != 0
+    assert "add --plot" in capsys.readouterr().err
+    assert fcemu_main([*args, "--plot", "--compare", str(tmp_path)]) != 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no summary.json" in err[0]

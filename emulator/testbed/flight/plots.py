@@ -71,8 +71,12 @@ def plot_trials(
             ax_pos.plot(t, rel[:, k], style, color=colours[k], label=f"{name} ({label})")
         ax_pos.plot(t, -rel[:, 2], style, color=colours[2], label=f"up ({label})")
         mot = traj["motor_setpoint"][sel]
-        for k in range(mot.shape[1] if mot.ndim == 2 else 0):
-            ax_mot.plot(t, mot[:, k], style, linewidth=0.8, label=f"#{k + 1}" if k < 6 else None)
+        first = label == runs[0][0]
+        for k in range(min(mot.shape[1], 6) if mot.ndim == 2 else 0):
+            ax_mot.plot(
+                t, mot[:, k], style, color=ROTOR_COLOURS[k], linewidth=0.8,
+                label=f"#{k + 1}" if first else None,
+            )  # fmt: skip
     if lam_runs:
         ax_lam = axes[4]
         truth_done = False

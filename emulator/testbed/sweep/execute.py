@@ -208,6 +208,7 @@ def fly_run(run: Run, out_dir: Path | None = None) -> dict[str, Any]:
     """Fly ``run`` in this process; the summary (and, with ``out_dir``, the run's files)."""
     from emulator.testbed.flight import runner
     from emulator.testbed.flight.backend import RigBackend
+    from emulator.testbed.flight.backend import plant_params as configured
 
     overrides = law_overrides(run)
     if overrides:
@@ -217,7 +218,9 @@ def fly_run(run: Run, out_dir: Path | None = None) -> dict[str, Any]:
         install_in_firmware(step, reset)
     scenario = apply_axes(SCENARIOS[run.scenario], run.params)
     backend = RigBackend(
-        seed=run.seed, sensor_noise=scenario.sensor_noise, params=plant_params(run)
+        seed=run.seed,
+        sensor_noise=scenario.sensor_noise,
+        params=configured(scenario, plant_params(run)),  # + the scenario's reversible rotor
     )
     try:
         result = runner.fly(backend, scenario, seconds=run.seconds, seed=run.seed)
