@@ -96,7 +96,7 @@ def test_trajectory_and_adaptive_trace_record_truth_and_estimates(tmp_path):
     with np.load(files["adaptive_trace"]) as z:
         assert z["lambda_q14"].shape == (len(z["t_s"]), 6) and set(z["rotor"]) == {1, 3}
     s = json.loads(files["summary"].read_text())
-    assert s["plant_config"] == "hardware" and s["fault_rotor"] == 1
+    assert s["plant_config"] == "hardware" and s["lost_rotor"] == 1
     assert s["identified_rotor"] == 1
     assert s["identified_at_s"] == pytest.approx(0.1, abs=1.5 / 128)
     assert s["lambda_below_0_2_at_s"] == pytest.approx(np.log(5) / 2, abs=1.5 / 128)

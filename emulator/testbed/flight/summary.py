@@ -33,7 +33,7 @@ the plant) or taken from the emulator's counters; nothing is estimated.
   reverse) or ``"arm-drop"`` (``Scenario.plant_config``).
 * The adaptive law's figures (:func:`adaptive_summary`, from the per-frame
   ``adaptive_trace.npz``; all None when the firmware gave no adaptive outputs, i.e. the
-  baseline law): ``fault_rotor``, ``identified_rotor``, ``identified_at_s``,
+  baseline law): ``lost_rotor``, ``identified_rotor``, ``identified_at_s``,
   ``lambda_hat_final``, ``lambda_below_0_2_at_s``.
 """
 
@@ -164,7 +164,7 @@ def adaptive_summary(
 ) -> dict[str, Any]:
     """The adaptive law's summary fields from its per-frame outputs (``adaptive_trace.npz``).
 
-    * ``fault_rotor``: the rotor of :func:`fault_of` (None without a fault).
+    * ``lost_rotor``: the rotor of :func:`fault_of` (None without a fault).
     * ``identified_rotor``: the first rotor j that, at or after the fault, h(e) chooses in
       every frame for at least :data:`IDENTIFY_HOLD_S` while lambda_hat_j stays below
       :data:`IDENTIFY_LAMBDA_MAX`; None if no rotor does (or no fault).
@@ -177,14 +177,14 @@ def adaptive_summary(
     All None when ``adaptive`` is None or empty (the baseline law has no such outputs).
     """
     out: dict[str, Any] = {
-        "fault_rotor": None,
+        "lost_rotor": None,
         "identified_rotor": None,
         "identified_at_s": None,
         "lambda_hat_final": None,
         "lambda_below_0_2_at_s": None,
     }
     fault = fault_of(scenario)
-    out["fault_rotor"] = fault[0] if fault else None
+    out["lost_rotor"] = fault[0] if fault else None
     if adaptive is None or len(adaptive["t_s"]) == 0:
         return out
     t = np.asarray(adaptive["t_s"], dtype=float)
@@ -345,7 +345,7 @@ def format_summary(summary: Mapping[str, Any]) -> str:
             f" {ident if ident is not None else 'none'}"
             + (f" {summary['identified_at_s']:.2f} s after the fault" if ident is not None else "")
             + (
-                f"; lambda_hat_{summary['fault_rotor']} below {LAMBDA_LOW} from"
+                f"; lambda_hat_{summary['lost_rotor']} below {LAMBDA_LOW} from"
                 f" {summary['lambda_below_0_2_at_s']:.2f} s"
                 if summary.get("lambda_below_0_2_at_s") is not None
                 else ""

@@ -44,6 +44,13 @@ FIXED_TYPES: dict[str, pa.DataType] = {
     "crashed": pa.bool_(),
     "took_off": pa.bool_(),
     "plant_crashed_at_s": pa.float64(),
+    # failure-tolerant control (summary.json, docs/flight.md): null with the baseline law
+    "plant_config": pa.string(),
+    "lost_rotor": pa.int64(),
+    "identified_rotor": pa.int64(),
+    "identified_at_s": pa.float64(),
+    "lambda_below_0_2_at_s": pa.float64(),
+    "lambda_hat_final": pa.string(),
 }
 """Columns whose type must not depend on a batch's values (nullable ints and bools)."""
 
