@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
 
 import numpy as np
 import pytest
@@ -17,6 +16,7 @@ from emulator.testbed.flight.scenarios import (
     get,
 )
 from emulator.testbed.flight.summary import adaptive_summary, fault_of
+from firmware.law.adaptive_structs import AdaptiveOutputs
 from tests.test_fly_runner import F_CPU, FakeBackend
 
 FIGURE_TRIALS = (
@@ -51,17 +51,6 @@ def test_fcemu_fly_refuses_an_adaptive_variant_the_firmware_cannot_fly(tmp_path,
     assert len(err) == 1 and "adaptive controller" in err[0]
 
 
-@dataclass
-class _Adaptive:
-    lam_q14_1: int
-    lam_q14_2: int
-    lam_q14_3: int
-    lam_q14_4: int
-    lam_q14_5: int
-    lam_q14_6: int
-    rotor: int
-
-
 class _AdaptiveFake(FakeBackend):
     """The stand-in rig with a true effectiveness and a scripted adaptive law: rotor 1
     chosen from 0.1 s after the fault, lambda_hat_1 falling as exp(-2 t) after it."""
@@ -81,7 +70,10 @@ class _AdaptiveFake(FakeBackend):
         dt = self._now / F_CPU - self.fault_abs_s
         lam1 = 1.0 if dt < 0 else float(np.exp(-2.0 * dt))
         rotor = 1 if dt >= 0.1 else 3
-        return _Adaptive(round(lam1 * 16384), 16384, 16000, 16384, 16384, 17000, rotor)
+        return AdaptiveOutputs(
+            lam_q14_1=round(lam1 * 16384), lam_q14_2=16384, lam_q14_3=16000,
+            lam_q14_4=16384, lam_q14_5=16384, lam_q14_6=17000, rotor=rotor,
+        )  # fmt: skip
 
 
 def test_trajectory_and_adaptive_trace_record_truth_and_estimates(tmp_path):
