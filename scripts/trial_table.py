@@ -4,6 +4,7 @@ Usage (from the repository root; CPU-heavy, so nice it on a shared machine)::
 
     nice -n 19 python scripts/trial_table.py                 # fly what is missing, write the table
     nice -n 19 python scripts/trial_table.py --refly         # fly everything again
+    nice -n 19 python scripts/trial_table.py --refly --only fail-prop1   # one trial again
     python scripts/trial_table.py --table-only               # rebuild the table from runs/trials
 
 Each trial is flown with ``fcemu fly --scenario NAME --seed SEED --out runs/trials/NAME``
@@ -134,22 +135,25 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--doc", type=Path, default=ROOT / "docs" / "control.md")
     ap.add_argument("--refly", action="store_true", help="fly every run again")
     ap.add_argument("--table-only", action="store_true", help="fly nothing; use the runs there")
-    ap.add_argument("--only", nargs="+", metavar="TRIAL", help="a subset of the trials")
+    ap.add_argument(
+        "--only", nargs="+", metavar="TRIAL", help="fly only these trials (the table lists all)"
+    )
     args = ap.parse_args(argv)
     names = args.only or list(TRIALS)
     for n in names:
         if n not in SCENARIOS or f"{n}-adaptive" not in SCENARIOS:
             raise SystemExit(f"trial_table: {n!r} is not a trial with an adaptive variant")
+    if not args.table_only:
+        for n in names:
+            for v in (n, f"{n}-adaptive"):
+                fly(v, args.seed, args.runs / v, args.refly)
     rows = []
-    for n in names:
+    for n in TRIALS:  # the table always has every trial (a run not there: "not flown")
         res = []
         for v in (n, f"{n}-adaptive"):
-            out = args.runs / v
-            if args.table_only:
-                p = out / "summary.json"
-                res.append(json.loads(p.read_text()) if p.is_file() else None)
-            else:
-                res.append(fly(v, args.seed, out, args.refly))
+            p = args.runs / v / "summary.json"
+            s = json.loads(p.read_text()) if p.is_file() else None
+            res.append(s if s is not None and s.get("seed") == args.seed else None)
         rows.append((n, res[0], res[1]))
     write_table(args.doc, table(rows, args.seed))
     print(f"wrote the table of {len(rows)} trials to {args.doc}", file=sys.stderr)

@@ -128,3 +128,31 @@ def test_arm_drop_in_flight_removes_the_rotor_for_good():
     intact = fly(False, 150)
     assert intact.truth.body_rates_rad_s[1] == pytest.approx(0.0, abs=1e-9)
     assert a.truth.body_rates_rad_s[1] < -0.1  # thrust now behind the cg: nose down
+
+
+def test_the_rig_wires_the_reversible_blctrl_to_the_plant_and_drops_an_arm_from_the_bus():
+    from emulator.testbed.flight.backend import RigBackend, plant_params
+    from emulator.testbed.flight.scenarios import get
+
+    sc = get("fail-prop1-reversible")
+    be = RigBackend(params=plant_params(sc))
+    try:
+        ctl = be.rig.blctrl[3]
+        assert ctl.reversible and not any(
+            b.reversible for i, b in enumerate(be.rig.blctrl) if i != 3
+        )
+        ctl.twi_address(False, 0)
+        ctl.twi_write(150, 0)
+        ctl.twi_write(DIRECTION_REVERSE, 0)
+        assert be.rig.setpoints[3] == -150 and be.rig.plant._setpoints[3] == -150
+    finally:
+        be.close()
+    be = RigBackend()
+    try:
+        assert not any(b.reversible for b in be.rig.blctrl)
+        drop = get("fail-prop2-armdrop")
+        be.schedule_plant_event(drop.events[0], 20.0)
+        assert be.rig.blctrl[1].answers_at(round(19.9 * be.f_cpu))
+        assert not be.rig.blctrl[1].answers_at(round(20.0 * be.f_cpu))
+    finally:
+        be.close()

@@ -134,6 +134,8 @@ class RigBackend:
 
     def schedule_plant_event(self, spec: PlantEventSpec, t_abs_s: float) -> None:
         self.rig.plant.schedule(plant_event(spec, t_abs_s))
+        if spec.kind == "arm_drop":  # its BL-Ctrl leaves the bus with the arm: NACKs from then
+            self.rig.blctrl[spec.propeller - 1].nack_from_cycle = round(t_abs_s * self.f_cpu)
 
     def set_transit(self, xy_mm_s: int, z_mm_s: int) -> None:
         self.rig.set_transit(xy_mm_s, z_mm_s)
