@@ -289,6 +289,10 @@ class Hexacopter:
             ),
         ):
             raise TypeError(f"not a plant event: {event!r}")
+        if isinstance(event, ev.ArmDrop) and (
+            self.dropped_rotor or any(isinstance(e, ev.ArmDrop) for e in self._pending)
+        ):
+            raise ValueError("one arm drop per flight: an arm drop is already scheduled or done")
         self._pending.append(event)
         self._pending.sort(key=lambda e: e.t_s)
         if event.t_s <= self.time_s:

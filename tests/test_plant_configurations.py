@@ -120,6 +120,10 @@ def test_arm_drop_in_flight_removes_the_rotor_for_good():
         hx.advance_to(0.4)
         return hx
 
+    with pytest.raises(ValueError, match="one arm drop per flight"):
+        hx = Hexacopter(HEXA_XL)
+        hx.schedule(ev.ArmDrop(1.0, 1))
+        hx.schedule(ev.ArmDrop(2.0, 4))
     a, b = fly(True, 150), fly(True, 255)
     assert a.dropped_rotor == 1 and a.rotor_effectiveness == (0.0, 1.0, 1.0, 1.0, 1.0, 1.0)
     assert a.rotor_speed_rad_s(0) == 0.0
