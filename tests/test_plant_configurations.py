@@ -160,3 +160,28 @@ def test_the_rig_wires_the_reversible_blctrl_to_the_plant_and_drops_an_arm_from_
         assert not be.rig.blctrl[1].answers_at(round(20.0 * be.f_cpu))
     finally:
         be.close()
+
+
+def test_the_coupled_euler_equations_after_an_off_axis_arm_drop():
+    from plant.dynamics import make_derivative
+
+    p = arm_drop_params(HEXA_XL, 2)
+    assert p.inertia_xy_kg_m2 > 0.0
+    f = make_derivative(p)
+    j = np.array(
+        [
+            [p.inertia_xx_kg_m2, p.inertia_xy_kg_m2, 0.0],
+            [p.inertia_xy_kg_m2, p.inertia_yy_kg_m2, 0.0],
+            [0.0, 0.0, p.inertia_zz_kg_m2],
+        ]
+    )
+    rng = np.random.default_rng(7)
+    for _ in range(5):
+        w = rng.normal(0.0, 2.0, 3)
+        m = rng.normal(0.0, 0.5, 3)
+        s = [0.0, 0.0, 0.0, *w, 0.0, 0.0, -10.0, 0.1, -0.2, 0.3]
+        h = [0.0] * 30
+        h[24:27] = m
+        got = f(s, [0.0] * 6, [0.0] * 6, h)[3:6]
+        want = np.linalg.solve(j, m - np.cross(w, j @ w))
+        assert np.allclose(got, want, rtol=1e-12, atol=1e-12)
