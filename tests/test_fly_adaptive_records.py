@@ -93,12 +93,17 @@ def test_trajectory_and_adaptive_trace_record_truth_and_estimates(tmp_path):
     assert s["identified_at_s"] == pytest.approx(0.1, abs=1.5 / 128)
     assert s["lambda_below_0_2_at_s"] == pytest.approx(np.log(5) / 2, abs=1.5 / 128)
     assert s["lambda_hat_final"][5] == pytest.approx(17000 / 16384)
+    err = s["lambda_hat_abs_error_final"]  # truth (0, 1, 1, 1, 1, 1) at the end
+    assert err[0] == pytest.approx(np.exp(-6.0), abs=0.01) and err[1] == 0.0
+    assert err[2] == pytest.approx(1 - 16000 / 16384) and err[5] == pytest.approx(17000 / 16384 - 1)
+    assert s["lambda_hat_mean_abs_error_final"] == pytest.approx(np.mean(err))
     # the baseline of the same flight: the fields are null, and the pair plots together
     base = runner.fly(_AdaptiveFake(tf, False), sc, seconds=tf + 3.0, seed=1)
     bfiles = runner.write_result(base, tmp_path / "b")
     bs = json.loads(bfiles["summary"].read_text())
     assert "adaptive_trace" not in bfiles
     assert bs["identified_rotor"] is None and bs["lambda_hat_final"] is None
+    assert bs["lambda_hat_mean_abs_error_final"] is None
     other = runner.load_compared(tmp_path / "a", base)
     assert other.controller == "adaptive" and other.adaptive is not None
     files = runner.write_result(base, tmp_path / "c", plot=True, compare=[other])

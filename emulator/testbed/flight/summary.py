@@ -34,7 +34,8 @@ the plant) or taken from the emulator's counters; nothing is estimated.
 * The adaptive law's figures (:func:`adaptive_summary`, from the per-frame
   ``adaptive_trace.npz``; all None when the firmware gave no adaptive outputs, i.e. the
   baseline law): ``lost_rotor``, ``identified_rotor``, ``identified_at_s``,
-  ``lambda_hat_final``, ``lambda_below_0_2_at_s``.
+  ``lambda_hat_final``, ``lambda_below_0_2_at_s``, and against the plant's truth
+  ``lambda_hat_abs_error_final`` (six) and ``lambda_hat_mean_abs_error_final``.
 """
 
 from __future__ import annotations
@@ -223,6 +224,23 @@ def adaptive_summary(
     return out
 
 
+def lambda_error_final(
+    lambda_hat_final: list[float] | None, traj: Mapping[str, np.ndarray]
+) -> dict[str, Any]:
+    """``lambda_hat_abs_error_final``: per rotor |lambda_hat - true effectiveness| at the
+    end (the last frame's estimate against the trajectory's last
+    ``rotor_effectiveness_true``), and ``lambda_hat_mean_abs_error_final``, their mean
+    (EXP-9's figure). None without adaptive outputs or without the truth column."""
+    eff = traj.get("rotor_effectiveness_true")
+    if lambda_hat_final is None or eff is None or not len(eff) or np.isnan(eff[-1]).any():
+        return {"lambda_hat_abs_error_final": None, "lambda_hat_mean_abs_error_final": None}
+    err = np.abs(np.asarray(lambda_hat_final) - eff[-1])
+    return {
+        "lambda_hat_abs_error_final": [float(x) for x in err],
+        "lambda_hat_mean_abs_error_final": float(np.mean(err)),
+    }
+
+
 def summarize(
     scenario: Scenario,
     traj: Mapping[str, np.ndarray],
@@ -292,6 +310,7 @@ def summarize(
         "plant_config": scenario.plant_config,
     }
     out.update(adaptive_summary(scenario, adaptive))
+    out.update(lambda_error_final(out["lambda_hat_final"], traj))
     out.update(counters.extra)
     named = controller_of(scenario)
     # a scenario named for the baseline but flown with adaptive outputs (a controller

@@ -51,6 +51,8 @@ FIXED_TYPES: dict[str, pa.DataType] = {
     "identified_at_s": pa.float64(),
     "lambda_below_0_2_at_s": pa.float64(),
     "lambda_hat_final": pa.string(),
+    "lambda_hat_abs_error_final": pa.string(),
+    "lambda_hat_mean_abs_error_final": pa.float64(),
 }
 """Columns whose type must not depend on a batch's values (nullable ints and bools)."""
 
