@@ -106,12 +106,31 @@ def table(rows: list[tuple[str, dict | None, dict | None]], seed: int) -> str:
             f"| {label} | {SCENARIOS[name].plant_config} | {cb[0]} / {ca[0]} | {cb[1]} / {ca[1]}"
             f" | {cb[2]} / {ca[2]} | {cb[3]} / {ca[3]} |\n"
         )
+    ident = (
+        "\nThe adaptive law's estimates (fault trials; `summary.json`, docs/flight.md):\n\n"
+        "| trial | lost rotor | identified rotor | identified at (s after the fault) |"
+        " lambda_hat of the lost rotor < 0.2 from (s) | mean abs(lambda_hat - truth) at the end |"
+        "\n|---|---|---|---|---|---|\n"
+    )
+    for name, _b, a in rows:
+        if not any(
+            e.kind in ("propeller_effectiveness", "arm_drop") for e in SCENARIOS[name].events
+        ):
+            continue
+        if a is None or a.get("lambda_hat_final") is None:
+            ident += f"| `{name}` | {SCENARIOS[name].events[0].propeller} | not flown | | | |\n"
+            continue
+        ident += (
+            f"| `{name}` | {a.get('lost_rotor')} | {a.get('identified_rotor') or 'none'}"
+            f" | {_num(a.get('identified_at_s'), '.2f')} | {_num(a.get('lambda_below_0_2_at_s'), '.2f')}"
+            f" | {_num(a.get('lambda_hat_mean_abs_error_final'), '.3f')} |\n"
+        )
     when = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
     return (
         f"Generated {when} at commit {commit}, seed {seed}, by `scripts/trial_table.py`"
         " (b = baseline, a = adaptive; times from the trial start; max position error is"
         " from the hold point or the transit target, so for the transits it includes the"
-        " commanded 4.6 m jump).\n\n" + head + body
+        " commanded 4.6 m jump).\n\n" + head + body + ident
     )
 
 
