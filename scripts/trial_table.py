@@ -29,6 +29,7 @@ sys.path.insert(0, str(ROOT))
 
 from emulator.testbed.cli import main as fcemu_main  # noqa: E402
 from emulator.testbed.flight.scenarios import SCENARIOS, controller_available  # noqa: E402
+from emulator.testbed.flight.summary import fault_of  # noqa: E402
 
 TRIALS: tuple[str, ...] = (
     "fail-prop1", "fail-prop1-reversible", "fail-prop1-armdrop",
@@ -113,12 +114,11 @@ def table(rows: list[tuple[str, dict | None, dict | None]], seed: int) -> str:
         "\n|---|---|---|---|---|---|\n"
     )
     for name, _b, a in rows:
-        if not any(
-            e.kind in ("propeller_effectiveness", "arm_drop") for e in SCENARIOS[name].events
-        ):
+        fault = fault_of(SCENARIOS[name])
+        if fault is None:
             continue
         if a is None or a.get("lambda_hat_final") is None:
-            ident += f"| `{name}` | {SCENARIOS[name].events[0].propeller} | not flown | | | |\n"
+            ident += f"| `{name}` | {fault[0]} | not flown | | | |\n"
             continue
         ident += (
             f"| `{name}` | {a.get('lost_rotor')} | {a.get('identified_rotor') or 'none'}"
