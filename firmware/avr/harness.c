@@ -37,6 +37,7 @@
 #include <stdint.h>
 #include <string.h>
 
+#include "handlers.h"
 #include "mk_codec.h"
 
 #if HARNESS_HAVE_LAW
@@ -284,6 +285,10 @@ static void put_counters(const mk_counters_t *c)
  * 'E'  u8 addr, u8 cmd, u8 checksum, payload
  *                      -> u32 cycles, frame bytes (HS_BAD_ARGUMENT if rejected)
  * 'R'  u8 checksum, u16 max_frame_bytes -> nothing (decoder reset, counters 0)
+ * 'H'  u8 path, u16 arg -> u32 cycles of one handler path or main-loop step
+ *                         (handlers.c hx_prepare; called through a pointer:
+ *                         icall and reti/ret included), u8 1 if it took that
+ *                         path (HS_BAD_ARGUMENT: no such path)
  * 'F'  bytes           -> u32 cycles of feeding all bytes, u16 frame count,
  *                         per frame u8 addr, u8 cmd, u16 n, payload[n];
  *                         then the 7 u32 counters of mk_counters_t
@@ -396,6 +401,20 @@ static uint8_t handle_request(uint8_t kind, uint16_t len)
 			return HS_BAD_ARGUMENT;
 		put_u32(cycles);
 		reply_len = (uint16_t)(reply_len + flen);
+		return HS_OK;
+	}
+	case 'H': {
+		if (len != 3)
+			return HS_BAD_LENGTH;
+		uint16_t arg = (uint16_t)(req[1] | ((uint16_t)req[2] << 8));
+		hx_fn fn = hx_prepare(req[0], arg);
+		if (fn == 0)
+			return HS_BAD_ARGUMENT;
+		timer_start();
+		fn();
+		uint32_t cycles = timer_stop();
+		put_u32(cycles);
+		put_u8(hx_check(req[0], arg));
 		return HS_OK;
 	}
 	case 'R': {

@@ -39,7 +39,8 @@ HOST_CFLAGS: tuple[str, ...] = ("-O2", "-std=gnu99", "-Wall", "-Wextra", "-Werro
 HOST_LIBS: tuple[str, ...] = ("-lsimavr",)
 
 RUNNER_SOURCE = "runner/hexamac_simavr.c"
-CODEC_SOURCES = ("harness.c", "mk_codec.c")
+CODEC_SOURCES = ("harness.c", "mk_codec.c", "handlers.c")
+"""Always linked: the harness, the MK codec and the handlers' C twins (handlers.c)."""
 LAW_SOURCES = ("law.c",)
 LAW_CONSTANTS_HEADER = "law_constants.h"
 ADAPTIVE_SOURCES = ("adaptive.c",)
@@ -167,7 +168,7 @@ def build_harness(
     src_dir = avr_source_dir()
     if constant_overrides and not with_law:
         raise ValueError("constant overrides need the law (with_law=True)")
-    names = list(CODEC_SOURCES) + ["mk_codec.h"]
+    names = list(CODEC_SOURCES) + ["mk_codec.h", "handlers.h"]
     if with_law:
         if not law_sources_present():
             raise ToolchainError(

@@ -1,4 +1,4 @@
-"""Measured AVR cycle costs of the law and the MK codec, and their table.
+"""Measured AVR cycle costs of the law, the MK codec and every handler path, and their table.
 
 ``firmware/cycle_costs_measured.py`` is generated from a fixed vector set
 (seeded random chains plus the edge vectors of :mod:`emulator.testbed.avr.equiv`)
@@ -20,7 +20,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from emulator.testbed.avr import equiv
+from emulator.testbed.avr import equiv, handler_costs
 from emulator.testbed.avr.build import avr_source_dir, build_harness
 from emulator.testbed.avr.runner import AvrHarness
 
@@ -39,7 +39,7 @@ def table_path() -> Path:
     return avr_source_dir().parent / TABLE_NAME
 
 
-def measure(law: equiv.Law, harness: AvrHarness) -> dict[str, int]:
+def measure(law: equiv.Law, harness: AvrHarness) -> dict[str, int | tuple[int, ...]]:
     """Every table entry, measured now on ``harness`` (CPU cycles)."""
     cases = equiv.random_cases(law, COST_RANDOM_VECTORS, seed=COST_SEED) + equiv.edge_cases(law)
     report = equiv.EquivReport()
@@ -60,7 +60,7 @@ def measure(law: equiv.Law, harness: AvrHarness) -> dict[str, int]:
     if len(dec.frames) != 1:
         raise equiv.HarnessError("the AVR decoder did not accept the DebugOut frame")
     law_max = report.cycles_max
-    return {
+    out: dict[str, int | tuple[int, ...]] = {
         "LAW_STEP_CYCLES_MAX": law_max,
         "LAW_STEP_CYCLES_MEAN": round(report.cycles_mean),
         "COST_STEP5_ESTIMATE": 0,
@@ -70,6 +70,8 @@ def measure(law: equiv.Law, harness: AvrHarness) -> dict[str, int]:
         "MK_ENCODE_DEBUG_OUT_CRC16_CYCLES": enc_debug_crc,
         "MK_DECODE_DEBUG_OUT_CYCLES": dec.cycles,
     }
+    out.update(handler_costs.measure(harness))
+    return out
 
 
 _DOCS: dict[str, str] = {
@@ -84,6 +86,7 @@ _DOCS: dict[str, str] = {
     "MK_ENCODE_DEBUG_OUT_CYCLES": "mk_encode of a 66-byte DebugOut frame (checksum mk).",
     "MK_ENCODE_DEBUG_OUT_CRC16_CYCLES": "mk_encode of a 66-byte DebugOut frame (checksum crc16).",
     "MK_DECODE_DEBUG_OUT_CYCLES": "mk_decoder_feed over every byte of one 66-byte DebugOut frame (mk).",
+    **handler_costs.DOCS,
 }
 
 
@@ -96,13 +99,21 @@ def table_source(costs: dict[str, Any]) -> str:
         f"run over a fixed vector set ({COST_RANDOM_VECTORS} seeded random steps, seed "
         f"{COST_SEED}, plus",
         "the edge vectors); do not edit. TIMER1 at clk/1 counts each call, overhead",
-        "removed (docs/flash_equivalence.md). ``tests/test_equiv_costs.py`` fails when",
-        "this table and a fresh measurement disagree. Read by ``firmware/costs.py``.",
+        "removed (docs/flash_equivalence.md). Handler paths and main-loop steps 2, 3, 7:",
+        "their C twins (firmware/avr/handlers.c), path by path, prologue to reti",
+        "excluded (emulator/testbed/avr/handler_costs.py). ``tests/test_equiv_costs.py``",
+        "fails when this table and a fresh measurement disagree. Read by",
+        "``firmware/costs.py``.",
         '"""',
         "",
     ]
     for name, value in costs.items():
-        lines.append(f"{name} = {int(value)}")
+        if isinstance(value, tuple):
+            lines.append(f"{name} = (")  # one item a line: ruff format's layout
+            lines += [f"    {int(v)}," for v in value]
+            lines.append(")")
+        else:
+            lines.append(f"{name} = {int(value)}")
         lines.append(f'"""{_DOCS.get(name, "CPU cycles.")} CPU cycles."""')
     return "\n".join(lines) + "\n"
 

@@ -1,0 +1,1009 @@
+/*
+ * handlers.c -- C twins of the firmware's interrupt handlers and of main-loop
+ * steps 2, 3 and 7, timed on simavr (see handlers.h).
+ *
+ * Each function follows its Python original line by line:
+ *   TIMER2_COMPA  firmware/timing.py   Timing.isr_tick
+ *   ADC           firmware/adc.py      Adc.isr_complete
+ *   USART0_RX     firmware/uart.py     Uart.isr_rx
+ *   USART0_UDRE   firmware/uart.py     Uart.isr_udre
+ *   USART1_RX     firmware/rc.py       Rc.isr_serial_rx
+ *   TIMER1_CAPT   firmware/rc.py       Rc.isr_ppm_capture
+ *   TWI           firmware/motors.py   Motors.isr_twi
+ *   TIMER3_COMPA  firmware/main.py     Firmware.isr_128hz (+ indicators.update)
+ *   step 2        firmware/rc.py       Rc.process
+ *   step 3        firmware/main.py     main_program step 3 (Adc.scaled_sums, neutrals, battery)
+ *   step 7        firmware/main.py     Firmware._twi_step (+ Motors.start_setpoints)
+ * Integer types are the Python docstrings' (uint16_t counters, ...). Every
+ * handler adds its declared cost to hx_isr_cycles as the Python does; the
+ * value added (HX_COST, a placeholder immediate) does not change the
+ * instructions of a 32-bit add of a constant.
+ */
+#include <avr/interrupt.h>
+#include <avr/io.h>
+#include <stdint.h>
+#include <string.h>
+
+#include "handlers.h"
+
+#define HX_COST ((uint32_t)100)
+
+volatile uint8_t hx_reg_UDR0, hx_reg_UCSR0B, hx_reg_UCSR1A, hx_reg_UDR1;
+volatile uint8_t hx_reg_TWSR, hx_reg_TWDR, hx_reg_TWCR, hx_reg_ADMUX;
+volatile uint16_t hx_reg_ADC, hx_reg_OCR1B, hx_reg_ICR1, hx_reg_TCNT3;
+
+/* ---- timing (TIMER2_COMPA, 10 kHz) ------------------------------------- */
+
+#define TICKS_PER_MS 10u
+
+static uint8_t t2_ticks;
+static volatile uint16_t ms;
+static volatile uint32_t isr_cycles;
+
+void __vector_hx_timer2(void)
+{
+	uint8_t t = (uint8_t)(t2_ticks + 1u);
+	if (t >= TICKS_PER_MS) {
+		t2_ticks = 0;
+		ms++;
+		isr_cycles += HX_COST;
+		return;
+	}
+	t2_ticks = t;
+	isr_cycles += HX_COST;
+}
+
+/* ---- ADC ---------------------------------------------------------------- */
+
+#define N_ADC 8u
+#define SAMPLES_PER_REFRESH 80u
+#define ADC_TRIGGER_TICKS 244u
+
+/* channel -> ring (board.py: yaw 0, roll 1, pitch 2, pressure 3, battery 4,
+ * acc z 5, acc y 6, acc x 7; rings of 12 for 0,1,2,3,6,7 and of 4 for 4,5) */
+static const uint8_t ring_size[N_ADC] = {12, 12, 12, 12, 4, 4, 12, 12};
+static const uint8_t ring_off[N_ADC] = {0, 12, 24, 36, 48, 52, 56, 68};
+static uint16_t ring[80];
+static uint8_t ring_pos[N_ADC];
+static volatile uint16_t adc_sums[N_ADC];
+/* adc.py SCHEDULE: 4 blocks of (6 high, acc z, 6 high, battery, 6 high),
+ * high = roll, pitch, yaw, acc x, acc y, pressure */
+#define HI6 1, 2, 0, 7, 6, 3
+static const uint8_t schedule[SAMPLES_PER_REFRESH] = {
+	HI6, 5, HI6, 4, HI6, HI6, 5, HI6, 4, HI6,
+	HI6, 5, HI6, 4, HI6, HI6, 5, HI6, 4, HI6,
+};
+static uint8_t sched_pos;
+static volatile uint8_t adc_refreshes;
+static volatile uint16_t adc_samples;
+static uint16_t adc_trigger;
+
+void __vector_hx_adc(void)
+{
+	uint16_t value = HX_REG(ADC);
+	uint8_t pos = sched_pos;
+	uint8_t ch = schedule[pos];
+	uint8_t rp = ring_pos[ch];
+	uint16_t *slot = &ring[ring_off[ch] + rp];
+	adc_sums[ch] = (uint16_t)(adc_sums[ch] - *slot + value);
+	*slot = value;
+	rp++;
+	ring_pos[ch] = rp >= ring_size[ch] ? 0 : rp;
+	pos++;
+	if (pos >= SAMPLES_PER_REFRESH) {
+		pos = 0;
+		adc_refreshes++;
+	}
+	sched_pos = pos;
+	adc_samples++;
+	HX_REG(ADMUX) = schedule[pos];
+	uint16_t trigger = (uint16_t)(adc_trigger + ADC_TRIGGER_TICKS);
+	adc_trigger = trigger;
+	HX_REG(OCR1B) = trigger;
+	TIFR1 = _BV(OCF1B);
+	isr_cycles += HX_COST;
+}
+
+/* ---- USART0 receive ----------------------------------------------------- */
+
+#define RX_FRAME_MAX 80u
+#define MK_START 0x23u
+#define MK_END 0x0Du
+
+static uint8_t rx_ring[256]; /* RX_RING_SIZE: a uint8_t index wraps by itself */
+static uint8_t rx_head, rx_frame_start, rx_frame_len, rx_in_frame;
+static volatile uint8_t rx_committed, rx_tail;
+static volatile uint16_t rx_frames, rx_garbage, rx_truncated, rx_overlong, rx_overflow;
+
+void __vector_hx_usart0_rx(void)
+{
+	uint8_t b = HX_REG(UDR0);
+	if (b == MK_START) {
+		if (rx_in_frame) {
+			rx_truncated++;
+			rx_head = rx_frame_start;
+		}
+		rx_in_frame = 1;
+		rx_frame_start = rx_head;
+		rx_frame_len = 0;
+	} else if (!rx_in_frame) {
+		rx_garbage++;
+		isr_cycles += HX_COST;
+		return;
+	}
+	uint8_t nxt = (uint8_t)(rx_head + 1u);
+	if (nxt == rx_tail) {
+		rx_overflow++;
+		rx_head = rx_frame_start;
+		rx_in_frame = 0;
+	} else if (rx_frame_len >= RX_FRAME_MAX) {
+		rx_overlong++;
+		rx_head = rx_frame_start;
+		rx_in_frame = 0;
+	} else {
+		rx_ring[rx_head] = b;
+		rx_head = nxt;
+		rx_frame_len++;
+		if (b == MK_END) {
+			rx_in_frame = 0;
+			rx_ring[rx_frame_start] = rx_frame_len; /* the '#' slot: length prefix */
+			rx_committed = nxt;
+			rx_frames++;
+		}
+	}
+	isr_cycles += HX_COST;
+}
+
+/* ---- USART0 transmit ---------------------------------------------------- */
+
+static const uint8_t *tx_frame, *tx_next;
+static uint16_t tx_len, tx_next_len, tx_pos;
+static volatile uint8_t tx_active;
+static volatile uint16_t tx_frames;
+static uint8_t tx_buf_a[96], tx_buf_b[96];
+
+void __vector_hx_usart0_udre(void)
+{
+	if (tx_pos < tx_len) {
+		HX_REG(UDR0) = tx_frame[tx_pos];
+		tx_pos++;
+		isr_cycles += HX_COST;
+		return;
+	}
+	tx_frames++;
+	if (tx_next_len) {
+		tx_frame = tx_next;
+		tx_len = tx_next_len;
+		tx_next_len = 0;
+		HX_REG(UDR0) = tx_frame[0];
+		tx_pos = 1;
+	} else {
+		tx_len = 0;
+		tx_pos = 0;
+		tx_active = 0;
+		HX_REG(UCSR0B) &= (uint8_t)~_BV(UDRIE0);
+	}
+	isr_cycles += HX_COST;
+}
+
+/* ---- R/C: S.Bus on USART1, PPM on TIMER1 capture ------------------------ */
+
+#define N_RC 16u
+#define SBUS_FRAME_BYTES 25u
+#define SBUS_START 0x0Fu
+#define SBUS_END 0x00u
+#define SBUS_GAP_MS 2u
+
+static uint8_t sbus_buf[SBUS_FRAME_BYTES];
+static volatile uint8_t sbus_ready[SBUS_FRAME_BYTES];
+static uint8_t sbus_pos, sbus_bad;
+static uint16_t sbus_last_byte_ms;
+static volatile uint8_t sbus_flagged;
+static volatile uint16_t sbus_errors;
+
+void __vector_hx_usart1_rx(void)
+{
+	uint8_t status = HX_REG(UCSR1A);
+	uint8_t byte = HX_REG(UDR1);
+	uint16_t now = ms;
+	if ((uint16_t)(now - sbus_last_byte_ms) >= SBUS_GAP_MS) {
+		sbus_pos = 0;
+		sbus_bad = 0;
+	}
+	sbus_last_byte_ms = now;
+	if (status & (uint8_t)(_BV(FE1) | _BV(UPE1)))
+		sbus_bad = 1;
+	uint8_t pos = sbus_pos;
+	if (pos < SBUS_FRAME_BYTES) {
+		sbus_buf[pos] = byte;
+		pos++;
+		sbus_pos = pos;
+		if (pos == SBUS_FRAME_BYTES) {
+			if (!sbus_bad && sbus_buf[0] == SBUS_START &&
+			    sbus_buf[SBUS_FRAME_BYTES - 1u] == SBUS_END) {
+				for (uint8_t i = 0; i < SBUS_FRAME_BYTES; i++)
+					sbus_ready[i] = sbus_buf[i];
+				sbus_flagged = 1;
+			} else {
+				sbus_errors++;
+			}
+		}
+	}
+	isr_cycles += HX_COST;
+}
+
+#define PPM_SYNC_MIN_TICKS 7500u
+#define PPM_WIDTH_MIN_TICKS 2000u
+#define PPM_WIDTH_MAX_TICKS 5500u
+#define PPM_CENTRE_TICKS 3750
+#define PPM_HALF_RANGE_TICKS 1250
+#define PPM_MIN_CHANNELS 4u
+#define STICK_MAX 1000
+
+static uint16_t ppm_last_edge;
+static uint8_t ppm_index = 0xFF;
+static int16_t ppm_work[N_RC];
+static volatile int16_t ppm_channels[N_RC];
+static volatile uint8_t ppm_count, ppm_frames;
+static volatile uint16_t ppm_errors;
+
+static int16_t clamp_stick(int32_t v)
+{
+	return (int16_t)(v < -STICK_MAX ? -STICK_MAX : v > STICK_MAX ? STICK_MAX : v);
+}
+
+void __vector_hx_timer1_capt(void)
+{
+	uint16_t edge = HX_REG(ICR1);
+	uint16_t width = (uint16_t)(edge - ppm_last_edge);
+	ppm_last_edge = edge;
+	if (width >= PPM_SYNC_MIN_TICKS) {
+		if (ppm_index != 0xFF && ppm_index >= PPM_MIN_CHANNELS) {
+			for (uint8_t i = 0; i < ppm_index; i++)
+				ppm_channels[i] = ppm_work[i];
+			ppm_count = ppm_index;
+			ppm_frames++;
+		}
+		ppm_index = 0;
+	} else if (ppm_index != 0xFF) {
+		if (width >= PPM_WIDTH_MIN_TICKS && width <= PPM_WIDTH_MAX_TICKS && ppm_index < N_RC) {
+			int32_t d = ((int32_t)width - PPM_CENTRE_TICKS) * STICK_MAX;
+			ppm_work[ppm_index] = clamp_stick(d / PPM_HALF_RANGE_TICKS);
+			ppm_index++;
+		} else {
+			ppm_errors++;
+			ppm_index = 0xFF;
+		}
+	}
+	isr_cycles += HX_COST;
+}
+
+/* ---- TWI master (motors) ------------------------------------------------ */
+
+#define N_MOTORS 6u
+#define TELEMETRY_BYTES 3u
+#define ROUND_SETPOINTS 0u
+#define ROUND_PARAMS 1u
+#define TWCR_GO ((uint8_t)(_BV(TWINT) | _BV(TWEN) | _BV(TWIE)))
+#define TWCR_START ((uint8_t)(TWCR_GO | _BV(TWSTA)))
+#define TWCR_STOP ((uint8_t)(_BV(TWINT) | _BV(TWEN) | _BV(TWSTO)))
+#define TWCR_GO_ACK ((uint8_t)(TWCR_GO | _BV(TWEA)))
+
+static uint8_t setpoints[N_MOTORS];
+static volatile uint8_t setpoints_law[N_MOTORS];
+static uint8_t param_blk[7];
+static uint8_t current_da[N_MOTORS], max_setpoint[N_MOTORS], temperature_c[N_MOTORS];
+static volatile uint8_t present, answered, missing, busy;
+static volatile uint16_t rounds, no_answer, bus_errors, skipped;
+static volatile int8_t param_result = -1;
+static uint8_t twi_kind, twi_motor, twi_last, twi_reading;
+static const uint8_t *twi_tx;
+static uint8_t twi_tx_len, twi_tx_pos, twi_rx[TELEMETRY_BYTES], twi_rx_pos, twi_round_answered;
+
+static void twi_load_motor(void)
+{
+	twi_reading = 0;
+	if (twi_kind == ROUND_PARAMS) {
+		twi_tx = param_blk;
+		twi_tx_len = sizeof(param_blk);
+	} else {
+		twi_tx = &setpoints[twi_motor];
+		twi_tx_len = 1;
+	}
+	twi_tx_pos = 0;
+	twi_rx_pos = 0;
+}
+
+static void twi_finish(void)
+{
+	busy = 0;
+	rounds++;
+	if (twi_kind == ROUND_SETPOINTS)
+		answered = twi_round_answered;
+	else
+		param_result = twi_round_answered ? 0 : 2;
+}
+
+static void twi_next_motor(void)
+{
+	if (twi_motor < twi_last) {
+		twi_motor++;
+		twi_load_motor();
+		HX_REG(TWCR) = TWCR_START;
+	} else {
+		HX_REG(TWCR) = TWCR_STOP;
+		twi_finish();
+	}
+}
+
+void __vector_hx_twi(void)
+{
+	uint8_t status = HX_REG(TWSR) & 0xF8u;
+	uint8_t i = twi_motor;
+	switch (status) {
+	case 0x08: /* START */
+	case 0x10: { /* REPEATED START */
+		uint8_t addr = (uint8_t)(0x52u + 2u * i);
+		HX_REG(TWDR) = twi_reading ? (uint8_t)(addr | 1u) : addr;
+		HX_REG(TWCR) = TWCR_GO;
+		break;
+	}
+	case 0x18: /* SLA+W acknowledged */
+	case 0x28: /* data acknowledged */
+		if (twi_tx_pos < twi_tx_len) {
+			HX_REG(TWDR) = twi_tx[twi_tx_pos];
+			twi_tx_pos++;
+			HX_REG(TWCR) = TWCR_GO;
+		} else {
+			twi_reading = 1;
+			HX_REG(TWCR) = TWCR_START;
+		}
+		break;
+	case 0x20: /* SLA+W not acknowledged */
+	case 0x30: /* data not acknowledged */
+	case 0x48: /* SLA+R not acknowledged */
+		no_answer++;
+		twi_next_motor();
+		break;
+	case 0x40: /* SLA+R acknowledged */
+		HX_REG(TWCR) = TWCR_GO_ACK;
+		break;
+	case 0x50: /* data received, ACK sent */
+		twi_rx[twi_rx_pos] = HX_REG(TWDR);
+		twi_rx_pos++;
+		HX_REG(TWCR) = twi_rx_pos < TELEMETRY_BYTES - 1u ? TWCR_GO_ACK : TWCR_GO;
+		break;
+	case 0x58: /* data received, NACK sent: the last telemetry byte */
+		twi_rx[twi_rx_pos] = HX_REG(TWDR);
+		current_da[i] = twi_rx[0];
+		max_setpoint[i] = twi_rx[1];
+		temperature_c[i] = twi_rx[2];
+		twi_round_answered |= (uint8_t)(1u << i);
+		twi_next_motor();
+		break;
+	case 0x38: /* arbitration lost */
+		bus_errors++;
+		twi_load_motor();
+		HX_REG(TWCR) = TWCR_START;
+		break;
+	default: /* bus error (0x00) or a status a master never expects */
+		bus_errors++;
+		HX_REG(TWCR) = TWCR_STOP;
+		twi_finish();
+		break;
+	}
+	isr_cycles += HX_COST;
+}
+
+/* ---- TIMER3_COMPA (128 Hz) and the indicators -------------------------- */
+
+#define FRAME_CYCLES 156248UL /* (19530 + 1) * 8 */
+#define TICKS_PER_SLOT 16u
+#define LED_GREEN _BV(PB1)
+#define LED_RED _BV(PB0)
+#define BUZZER _BV(PC7)
+
+static volatile uint32_t frames;
+static volatile uint8_t loop_busy, frame_flag;
+static volatile uint16_t overruns, isr_load_permille;
+static uint8_t t3_div;
+static volatile uint8_t ind_green, ind_red = 0xFF, ind_buzzer, ind_beeps;
+static uint8_t ind_beep_phase, ind_slot;
+
+static void indicators_update(void)
+{
+	uint8_t s = ind_slot;
+	uint8_t bit = (uint8_t)(1u << s);
+	uint8_t buzz;
+	if (ind_beeps) {
+		buzz = ind_beep_phase == 0;
+		ind_beep_phase ^= 1u;
+		if (ind_beep_phase == 0)
+			ind_beeps--;
+	} else {
+		buzz = (ind_buzzer & bit) != 0;
+	}
+	uint8_t pb = PORTB & (uint8_t)~(LED_GREEN | LED_RED);
+	PORTB = pb | ((ind_green & bit) ? LED_GREEN : 0) | ((ind_red & bit) ? LED_RED : 0);
+	PORTC = (uint8_t)((PORTC & (uint8_t)~BUZZER) | (buzz ? BUZZER : 0));
+	ind_slot = (uint8_t)((s + 1u) & 7u);
+}
+
+void __vector_hx_timer3(void)
+{
+	frames++;
+	if (loop_busy)
+		overruns++;
+	frame_flag = 1;
+	isr_load_permille = (uint16_t)(isr_cycles * 1000UL / FRAME_CYCLES);
+	isr_cycles = 0;
+	t3_div++;
+	if (t3_div >= TICKS_PER_SLOT) {
+		t3_div = 0;
+		indicators_update();
+		isr_cycles += HX_COST;
+		return;
+	}
+	isr_cycles += HX_COST;
+}
+
+/* ---- main-loop step 2: S.Bus decode / PPM frame ------------------------- */
+
+#define SBUS_FLAG_FRAME_LOST 0x04u
+#define SBUS_FLAG_FAILSAFE 0x08u
+#define SBUS_CENTRE 992
+#define SBUS_HALF_RANGE 800
+#define RECEIVER_PPM 0u
+#define RECEIVER_SBUS 1u
+
+static uint8_t rc_receiver = RECEIVER_SBUS;
+static int16_t sbus_channels[N_RC], rc_channels[N_RC];
+static uint8_t sbus_failsafe, rc_have_frame, ppm_seen;
+static uint16_t sbus_frames, sbus_lost_frames, rc_last_frame_ms;
+
+void hx_step2(void)
+{
+	if (sbus_flagged) {
+		sbus_flagged = 0;
+		uint8_t flags = sbus_ready[SBUS_FRAME_BYTES - 2u];
+		sbus_failsafe = (flags & SBUS_FLAG_FAILSAFE) != 0;
+		uint8_t lost = (flags & SBUS_FLAG_FRAME_LOST) != 0;
+		if (lost)
+			sbus_lost_frames++;
+		if (!sbus_failsafe && !lost) {
+			uint32_t bits = 0;
+			uint8_t nbits = 0, k = 1;
+			for (uint8_t c = 0; c < N_RC; c++) {
+				while (nbits < 11u) {
+					bits |= (uint32_t)sbus_ready[k] << nbits;
+					nbits += 8u;
+					k++;
+				}
+				int32_t d = ((int32_t)(bits & 0x7FFu) - SBUS_CENTRE) * STICK_MAX;
+				sbus_channels[c] = clamp_stick(d / SBUS_HALF_RANGE);
+				bits >>= 11;
+				nbits -= 11u;
+			}
+			sbus_frames++;
+			if (rc_receiver == RECEIVER_SBUS) {
+				memcpy(rc_channels, sbus_channels, sizeof(rc_channels));
+				rc_last_frame_ms = ms;
+				rc_have_frame = 1;
+			}
+		}
+	}
+	if (rc_receiver == RECEIVER_PPM && ppm_frames != ppm_seen) {
+		cli();
+		ppm_seen = ppm_frames;
+		uint8_t n = ppm_count;
+		for (uint8_t c = 0; c < N_RC; c++)
+			rc_channels[c] = c < n ? ppm_channels[c] : 0;
+		sei();
+		rc_last_frame_ms = ms;
+		rc_have_frame = 1;
+	}
+}
+
+/* ---- main-loop step 3: sensors ------------------------------------------ */
+
+#define ADC_PRESSURE 3u
+#define ADC_BATTERY 4u
+#define BATTERY_MV_NUM 33000UL /* 3000 mV x 11 */
+#define BATTERY_MV_DEN 12288UL /* 1024 x 12 */
+
+static uint16_t neutral[N_ADC] = {6000, 6000, 6000, 0, 0, 6000, 6000, 6000};
+static int16_t sensor[N_ADC];
+static uint16_t battery_mv;
+
+void hx_step3(void)
+{
+	uint16_t sums[N_ADC];
+	cli();
+	for (uint8_t ch = 0; ch < N_ADC; ch++) {
+		uint16_t s = adc_sums[ch];
+		sums[ch] = ring_size[ch] == 12u ? s : (uint16_t)(s * 3u);
+	}
+	sei();
+	for (uint8_t ch = 0; ch < N_ADC; ch++)
+		sensor[ch] = (ch == ADC_PRESSURE || ch == ADC_BATTERY)
+				     ? (int16_t)sums[ch]
+				     : (int16_t)(sums[ch] - neutral[ch]);
+	battery_mv = (uint16_t)((uint32_t)sums[ADC_BATTERY] * BATTERY_MV_NUM / BATTERY_MV_DEN);
+}
+
+/* ---- main-loop step 7: report the last round, start the next ------------ */
+
+#define ALL_MOTORS 0x3Fu
+
+static volatile uint8_t new_missing;
+
+void hx_step7(void)
+{
+	if (busy) {
+		skipped++;
+		return;
+	}
+	uint8_t now_missing = present & (uint8_t)~answered & ALL_MOTORS;
+	new_missing = now_missing & (uint8_t)~missing;
+	missing = now_missing;
+	for (uint8_t k = 0; k < N_MOTORS; k++)
+		setpoints[k] = setpoints_law[k];
+	twi_kind = ROUND_SETPOINTS;
+	twi_motor = 0;
+	twi_last = N_MOTORS - 1u;
+	twi_round_answered = 0;
+	twi_load_motor();
+	busy = 1;
+	HX_REG(TWCR) = TWCR_START;
+}
+
+/* ---- measurement: paths ------------------------------------------------- */
+
+void hx_empty_handler(void)
+{
+	__asm__ __volatile__("reti");
+}
+
+/* path numbers: emulator/testbed/avr/handler_costs.py PATHS */
+enum {
+	P_EMPTY = 0,
+	P_T2_TICK = 1,
+	P_T2_MS = 2,
+	P_ADC_HIGH = 10,
+	P_ADC_HIGH_WRAP = 11,
+	P_ADC_LOW = 12,
+	P_ADC_LOW_WRAP = 13,
+	P_ADC_REFRESH = 14,
+	P_RX_DATA = 20,
+	P_RX_START = 21,
+	P_RX_RESTART = 22,
+	P_RX_EOF = 23,
+	P_RX_GARBAGE = 24,
+	P_RX_OVERFLOW = 25,
+	P_RX_OVERLONG = 26,
+	P_UDRE_BYTE = 30,
+	P_UDRE_NEXT = 31,
+	P_UDRE_STOP = 32,
+	P_RX1_BYTE = 40,
+	P_RX1_GAP = 41,
+	P_RX1_ERROR = 42,
+	P_RX1_FRAME = 43,
+	P_RX1_BAD = 44,
+	P_RX1_FULL = 45,
+	P_CAPT_CHANNEL = 50,
+	P_CAPT_SYNC_FRAME = 51,
+	P_CAPT_SYNC_IDLE = 52,
+	P_CAPT_ERROR = 53,
+	P_CAPT_IGNORED = 54,
+	P_TWI_START = 60,
+	P_TWI_REP_START = 61,
+	P_TWI_MT_SLA_ACK = 62,
+	P_TWI_MT_DATA_ACK = 63,
+	P_TWI_MT_DATA_ACK_READ = 64,
+	P_TWI_MT_SLA_NACK_NEXT = 65,
+	P_TWI_MT_SLA_NACK_STOP = 66,
+	P_TWI_MT_DATA_NACK_NEXT = 67,
+	P_TWI_MT_DATA_NACK_STOP = 68,
+	P_TWI_MR_SLA_NACK_NEXT = 69,
+	P_TWI_MR_SLA_NACK_STOP = 70,
+	P_TWI_MR_SLA_ACK = 71,
+	P_TWI_MR_DATA_ACK = 72,
+	P_TWI_MR_DATA_NACK_NEXT = 73,
+	P_TWI_MR_DATA_NACK_STOP = 74,
+	P_TWI_ARB_LOST = 75,
+	P_TWI_BUS_ERROR = 76,
+	P_TWI_MR_DATA_NACK_STOP_PARAMS = 77,
+	P_T3 = 80,
+	P_T3_OVERRUN = 81,
+	P_T3_IND = 82,
+	P_T3_IND_BEEP = 83,
+	P_T3_IND_OVERRUN = 84,
+	P_T3_IND_BEEP_OVERRUN = 85,
+	P_STEP2_IDLE = 90,
+	P_STEP2_SBUS = 91,
+	P_STEP2_SBUS_LOST = 92,
+	P_STEP2_PPM = 93,
+	P_STEP3 = 100,
+	P_STEP7_START = 110,
+	P_STEP7_BUSY = 111,
+};
+
+/* a snapshot of the counters a path changes, to check it ran */
+static uint16_t before;
+
+static void adc_at(uint8_t pos, uint8_t wrap)
+{
+	sched_pos = pos;
+	uint8_t ch = schedule[pos];
+	ring_pos[ch] = wrap ? (uint8_t)(ring_size[ch] - 1u) : 0;
+	before = adc_refreshes;
+}
+
+static void twi_at(uint8_t status, uint8_t motor, uint8_t kind)
+{
+	HX_REG(TWSR) = status;
+	twi_kind = kind;
+	twi_motor = motor;
+	twi_last = kind == ROUND_PARAMS ? motor : N_MOTORS - 1u;
+	twi_load_motor();
+	busy = 1;
+	before = rounds;
+}
+
+static void t3_at(uint16_t arg, uint8_t ind, uint8_t beep, uint8_t overrun)
+{
+	isr_cycles = (uint32_t)arg * 4u;
+	t3_div = ind ? TICKS_PER_SLOT - 1u : 0;
+	ind_beeps = beep;
+	ind_beep_phase = 1;
+	ind_slot = (uint8_t)(arg & 7u);
+	ind_green = 0x33;
+	loop_busy = overrun;
+	before = overruns;
+}
+
+static void sbus_frame_at(uint16_t arg, uint8_t flags)
+{
+	/* 16 channels of 11 bits, each (arg + 97 * c) & 0x7FF */
+	uint32_t bits = 0;
+	uint8_t nbits = 0, k = 1;
+	memset((void *)sbus_ready, 0, sizeof(sbus_ready));
+	sbus_ready[0] = SBUS_START;
+	for (uint8_t c = 0; c < N_RC; c++) {
+		bits |= (uint32_t)((arg + 97u * c) & 0x7FFu) << nbits;
+		nbits += 11u;
+		while (nbits >= 8u) {
+			sbus_ready[k++] = (uint8_t)bits;
+			bits >>= 8;
+			nbits -= 8u;
+		}
+	}
+	sbus_ready[SBUS_FRAME_BYTES - 2u] = flags;
+	sbus_flagged = 1;
+	rc_receiver = RECEIVER_SBUS;
+	before = sbus_frames;
+}
+
+hx_fn hx_prepare(uint8_t path, uint16_t arg)
+{
+	switch (path) {
+	case P_EMPTY:
+		return hx_empty_handler;
+	case P_T2_TICK:
+	case P_T2_MS:
+		t2_ticks = path == P_T2_MS ? TICKS_PER_MS - 1u : 3u;
+		before = ms;
+		return __vector_hx_timer2;
+	case P_ADC_HIGH:
+	case P_ADC_HIGH_WRAP:
+		hx_reg_ADC = arg;
+		adc_at(0, path == P_ADC_HIGH_WRAP); /* schedule[0]: gyro roll, 12-ring */
+		return __vector_hx_adc;
+	case P_ADC_LOW:
+	case P_ADC_LOW_WRAP:
+		hx_reg_ADC = arg;
+		adc_at(6, path == P_ADC_LOW_WRAP); /* schedule[6]: acc z, 4-ring */
+		return __vector_hx_adc;
+	case P_ADC_REFRESH:
+		hx_reg_ADC = arg;
+		adc_at(SAMPLES_PER_REFRESH - 1u, 1); /* the 12th visit of its channel: wraps */
+		return __vector_hx_adc;
+	case P_RX_DATA:
+	case P_RX_START:
+	case P_RX_RESTART:
+	case P_RX_EOF:
+	case P_RX_GARBAGE:
+	case P_RX_OVERFLOW:
+	case P_RX_OVERLONG:
+		rx_head = 100;
+		rx_tail = 0;
+		rx_frame_start = 90;
+		rx_frame_len = 10;
+		rx_in_frame = path != P_RX_GARBAGE && path != P_RX_START;
+		hx_reg_UDR0 = path == P_RX_EOF                                  ? MK_END
+			      : (path == P_RX_START || path == P_RX_RESTART) ? MK_START
+									     : 0x41u;
+		if (path == P_RX_OVERFLOW)
+			rx_tail = 101;
+		if (path == P_RX_OVERLONG)
+			rx_frame_len = RX_FRAME_MAX;
+		before = (uint16_t)(rx_frames + rx_garbage + rx_truncated + rx_overlong + rx_overflow);
+		return __vector_hx_usart0_rx;
+	case P_UDRE_BYTE:
+	case P_UDRE_NEXT:
+	case P_UDRE_STOP:
+		tx_frame = tx_buf_a;
+		tx_len = 94;
+		tx_pos = path == P_UDRE_BYTE ? 50u : 94u;
+		tx_next = tx_buf_b;
+		tx_next_len = path == P_UDRE_NEXT ? 94u : 0u;
+		tx_active = 1;
+		hx_reg_UCSR0B = _BV(UDRIE0) | _BV(TXEN0) | _BV(RXEN0) | _BV(RXCIE0);
+		before = tx_frames;
+		return __vector_hx_usart0_udre;
+	case P_RX1_BYTE:
+	case P_RX1_GAP:
+	case P_RX1_ERROR:
+	case P_RX1_FRAME:
+	case P_RX1_BAD:
+	case P_RX1_FULL:
+		ms = 1000;
+		sbus_last_byte_ms = path == P_RX1_GAP ? 990u : 1000u;
+		hx_reg_UCSR1A = path == P_RX1_ERROR ? _BV(FE1) : 0u;
+		hx_reg_UDR1 = SBUS_END;
+		sbus_bad = 0;
+		sbus_buf[0] = path == P_RX1_BAD ? 0x55u : SBUS_START;
+		sbus_pos = path == P_RX1_FULL                              ? SBUS_FRAME_BYTES
+			   : (path == P_RX1_FRAME || path == P_RX1_BAD) ? SBUS_FRAME_BYTES - 1u
+									    : 10u;
+		sbus_flagged = 0;
+		before = sbus_errors;
+		return __vector_hx_usart1_rx;
+	case P_CAPT_CHANNEL:
+	case P_CAPT_SYNC_FRAME:
+	case P_CAPT_SYNC_IDLE:
+	case P_CAPT_ERROR:
+	case P_CAPT_IGNORED:
+		ppm_last_edge = 1000;
+		if (path == P_CAPT_CHANNEL) {
+			hx_reg_ICR1 = (uint16_t)(1000u + arg); /* arg: the width, 2000..5500 */
+			ppm_index = 3;
+		} else if (path == P_CAPT_SYNC_FRAME) {
+			hx_reg_ICR1 = 1000u + 9000u;
+			ppm_index = (uint8_t)arg; /* channels of the frame, 4..16 */
+		} else if (path == P_CAPT_SYNC_IDLE) {
+			hx_reg_ICR1 = 1000u + 9000u;
+			ppm_index = 0xFF;
+		} else {
+			hx_reg_ICR1 = 1000u + 6000u; /* too long for a channel, too short for sync */
+			ppm_index = path == P_CAPT_ERROR ? 3u : 0xFFu;
+		}
+		before = path == P_CAPT_SYNC_FRAME ? ppm_frames : (uint16_t)(ppm_frames + ppm_errors);
+		return __vector_hx_timer1_capt;
+	case P_TWI_START:
+		twi_at(0x08, 2, ROUND_SETPOINTS);
+		return __vector_hx_twi;
+	case P_TWI_REP_START:
+		twi_at(0x10, 2, ROUND_SETPOINTS);
+		twi_reading = 1;
+		return __vector_hx_twi;
+	case P_TWI_MT_SLA_ACK:
+		twi_at(0x18, 2, ROUND_SETPOINTS);
+		return __vector_hx_twi;
+	case P_TWI_MT_DATA_ACK:
+		twi_at(0x28, 0, ROUND_PARAMS);
+		twi_tx_pos = 3;
+		return __vector_hx_twi;
+	case P_TWI_MT_DATA_ACK_READ:
+		twi_at(0x28, 2, ROUND_SETPOINTS);
+		twi_tx_pos = 1;
+		return __vector_hx_twi;
+	case P_TWI_MT_SLA_NACK_NEXT:
+	case P_TWI_MT_SLA_NACK_STOP:
+		twi_at(0x20, path == P_TWI_MT_SLA_NACK_STOP ? 5u : 2u, ROUND_SETPOINTS);
+		return __vector_hx_twi;
+	case P_TWI_MT_DATA_NACK_NEXT:
+	case P_TWI_MT_DATA_NACK_STOP:
+		twi_at(0x30, path == P_TWI_MT_DATA_NACK_STOP ? 5u : 2u, ROUND_SETPOINTS);
+		return __vector_hx_twi;
+	case P_TWI_MR_SLA_NACK_NEXT:
+	case P_TWI_MR_SLA_NACK_STOP:
+		twi_at(0x48, path == P_TWI_MR_SLA_NACK_STOP ? 5u : 2u, ROUND_SETPOINTS);
+		return __vector_hx_twi;
+	case P_TWI_MR_SLA_ACK:
+		twi_at(0x40, 2, ROUND_SETPOINTS);
+		return __vector_hx_twi;
+	case P_TWI_MR_DATA_ACK:
+		twi_at(0x50, 2, ROUND_SETPOINTS);
+		twi_rx_pos = (uint8_t)(arg & 1u); /* 0: ACK the next byte, 1: NACK it */
+		hx_reg_TWDR = 77;
+		return __vector_hx_twi;
+	case P_TWI_MR_DATA_NACK_NEXT:
+	case P_TWI_MR_DATA_NACK_STOP:
+		twi_at(0x58, path == P_TWI_MR_DATA_NACK_STOP ? 5u : 2u, ROUND_SETPOINTS);
+		twi_rx_pos = 2;
+		hx_reg_TWDR = 77;
+		return __vector_hx_twi;
+	case P_TWI_MR_DATA_NACK_STOP_PARAMS:
+		twi_at(0x58, 3, ROUND_PARAMS);
+		twi_rx_pos = 2;
+		hx_reg_TWDR = 77;
+		return __vector_hx_twi;
+	case P_TWI_ARB_LOST:
+		twi_at(0x38, 2, ROUND_SETPOINTS);
+		return __vector_hx_twi;
+	case P_TWI_BUS_ERROR:
+		twi_at(0x00, 2, ROUND_SETPOINTS);
+		return __vector_hx_twi;
+	case P_T3:
+		t3_at(arg, 0, 0, 0);
+		return __vector_hx_timer3;
+	case P_T3_OVERRUN:
+		t3_at(arg, 0, 0, 1);
+		return __vector_hx_timer3;
+	case P_T3_IND:
+		t3_at(arg, 1, 0, 0);
+		return __vector_hx_timer3;
+	case P_T3_IND_BEEP:
+		t3_at(arg, 1, 2, 0);
+		return __vector_hx_timer3;
+	case P_T3_IND_OVERRUN:
+		t3_at(arg, 1, 0, 1);
+		return __vector_hx_timer3;
+	case P_T3_IND_BEEP_OVERRUN:
+		t3_at(arg, 1, 2, 1);
+		return __vector_hx_timer3;
+	case P_STEP2_IDLE:
+		sbus_flagged = 0;
+		rc_receiver = RECEIVER_SBUS;
+		before = sbus_frames;
+		return hx_step2;
+	case P_STEP2_SBUS:
+		sbus_frame_at(arg, 0);
+		return hx_step2;
+	case P_STEP2_SBUS_LOST:
+		sbus_frame_at(arg, SBUS_FLAG_FRAME_LOST);
+		before = sbus_lost_frames;
+		return hx_step2;
+	case P_STEP2_PPM:
+		sbus_flagged = 0;
+		rc_receiver = RECEIVER_PPM;
+		ppm_count = (uint8_t)arg;
+		ppm_seen = (uint8_t)(ppm_frames - 1u);
+		return hx_step2;
+	case P_STEP3:
+		for (uint8_t ch = 0; ch < N_ADC; ch++)
+			adc_sums[ch] = (uint16_t)(arg + 311u * ch) % 12277u;
+		return hx_step3;
+	case P_STEP7_START:
+	case P_STEP7_BUSY:
+		busy = path == P_STEP7_BUSY;
+		present = ALL_MOTORS;
+		answered = (uint8_t)arg;
+		missing = 0;
+		before = skipped;
+		return hx_step7;
+	default:
+		return 0;
+	}
+}
+
+uint8_t hx_check(uint8_t path, uint16_t arg)
+{
+	switch (path) {
+	case P_EMPTY:
+		return 1;
+	case P_T2_TICK:
+		return t2_ticks == 4 && ms == before;
+	case P_T2_MS:
+		return t2_ticks == 0 && ms == (uint16_t)(before + 1u);
+	case P_ADC_HIGH:
+	case P_ADC_LOW:
+		return ring_pos[schedule[sched_pos - 1u]] == 1 && adc_refreshes == before;
+	case P_ADC_HIGH_WRAP:
+	case P_ADC_LOW_WRAP:
+		return ring_pos[schedule[sched_pos - 1u]] == 0 && adc_refreshes == before;
+	case P_ADC_REFRESH:
+		return sched_pos == 0 && adc_refreshes == (uint8_t)(before + 1u);
+	case P_RX_DATA:
+		return rx_head == 101 && rx_in_frame && rx_frame_len == 11;
+	case P_RX_START:
+		return rx_head == 101 && rx_frame_start == 100 && rx_frame_len == 1;
+	case P_RX_RESTART:
+		return rx_frame_start == 90 && rx_head == 91 && rx_frame_len == 1;
+	case P_RX_EOF:
+		return !rx_in_frame && rx_committed == 101 && rx_ring[90] == 11;
+	case P_RX_GARBAGE:
+	case P_RX_OVERFLOW:
+	case P_RX_OVERLONG: {
+		uint16_t now = (uint16_t)(rx_frames + rx_garbage + rx_truncated + rx_overlong + rx_overflow);
+		return now == (uint16_t)(before + 1u) && rx_head == (path == P_RX_GARBAGE ? 100 : 90);
+	}
+	case P_UDRE_BYTE:
+		return tx_pos == 51 && tx_frames == before;
+	case P_UDRE_NEXT:
+		return tx_pos == 1 && tx_frame == tx_buf_b && tx_frames == (uint16_t)(before + 1u);
+	case P_UDRE_STOP:
+		return !tx_active && !(hx_reg_UCSR0B & _BV(UDRIE0));
+	case P_RX1_BYTE:
+		return sbus_pos == 11 && !sbus_bad;
+	case P_RX1_GAP:
+		return sbus_pos == 1;
+	case P_RX1_ERROR:
+		return sbus_pos == 11 && sbus_bad;
+	case P_RX1_FRAME:
+		return sbus_flagged && sbus_errors == before;
+	case P_RX1_BAD:
+		return !sbus_flagged && sbus_errors == (uint16_t)(before + 1u);
+	case P_RX1_FULL:
+		return sbus_pos == SBUS_FRAME_BYTES && !sbus_flagged && sbus_errors == before;
+	case P_CAPT_CHANNEL:
+		return ppm_index == 4;
+	case P_CAPT_SYNC_FRAME:
+		return ppm_index == 0 && ppm_count == arg && ppm_frames == (uint8_t)(before + 1u);
+	case P_CAPT_SYNC_IDLE:
+		return ppm_index == 0;
+	case P_CAPT_ERROR:
+		return ppm_index == 0xFF && ppm_errors == (uint16_t)(before + 1u);
+	case P_CAPT_IGNORED:
+		return ppm_index == 0xFF && (uint16_t)(ppm_frames + ppm_errors) == before;
+	case P_TWI_START:
+		return hx_reg_TWDR == 0x56 && hx_reg_TWCR == TWCR_GO;
+	case P_TWI_REP_START:
+		return hx_reg_TWDR == 0x57 && hx_reg_TWCR == TWCR_GO;
+	case P_TWI_MT_SLA_ACK:
+		return twi_tx_pos == 1 && hx_reg_TWCR == TWCR_GO;
+	case P_TWI_MT_DATA_ACK:
+		return twi_tx_pos == 4 && hx_reg_TWCR == TWCR_GO;
+	case P_TWI_MT_DATA_ACK_READ:
+		return twi_reading && hx_reg_TWCR == TWCR_START;
+	case P_TWI_MT_SLA_NACK_NEXT:
+	case P_TWI_MT_DATA_NACK_NEXT:
+	case P_TWI_MR_SLA_NACK_NEXT:
+	case P_TWI_MR_DATA_NACK_NEXT:
+		return twi_motor == 3 && busy && hx_reg_TWCR == TWCR_START;
+	case P_TWI_MT_SLA_NACK_STOP:
+	case P_TWI_MT_DATA_NACK_STOP:
+	case P_TWI_MR_SLA_NACK_STOP:
+	case P_TWI_MR_DATA_NACK_STOP:
+	case P_TWI_BUS_ERROR:
+		return !busy && rounds == (uint16_t)(before + 1u) && hx_reg_TWCR == TWCR_STOP;
+	case P_TWI_MR_DATA_NACK_STOP_PARAMS:
+		return !busy && param_result == 0 && hx_reg_TWCR == TWCR_STOP;
+	case P_TWI_MR_SLA_ACK:
+		return hx_reg_TWCR == TWCR_GO_ACK;
+	case P_TWI_MR_DATA_ACK:
+		return twi_rx_pos == (arg & 1u) + 1u &&
+		       hx_reg_TWCR == ((arg & 1u) ? TWCR_GO : TWCR_GO_ACK);
+	case P_TWI_ARB_LOST:
+		return twi_tx_pos == 0 && hx_reg_TWCR == TWCR_START;
+	case P_T3:
+	case P_T3_OVERRUN:
+		return frame_flag && t3_div == 1 && overruns == (uint16_t)(before + (path == P_T3_OVERRUN));
+	case P_T3_IND:
+	case P_T3_IND_BEEP:
+	case P_T3_IND_OVERRUN:
+	case P_T3_IND_BEEP_OVERRUN: {
+		uint8_t over = path == P_T3_IND_OVERRUN || path == P_T3_IND_BEEP_OVERRUN;
+		return t3_div == 0 && ind_slot == (uint8_t)((arg + 1u) & 7u) &&
+		       overruns == (uint16_t)(before + over);
+	}
+	case P_STEP2_IDLE:
+		return sbus_frames == before;
+	case P_STEP2_SBUS:
+		return sbus_frames == (uint16_t)(before + 1u) && rc_channels[0] == sbus_channels[0];
+	case P_STEP2_SBUS_LOST:
+		return sbus_lost_frames == (uint16_t)(before + 1u);
+	case P_STEP2_PPM:
+		return ppm_seen == ppm_frames;
+	case P_STEP3:
+		return battery_mv == (uint16_t)((uint32_t)adc_sums[ADC_BATTERY] * 3u * BATTERY_MV_NUM /
+						BATTERY_MV_DEN);
+	case P_STEP7_START:
+		return busy && hx_reg_TWCR == TWCR_START && new_missing == (uint8_t)(ALL_MOTORS & ~arg);
+	case P_STEP7_BUSY:
+		return skipped == (uint16_t)(before + 1u);
+	default:
+		return 0;
+	}
+}
