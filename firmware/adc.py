@@ -84,9 +84,15 @@ RING_SIZE: Final[tuple[int, ...]] = tuple(
     for ch in range(board.N_ADC_CHANNELS)
 )
 """Ring length of each channel (index = ADC channel)."""
-_COST_ISR_ADC: Final[int] = costs.COST_ISR_ADC
+_COST_HIGH: Final[int] = costs.COST_ISR_ADC_HIGH
+_COST_HIGH_WRAP: Final[int] = costs.COST_ISR_ADC_HIGH_WRAP
+_COST_LOW: Final[int] = costs.COST_ISR_ADC_LOW
+_COST_LOW_WRAP: Final[int] = costs.COST_ISR_ADC_LOW_WRAP
+_COST_REFRESH: Final[int] = costs.COST_ISR_ADC_REFRESH
+_COST_SKIP: Final[int] = costs.COST_ISR_ADC_SKIP
+"""Extra cycles per trigger slot skipped because it had already passed."""
 """Module constants are ``Final`` (mypyc keeps them in C statics instead of looking them
-up in a module dict), the handler's cost too."""
+up in a module dict), the handler's measured path costs too."""
 
 
 class Adc:
@@ -106,6 +112,8 @@ class Adc:
         """Samples stored, uint16_t, wraps (for rate measurement)."""
         self.trigger: int = 0
         """TIMER1 count of the next conversion trigger (the OCR1B value), uint16_t."""
+        self.missed: int = 0
+        """Trigger slots skipped because the handler ran after them, uint16_t."""
 
     def init(self) -> None:
         """Initialisation step 8: AREF reference, first channel, start conversions."""
@@ -132,20 +140,35 @@ class Adc:
         sums[ch] = wrapu16(sums[ch] - ring[rp] + value)
         ring[rp] = value
         rp += 1
-        positions[ch] = 0 if rp >= RING_SIZE[ch] else rp
+        high = RING_SIZE[ch] == HIGH_RING_SIZE
+        if rp >= RING_SIZE[ch]:
+            positions[ch] = 0
+            cost = _COST_HIGH_WRAP if high else _COST_LOW_WRAP
+        else:
+            positions[ch] = rp
+            cost = _COST_HIGH if high else _COST_LOW
         pos += 1
         if pos >= SAMPLES_PER_REFRESH:
             pos = 0
             self.refreshes = wrapu8(self.refreshes + 1)
+            cost = _COST_REFRESH
         self.sched_pos = pos
         self.samples = wrapu16(self.samples + 1)
         m.ADMUX = SCHEDULE[pos]
         trigger = wrapu16(self.trigger + ADC_TRIGGER_TICKS)
+        now: int = m.TCNT1
+        while wrapu16(now - trigger) < 0x8000:
+            # TCNT1 is already at or past this trigger (the handler was held off by
+            # others): its compare match is gone and would come back only after TIMER1
+            # wraps (26 ms); skip to the next slot of the same grid instead.
+            trigger = wrapu16(trigger + ADC_TRIGGER_TICKS)
+            self.missed = wrapu16(self.missed + 1)
+            cost += _COST_SKIP
         self.trigger = trigger
         m.OCR1B = trigger
         m.TIFR1 = OCF1B_MASK
-        self.timing.isr_cycles += _COST_ISR_ADC
-        return _COST_ISR_ADC
+        self.timing.isr_cycles += cost
+        return cost
 
     def scaled_sums(self) -> list[int]:
         """Step 3 copy: the 8 ring sums on the 12-sample scale (ADC counts x 12), index = channel.

@@ -30,15 +30,15 @@ COST_ISR_TIMER2_TICK = 59
 """TIMER2_COMPA, a tick inside a millisecond. CPU cycles."""
 COST_ISR_TIMER2_MS = 70
 """TIMER2_COMPA, the tick that completes a millisecond. CPU cycles."""
-COST_ISR_ADC_HIGH = 227
+COST_ISR_ADC_HIGH = 239
 """ADC, a 12-sample ring, no wrap of its index. CPU cycles."""
-COST_ISR_ADC_HIGH_WRAP = 227
+COST_ISR_ADC_HIGH_WRAP = 239
 """ADC, a 12-sample ring whose index wraps to 0. CPU cycles."""
-COST_ISR_ADC_LOW = 227
+COST_ISR_ADC_LOW = 239
 """ADC, a 4-sample ring, no wrap of its index. CPU cycles."""
-COST_ISR_ADC_LOW_WRAP = 227
+COST_ISR_ADC_LOW_WRAP = 239
 """ADC, a 4-sample ring whose index wraps to 0. CPU cycles."""
-COST_ISR_ADC_REFRESH = 232
+COST_ISR_ADC_REFRESH = 244
 """ADC, the 80th sample (ring wraps and the schedule restarts). CPU cycles."""
 COST_ISR_USART0_RX = 106
 """USART0_RX, a byte stored inside a frame. CPU cycles."""
@@ -60,25 +60,25 @@ COST_ISR_USART0_UDRE_NEXT = 130
 """USART0_UDRE, end of a frame, the next one starts. CPU cycles."""
 COST_ISR_USART0_UDRE_STOP = 118
 """USART0_UDRE, end of a frame, nothing more (UDRIE0 off). CPU cycles."""
-COST_ISR_USART1_RX = 131
+COST_ISR_USART1_RX = 134
 """USART1_RX, an S.Bus byte inside a frame. CPU cycles."""
-COST_ISR_USART1_RX_GAP = 134
+COST_ISR_USART1_RX_GAP = 137
 """USART1_RX, the first byte after a 2 ms gap. CPU cycles."""
-COST_ISR_USART1_RX_ERROR = 133
+COST_ISR_USART1_RX_ERROR = 136
 """USART1_RX, a byte with a framing or parity error. CPU cycles."""
-COST_ISR_USART1_RX_FRAME = 475
+COST_ISR_USART1_RX_FRAME = 162
 """USART1_RX, the 25th byte of a good frame (copied, flagged). CPU cycles."""
-COST_ISR_USART1_RX_BAD = 149
+COST_ISR_USART1_RX_BAD = 152
 """USART1_RX, the 25th byte of a bad frame (counted). CPU cycles."""
 COST_ISR_USART1_RX_FULL = 120
 """USART1_RX, a byte after the 25th (ignored). CPU cycles."""
-COST_ISR_TIMER1_CAPT_CHANNEL = 880
-"""TIMER1_CAPT, a channel period scaled to stick units (worst over every width 0.8..2.2 ms). CPU cycles."""
-COST_ISR_TIMER1_CAPT_SYNC_IDLE = 132
+COST_ISR_TIMER1_CAPT_CHANNEL = 129
+"""TIMER1_CAPT, a channel period stored (0.8..2.2 ms). CPU cycles."""
+COST_ISR_TIMER1_CAPT_SYNC_IDLE = 112
 """TIMER1_CAPT, a sync gap that completes no frame. CPU cycles."""
-COST_ISR_TIMER1_CAPT_ERROR = 147
+COST_ISR_TIMER1_CAPT_ERROR = 126
 """TIMER1_CAPT, an out-of-range period (counted). CPU cycles."""
-COST_ISR_TIMER1_CAPT_IGNORED = 128
+COST_ISR_TIMER1_CAPT_IGNORED = 107
 """TIMER1_CAPT, a period while waiting for the sync gap. CPU cycles."""
 COST_ISR_TWI_START = 119
 """TWI 0x08 START: SLA+W out. CPU cycles."""
@@ -116,46 +116,52 @@ COST_ISR_TWI_BUS_ERROR = 148
 """TWI 0x00 bus error or unexpected status: STOP. CPU cycles."""
 COST_ISR_TWI_MR_DATA_NACK_STOP_PARAMS = 197
 """TWI 0x58 ending a parameter round. CPU cycles."""
-COST_ISR_TIMER3_128HZ = 797
-"""TIMER3_COMPA, no overrun (worst over the handler-load input). CPU cycles."""
-COST_ISR_TIMER3_OVERRUN = 806
+COST_ISR_TIMER3_128HZ = 128
+"""TIMER3_COMPA, no overrun. CPU cycles."""
+COST_ISR_TIMER3_OVERRUN = 137
 """TIMER3_COMPA while the main loop is still busy (overrun). CPU cycles."""
-COST_ISR_TIMER3_INDICATORS = 876
+COST_ISR_TIMER3_INDICATORS = 207
 """TIMER3_COMPA with the 8 Hz indicator update. CPU cycles."""
-COST_ISR_TIMER3_INDICATORS_BEEP = 887
+COST_ISR_TIMER3_INDICATORS_BEEP = 218
 """TIMER3_COMPA with the indicator update of a queued beep. CPU cycles."""
-COST_ISR_TIMER3_INDICATORS_OVERRUN = 885
+COST_ISR_TIMER3_INDICATORS_OVERRUN = 216
 """TIMER3_COMPA, indicators, overrun. CPU cycles."""
-COST_ISR_TIMER3_INDICATORS_BEEP_OVERRUN = 896
+COST_ISR_TIMER3_INDICATORS_BEEP_OVERRUN = 227
 """TIMER3_COMPA, indicators with a beep, overrun. CPU cycles."""
-COST_STEP2_IDLE = 67
+COST_STEP2_IDLE = 91
 """Main-loop step 2 with no S.Bus frame flagged. CPU cycles."""
-COST_STEP2_SBUS = 14388
+COST_STEP2_SBUS = 14457
 """Step 2 decoding and scaling one S.Bus frame (worst over channel data). CPU cycles."""
-COST_STEP2_SBUS_LOST = 86
+COST_STEP2_SBUS_LOST = 115
 """Step 2 with a flagged frame the receiver marked lost. CPU cycles."""
-COST_STEP2_PPM = 455
-"""Step 2 taking a new PPM frame (worst over 4..16 channels). CPU cycles."""
+COST_STEP2_PPM = 11886
+"""Step 2 taking and scaling a new PPM frame (worst over 4..16 channels). CPU cycles."""
 COST_STEP3_SENSORS = 906
 """Step 3: ring sums copied with interrupts off, neutrals, battery mV. CPU cycles."""
 COST_STEP7_TWI_START = 147
 """Step 7: missing BL-Ctrls, six setpoints, TWCR START. CPU cycles."""
 COST_STEP7_TWI_BUSY = 14
 """Step 7 while the previous round still runs (skipped). CPU cycles."""
+COST_LOAD_PERMILLE = 665
+"""Start of the loop: last frame's handler load in permille (division). CPU cycles."""
+COST_STEP_ACCOUNTING = 816
+"""End of the loop: loop time in us, its maximum, loop count. CPU cycles."""
+COST_ISR_ADC_SKIP = 18
+"""ADC, extra per trigger slot skipped because TCNT1 had passed it (one skip-loop pass). CPU cycles."""
 COST_ISR_TIMER1_CAPT_SYNC_FRAME = (
-    213,
-    231,
-    249,
-    267,
-    285,
-    303,
-    321,
-    339,
-    357,
-    375,
-    393,
-    411,
-    429,
+    193,
+    211,
+    229,
+    247,
+    265,
+    283,
+    301,
+    319,
+    337,
+    355,
+    373,
+    391,
+    409,
 )
 """TIMER1_CAPT, a sync gap completing a frame, indexed by channel count - 4 (4..16). CPU cycles."""
 HANDLER_CALL_RETURN_CYCLES = 8

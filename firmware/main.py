@@ -189,6 +189,8 @@ class Firmware:
         self.loop_us: int = 0
         self.loop_max_us: int = 0
         self.isr_load_permille: int = 0
+        self.isr_cycles_frame: int = 0
+        """Handler cycles of the last whole frame, taken by the TIMER3 handler (uint32_t)."""
         self.loops: int = 0
         self._t3_div = 0
         self._cal_active = False
@@ -200,20 +202,26 @@ class Firmware:
     def isr_128hz(self) -> int:
         """TIMER3_COMPA: release the main loop, count overruns, every 16th tick the indicators."""
         self.frames = wrapu32(self.frames + 1)
-        if self.loop_busy:
+        overrun = self.loop_busy
+        if overrun:
             self.overruns = wrapu16(self.overruns + 1)
         self.frame_flag = True
         t = self.timing
-        self.isr_load_permille = div(wrapu32(t.isr_cycles) * 1000, FRAME_CYCLES)
+        self.isr_cycles_frame = wrapu32(t.isr_cycles)  # the main loop divides (no division here)
         t.isr_cycles = 0
         self._t3_div += 1
         if self._t3_div >= indicators.TICKS_PER_SLOT:
             self._t3_div = 0
             self.indicators.update()
-            t.isr_cycles += costs.COST_ISR_TIMER3_INDICATORS
-            return costs.COST_ISR_TIMER3_INDICATORS
-        t.isr_cycles += costs.COST_ISR_TIMER3_128HZ
-        return costs.COST_ISR_TIMER3_128HZ
+            cost = (
+                costs.COST_ISR_TIMER3_INDICATORS_OVERRUN
+                if overrun
+                else costs.COST_ISR_TIMER3_INDICATORS
+            )
+        else:
+            cost = costs.COST_ISR_TIMER3_OVERRUN if overrun else costs.COST_ISR_TIMER3_128HZ
+        t.isr_cycles += cost
+        return cost
 
     # --- the serial unit's requests -------------------------------------------------
     def _serial_input(self) -> int:
@@ -565,6 +573,9 @@ class Firmware:
         # returns is exactly `while not flag: yield SLEEP` (docs/mcu_interface.md), without
         # resuming this generator after each of the ~24,000 other handlers per second.
         frame_wait = m.wake_on("TIMER3_COMPA")
+        # a tick that came during initialisation is stale: the first loop starts at the next
+        # one, so that it has a whole frame (else it is counted as an overrun)
+        self.frame_flag = False
         while True:
             while not self.frame_flag:
                 yield frame_wait
@@ -572,8 +583,12 @@ class Firmware:
             self.loop_busy = True
             start_frame = self.frames
             start_tcnt = m.TCNT3
+            m.cli()  # a uint32_t the TIMER3 handler writes
+            frame_isr_cycles = self.isr_cycles_frame
+            m.sei()
+            self.isr_load_permille = div(frame_isr_cycles * 1000, FRAME_CYCLES)
             # 1: serial input (and the EEPROM writer)
-            cost = self._serial_input()
+            cost = costs.COST_LOAD_PERMILLE + self._serial_input()
             ee_cost, written = self.eeprom.service()
             if written:
                 self.serial.settings_written()
@@ -611,9 +626,10 @@ class Firmware:
             yield cost
             # 5 + 6: estimation and control law
             yield self._law() + self.options.extra_main_cycles
-            # 7: TWI
-            yield costs.COST_STEP7_TWI_START
-            self._twi_step()
+            # 7: TWI (busy is read first, as the C step does; its TWCR write ends the step)
+            twi_busy = self.motors.busy
+            yield costs.COST_STEP7_TWI_BUSY if twi_busy else costs.COST_STEP7_TWI_START
+            self._twi_step(twi_busy)
             # 8: serial output
             cost, frame = self.serial.output(self.debug_payload)
             yield cost
@@ -694,10 +710,13 @@ class Firmware:
             self.setpoints = [0] * 6
         return costs.COST_STEP5_ESTIMATE + costs.COST_STEP6_LAW
 
-    def _twi_step(self) -> None:
-        """Step 7: report the last round, then start the next (setpoints or a parameter write)."""
+    def _twi_step(self, busy: bool) -> None:
+        """Step 7: report the last round, then start the next (setpoints or a parameter write).
+
+        ``busy``: the round in progress when the step began (then the step only counts it).
+        """
         mo = self.motors
-        if mo.busy:
+        if busy:
             mo.skipped = wrapu16(mo.skipped + 1)
             return
         done = self.param_pending

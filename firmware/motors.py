@@ -71,9 +71,25 @@ _GO: Final[int] = bv(TWINT) | bv(TWEN) | bv(TWIE)
 _START: Final[int] = _GO | bv(TWSTA)
 _STOP: Final[int] = bv(TWINT) | bv(TWEN) | bv(TWSTO)
 _GO_ACK: Final[int] = _GO | bv(TWEA)
-_COST_TWI: Final[int] = costs.COST_ISR_TWI
-_COST_TWI_END: Final[int] = costs.COST_ISR_TWI_END
-"""Module constants are ``Final`` (C statics when compiled by mypyc), the handler's costs too."""
+_COST_START: Final[int] = costs.COST_ISR_TWI_START
+_COST_REP_START: Final[int] = costs.COST_ISR_TWI_REP_START
+_COST_MT_SLA_ACK: Final[int] = costs.COST_ISR_TWI_MT_SLA_ACK
+_COST_MT_DATA_ACK: Final[int] = costs.COST_ISR_TWI_MT_DATA_ACK
+_COST_MT_DATA_ACK_READ: Final[int] = costs.COST_ISR_TWI_MT_DATA_ACK_READ
+_COST_MT_SLA_NACK_NEXT: Final[int] = costs.COST_ISR_TWI_MT_SLA_NACK_NEXT
+_COST_MT_SLA_NACK_STOP: Final[int] = costs.COST_ISR_TWI_MT_SLA_NACK_STOP
+_COST_MT_DATA_NACK_NEXT: Final[int] = costs.COST_ISR_TWI_MT_DATA_NACK_NEXT
+_COST_MT_DATA_NACK_STOP: Final[int] = costs.COST_ISR_TWI_MT_DATA_NACK_STOP
+_COST_MR_SLA_NACK_NEXT: Final[int] = costs.COST_ISR_TWI_MR_SLA_NACK_NEXT
+_COST_MR_SLA_NACK_STOP: Final[int] = costs.COST_ISR_TWI_MR_SLA_NACK_STOP
+_COST_MR_SLA_ACK: Final[int] = costs.COST_ISR_TWI_MR_SLA_ACK
+_COST_MR_DATA_ACK: Final[int] = costs.COST_ISR_TWI_MR_DATA_ACK
+_COST_MR_DATA_NACK_NEXT: Final[int] = costs.COST_ISR_TWI_MR_DATA_NACK_NEXT
+_COST_MR_DATA_NACK_STOP: Final[int] = costs.COST_ISR_TWI_MR_DATA_NACK_STOP
+_COST_ARB_LOST: Final[int] = costs.COST_ISR_TWI_ARB_LOST
+_COST_BUS_ERROR: Final[int] = costs.COST_ISR_TWI_BUS_ERROR
+"""Module constants are ``Final`` (C statics when compiled by mypyc), the handler's measured
+path costs too (one per status code; NEXT: on to the next motor, STOP: the round ends)."""
 
 ROUND_SETPOINTS: Final = 0
 ROUND_PARAMS: Final = 1
@@ -176,17 +192,17 @@ class Motors:
         self._rx_pos = 0
 
     # --- the handler --------------------------------------------------------------
-    def _next_motor(self) -> int:
-        """Go on with the next motor (REPEATED START) or end the round (STOP)."""
+    def _next_motor(self) -> bool:
+        """Go on with the next motor (REPEATED START, True) or end the round (STOP, False)."""
         m: Mcu = self.mcu  # typed: the register writes are native calls when compiled
         if self._motor < self._last_motor:
             self._motor += 1
             self._load_motor()
             m.TWCR = _START
-        else:
-            m.TWCR = _STOP
-            self._finish()
-        return _COST_TWI_END
+            return True
+        m.TWCR = _STOP
+        self._finish()
+        return False
 
     def _finish(self) -> None:
         self.busy = False
@@ -202,44 +218,56 @@ class Motors:
         twsr: int = m.TWSR  # typed: native comparisons below when compiled
         status = twsr & TW_STATUS_MASK
         i = self._motor
-        cost = _COST_TWI
         if status in (TW_START, TW_REP_START):
             addr = board.blctrl_write_address(i)
             m.TWDR = addr | 1 if self._reading else addr
             m.TWCR = _GO
+            cost = _COST_START if status == TW_START else _COST_REP_START
         elif status in (TW_MT_SLA_ACK, TW_MT_DATA_ACK):
             if self._tx_pos < len(self._tx):
                 m.TWDR = self._tx[self._tx_pos]
                 self._tx_pos += 1
                 m.TWCR = _GO
+                cost = _COST_MT_SLA_ACK if status == TW_MT_SLA_ACK else _COST_MT_DATA_ACK
             else:
                 self._reading = True
                 m.TWCR = _START
+                cost = _COST_MT_DATA_ACK_READ
         elif status in (TW_MT_SLA_NACK, TW_MT_DATA_NACK, TW_MR_SLA_NACK):
             self.no_answer = wrapu16(self.no_answer + 1)
-            cost = self._next_motor()
+            more = self._next_motor()
+            if status == TW_MT_SLA_NACK:
+                cost = _COST_MT_SLA_NACK_NEXT if more else _COST_MT_SLA_NACK_STOP
+            elif status == TW_MT_DATA_NACK:
+                cost = _COST_MT_DATA_NACK_NEXT if more else _COST_MT_DATA_NACK_STOP
+            else:
+                cost = _COST_MR_SLA_NACK_NEXT if more else _COST_MR_SLA_NACK_STOP
         elif status == TW_MR_SLA_ACK:
             m.TWCR = _GO_ACK
+            cost = _COST_MR_SLA_ACK
         elif status == TW_MR_DATA_ACK:
             self._rx[self._rx_pos] = m.TWDR
             self._rx_pos += 1
             m.TWCR = _GO_ACK if self._rx_pos < TELEMETRY_BYTES - 1 else _GO
+            cost = _COST_MR_DATA_ACK
         elif status == TW_MR_DATA_NACK:
             self._rx[self._rx_pos] = m.TWDR
             self.current_da[i] = self._rx[0]
             self.max_setpoint[i] = self._rx[1]
             self.temperature_c[i] = self._rx[2]
             self._round_answered |= 1 << i
-            cost = self._next_motor()
+            more = self._next_motor()
+            cost = _COST_MR_DATA_NACK_NEXT if more else _COST_MR_DATA_NACK_STOP
         elif status == TW_MT_ARB_LOST:
             self.bus_errors = wrapu16(self.bus_errors + 1)
             self._load_motor()
             m.TWCR = _START
+            cost = _COST_ARB_LOST
         else:  # TW_BUS_ERROR (0x00) or a status a master never expects
             self.bus_errors = wrapu16(self.bus_errors + 1)
             m.TWCR = _STOP
             self._finish()
-            cost = _COST_TWI_END
+            cost = _COST_BUS_ERROR
         self.timing.isr_cycles += cost
         return cost
 

@@ -89,8 +89,18 @@ SBUS_HALF_RANGE: Final = 800
 RECEIVER_PPM: Final = 0
 RECEIVER_SBUS: Final = 1
 _FE1_UPE1_MASK: Final[int] = bv(FE1) | bv(UPE1)
-_COST_CAPT: Final[int] = costs.COST_ISR_TIMER1_CAPT
+_COST_CAPT_CHANNEL: Final[int] = costs.COST_ISR_TIMER1_CAPT_CHANNEL
+_COST_CAPT_SYNC_IDLE: Final[int] = costs.COST_ISR_TIMER1_CAPT_SYNC_IDLE
+_COST_CAPT_ERROR: Final[int] = costs.COST_ISR_TIMER1_CAPT_ERROR
+_COST_CAPT_IGNORED: Final[int] = costs.COST_ISR_TIMER1_CAPT_IGNORED
+_COST_CAPT_SYNC_FRAME: Final[tuple[int, ...]] = costs.COST_ISR_TIMER1_CAPT_SYNC_FRAME
+"""Indexed by the completed frame's channel count minus ``PPM_MIN_CHANNELS``."""
 _COST_USART1_RX: Final[int] = costs.COST_ISR_USART1_RX
+_COST_USART1_RX_GAP: Final[int] = costs.COST_ISR_USART1_RX_GAP
+_COST_USART1_RX_ERROR: Final[int] = costs.COST_ISR_USART1_RX_ERROR
+_COST_USART1_RX_FRAME: Final[int] = costs.COST_ISR_USART1_RX_FRAME
+_COST_USART1_RX_BAD: Final[int] = costs.COST_ISR_USART1_RX_BAD
+_COST_USART1_RX_FULL: Final[int] = costs.COST_ISR_USART1_RX_FULL
 """Module constants are ``Final`` (C statics when compiled by mypyc), the handlers' costs too."""
 
 
@@ -137,7 +147,8 @@ class Rc:
         """Channel the next period belongs to; 0xFF = waiting for the sync gap."""
         self.ppm_work: list[int] = [0] * N_CHANNELS
         self.ppm_channels: list[int] = [0] * N_CHANNELS
-        """Last complete PPM frame, stick units."""
+        """Last complete PPM frame: channel periods, TIMER1 ticks (step 2 scales them; the
+        handler does no division, which would hold off the ADC handler: docs/firmware.md)."""
         self.ppm_count: int = 0
         """Channels of the last complete frame."""
         self.ppm_frames: int = 0
@@ -185,21 +196,26 @@ class Rc:
         edge: int = self.mcu.ICR1  # typed: native arithmetic below when compiled
         width = wrapu16(edge - self.ppm_last_edge)
         self.ppm_last_edge = edge
+        cost = _COST_CAPT_IGNORED
         if width >= PPM_SYNC_MIN_TICKS:
+            cost = _COST_CAPT_SYNC_IDLE
             if self.ppm_index != 0xFF and self.ppm_index >= PPM_MIN_CHANNELS:
                 self.ppm_channels[: self.ppm_index] = self.ppm_work[: self.ppm_index]
                 self.ppm_count = self.ppm_index
                 self.ppm_frames = wrapu8(self.ppm_frames + 1)
+                cost = _COST_CAPT_SYNC_FRAME[self.ppm_index - PPM_MIN_CHANNELS]
             self.ppm_index = 0
         elif self.ppm_index != 0xFF:
             if PPM_WIDTH_MIN_TICKS <= width <= PPM_WIDTH_MAX_TICKS and self.ppm_index < N_CHANNELS:
-                self.ppm_work[self.ppm_index] = ppm_to_stick(width)
+                self.ppm_work[self.ppm_index] = width
                 self.ppm_index += 1
+                cost = _COST_CAPT_CHANNEL
             else:
                 self.ppm_errors = wrapu16(self.ppm_errors + 1)
                 self.ppm_index = 0xFF
-        self.timing.isr_cycles += _COST_CAPT
-        return _COST_CAPT
+                cost = _COST_CAPT_ERROR
+        self.timing.isr_cycles += cost
+        return cost
 
     def isr_serial_rx(self) -> int:
         """USART1_RX: store an S.Bus byte; flag the frame at its 25th byte."""
@@ -207,14 +223,21 @@ class Rc:
         status: int = m.UCSR1A  # typed: native arithmetic below when compiled
         byte: int = m.UDR1
         now = self.timing.ms
-        if self.timing.stopwatch_ms(self.sbus_last_byte_ms) >= SBUS_GAP_MS:
+        cost = _COST_USART1_RX
+        gap = self.timing.stopwatch_ms(self.sbus_last_byte_ms) >= SBUS_GAP_MS
+        if gap:
             self.sbus_pos = 0
             self.sbus_bad = False
+            cost = _COST_USART1_RX_GAP
         self.sbus_last_byte_ms = now
         if status & _FE1_UPE1_MASK:
             self.sbus_bad = True
+            if not gap:
+                cost = _COST_USART1_RX_ERROR
         pos = self.sbus_pos
-        if pos < SBUS_FRAME_BYTES:
+        if pos >= SBUS_FRAME_BYTES:
+            cost = _COST_USART1_RX_FULL
+        else:
             self.sbus_buf[pos] = byte
             pos += 1
             self.sbus_pos = pos
@@ -224,12 +247,15 @@ class Rc:
                     and self.sbus_buf[0] == SBUS_START
                     and self.sbus_buf[SBUS_FRAME_BYTES - 1] == SBUS_END
                 ):
-                    self.sbus_ready[:] = self.sbus_buf
+                    # swap the buffers instead of copying 25 bytes in the handler
+                    self.sbus_ready, self.sbus_buf = self.sbus_buf, self.sbus_ready
                     self.sbus_flagged = True
+                    cost = _COST_USART1_RX_FRAME
                 else:
                     self.sbus_errors = wrapu16(self.sbus_errors + 1)
-        self.timing.isr_cycles += _COST_USART1_RX
-        return _COST_USART1_RX
+                    cost = _COST_USART1_RX_BAD
+        self.timing.isr_cycles += cost
+        return cost
 
     # --- main-loop step 2 --------------------------------------------------------
     def process(self, receiver: int) -> int:
@@ -246,6 +272,7 @@ class Rc:
             lost = (flags & SBUS_FLAG_FRAME_LOST) != 0
             if lost:
                 self.sbus_lost_frames = wrapu16(self.sbus_lost_frames + 1)
+            cost = costs.COST_STEP2_SBUS_LOST
             if not self.sbus_failsafe and not lost:
                 self.sbus_channels = [sbus_to_stick(v) for v in sbus_unpack_channels(frame)]
                 self.sbus_frames = wrapu16(self.sbus_frames + 1)
@@ -253,13 +280,15 @@ class Rc:
                     self.channels = list(self.sbus_channels)
                     self.last_frame_ms = self.timing.ms
                     self.have_frame = True
-            cost = costs.COST_STEP2_SBUS
+                cost = costs.COST_STEP2_SBUS
         if receiver == RECEIVER_PPM and self.ppm_frames != self._ppm_seen:
+            cost += costs.COST_STEP2_PPM - costs.COST_STEP2_IDLE
             self.mcu.cli()
             self._ppm_seen = self.ppm_frames
             n = self.ppm_count
-            self.channels = self.ppm_channels[:n] + [0] * (N_CHANNELS - n)
+            widths = self.ppm_channels[:n]
             self.mcu.sei()
+            self.channels = [ppm_to_stick(w) for w in widths] + [0] * (N_CHANNELS - n)
             self.last_frame_ms = self.timing.ms
             self.have_frame = True
         return cost

@@ -51,10 +51,15 @@ START: Final = 0x23
 END: Final = 0x0D
 _UDRIE0_MASK: Final[int] = bv(UDRIE0)
 _COST_RX: Final[int] = costs.COST_ISR_USART0_RX
+_COST_RX_START: Final[int] = costs.COST_ISR_USART0_RX_START
+_COST_RX_RESTART: Final[int] = costs.COST_ISR_USART0_RX_RESTART
 _COST_RX_EOF: Final[int] = costs.COST_ISR_USART0_RX_EOF
-_COST_RX_DROP: Final[int] = costs.COST_ISR_USART0_RX_DROP
+_COST_RX_GARBAGE: Final[int] = costs.COST_ISR_USART0_RX_GARBAGE
+_COST_RX_OVERFLOW: Final[int] = costs.COST_ISR_USART0_RX_OVERFLOW
+_COST_RX_OVERLONG: Final[int] = costs.COST_ISR_USART0_RX_OVERLONG
 _COST_UDRE: Final[int] = costs.COST_ISR_USART0_UDRE
 _COST_UDRE_NEXT: Final[int] = costs.COST_ISR_USART0_UDRE_NEXT
+_COST_UDRE_STOP: Final[int] = costs.COST_ISR_USART0_UDRE_STOP
 """The handlers' costs as ``Final`` module constants (C statics when compiled by mypyc)."""
 
 
@@ -106,27 +111,29 @@ class Uart:
         b: int = m.UDR0  # typed: native comparisons below when compiled
         cost = _COST_RX
         if b == START:
+            cost = _COST_RX_START
             if self.in_frame:
                 self.truncated = wrapu16(self.truncated + 1)
                 self.head = self.frame_start
+                cost = _COST_RX_RESTART
             self.in_frame = True
             self.frame_start = self.head
             self.frame_len = 0
         elif not self.in_frame:
             self.garbage = wrapu16(self.garbage + 1)
-            self.timing.isr_cycles += _COST_RX_DROP
-            return _COST_RX_DROP
+            self.timing.isr_cycles += _COST_RX_GARBAGE
+            return _COST_RX_GARBAGE
         nxt = (self.head + 1) & (RX_RING_SIZE - 1)
         if nxt == self.tail:
             self.overflow = wrapu16(self.overflow + 1)
             self.head = self.frame_start
             self.in_frame = False
-            cost = _COST_RX_DROP
+            cost = _COST_RX_OVERFLOW
         elif self.frame_len >= RX_FRAME_MAX:
             self.overlong = wrapu16(self.overlong + 1)
             self.head = self.frame_start
             self.in_frame = False
-            cost = _COST_RX_DROP
+            cost = _COST_RX_OVERLONG
         else:
             self.ring[self.head] = b
             self.head = nxt
@@ -191,13 +198,14 @@ class Uart:
             self.tx_next = b""
             m.UDR0 = self.tx_frame[0]
             self.tx_pos = 1
-        else:
-            self.tx_frame = b""
-            self.tx_pos = 0
-            self.tx_active = False
-            m.UCSR0B = m.UCSR0B & ~_UDRIE0_MASK & 0xFF
-        self.timing.isr_cycles += _COST_UDRE_NEXT
-        return _COST_UDRE_NEXT
+            self.timing.isr_cycles += _COST_UDRE_NEXT
+            return _COST_UDRE_NEXT
+        self.tx_frame = b""
+        self.tx_pos = 0
+        self.tx_active = False
+        m.UCSR0B = m.UCSR0B & ~_UDRIE0_MASK & 0xFF
+        self.timing.isr_cycles += _COST_UDRE_STOP
+        return _COST_UDRE_STOP
 
     def rx_errors(self) -> int:
         """All receive-side drops of the byte level, uint16_t."""

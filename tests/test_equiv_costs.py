@@ -37,3 +37,39 @@ def test_firmware_cost_table_charges_the_measured_law_step():
     from firmware import cycle_costs_measured as measured
 
     assert fw_costs.COST_STEP5_ESTIMATE + fw_costs.COST_STEP6_LAW == measured.LAW_STEP_CYCLES_MAX
+
+
+def test_every_cost_the_firmware_charges_is_measured_or_a_named_estimate():
+    from firmware import costs as fw_costs
+    from firmware import cycle_costs_measured as measured
+
+    measured_values = {v for k, v in vars(measured).items() if k.isupper()}
+    unexplained = []
+    for name, value in vars(fw_costs).items():
+        if not name.startswith("COST_") or name in fw_costs.ESTIMATED_COSTS:
+            continue
+        derived = name in (
+            "COST_STEP1_PER_BYTE",
+            "COST_STEP8_FRAME_BASE",
+            "COST_STEP8_PER_PAYLOAD_BYTE",
+        )
+        if not derived and value not in measured_values:
+            unexplained.append(name)
+    assert unexplained == []
+    # every handler path measured is charged by the firmware's entry of the same name (the
+    # worse of two variants where the firmware does not tell them apart: beeps, round kinds)
+    for name, value in vars(measured).items():
+        if name.startswith("COST_ISR_") and not name.endswith(
+            ("_BEEP", "_BEEP_OVERRUN", "_PARAMS")
+        ):
+            charged = getattr(fw_costs, name)
+            assert charged == value or (isinstance(value, int) and charged >= value), name
+
+
+def test_estimated_costs_are_named_in_the_firmware_docs():
+    from pathlib import Path
+
+    from firmware import costs as fw_costs
+
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "firmware.md").read_text()
+    assert [n for n in fw_costs.ESTIMATED_COSTS if n not in doc] == []

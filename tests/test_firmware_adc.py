@@ -15,14 +15,20 @@ def _rig_after_boot() -> Rig:
 def test_sampling_runs_at_about_10_2_khz_and_refreshes_rings_at_about_128_hz():
     rig = _rig_after_boot()
     a = rig.fw.adc
-    s0, r0, c0 = a.samples, a.refreshes, rig.mcu.cycles
+    s0, r0, c0, m0 = a.samples, a.refreshes, rig.mcu.cycles, a.missed
     rig.run_for(1.0)
     seconds = (rig.mcu.cycles - c0) / F_CPU
     samples = (a.samples - s0) & 0xFFFF
+    missed = (a.missed - m0) & 0xFFFF
     refreshes = (a.refreshes - r0) & 0xFF
     rate = samples / seconds
-    # emerges from prescaler 128 (13-clock conversions) paced by TIMER1 compare B every 244 ticks
-    assert abs(rate - F_CPU / (adc.ADC_TRIGGER_TICKS * 8)) < 5
+    # the trigger grid: TIMER1 compare B every 244 ticks (1,952 cycles); every slot of it
+    # is either sampled or counted as skipped (the handler ran after it had passed)
+    slots = seconds * F_CPU / (adc.ADC_TRIGGER_TICKS * 8)
+    assert abs(samples + missed - slots) <= 2
+    # a slot is skipped only when handlers of higher priority hold the ADC handler off past
+    # the next trigger (the slack after a 13.5-clock conversion is 224 cycles): rare
+    assert missed < 0.005 * slots
     assert 10_100 < rate < 10_300
     assert 127 <= refreshes <= 129
     assert abs(refreshes - samples / adc.SAMPLES_PER_REFRESH) <= 1

@@ -14,6 +14,8 @@
  *   step 2        firmware/rc.py       Rc.process
  *   step 3        firmware/main.py     main_program step 3 (Adc.scaled_sums, neutrals, battery)
  *   step 7        firmware/main.py     Firmware._twi_step (+ Motors.start_setpoints)
+ *   load permille firmware/main.py     main_program, start of the loop
+ *   accounting    firmware/main.py     main_program, end of the loop
  * Integer types are the Python docstrings' (uint16_t counters, ...). Every
  * handler adds its declared cost to hx_isr_cycles as the Python does; the
  * value added (HX_COST, a placeholder immediate) does not change the
@@ -30,7 +32,7 @@
 
 volatile uint8_t hx_reg_UDR0, hx_reg_UCSR0B, hx_reg_UCSR1A, hx_reg_UDR1;
 volatile uint8_t hx_reg_TWSR, hx_reg_TWDR, hx_reg_TWCR, hx_reg_ADMUX;
-volatile uint16_t hx_reg_ADC, hx_reg_OCR1B, hx_reg_ICR1, hx_reg_TCNT3;
+volatile uint16_t hx_reg_ADC, hx_reg_OCR1B, hx_reg_ICR1, hx_reg_TCNT1, hx_reg_TCNT3;
 
 /* ---- timing (TIMER2_COMPA, 10 kHz) ------------------------------------- */
 
@@ -75,7 +77,7 @@ static const uint8_t schedule[SAMPLES_PER_REFRESH] = {
 };
 static uint8_t sched_pos;
 static volatile uint8_t adc_refreshes;
-static volatile uint16_t adc_samples;
+static volatile uint16_t adc_samples, adc_missed;
 static uint16_t adc_trigger;
 
 void __vector_hx_adc(void)
@@ -98,6 +100,11 @@ void __vector_hx_adc(void)
 	adc_samples++;
 	HX_REG(ADMUX) = schedule[pos];
 	uint16_t trigger = (uint16_t)(adc_trigger + ADC_TRIGGER_TICKS);
+	uint16_t now = HX_REG(TCNT1);
+	while ((uint16_t)(now - trigger) < 0x8000u) { /* this trigger has passed: next slot */
+		trigger = (uint16_t)(trigger + ADC_TRIGGER_TICKS);
+		adc_missed++;
+	}
 	adc_trigger = trigger;
 	HX_REG(OCR1B) = trigger;
 	TIFR1 = _BV(OCF1B);
@@ -194,8 +201,9 @@ void __vector_hx_usart0_udre(void)
 #define SBUS_END 0x00u
 #define SBUS_GAP_MS 2u
 
-static uint8_t sbus_buf[SBUS_FRAME_BYTES];
-static volatile uint8_t sbus_ready[SBUS_FRAME_BYTES];
+static uint8_t sbus_a[SBUS_FRAME_BYTES], sbus_b[SBUS_FRAME_BYTES];
+static uint8_t *sbus_buf = sbus_a;
+static uint8_t *volatile sbus_ready = sbus_b;
 static uint8_t sbus_pos, sbus_bad;
 static uint16_t sbus_last_byte_ms;
 static volatile uint8_t sbus_flagged;
@@ -221,8 +229,9 @@ void __vector_hx_usart1_rx(void)
 		if (pos == SBUS_FRAME_BYTES) {
 			if (!sbus_bad && sbus_buf[0] == SBUS_START &&
 			    sbus_buf[SBUS_FRAME_BYTES - 1u] == SBUS_END) {
-				for (uint8_t i = 0; i < SBUS_FRAME_BYTES; i++)
-					sbus_ready[i] = sbus_buf[i];
+				uint8_t *t = sbus_ready; /* swap, no copy */
+				sbus_ready = sbus_buf;
+				sbus_buf = t;
 				sbus_flagged = 1;
 			} else {
 				sbus_errors++;
@@ -242,8 +251,8 @@ void __vector_hx_usart1_rx(void)
 
 static uint16_t ppm_last_edge;
 static uint8_t ppm_index = 0xFF;
-static int16_t ppm_work[N_RC];
-static volatile int16_t ppm_channels[N_RC];
+static uint16_t ppm_work[N_RC]; /* periods, TIMER1 ticks */
+static volatile uint16_t ppm_channels[N_RC];
 static volatile uint8_t ppm_count, ppm_frames;
 static volatile uint16_t ppm_errors;
 
@@ -267,8 +276,7 @@ void __vector_hx_timer1_capt(void)
 		ppm_index = 0;
 	} else if (ppm_index != 0xFF) {
 		if (width >= PPM_WIDTH_MIN_TICKS && width <= PPM_WIDTH_MAX_TICKS && ppm_index < N_RC) {
-			int32_t d = ((int32_t)width - PPM_CENTRE_TICKS) * STICK_MAX;
-			ppm_work[ppm_index] = clamp_stick(d / PPM_HALF_RANGE_TICKS);
+			ppm_work[ppm_index] = width;
 			ppm_index++;
 		} else {
 			ppm_errors++;
@@ -403,7 +411,7 @@ void __vector_hx_twi(void)
 #define LED_RED _BV(PB0)
 #define BUZZER _BV(PC7)
 
-static volatile uint32_t frames;
+static volatile uint32_t frames, isr_cycles_frame;
 static volatile uint8_t loop_busy, frame_flag;
 static volatile uint16_t overruns, isr_load_permille;
 static uint8_t t3_div;
@@ -435,7 +443,7 @@ void __vector_hx_timer3(void)
 	if (loop_busy)
 		overruns++;
 	frame_flag = 1;
-	isr_load_permille = (uint16_t)(isr_cycles * 1000UL / FRAME_CYCLES);
+	isr_cycles_frame = isr_cycles; /* the main loop divides */
 	isr_cycles = 0;
 	t3_div++;
 	if (t3_div >= TICKS_PER_SLOT) {
@@ -465,7 +473,8 @@ void hx_step2(void)
 {
 	if (sbus_flagged) {
 		sbus_flagged = 0;
-		uint8_t flags = sbus_ready[SBUS_FRAME_BYTES - 2u];
+		const uint8_t *frame = sbus_ready;
+		uint8_t flags = frame[SBUS_FRAME_BYTES - 2u];
 		sbus_failsafe = (flags & SBUS_FLAG_FAILSAFE) != 0;
 		uint8_t lost = (flags & SBUS_FLAG_FRAME_LOST) != 0;
 		if (lost)
@@ -475,7 +484,7 @@ void hx_step2(void)
 			uint8_t nbits = 0, k = 1;
 			for (uint8_t c = 0; c < N_RC; c++) {
 				while (nbits < 11u) {
-					bits |= (uint32_t)sbus_ready[k] << nbits;
+					bits |= (uint32_t)frame[k] << nbits;
 					nbits += 8u;
 					k++;
 				}
@@ -493,12 +502,17 @@ void hx_step2(void)
 		}
 	}
 	if (rc_receiver == RECEIVER_PPM && ppm_frames != ppm_seen) {
+		uint16_t widths[N_RC];
 		cli();
 		ppm_seen = ppm_frames;
 		uint8_t n = ppm_count;
-		for (uint8_t c = 0; c < N_RC; c++)
-			rc_channels[c] = c < n ? ppm_channels[c] : 0;
+		for (uint8_t c = 0; c < n; c++)
+			widths[c] = ppm_channels[c];
 		sei();
+		for (uint8_t c = 0; c < N_RC; c++) {
+			int32_t d = ((int32_t)widths[c] - PPM_CENTRE_TICKS) * STICK_MAX;
+			rc_channels[c] = c < n ? clamp_stick(d / PPM_HALF_RANGE_TICKS) : 0;
+		}
 		rc_last_frame_ms = ms;
 		rc_have_frame = 1;
 	}
@@ -557,6 +571,33 @@ void hx_step7(void)
 	HX_REG(TWCR) = TWCR_START;
 }
 
+/* ---- start of the loop: handler load; end of the loop: accounting ------- */
+
+#define TIMER3_TOP_PLUS_1 19531UL
+#define TIMER3_PRESCALER 8UL
+#define CYCLES_PER_US 20UL
+
+static uint32_t start_frame, loop_us, loop_max_us, loops;
+static uint16_t start_tcnt;
+
+void hx_load_permille(void)
+{
+	cli(); /* a uint32_t the TIMER3 handler writes */
+	uint32_t c = isr_cycles_frame;
+	sei();
+	isr_load_permille = (uint16_t)(c * 1000UL / FRAME_CYCLES);
+}
+
+void hx_step_accounting(void)
+{
+	uint32_t elapsed = (frames - start_frame) * TIMER3_TOP_PLUS_1 + HX_REG(TCNT3) - start_tcnt;
+	loop_us = elapsed * TIMER3_PRESCALER / CYCLES_PER_US;
+	if (loop_us > loop_max_us)
+		loop_max_us = loop_us;
+	loops++;
+	loop_busy = 0;
+}
+
 /* ---- measurement: paths ------------------------------------------------- */
 
 void hx_empty_handler(void)
@@ -574,6 +615,7 @@ enum {
 	P_ADC_LOW = 12,
 	P_ADC_LOW_WRAP = 13,
 	P_ADC_REFRESH = 14,
+	P_ADC_HIGH_SKIP = 15,
 	P_RX_DATA = 20,
 	P_RX_START = 21,
 	P_RX_RESTART = 22,
@@ -626,6 +668,8 @@ enum {
 	P_STEP3 = 100,
 	P_STEP7_START = 110,
 	P_STEP7_BUSY = 111,
+	P_LOAD_PERMILLE = 120,
+	P_ACCOUNTING = 121,
 };
 
 /* a snapshot of the counters a path changes, to check it ran */
@@ -633,6 +677,8 @@ static uint16_t before;
 
 static void adc_at(uint8_t pos, uint8_t wrap)
 {
+	adc_trigger = 1000; /* next trigger 1244, TCNT1 before it */
+	hx_reg_TCNT1 = 1100;
 	sched_pos = pos;
 	uint8_t ch = schedule[pos];
 	ring_pos[ch] = wrap ? (uint8_t)(ring_size[ch] - 1u) : 0;
@@ -667,7 +713,7 @@ static void sbus_frame_at(uint16_t arg, uint8_t flags)
 	/* 16 channels of 11 bits, each (arg + 97 * c) & 0x7FF */
 	uint32_t bits = 0;
 	uint8_t nbits = 0, k = 1;
-	memset((void *)sbus_ready, 0, sizeof(sbus_ready));
+	memset(sbus_ready, 0, SBUS_FRAME_BYTES);
 	sbus_ready[0] = SBUS_START;
 	for (uint8_t c = 0; c < N_RC; c++) {
 		bits |= (uint32_t)((arg + 97u * c) & 0x7FFu) << nbits;
@@ -698,6 +744,12 @@ hx_fn hx_prepare(uint8_t path, uint16_t arg)
 	case P_ADC_HIGH_WRAP:
 		hx_reg_ADC = arg;
 		adc_at(0, path == P_ADC_HIGH_WRAP); /* schedule[0]: gyro roll, 12-ring */
+		return __vector_hx_adc;
+	case P_ADC_HIGH_SKIP:
+		hx_reg_ADC = arg;
+		adc_at(0, 0);
+		hx_reg_TCNT1 = 1300; /* 1244 has passed: one slot skipped, 1488 */
+		before = adc_missed;
 		return __vector_hx_adc;
 	case P_ADC_LOW:
 	case P_ADC_LOW_WRAP:
@@ -870,11 +922,25 @@ hx_fn hx_prepare(uint8_t path, uint16_t arg)
 		rc_receiver = RECEIVER_PPM;
 		ppm_count = (uint8_t)arg;
 		ppm_seen = (uint8_t)(ppm_frames - 1u);
+		for (uint8_t c = 0; c < N_RC; c++)
+			ppm_channels[c] = (uint16_t)(2000u + 233u * c); /* 0.8 .. 2.2 ms */
 		return hx_step2;
 	case P_STEP3:
 		for (uint8_t ch = 0; ch < N_ADC; ch++)
 			adc_sums[ch] = (uint16_t)(arg + 311u * ch) % 12277u;
 		return hx_step3;
+	case P_LOAD_PERMILLE:
+		isr_cycles_frame = (uint32_t)arg * 4u;
+		return hx_load_permille;
+	case P_ACCOUNTING:
+		start_frame = 1000;
+		frames = 1001;
+		start_tcnt = 5000;
+		hx_reg_TCNT3 = arg % 19531u; /* elapsed: one frame +- */
+		loop_max_us = arg & 1u ? 0 : 0xFFFFFFFFUL;
+		loop_busy = 1;
+		before = (uint16_t)loops;
+		return hx_step_accounting;
 	case P_STEP7_START:
 	case P_STEP7_BUSY:
 		busy = path == P_STEP7_BUSY;
@@ -905,6 +971,9 @@ uint8_t hx_check(uint8_t path, uint16_t arg)
 		return ring_pos[schedule[sched_pos - 1u]] == 0 && adc_refreshes == before;
 	case P_ADC_REFRESH:
 		return sched_pos == 0 && adc_refreshes == (uint8_t)(before + 1u);
+	case P_ADC_HIGH_SKIP:
+		return adc_trigger == 1488 && adc_missed == (uint16_t)(before + 1u) &&
+		       hx_reg_OCR1B == 1488;
 	case P_RX_DATA:
 		return rx_head == 101 && rx_in_frame && rx_frame_len == 11;
 	case P_RX_START:
@@ -1003,6 +1072,11 @@ uint8_t hx_check(uint8_t path, uint16_t arg)
 		return busy && hx_reg_TWCR == TWCR_START && new_missing == (uint8_t)(ALL_MOTORS & ~arg);
 	case P_STEP7_BUSY:
 		return skipped == (uint16_t)(before + 1u);
+	case P_LOAD_PERMILLE:
+		return isr_load_permille == (uint16_t)((uint32_t)arg * 4000UL / FRAME_CYCLES);
+	case P_ACCOUNTING:
+		return !loop_busy && loops == (uint32_t)before + 1u &&
+		       (arg & 1u ? loop_max_us == loop_us : loop_max_us == 0xFFFFFFFFUL);
 	default:
 		return 0;
 	}

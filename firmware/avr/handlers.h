@@ -22,7 +22,7 @@
  * instead of the register. Every register replaced is in the extended I/O
  * space (data address >= 0x60: UDR0 0xC6, UCSR0B 0xC1, UCSR1A 0xC8, UDR1 0xCE,
  * TWSR 0xB9, TWDR 0xBB, TWCR 0xBC, ADC 0x78, ADMUX 0x7C, OCR1B 0x8A, ICR1
- * 0x86, TCNT3 0x94), which avr-gcc reaches with lds/sts exactly as it reaches SRAM, 2
+ * 0x86, TCNT1 0x84, TCNT3 0x94), which avr-gcc reaches with lds/sts exactly as it reaches SRAM, 2
  * cycles each, so the stand-in changes no instruction and no cycle. Registers
  * of the low I/O space (TIFR1, PORTB, PORTC), reached with in/out, are the
  * real ones; writing them does not disturb the harness.
@@ -36,7 +36,7 @@
 
 extern volatile uint8_t hx_reg_UDR0, hx_reg_UCSR0B, hx_reg_UCSR1A, hx_reg_UDR1;
 extern volatile uint8_t hx_reg_TWSR, hx_reg_TWDR, hx_reg_TWCR, hx_reg_ADMUX;
-extern volatile uint16_t hx_reg_ADC, hx_reg_OCR1B, hx_reg_ICR1, hx_reg_TCNT3;
+extern volatile uint16_t hx_reg_ADC, hx_reg_OCR1B, hx_reg_ICR1, hx_reg_TCNT1, hx_reg_TCNT3;
 
 /* handlers (called by the harness; bound to no vector) */
 void __vector_hx_timer2(void) __attribute__((signal, used));
@@ -53,6 +53,8 @@ void hx_empty_handler(void) __attribute__((naked, noinline));
 void hx_step2(void);
 void hx_step3(void);
 void hx_step7(void);
+void hx_load_permille(void);
+void hx_step_accounting(void);
 
 typedef void (*hx_fn)(void);
 

@@ -8,8 +8,8 @@ harness's request ``'H'`` puts the C state in the one that makes one *path*
 run, times the call with TIMER1 at clk/1 and checks that the path did what it
 is named for. Each path here is ``(name, number, arguments)``: the number is
 ``handlers.c``'s ``P_*``; the arguments are data values for paths whose cycle
-count depends on data (the 32-bit divisions of the PPM scaling, the handler
-load, the S.Bus scaling), and the cost of such a path is its maximum over
+count depends on data (the 32-bit divisions of the handler load, the S.Bus and
+PPM scaling), and the cost of such a path is its maximum over
 them (a sweep of the whole input range where it is small).
 
 What a figure is: a handler's cycles from its first instruction (the
@@ -40,6 +40,7 @@ PATHS: tuple[tuple[str, int, Sequence[int]], ...] = (
     ("ISR_ADC_LOW", 12, (0, 1023)),
     ("ISR_ADC_LOW_WRAP", 13, (0, 1023)),
     ("ISR_ADC_REFRESH", 14, (0, 1023)),
+    ("ISR_ADC_HIGH_SKIP", 15, (0, 1023)),
     ("ISR_USART0_RX", 20, _ONE),
     ("ISR_USART0_RX_START", 21, _ONE),
     ("ISR_USART0_RX_RESTART", 22, _ONE),
@@ -56,7 +57,7 @@ PATHS: tuple[tuple[str, int, Sequence[int]], ...] = (
     ("ISR_USART1_RX_FRAME", 43, _ONE),
     ("ISR_USART1_RX_BAD", 44, _ONE),
     ("ISR_USART1_RX_FULL", 45, _ONE),
-    ("ISR_TIMER1_CAPT_CHANNEL", 50, tuple(range(2000, 5501))),
+    ("ISR_TIMER1_CAPT_CHANNEL", 50, (2000, 3750, 5500)),
     ("ISR_TIMER1_CAPT_SYNC_IDLE", 52, _ONE),
     ("ISR_TIMER1_CAPT_ERROR", 53, _ONE),
     ("ISR_TIMER1_CAPT_IGNORED", 54, _ONE),
@@ -91,6 +92,8 @@ PATHS: tuple[tuple[str, int, Sequence[int]], ...] = (
     ("STEP3_SENSORS", 100, tuple(range(0, 12277, 97))),
     ("STEP7_TWI_START", 110, tuple(range(64))),
     ("STEP7_TWI_BUSY", 111, _ONE),
+    ("LOAD_PERMILLE", 120, (*range(0, 39062, 61), 39062)),
+    ("STEP_ACCOUNTING", 121, tuple(range(0, 19531, 37))),
 )
 """Every measured path. TIMER3's argument is its handler-load input (``isr_cycles`` / 4,
 0 .. a whole frame); the S.Bus argument seeds the 16 channel values; step 3's seeds the
@@ -122,6 +125,10 @@ def measure(harness: AvrHarness) -> dict[str, int | tuple[int, ...]]:
     out: dict[str, int | tuple[int, ...]] = {}
     for name, path, args in PATHS:
         out[f"COST_{name}"] = max(_timed(harness, name, path, args)) - empty
+    # a skipped trigger slot: the extra cycles of one pass of the skip loop
+    out["COST_ISR_ADC_SKIP"] = int(out.pop("COST_ISR_ADC_HIGH_SKIP")) - int(
+        out["COST_ISR_ADC_HIGH"]
+    )
     counts = range(PPM_MIN_CHANNELS, PPM_MAX_CHANNELS + 1)
     sync = _timed(harness, "ISR_TIMER1_CAPT_SYNC_FRAME", PPM_SYNC_FRAME_PATH, counts)
     out["COST_ISR_TIMER1_CAPT_SYNC_FRAME"] = tuple(c - empty for c in sync)
@@ -137,6 +144,9 @@ DOCS: dict[str, str] = {
     "COST_ISR_ADC_LOW": "ADC, a 4-sample ring, no wrap of its index.",
     "COST_ISR_ADC_LOW_WRAP": "ADC, a 4-sample ring whose index wraps to 0.",
     "COST_ISR_ADC_REFRESH": "ADC, the 80th sample (ring wraps and the schedule restarts).",
+    "COST_ISR_ADC_SKIP": (
+        "ADC, extra per trigger slot skipped because TCNT1 had passed it (one skip-loop pass)."
+    ),
     "COST_ISR_USART0_RX": "USART0_RX, a byte stored inside a frame.",
     "COST_ISR_USART0_RX_START": "USART0_RX, the '#' that opens a frame.",
     "COST_ISR_USART0_RX_RESTART": "USART0_RX, a '#' inside a frame (the partial one abandoned).",
@@ -153,9 +163,7 @@ DOCS: dict[str, str] = {
     "COST_ISR_USART1_RX_FRAME": "USART1_RX, the 25th byte of a good frame (copied, flagged).",
     "COST_ISR_USART1_RX_BAD": "USART1_RX, the 25th byte of a bad frame (counted).",
     "COST_ISR_USART1_RX_FULL": "USART1_RX, a byte after the 25th (ignored).",
-    "COST_ISR_TIMER1_CAPT_CHANNEL": (
-        "TIMER1_CAPT, a channel period scaled to stick units (worst over every width 0.8..2.2 ms)."
-    ),
+    "COST_ISR_TIMER1_CAPT_CHANNEL": "TIMER1_CAPT, a channel period stored (0.8..2.2 ms).",
     "COST_ISR_TIMER1_CAPT_SYNC_IDLE": "TIMER1_CAPT, a sync gap that completes no frame.",
     "COST_ISR_TIMER1_CAPT_ERROR": "TIMER1_CAPT, an out-of-range period (counted).",
     "COST_ISR_TIMER1_CAPT_IGNORED": "TIMER1_CAPT, a period while waiting for the sync gap.",
@@ -180,7 +188,7 @@ DOCS: dict[str, str] = {
     "COST_ISR_TWI_ARB_LOST": "TWI 0x38 arbitration lost: restart the motor.",
     "COST_ISR_TWI_BUS_ERROR": "TWI 0x00 bus error or unexpected status: STOP.",
     "COST_ISR_TWI_MR_DATA_NACK_STOP_PARAMS": "TWI 0x58 ending a parameter round.",
-    "COST_ISR_TIMER3_128HZ": "TIMER3_COMPA, no overrun (worst over the handler-load input).",
+    "COST_ISR_TIMER3_128HZ": "TIMER3_COMPA, no overrun.",
     "COST_ISR_TIMER3_OVERRUN": "TIMER3_COMPA while the main loop is still busy (overrun).",
     "COST_ISR_TIMER3_INDICATORS": "TIMER3_COMPA with the 8 Hz indicator update.",
     "COST_ISR_TIMER3_INDICATORS_BEEP": "TIMER3_COMPA with the indicator update of a queued beep.",
@@ -189,9 +197,11 @@ DOCS: dict[str, str] = {
     "COST_STEP2_IDLE": "Main-loop step 2 with no S.Bus frame flagged.",
     "COST_STEP2_SBUS": "Step 2 decoding and scaling one S.Bus frame (worst over channel data).",
     "COST_STEP2_SBUS_LOST": "Step 2 with a flagged frame the receiver marked lost.",
-    "COST_STEP2_PPM": "Step 2 taking a new PPM frame (worst over 4..16 channels).",
+    "COST_STEP2_PPM": "Step 2 taking and scaling a new PPM frame (worst over 4..16 channels).",
     "COST_STEP3_SENSORS": "Step 3: ring sums copied with interrupts off, neutrals, battery mV.",
     "COST_STEP7_TWI_START": "Step 7: missing BL-Ctrls, six setpoints, TWCR START.",
     "COST_STEP7_TWI_BUSY": "Step 7 while the previous round still runs (skipped).",
+    "COST_LOAD_PERMILLE": "Start of the loop: last frame's handler load in permille (division).",
+    "COST_STEP_ACCOUNTING": "End of the loop: loop time in us, its maximum, loop count.",
     "HANDLER_CALL_RETURN_CYCLES": "icall + reti of the empty handler, removed from each figure.",
 }
