@@ -11,16 +11,19 @@ completely refreshed every 80 samples.
 
 Rate: the ADC runs with the external 3.0 V reference and prescaler 128
 (156.25 kHz ADC clock, inside the datasheet's 50-200 kHz range for full
-10-bit resolution), so a conversion takes 13 ADC clocks = 1,664 CPU cycles.
+10-bit resolution), so an auto-triggered conversion takes 13.5 ADC clocks =
+1,728 CPU cycles from its trigger (the input is sampled 2 ADC clocks after it).
 Conversions are paced by hardware: auto-trigger on TIMER1 compare match B
 (``ADTS = 101``). TIMER1 runs free at 2.5 MHz for the PPM capture; the
 handler advances ``OCR1B`` by ``ADC_TRIGGER_TICKS`` = 244 ticks (1,952 CPU
-cycles) and clears ``OCF1B``, whose next rising edge starts the next
-conversion at the following ADC clock edge. The sample rate is therefore
+cycles) and clears ``OCF1B``, whose next rising edge resets the ADC prescaler
+and starts the next conversion. The sample rate is therefore
 20 MHz / 1,952 = 10.25 kHz and a full refresh of the rings 80 samples later,
 128.1 Hz (thesis: about 10.2 kHz and 128 Hz). The spacing is uniform however
-late the handler runs (as long as it runs within one period), so the ring
-averages are true 12-sample moving averages. ``tests/test_firmware_adc.py``
+late the handler runs, as long as it re-arms ``OCR1B`` within 1,952 - 1,728 =
+224 cycles of the conversion's end; later, the trigger it would set has
+passed, and the handler skips to the next slot of the same grid (``missed``)
+rather than wait 26 ms for TIMER1 to wrap. ``tests/test_firmware_adc.py``
 measures both rates in emulated time.
 
 Each ring keeps a running sum (``uint16_t``; 12 * 1023 = 12276 fits), updated

@@ -1,5 +1,8 @@
-"""ADC: conversion time from the prescaler, first-conversion length, channel latched and
-sampled at conversion start, 10-bit result against the 3 V reference, free running."""
+"""ADC: conversion time from the prescaler, first-conversion length, channel latched at the
+conversion start and the input sampled at sample-and-hold, auto-trigger timing (prescaler
+reset at the trigger, sample-and-hold 2 ADC clocks and the result 13.5 ADC clocks after it),
+10-bit result against the 3 V reference, free running (datasheet table "ADC Conversion
+Time")."""
 
 from __future__ import annotations
 
@@ -45,12 +48,12 @@ def test_result_is_floor_of_volts_times_1024_over_3v_clipped():
         assert code == m.ADC, v
 
 
-def test_channel_and_voltage_are_latched_at_conversion_start():
+def test_channel_is_latched_at_the_start_and_the_input_sampled_at_sample_and_hold():
     seen: list[tuple[int, int]] = []
 
     def volts(ch: int, cycle: int) -> float:
         seen.append((ch, cycle))
-        return 0.3 * ch if cycle < 100 else 2.9
+        return 0.3 * ch
 
     m = Mcu()
     m.adc.volts_source = volts
@@ -59,8 +62,23 @@ def test_channel_and_voltage_are_latched_at_conversion_start():
     m.run_for(50)
     m.ADMUX = 5  # changing the mux mid-conversion affects only the next conversion
     m.run_for(25 * 128)
-    assert seen == [(2, 0)]
+    # first conversion: sample-and-hold 13.5 ADC clocks after the start (datasheet table)
+    assert seen == [(2, 27 * 128 // 2)]
     assert int(0.6 * 1024 / 3.0) == m.ADC
+
+
+def test_a_normal_conversion_samples_its_input_1_5_adc_clocks_after_the_start():
+    step_at = 25 * 64 + 40  # the input steps between the start and sample-and-hold
+    m = Mcu()
+    m.adc.volts_source = lambda _ch, cycle: 2.0 if cycle >= step_at else 0.5
+    sampled: list[int] = []
+    m.adc.on_conversion = lambda cycle, _mux, _code: sampled.append(cycle)
+    m.ADCSRA = (1 << io.ADEN) | (1 << io.ADSC) | 6  # first conversion, ADC clock F_CPU/64
+    m.run_for(25 * 64)
+    m.ADCSRA = (1 << io.ADEN) | (1 << io.ADSC) | 6  # a normal one, started at 25 * 64
+    m.run_for(13 * 64)
+    assert sampled[1] == 25 * 64 + 96  # 1.5 ADC clocks of 64 cycles
+    assert int(2.0 * 1024 / 3.0) == m.ADC  # the value at sample-and-hold, not at the start
 
 
 def test_adsc_reads_one_during_conversion_and_adlar_left_adjusts():
@@ -90,12 +108,14 @@ def test_adif_cleared_by_writing_one():
     assert not m.ADCSRA & (1 << io.ADIF)
 
 
-def test_timer1_compare_b_auto_trigger_paces_conversions_at_adc_clock_edges():
+def test_auto_trigger_resets_the_prescaler_samples_after_2_clocks_and_ends_after_13_5():
     m = _mcu_with_volts({0: 1.0})
-    starts: list[int] = []
-    m.adc.on_conversion = lambda cycle, mux, code: starts.append(cycle)
+    samples: list[int] = []
+    entries: list[int] = []
+    m.adc.on_conversion = lambda cycle, mux, code: samples.append(cycle)
 
     def isr() -> int:
+        entries.append(m.cycles)
         m.OCR1B = (m.OCR1B + 244) & 0xFFFF  # next trigger 244 * 8 = 1,952 cycles later
         m.TIFR1 = 1 << io.OCF1B  # clear the flag: the next match is a rising edge
         return 60
@@ -107,9 +127,12 @@ def test_timer1_compare_b_auto_trigger_paces_conversions_at_adc_clock_edges():
     m.OCR1B = 243
     m.TCCR1B = 2  # normal mode, prescaler 8
     m.run_for(10 * 1952 + 100)
-    # match at 244 * 8 * k; the conversion starts at the next 64-cycle ADC clock edge
-    expect = [(1952 * k // 64 + 1) * 64 for k in range(1, 11)]
-    assert starts == expect
+    # compare match at 244 * 8 * k cycles; the first conversion after ADEN samples at 13.5
+    # ADC clocks and ends at 25; every later one samples 2 ADC clocks (128 cycles) after
+    # the trigger and ends 13.5 clocks (864 cycles) after it. 1952 is not a multiple of 64:
+    # the ADC clock restarts at each trigger (prescaler reset), not on the ADEN grid.
+    assert samples == [1952 + 864] + [1952 * k + 128 for k in range(2, 10)]
+    assert entries == [1952 + 25 * 64] + [1952 * k + 864 for k in range(2, 10)]
 
 
 def test_auto_trigger_needs_the_flag_cleared_between_matches():

@@ -159,7 +159,8 @@ def test_sleep_parks_main_until_a_handler_returns():
     end = IRQ_OVERHEAD_CYCLES + io.SLEEP_WAKE_EXTRA_CYCLES + 50
     assert wake == [2000 + end, 4000 + end, 6000 + end]
     assert m.stats.main_busy_cycles == 0
-    assert m.cpu_load() == pytest.approx(3 * end / 7000)
+    # after each RETI the CPU runs one main instruction awake before it sleeps again
+    assert m.cpu_load() == pytest.approx(3 * (end + io.MIN_MAIN_CYCLES_AFTER_RETI) / 7000)
 
 
 def test_main_program_effects_apply_when_the_piece_completes():
@@ -287,9 +288,11 @@ def test_wake_on_resumes_main_only_after_the_named_handler():
     m.run_main(main())
     m.run_for(16_000)
     end = IRQ_OVERHEAD_CYCLES + io.SLEEP_WAKE_EXTRA_CYCLES + 10
-    # at 10,000 TIMER2 (lower vector) runs first without waking main; TIMER3 follows
-    # one cycle after its RETI and wakes the CPU from sleep again
-    assert resumed == [5000 + end, 10_000 + end + 1 + end, 15_000 + end]
+    # at 10,000 TIMER2 (lower vector) runs first without waking main; TIMER3 follows one
+    # cycle after its RETI, served while the CPU is awake for that instruction: no wake-up
+    # penalty for it (the datasheet's +5 is for an interrupt that arrives in sleep)
+    awake = end - io.SLEEP_WAKE_EXTRA_CYCLES
+    assert resumed == [5000 + end, 10_000 + end + 1 + awake, 15_000 + end]
     with pytest.raises(McuError, match="unknown interrupt vector"):
         m.wake_on("NOPE")
 
@@ -340,3 +343,96 @@ def test_sei_inside_a_handler_does_not_let_another_handler_nest():
     m.run_for(12_000)
     assert log[0] == ("T3", 100)
     assert log[1] == ("T2", 100 + IRQ_OVERHEAD_CYCLES + 10_000 + 1)
+
+
+# --- datasheet timing of critical sections, wake-up and multi-cycle instructions ----------
+def _raise_at(m: Mcu, cycle: int, vector: str) -> None:
+    """Flag ``vector`` (enabled) at ``cycle``, as a peripheral's event would."""
+    from emulator.chip.mcu import vector_bit
+
+    bit = vector_bit(vector)
+    m.enable_irq(bit, True)
+    m.schedule(cycle, lambda _s: m.raise_irq(bit))
+
+
+def test_an_interrupt_in_a_critical_section_waits_for_its_cycles_and_one_instruction_after_sei():
+    # datasheet: with I clear the flag is remembered; after SEI the next instruction runs
+    # before any pending interrupt
+    m = Mcu()
+    served: list[int] = []
+    m.set_vector("INT0", lambda: served.append(m.cycles) or 20)
+
+    def main():
+        yield 100
+        m.cli()
+        yield 500  # the critical section: cycles 100 .. 600 with I clear
+        m.sei()
+        yield 50
+
+    m.sei()
+    m.run_main(main())
+    _raise_at(m, 300, "INT0")
+    m.run_for(2000)
+    assert served == [601]
+
+
+def test_the_wake_up_penalty_is_charged_only_to_an_interrupt_that_arrives_in_sleep():
+    m = Mcu()
+    served: list[tuple[str, int]] = []
+    m.set_vector("INT0", lambda: served.append(("INT0", m.cycles)) or 40)
+    m.set_vector("INT1", lambda: served.append(("INT1", m.cycles)) or 40)
+
+    def main():
+        while True:
+            yield m.SLEEP
+
+    m.sei()
+    m.run_main(main())
+    _raise_at(m, 1000, "INT0")  # wakes a sleeping CPU: + 5 cycles
+    _raise_at(m, 1010, "INT1")  # pending at INT0's RETI: served after one main instruction
+    m.run_for(3000)
+    int0_end = 1000 + IRQ_OVERHEAD_CYCLES + io.SLEEP_WAKE_EXTRA_CYCLES + 40
+    assert served == [("INT0", 1000), ("INT1", int0_end + io.MIN_MAIN_CYCLES_AFTER_RETI)]
+    v0, v1 = io.VECTORS["INT0"], io.VECTORS["INT1"]
+    assert m.stats.cycles[v0] == IRQ_OVERHEAD_CYCLES + io.SLEEP_WAKE_EXTRA_CYCLES + 40
+    assert m.stats.cycles[v1] == IRQ_OVERHEAD_CYCLES + 40  # the CPU was awake
+
+
+def test_a_handler_that_does_not_wake_the_main_program_leaves_the_cpu_awake_for_a_pending_one():
+    m = Mcu()
+    m.set_vector("INT0", lambda: 40)
+    m.set_vector("INT1", lambda: 40)
+    m.set_vector("TIMER3_COMPA", lambda: 10)
+
+    def main():
+        while True:
+            yield m.wake_on("TIMER3_COMPA")
+
+    m.sei()
+    m.run_main(main())
+    _raise_at(m, 1000, "INT0")
+    _raise_at(m, 1010, "INT1")
+    m.run_for(3000)
+    assert m.stats.cycles[io.VECTORS["INT1"]] == IRQ_OVERHEAD_CYCLES + 40
+
+
+def test_a_multi_cycle_instruction_completes_before_an_interrupt_is_served():
+    # datasheet: an interrupt that occurs during a multi-cycle instruction is served after
+    # the instruction completes; a plain piece of main program is preempted at once
+    for atomic, expect in ((True, 104), (False, 102)):
+        m = Mcu()
+        served: list[int] = []
+        m.set_vector("INT0", lambda served=served, m=m: served.append(m.cycles) or 20)
+
+        def main(m=m, atomic=atomic):
+            yield 100
+            yield m.atomic(4) if atomic else 4  # e.g. a 4-cycle CALL
+            yield 100
+
+        m.sei()
+        m.run_main(main())
+        _raise_at(m, 102, "INT0")
+        m.run_for(1000)
+        assert served == [expect], atomic
+    with pytest.raises(McuError):
+        Mcu().atomic(0)

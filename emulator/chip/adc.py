@@ -1,23 +1,34 @@
-"""The ATmega1284p ADC: 8 single-ended channels, 10 bits, sample latched at conversion start.
+"""The ATmega1284p ADC: 8 single-ended channels, 10 bits, input sampled at sample-and-hold.
 
 Information
 -----------
-A conversion starts when ``ADSC`` is written 1 with ``ADEN`` set (or, in free-running mode,
-right after the previous one). At that instant the multiplexer channel is latched and the
-input voltage is sampled (the datasheet's sample-and-hold happens 1.5 ADC clocks after
-the start; the emulator samples at the start, a difference of < 10 us). The result is
-available, ``ADIF`` set and ``ADSC`` cleared 13 ADC clocks later (25 for the first
-conversion after ``ADEN`` was set). The ADC clock is ``F_CPU / prescaler`` (ADPS2:0).
+A conversion starts when ``ADSC`` is written 1 with ``ADEN`` set (the datasheet starts
+it at the next ADC clock edge, up to one ADC clock later: not modelled), or, in
+free-running mode, right after the previous one. At the start the
+multiplexer channel and the reference are latched; the input voltage is sampled at the
+sample-and-hold instant, 1.5 ADC clocks after the start (13.5 for the first conversion
+after ``ADEN`` was set). The result is available, ``ADIF`` set and ``ADSC`` cleared 13 ADC
+clocks after the start (25 for the first conversion). The ADC clock is
+``F_CPU / prescaler`` (ADPS2:0). (Datasheet, "Prescaling and Conversion Timing" and its
+table "ADC Conversion Time"; ``tests/test_emulator_adc.py`` checks each figure.)
 
 Result: ``floor(V_in * 1024 / V_ref)`` clipped to 0..1023, ``ADLAR`` left-adjusts it.
 The reference is chosen by REFS1:0: AREF (the board's 3.0 V), AVCC, 1.1 V or 2.56 V.
 Channel voltages come from ``volts_source(channel, cycle)``, wired by the board.
 
-Auto trigger (ADATE): free running (ADTS = 000) starts the next conversion as one ends;
-TIMER1 compare match B (ADTS = 101) starts a conversion at the first ADC clock edge after
-each rising edge of OCF1B (the flag must be cleared for the next edge, as on the chip).
-ADC clock edges are counted from the cycle ADEN was set (the prescaler starts then). Such
-a conversion takes 13 ADC clocks (25 if it is the first).
+Auto trigger (ADATE): free running (ADTS = 000) starts the next conversion as one ends
+(a normal conversion). TIMER1 compare match B (ADTS = 101): each rising edge of OCF1B
+(the flag must be cleared for the next edge, as on the chip) resets the ADC prescaler
+and starts a conversion at once; the input is sampled 2 ADC clocks after the edge and the
+result is ready 13.5 ADC clocks after it (the first conversion after ADEN: 13.5 and 25).
+An edge during a conversion is ignored. The datasheet's three CPU cycles of trigger
+synchronisation logic are not modelled.
+
+Sampling: the input is read through ``volts_source(channel, cycle)`` with the
+sample-and-hold cycle. When ``Core.quiet_through`` shows that nothing can run before that
+instant, it is read at the conversion start as of that cycle (same value: nothing can
+change the input or observe the ADC in between); otherwise an event at the instant reads
+it.
 
 Not modelled (raise ``UnsupportedMode``): differential / gain channels, the other
 auto-trigger sources.
@@ -60,7 +71,8 @@ class Adc:
     """The ADC. ``aref_volts`` / ``avcc_volts`` are set by the board.
 
     Wires (docs/emulator.md, "Hooks"): ``volts_source(channel, cycle)``, the analog inputs
-    (the board's); ``on_conversion(cycle, mux, code)`` at each conversion start (tests);
+    (the board's); ``on_conversion(cycle, mux, code)`` at each sample-and-hold (tests;
+    ``cycle`` is the sample-and-hold instant);
     ``on_trigger_select(on)`` when the TIMER1 compare-B auto trigger is switched on or
     off (the chip wires it to ``Timer.need_compare_b``, and TIMER1's ``on_compare_b`` to
     ``compare_b_edge``).
@@ -86,9 +98,12 @@ class Adc:
         "on_trigger_select",
         "_trigger_on",
         "_aden_at",
-        "_trig_ev",
+        "_sh_ev",
+        "_sh_at",
+        "_mux",
+        "_vref_v",
         "_done_cb",
-        "_trig_start_cb",
+        "_sample_cb",
         "_slot",
     )
 
@@ -106,7 +121,7 @@ class Adc:
         # event callbacks bound once (a bound method made per event is a generic attribute
         # lookup and an allocation in compiled code)
         self._done_cb: Callable[[int], None] = self._done
-        self._trig_start_cb: Callable[[int], None] = self._trig_start
+        self._sample_cb: Callable[[int], None] = self._sample_event
         self._slot = -1
         """The core event slot of the conversion-end events (``use_event_slot``), -1: heap."""
         self.reset()
@@ -135,7 +150,10 @@ class Adc:
         self._first = True
         self._pending_code = 0
         self._aden_at = 0
-        self._trig_ev = -1
+        self._sh_ev = -1
+        self._sh_at = 0
+        self._mux = 0
+        self._vref_v = self.aref_volts
         self._select_trigger(False)
         self._core.clear_irq(self._vbit)
         self._core.enable_irq(self._vbit, False)
@@ -146,7 +164,8 @@ class Adc:
         return io.ADC_PRESCALERS[self.adcsra & 7]
 
     def conversion_cycles(self, first: bool = False) -> int:
-        """CPU cycles of one conversion (13 ADC clocks, 25 for the first)."""
+        """CPU cycles of a conversion started by ``ADSC`` (13 ADC clocks, 25 for the first;
+        an auto-triggered one takes 13.5)."""
         n = io.ADC_FIRST_CONVERSION_CLOCKS if first else io.ADC_CONVERSION_CLOCKS
         return n * io.ADC_PRESCALERS[self.adcsra & 7]
 
@@ -160,38 +179,64 @@ class Adc:
             return INTERNAL_BANDGAP_V
         return INTERNAL_2V56_V
 
-    def _start(self, now: int) -> None:
+    def _start(self, now: int, auto: bool = False) -> None:
         """Start a conversion at cycle ``now`` (the current cycle, or a later one that
-        ``Core.quiet_through`` has shown nothing can happen before)."""
+        ``Core.quiet_through`` has shown nothing can happen before); ``auto``: started by
+        the TIMER1 compare-B trigger (prescaler reset at ``now``)."""
         mux = self.admux & 0x1F
-        core = self._core
-        if mux < 8:
-            v = self.volts_source(mux, now)
-        elif mux == _MUX_BANDGAP:
-            v = INTERNAL_BANDGAP_V
-        elif mux == _MUX_GND:
-            v = 0.0
-        else:
+        if mux >= 8 and mux not in (_MUX_BANDGAP, _MUX_GND):
             raise UnsupportedMode(f"ADC: differential/gain input MUX={mux:#04x} is not modelled")
-        code = int(v * 1024.0 / (self._vref() if self.admux & 0xC0 else self.aref_volts))
-        if code < 0:
-            code = 0
-        elif code > 1023:
-            code = 1023
-        self._pending_code = code
+        self._mux = mux  # channel and reference are locked at the start
+        self._vref_v = self._vref() if self.admux & 0xC0 else self.aref_volts
+        div = _PRESCALERS[self.adcsra & 7]
         if self._first:
             self._first = False
-            n = io.ADC_FIRST_CONVERSION_CLOCKS * io.ADC_PRESCALERS[self.adcsra & 7]
+            sh = io.ADC_FIRST_SH_HALF_CLOCKS * div >> 1
+            n = io.ADC_FIRST_CONVERSION_CLOCKS * div
+        elif auto:
+            sh = io.ADC_AUTO_SH_HALF_CLOCKS * div >> 1
+            n = io.ADC_AUTO_CONVERSION_HALF_CLOCKS * div >> 1
         else:
+            sh = io.ADC_NORMAL_SH_HALF_CLOCKS * div >> 1
             n = _CONV_CYCLES[self.adcsra & 7]
+        core = self._core
         self._busy = True
+        t_sh = now + sh
+        self._sh_at = t_sh
+        if core.quiet_through(t_sh):
+            self._sh_ev = -1
+            self._sample(t_sh)  # as of t_sh: nothing can run before it
+        else:
+            self._sh_ev = core.schedule(t_sh, self._sample_cb)
         k = self._slot
         if k >= 0:
             self._ev = core.schedule_slot(k, now + n, self._done_cb)
         else:
             self._ev = core.schedule(now + n, self._done_cb)
+
+    def _sample(self, cycle: int) -> None:
+        """Sample-and-hold at ``cycle``: convert the latched channel's voltage."""
+        mux = self._mux
+        if mux < 8:
+            v = self.volts_source(mux, cycle)
+        elif mux == _MUX_BANDGAP:
+            v = INTERNAL_BANDGAP_V
+        else:
+            v = 0.0
+        code = int(v * 1024.0 / self._vref_v)
+        if code < 0:
+            code = 0
+        elif code > 1023:
+            code = 1023
+        self._pending_code = code
         if self.on_conversion is not None:
-            self.on_conversion(now, mux, code)
+            self.on_conversion(cycle, mux, code)
+
+    def _sample_event(self, seq: int) -> None:
+        if seq != self._sh_ev:
+            return
+        self._sh_ev = -1
+        self._sample(self._core.now)
 
     def _done(self, seq: int) -> None:
         if seq != self._ev:
@@ -256,7 +301,7 @@ class Adc:
         if not v & (1 << io.ADEN):
             self._busy = False  # disabling aborts a conversion in progress
             self._ev = -1
-            self._trig_ev = -1
+            self._sh_ev = -1
             self._first = True
             self._configure_trigger()
             return
@@ -287,28 +332,10 @@ class Adc:
                 self.on_trigger_select(on)
 
     def compare_b_edge(self, rising: bool) -> None:
-        """TIMER1 compare match B: start at the next ADC clock edge on a rising OCF1B."""
-        if not rising or self._busy or self._trig_ev >= 0:
+        """TIMER1 compare match B: on a rising OCF1B the prescaler is reset and a conversion
+        starts at once (an edge during a conversion is ignored)."""
+        if not rising or self._busy or not self.adcsra & _ADEN_BIT:
             return
-        core = self._core
-        div = _PRESCALERS[self.adcsra & 7]
-        now = core.now
-        k = (now - self._aden_at) // div + 1
-        t = self._aden_at + k * div  # > now
-        if core.quiet_through(t):
-            # Nothing can run in the MCU before t (no event, interrupt, RETI or main piece
-            # and the plant only changes in events): the start at t is done now, as of t,
-            # with the same result; this saves one event per conversion. The ADC's state is
-            # unobservable until t, as nothing runs to observe it. (_busy is False and
-            # ADEN is set: checked above / by the configured trigger.)
-            if self.adcsra & _ADEN_BIT:
-                self._start(t)
-            return
-        self._trig_ev = core.schedule(t, self._trig_start_cb)
-
-    def _trig_start(self, seq: int) -> None:
-        if seq != self._trig_ev:
-            return
-        self._trig_ev = -1
-        if not self._busy and self.adcsra & _ADEN_BIT:
-            self._start(self._core.now)
+        now = self._core.now
+        self._aden_at = now  # prescaler reset: ADC clock edges count from the trigger
+        self._start(now, auto=True)

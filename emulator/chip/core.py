@@ -27,8 +27,16 @@ next handler. Handlers never nest.
 
 The main program is a generator: ``yield n`` declares that the code after the yield costs
 ``n`` cycles of main-program time; it is resumed once that much CPU time has been left
-over by handlers. ``yield mcu.SLEEP`` (the instance's attribute: on the compiled class
-``Mcu.SLEEP`` is a descriptor) parks it until the next handler returns.
+over by handlers. ``yield mcu.atomic(n)`` is the same for a multi-cycle instruction: no
+interrupt is served before it completes. ``yield mcu.SLEEP`` (the instance's attribute:
+on the compiled class ``Mcu.SLEEP`` is a descriptor) parks it until the next handler
+returns. A critical section is ``mcu.cli()``, ``yield n``, ``mcu.sei()``: I is clear for
+those ``n`` cycles, so interrupts wait for them (and one instruction after SEI).
+
+Wake-up: the ``SLEEP_WAKE_EXTRA_CYCLES`` penalty is charged only to an interrupt that
+arrives while the CPU is really asleep. After a RETI the CPU runs at least one main
+instruction (``MIN_MAIN_CYCLES_AFTER_RETI``) before it can sleep again, so an interrupt
+pending at RETI, or arriving in that instruction, is served awake, without it.
 
 Registers: each peripheral declares its own with ``register(name, read, write)``; the
 assembled chip (``emulator.chip.mcu.Mcu``) turns every declared register into an attribute
@@ -79,6 +87,21 @@ class _Sleep:
 
 
 SLEEP = _Sleep()
+
+
+class Atomic:
+    """``yield mcu.atomic(n)``: ``n`` cycles of main program that no interrupt splits, a
+    multi-cycle instruction (datasheet: an interrupt that occurs during a multi-cycle
+    instruction is served after the instruction completes). A plain ``yield n`` piece is
+    preempted at any cycle."""
+
+    __slots__ = ("cycles",)
+
+    def __init__(self, cycles: int) -> None:
+        self.cycles = cycles
+
+    def __repr__(self) -> str:
+        return f"Atomic({self.cycles})"
 
 
 class WakeOn:
@@ -495,8 +518,10 @@ class Core:
                     if self._wake_mask >> self._cur_vec & 1:
                         self._main_state = st_run
                         self._resume_main()
-                    else:
-                        self._sleep_since = tc
+                    # the CPU is awake after RETI: it runs at least one main instruction
+                    # before it can be asleep again (the wake-up penalty needs real sleep)
+                    if self._main_state == st_sleep:
+                        self._sleep_since = tc + after_reti
                 continue
             tc = self._main_done
             if self._pending and self._i:
@@ -542,8 +567,10 @@ class Core:
                     self._main_remaining = tc - ti
                     self._main_done = inf
                 elif st == st_sleep:
-                    extra = wake_extra
-                    stats.sleep_cycles += ti - self._sleep_since
+                    ss = self._sleep_since
+                    if ti > ss:  # the interrupt came while the CPU was really asleep
+                        extra = wake_extra
+                        stats.sleep_cycles += ti - ss
                 h = handlers[v]
                 if h is None:
                     self._no_handler(v)
@@ -575,8 +602,8 @@ class Core:
                         if self._wake_mask >> v & 1:
                             self._main_state = st_run
                             self._resume_main()
-                        else:
-                            self._sleep_since = he
+                        if self._main_state == st_sleep:  # awake for one instruction first
+                            self._sleep_since = he + after_reti
                 else:
                     self._handler_end = he
                     self._cur_vec = v
@@ -722,10 +749,26 @@ class Core:
             if self.main_piece_observers:
                 for ob in self.main_piece_observers:
                     ob(now, y)
+        elif type(y) is Atomic and y.cycles > 0:  # type: ignore[union-attr]
+            n = cast(int, y.cycles)  # type: ignore[union-attr]
+            self._main_done = now + n
+            self._main_piece = n
+            if self._irq_ok_at < now + n:  # no interrupt before the instruction completes
+                self._irq_ok_at = now + n
+            if self.main_piece_observers:
+                for ob in self.main_piece_observers:
+                    ob(now, n)
         else:
             raise McuError(
                 f"main program yielded {y!r}; expected a positive int, mcu.SLEEP or mcu.wake_on()"
             )
+
+    def atomic(self, cycles: int) -> Atomic:
+        """A main piece of ``cycles`` that interrupts wait for (``yield mcu.atomic(4)``: a
+        4-cycle instruction); see ``Atomic``."""
+        if type(cycles) is not int or cycles <= 0:
+            raise McuError(f"atomic: {cycles!r} is not a positive cycle count")
+        return Atomic(cycles)
 
     def wake_on(self, *names: str) -> WakeOn:
         """A sleep that ends only after a handler of one of the vectors ``names`` returns
@@ -752,7 +795,7 @@ class Core:
     def sleep_cycles_now(self) -> int:
         """Total sleep cycles including the current sleep, if any."""
         s = self.stats.sleep_cycles
-        if self._main_state == _ST_SLEEP and not self._in_handler:
+        if self._main_state == _ST_SLEEP and not self._in_handler and self.now > self._sleep_since:
             s += self.now - self._sleep_since
         return s
 

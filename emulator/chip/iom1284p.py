@@ -182,6 +182,16 @@ ADC_CONVERSION_CLOCKS: Final = 13
 """ADC clocks per normal conversion."""
 ADC_FIRST_CONVERSION_CLOCKS: Final = 25
 """ADC clocks for the first conversion after ADEN is set (analog circuitry start-up)."""
+# Datasheet table "ADC Conversion Time" (sample-and-hold and conversion time, in ADC clocks
+# from the start of the conversion), kept in half clocks: every prescaler is even.
+ADC_NORMAL_SH_HALF_CLOCKS: Final = 3
+"""Normal single-ended conversion: sample-and-hold 1.5 ADC clocks after the start."""
+ADC_FIRST_SH_HALF_CLOCKS: Final = 27
+"""First conversion: sample-and-hold 13.5 ADC clocks after the start."""
+ADC_AUTO_SH_HALF_CLOCKS: Final = 4
+"""Auto-triggered conversion: sample-and-hold 2 ADC clocks after the trigger edge."""
+ADC_AUTO_CONVERSION_HALF_CLOCKS: Final = 27
+"""Auto-triggered conversion: 13.5 ADC clocks from the trigger edge to the result."""
 
 # --- USART n (same bits for 0 and 1) ----------------------------------------------------
 RXC: Final = 7

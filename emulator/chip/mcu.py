@@ -26,6 +26,7 @@ from emulator.chip.core import (
     IRQ_OVERHEAD_CYCLES,
     N_EVENT_SLOTS,
     SLEEP,
+    Atomic,
     Core,
     Handler,
     MainProgram,
@@ -45,6 +46,7 @@ from emulator.chip.watchdog import Watchdog
 
 __all__ = [
     "AUTOCLEAR_MASK",
+    "Atomic",
     "HOT_REGISTERS",
     "IRQ_OVERHEAD_CYCLES",
     "N_EVENT_SLOTS",
