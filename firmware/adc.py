@@ -180,9 +180,14 @@ class Adc:
         """
         m = self.mcu
         m.cli()
-        out = [
+        out = self.copy_sums()
+        m.sei()
+        return out
+
+    def copy_sums(self) -> list[int]:
+        """The copy of :meth:`scaled_sums` without its ``cli``/``sei``: for a caller that
+        declares the critical section's cycles itself (main-loop step 3)."""
+        return [
             s if RING_SIZE[ch] == HIGH_RING_SIZE else s * LOW_RING_SCALE
             for ch, s in enumerate(self.sums)
         ]
-        m.sei()
-        return out

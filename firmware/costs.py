@@ -117,6 +117,8 @@ COST_STEP2_PPM = _measured.COST_STEP2_PPM
 """Step 2 taking over a new PPM frame with interrupts off (measured)."""
 COST_STEP3_SENSORS = _measured.COST_STEP3_SENSORS
 """Step 3: copy 8 ring sums with interrupts off, remove neutrals, battery scaling (measured)."""
+COST_STEP3_CRITICAL = _measured.COST_STEP3_CRITICAL
+"""The part of step 3 with interrupts off (cli .. sei), included in COST_STEP3_SENSORS."""
 COST_STEP4_MODES = 450
 """Step 4: stick commands, mode state machine, in-air heuristic, failsafe, battery."""
 COST_STEP5_ESTIMATE = _measured.COST_STEP5_ESTIMATE
@@ -139,6 +141,8 @@ COST_STEP8_PER_PAYLOAD_BYTE = (
 """Step 8 per payload byte: the measured DebugOut encode over its 66 payload bytes."""
 COST_LOAD_PERMILLE = _measured.COST_LOAD_PERMILLE
 """Start of the main loop: the last frame's handler load in permille (measured)."""
+COST_LOAD_PERMILLE_CRITICAL = _measured.COST_LOAD_PERMILLE_CRITICAL
+"""Its part with interrupts off (cli .. sei), included in COST_LOAD_PERMILLE."""
 COST_STEP_ACCOUNTING = _measured.COST_STEP_ACCOUNTING
 """End of the main loop: loop time from TCNT3, its maximum, loop count (measured)."""
 COST_EEPROM_WRITE_BYTE = 60

@@ -146,6 +146,10 @@ COST_LOAD_PERMILLE = 665
 """Start of the loop: last frame's handler load in permille (division). CPU cycles."""
 COST_STEP_ACCOUNTING = 816
 """End of the loop: loop time in us, its maximum, loop count. CPU cycles."""
+COST_STEP3_CRITICAL = 215
+"""Step 3's critical section (cli .. sei: the 8 ring sums), timed as its own function. CPU cycles."""
+COST_LOAD_PERMILLE_CRITICAL = 18
+"""The loop start's critical section (cli .. sei: a uint32_t). CPU cycles."""
 COST_ISR_ADC_SKIP = 18
 """ADC, extra per trigger slot skipped because TCNT1 had passed it (one skip-loop pass). CPU cycles."""
 COST_ISR_TIMER1_CAPT_SYNC_FRAME = (

@@ -583,12 +583,14 @@ class Firmware:
             self.loop_busy = True
             start_frame = self.frames
             start_tcnt = m.TCNT3
-            m.cli()  # a uint32_t the TIMER3 handler writes
+            m.cli()  # a uint32_t the TIMER3 handler writes: interrupts wait for the copy
             frame_isr_cycles = self.isr_cycles_frame
+            yield costs.COST_LOAD_PERMILLE_CRITICAL
             m.sei()
             self.isr_load_permille = div(frame_isr_cycles * 1000, FRAME_CYCLES)
             # 1: serial input (and the EEPROM writer)
-            cost = costs.COST_LOAD_PERMILLE + self._serial_input()
+            cost = costs.COST_LOAD_PERMILLE - costs.COST_LOAD_PERMILLE_CRITICAL
+            cost += self._serial_input()
             ee_cost, written = self.eeprom.service()
             if written:
                 self.serial.settings_written()
@@ -597,14 +599,17 @@ class Firmware:
                 yield from self._software_reset()  # (after a pending EEPROM write)
             # 2: serial R/C
             yield self.rc.process(self.settings.rc_receiver)
-            # 3: sensors
-            sums = self.adc.scaled_sums()
+            # 3: sensors (the copy of the ring sums with interrupts off, for its cycles)
+            m.cli()
+            sums = self.adc.copy_sums()
+            yield costs.COST_STEP3_CRITICAL
+            m.sei()
             self.sensor = [
                 s - n if ch not in (board.ADC_PRESSURE, board.ADC_BATTERY) else s
                 for ch, (s, n) in enumerate(zip(sums, self.neutral, strict=True))
             ]
             self.battery_mv = self._battery_mv(sums[board.ADC_BATTERY])
-            yield costs.COST_STEP3_SENSORS
+            yield costs.COST_STEP3_SENSORS - costs.COST_STEP3_CRITICAL
             # 4: modes
             st = self.settings
             rc_ok = self.rc.signal_ok(st.failsafe_timeout_ms)

@@ -529,15 +529,28 @@ static uint16_t neutral[N_ADC] = {6000, 6000, 6000, 0, 0, 6000, 6000, 6000};
 static int16_t sensor[N_ADC];
 static uint16_t battery_mv;
 
-void hx_step3(void)
+/* the critical section of step 3 (also timed alone: hx_step3_critical) */
+static inline __attribute__((always_inline)) void step3_copy(uint16_t *sums)
 {
-	uint16_t sums[N_ADC];
 	cli();
 	for (uint8_t ch = 0; ch < N_ADC; ch++) {
 		uint16_t s = adc_sums[ch];
 		sums[ch] = ring_size[ch] == 12u ? s : (uint16_t)(s * 3u);
 	}
 	sei();
+}
+
+static uint16_t crit_sums[N_ADC];
+
+void hx_step3_critical(void)
+{
+	step3_copy(crit_sums);
+}
+
+void hx_step3(void)
+{
+	uint16_t sums[N_ADC];
+	step3_copy(sums);
 	for (uint8_t ch = 0; ch < N_ADC; ch++)
 		sensor[ch] = (ch == ADC_PRESSURE || ch == ADC_BATTERY)
 				     ? (int16_t)sums[ch]
@@ -580,11 +593,24 @@ void hx_step7(void)
 static uint32_t start_frame, loop_us, loop_max_us, loops;
 static uint16_t start_tcnt;
 
-void hx_load_permille(void)
+static inline __attribute__((always_inline)) uint32_t load_copy(void)
 {
 	cli(); /* a uint32_t the TIMER3 handler writes */
 	uint32_t c = isr_cycles_frame;
 	sei();
+	return c;
+}
+
+static volatile uint32_t crit_u32;
+
+void hx_load_permille_critical(void)
+{
+	crit_u32 = load_copy();
+}
+
+void hx_load_permille(void)
+{
+	uint32_t c = load_copy();
 	isr_load_permille = (uint16_t)(c * 1000UL / FRAME_CYCLES);
 }
 
@@ -670,6 +696,8 @@ enum {
 	P_STEP7_BUSY = 111,
 	P_LOAD_PERMILLE = 120,
 	P_ACCOUNTING = 121,
+	P_STEP3_CRITICAL = 130,
+	P_LOAD_PERMILLE_CRITICAL = 131,
 };
 
 /* a snapshot of the counters a path changes, to check it ran */
@@ -932,6 +960,11 @@ hx_fn hx_prepare(uint8_t path, uint16_t arg)
 	case P_LOAD_PERMILLE:
 		isr_cycles_frame = (uint32_t)arg * 4u;
 		return hx_load_permille;
+	case P_STEP3_CRITICAL:
+		return hx_step3_critical;
+	case P_LOAD_PERMILLE_CRITICAL:
+		isr_cycles_frame = 12345;
+		return hx_load_permille_critical;
 	case P_ACCOUNTING:
 		start_frame = 1000;
 		frames = 1001;
@@ -1074,6 +1107,10 @@ uint8_t hx_check(uint8_t path, uint16_t arg)
 		return skipped == (uint16_t)(before + 1u);
 	case P_LOAD_PERMILLE:
 		return isr_load_permille == (uint16_t)((uint32_t)arg * 4000UL / FRAME_CYCLES);
+	case P_STEP3_CRITICAL:
+		return crit_sums[ADC_BATTERY] == (uint16_t)(adc_sums[ADC_BATTERY] * 3u);
+	case P_LOAD_PERMILLE_CRITICAL:
+		return crit_u32 == 12345;
 	case P_ACCOUNTING:
 		return !loop_busy && loops == (uint32_t)before + 1u &&
 		       (arg & 1u ? loop_max_us == loop_us : loop_max_us == 0xFFFFFFFFUL);

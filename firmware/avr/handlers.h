@@ -54,6 +54,8 @@ void hx_step2(void);
 void hx_step3(void);
 void hx_step7(void);
 void hx_load_permille(void);
+void hx_step3_critical(void);
+void hx_load_permille_critical(void);
 void hx_step_accounting(void);
 
 typedef void (*hx_fn)(void);

@@ -94,6 +94,8 @@ PATHS: tuple[tuple[str, int, Sequence[int]], ...] = (
     ("STEP7_TWI_BUSY", 111, _ONE),
     ("LOAD_PERMILLE", 120, (*range(0, 39062, 61), 39062)),
     ("STEP_ACCOUNTING", 121, tuple(range(0, 19531, 37))),
+    ("STEP3_CRITICAL", 130, _ONE),
+    ("LOAD_PERMILLE_CRITICAL", 131, _ONE),
 )
 """Every measured path. TIMER3's argument is its handler-load input (``isr_cycles`` / 4,
 0 .. a whole frame); the S.Bus argument seeds the 16 channel values; step 3's seeds the
@@ -203,5 +205,9 @@ DOCS: dict[str, str] = {
     "COST_STEP7_TWI_BUSY": "Step 7 while the previous round still runs (skipped).",
     "COST_LOAD_PERMILLE": "Start of the loop: last frame's handler load in permille (division).",
     "COST_STEP_ACCOUNTING": "End of the loop: loop time in us, its maximum, loop count.",
+    "COST_STEP3_CRITICAL": (
+        "Step 3's critical section (cli .. sei: the 8 ring sums), timed as its own function."
+    ),
+    "COST_LOAD_PERMILLE_CRITICAL": "The loop start's critical section (cli .. sei: a uint32_t).",
     "HANDLER_CALL_RETURN_CYCLES": "icall + reti of the empty handler, removed from each figure.",
 }
