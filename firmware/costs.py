@@ -9,14 +9,14 @@ figures come from:
   ``tests/test_equiv_costs.py``): every interrupt-handler path (the C twins in
   ``firmware/avr/handlers.c``, from the prologue to the ``reti`` excluded: the
   emulator adds the interrupt response, vector ``jmp`` and ``reti``), main-loop
-  steps 2 (S.Bus decode, PPM frame), 3 (sensor sums) and 7 (TWI start), the
+  steps 2 (S.Bus decode, PPM frame), 3 (sensor sums), 4 (modes) and 7 (TWI start), the
   loop's handler-load division and its end-of-loop accounting, the
   control law (steps 5 and 6, ``law.c``) and the MK codec (the per-byte part of
   step 1 and the frame part of step 8, ``mk_codec.c``).
 * **Estimated** (counted by hand from the work the code does, ~2 cycles per
   SRAM access, 1 per 8-bit ALU operation, ~200 per 32-bit division): the
-  initialisation steps, the EEPROM and CRC loops, step 1's command handling,
-  step 4 (modes) and step 8's idle check. Each is
+  initialisation steps, the EEPROM and CRC loops, step 1's command handling
+  and step 8's idle check. Each is
   named in ``docs/firmware.md`` ("Cycle costs") with the reason it is not
   measured yet.
 """
@@ -119,8 +119,9 @@ COST_STEP3_SENSORS = _measured.COST_STEP3_SENSORS
 """Step 3: copy 8 ring sums with interrupts off, remove neutrals, battery scaling (measured)."""
 COST_STEP3_CRITICAL = _measured.COST_STEP3_CRITICAL
 """The part of step 3 with interrupts off (cli .. sei), included in COST_STEP3_SENSORS."""
-COST_STEP4_MODES = 450
-"""Step 4: stick commands, mode state machine, in-air heuristic, failsafe, battery."""
+COST_STEP4_MODES = _measured.COST_STEP4_MODES
+"""Step 4: stick commands, mode machine, in-air, failsafe, battery, hold switch, indicator
+patterns (measured: the worst of seven situations, firmware/avr/handlers.c P_STEP4)."""
 COST_STEP5_ESTIMATE = _measured.COST_STEP5_ESTIMATE
 """Step 5: 0, measured together with step 6 in one law_step call (measured)."""
 COST_STEP6_LAW = _measured.COST_STEP6_LAW
@@ -154,7 +155,6 @@ ESTIMATED_COSTS: tuple[str, ...] = (
     "COST_CRC_BYTE",
     "COST_STEP1_IDLE",
     "COST_STEP1_COMMAND",
-    "COST_STEP4_MODES",
     "COST_STEP56_INHIBITED",
     "COST_STEP8_IDLE",
     "COST_EEPROM_WRITE_BYTE",

@@ -1,6 +1,6 @@
 /*
  * handlers.c -- C twins of the firmware's interrupt handlers and of main-loop
- * steps 2, 3 and 7, timed on simavr (see handlers.h).
+ * steps 2, 3, 4 and 7, timed on simavr (see handlers.h).
  *
  * Each function follows its Python original line by line:
  *   TIMER2_COMPA  firmware/timing.py   Timing.isr_tick
@@ -13,6 +13,7 @@
  *   TIMER3_COMPA  firmware/main.py     Firmware.isr_128hz (+ indicators.update)
  *   step 2        firmware/rc.py       Rc.process
  *   step 3        firmware/main.py     main_program step 3 (Adc.scaled_sums, neutrals, battery)
+ *   step 4        firmware/modes.py    Modes.step (+ the rest of step 4 in main.py)
  *   step 7        firmware/main.py     Firmware._twi_step (+ Motors.start_setpoints)
  *   load permille firmware/main.py     main_program, start of the loop
  *   accounting    firmware/main.py     main_program, end of the loop
@@ -584,6 +585,204 @@ void hx_step7(void)
 	HX_REG(TWCR) = TWCR_START;
 }
 
+/* ---- main-loop step 4: modes (firmware/modes.py Modes.step) and the rest of
+ * step 4 in firmware/main.py (R/C signal check, sticks, position-hold switch,
+ * indicator patterns) ---------------------------------------------------- */
+
+#define MODE_INHIBITED 0u
+#define MODE_STARTING 1u
+#define MODE_RUNNING 2u
+#define MODE_STOPPING 3u
+#define MODE_CALIBRATING 4u
+#define STICK_HOLD_MS 1000u
+#define THROTTLE_LOW 50
+#define THROTTLE_HIGH 950
+#define YAW_FULL 900
+#define STARTING_MS 500u
+#define STOPPING_MS 250u
+#define IN_AIR_THROTTLE 300
+#define IN_AIR_MS 500u
+#define ON_GROUND_THROTTLE 100
+#define ON_GROUND_MS 2000u
+#define FAILSAFE_DESCENT_MS 20000u
+#define LOW_BATTERY_MS 1000u
+#define LOW_BATTERY_HYST_MV_PER_CELL 100u
+#define CMD_NONE 0u
+#define CMD_START 1u
+#define CMD_STOP 2u
+#define CMD_CALIBRATE 3u
+#define POS_HOLD_THRESHOLD 500
+#define PATTERN_OFF 0x00u
+#define PATTERN_ON 0xFFu
+#define PATTERN_1HZ 0x0Fu
+#define PATTERN_2HZ 0x33u
+#define PATTERN_4HZ 0x55u
+#define PATTERN_TWO_BEEPS 0x05u
+
+/* the settings step 4 reads (firmware/eeprom.py Settings) */
+static uint16_t st_failsafe_timeout_ms = 500;
+static uint8_t st_ch_throttle = 2, st_ch_yaw = 3, st_ch_pos_hold = 5;
+static int16_t st_failsafe_throttle = 400;
+static uint16_t st_low_battery_mv_per_cell = 3400;
+static uint8_t cells = 4;
+
+static uint8_t mode, in_air, failsafe, rc_lost, low_battery, calibration_requested;
+static int16_t mode_throttle;
+static uint8_t m_cmd;
+static uint16_t cmd_since, mode_since, air_since, ground_since, failsafe_since, batt_since;
+static uint8_t batt_low_pending;
+static uint16_t transitions;
+static uint8_t position_hold, position_hold_queued;
+static uint8_t eeprom_defaults, pressure_ok = 1, calibration_fault;
+
+static void mode_enter(uint8_t m)
+{
+	mode = m;
+	mode_since = ms;
+	transitions++;
+}
+
+static uint8_t stick_command(int16_t throttle, int16_t yaw)
+{
+	if (throttle < THROTTLE_LOW && yaw < -YAW_FULL)
+		return CMD_START;
+	if (throttle < THROTTLE_LOW && yaw > YAW_FULL)
+		return CMD_STOP;
+	if (throttle > THROTTLE_HIGH && yaw < -YAW_FULL)
+		return CMD_CALIBRATE;
+	return CMD_NONE;
+}
+
+static int16_t rc_stick(uint8_t channel)
+{
+	return channel < N_RC ? rc_channels[channel] : 0;
+}
+
+static void modes_step(uint8_t rc_ok, int16_t throttle, int16_t yaw)
+{
+	uint16_t now = ms;
+	rc_lost = !rc_ok;
+	uint8_t cmd = rc_ok ? stick_command(throttle, yaw) : CMD_NONE;
+	if (cmd != m_cmd) {
+		m_cmd = cmd;
+		cmd_since = now;
+	}
+	uint8_t held = cmd != CMD_NONE && (uint16_t)(now - cmd_since) >= STICK_HOLD_MS;
+	uint16_t in_mode_ms = (uint16_t)(now - mode_since);
+	switch (mode) {
+	case MODE_INHIBITED:
+		if (held && cmd == CMD_START) {
+			mode_enter(MODE_STARTING);
+			cmd_since = now;
+			m_cmd = CMD_NONE;
+		} else if (held && cmd == CMD_CALIBRATE) {
+			calibration_requested = 1;
+			mode_enter(MODE_CALIBRATING);
+			m_cmd = CMD_NONE;
+		}
+		break;
+	case MODE_STARTING:
+		if (!rc_ok)
+			mode_enter(MODE_STOPPING);
+		else if (in_mode_ms >= STARTING_MS)
+			mode_enter(MODE_RUNNING);
+		break;
+	case MODE_RUNNING:
+		if (held && cmd == CMD_STOP && !in_air) {
+			mode_enter(MODE_STOPPING);
+			m_cmd = CMD_NONE;
+		}
+		break;
+	case MODE_STOPPING:
+		if (in_mode_ms >= STOPPING_MS)
+			mode_enter(MODE_INHIBITED);
+		break;
+	case MODE_CALIBRATING:
+		if (!calibration_requested)
+			mode_enter(MODE_INHIBITED);
+		break;
+	default:
+		break;
+	}
+	if (mode != MODE_RUNNING) {
+		in_air = 0;
+		air_since = now;
+		ground_since = now;
+	} else {
+		if (throttle <= IN_AIR_THROTTLE || !rc_ok)
+			air_since = now;
+		if (throttle >= ON_GROUND_THROTTLE || !rc_ok)
+			ground_since = now;
+		if (!in_air && (uint16_t)(now - air_since) >= IN_AIR_MS)
+			in_air = 1;
+		else if (in_air && (uint16_t)(now - ground_since) >= ON_GROUND_MS)
+			in_air = 0;
+	}
+	mode_throttle = rc_ok ? throttle : 0;
+	if (mode == MODE_RUNNING && !rc_ok) {
+		if (!failsafe) {
+			failsafe = 1;
+			failsafe_since = now;
+		}
+		if (!in_air || (uint16_t)(now - failsafe_since) >= FAILSAFE_DESCENT_MS) {
+			mode_enter(MODE_STOPPING);
+			in_air = 0;
+		} else {
+			mode_throttle = st_failsafe_throttle;
+		}
+	} else if (rc_ok || mode != MODE_RUNNING) {
+		failsafe = failsafe && !rc_ok && mode == MODE_STOPPING;
+	}
+	uint16_t threshold = (uint16_t)(cells * st_low_battery_mv_per_cell);
+	if (cells > 0 && battery_mv < threshold) {
+		if (!batt_low_pending) {
+			batt_low_pending = 1;
+			batt_since = now;
+		}
+		if ((uint16_t)(now - batt_since) >= LOW_BATTERY_MS)
+			low_battery = 1;
+	} else {
+		batt_low_pending = 0;
+		if (battery_mv >= threshold + cells * LOW_BATTERY_HYST_MV_PER_CELL)
+			low_battery = 0;
+	}
+}
+
+static void update_indicators(void)
+{
+	if (mode == MODE_CALIBRATING)
+		ind_green = PATTERN_1HZ;
+	else if (mode == MODE_INHIBITED)
+		ind_green = PATTERN_ON;
+	else
+		ind_green = PATTERN_2HZ;
+	uint8_t warn = eeprom_defaults || missing || rc_lost || !pressure_ok || calibration_fault;
+	if (failsafe || low_battery)
+		ind_red = PATTERN_4HZ;
+	else
+		ind_red = warn ? PATTERN_ON : PATTERN_OFF;
+	if (failsafe)
+		ind_buzzer = PATTERN_4HZ;
+	else if (low_battery)
+		ind_buzzer = PATTERN_TWO_BEEPS;
+	else
+		ind_buzzer = PATTERN_OFF;
+}
+
+void hx_step4(void)
+{
+	uint8_t rc_ok = rc_have_frame && (uint16_t)(ms - rc_last_frame_ms) < st_failsafe_timeout_ms;
+	int16_t throttle = rc_ok ? (int16_t)((rc_stick(st_ch_throttle) + STICK_MAX) >> 1) : 0;
+	int16_t yaw = rc_ok ? rc_stick(st_ch_yaw) : 0;
+	modes_step(rc_ok, throttle, yaw);
+	uint8_t hold = rc_ok && rc_stick(st_ch_pos_hold) > POS_HOLD_THRESHOLD;
+	if (hold != position_hold) {
+		position_hold = hold;
+		position_hold_queued = 1;
+	}
+	update_indicators();
+}
+
 /* ---- start of the loop: handler load; end of the loop: accounting ------- */
 
 #define TIMER3_TOP_PLUS_1 19531UL
@@ -698,6 +897,7 @@ enum {
 	P_ACCOUNTING = 121,
 	P_STEP3_CRITICAL = 130,
 	P_LOAD_PERMILLE_CRITICAL = 131,
+	P_STEP4 = 140,
 };
 
 /* a snapshot of the counters a path changes, to check it ran */
@@ -962,6 +1162,31 @@ hx_fn hx_prepare(uint8_t path, uint16_t arg)
 		return hx_load_permille;
 	case P_STEP3_CRITICAL:
 		return hx_step3_critical;
+	case P_STEP4: {
+		/* arg: bits 0-2 the scene (below), bits 3-15 a time offset */
+		uint8_t scene = (uint8_t)(arg & 7u);
+		uint16_t t = (uint16_t)(arg >> 3);
+		ms = (uint16_t)(30000u + t);
+		rc_have_frame = scene != 3u && scene != 4u; /* 3, 4: R/C lost */
+		rc_last_frame_ms = ms;
+		memset(rc_channels, 0, sizeof(rc_channels));
+		rc_channels[st_ch_throttle] = scene == 0 ? -1000 : 400; /* throttle 0 or 700 */
+		rc_channels[st_ch_yaw] = scene == 0 ? -1000 : 0;        /* start command */
+		rc_channels[st_ch_pos_hold] = (int16_t)(t & 1u ? 1000 : -1000);
+		m_cmd = scene == 0 ? CMD_START : CMD_NONE;
+		cmd_since = (uint16_t)(ms - 2000u); /* held long enough */
+		mode = scene == 0 ? MODE_INHIBITED : scene == 5 ? MODE_STOPPING : MODE_RUNNING;
+		mode_since = (uint16_t)(ms - 3000u);
+		in_air = scene != 0 && scene != 5;
+		air_since = ground_since = (uint16_t)(ms - 2500u);
+		failsafe = scene == 4u;
+		failsafe_since = (uint16_t)(ms - (scene == 4u ? 25000u : 0u));
+		battery_mv = scene == 2u || scene == 6u ? 12000u : 16000u; /* 2, 6: low battery */
+		batt_low_pending = scene == 6u;
+		batt_since = (uint16_t)(ms - 1500u);
+		before = transitions;
+		return hx_step4;
+	}
 	case P_LOAD_PERMILLE_CRITICAL:
 		isr_cycles_frame = 12345;
 		return hx_load_permille_critical;
@@ -1109,6 +1334,25 @@ uint8_t hx_check(uint8_t path, uint16_t arg)
 		return isr_load_permille == (uint16_t)((uint32_t)arg * 4000UL / FRAME_CYCLES);
 	case P_STEP3_CRITICAL:
 		return crit_sums[ADC_BATTERY] == (uint16_t)(adc_sums[ADC_BATTERY] * 3u);
+	case P_STEP4:
+		switch (arg & 7u) {
+		case 0: /* inhibited, start command held: starting */
+			return mode == MODE_STARTING && transitions == (uint16_t)(before + 1u);
+		case 1: /* running in the air, nothing to do */
+			return mode == MODE_RUNNING && in_air && !failsafe && mode_throttle == 700;
+		case 2: /* running, battery low for the first time: pending */
+			return batt_low_pending && !low_battery;
+		case 3: /* R/C lost in the air: failsafe descent */
+			return failsafe && mode == MODE_RUNNING && mode_throttle == st_failsafe_throttle;
+		case 4: /* failsafe descent too long: stopping */
+			return mode == MODE_STOPPING && !in_air;
+		case 5: /* stopping long enough: inhibited */
+			return mode == MODE_INHIBITED;
+		case 6: /* battery low for a second: warning */
+			return low_battery && ind_buzzer == PATTERN_TWO_BEEPS;
+		default:
+			return 0;
+		}
 	case P_LOAD_PERMILLE_CRITICAL:
 		return crit_u32 == 12345;
 	case P_ACCOUNTING:

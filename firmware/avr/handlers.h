@@ -1,6 +1,6 @@
 /*
  * handlers.h -- C twins of the firmware's interrupt handlers and of main-loop
- * steps 2 (S.Bus decode), 3 (sensors) and 7 (TWI start), for cycle measurement.
+ * steps 2 (S.Bus decode), 3 (sensors), 4 (modes) and 7 (TWI start), for cycle measurement.
  *
  * Information
  * -----------
@@ -52,6 +52,7 @@ void hx_empty_handler(void) __attribute__((naked, noinline));
 /* main-loop steps (plain functions) */
 void hx_step2(void);
 void hx_step3(void);
+void hx_step4(void);
 void hx_step7(void);
 void hx_load_permille(void);
 void hx_step3_critical(void);

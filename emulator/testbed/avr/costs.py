@@ -99,7 +99,7 @@ def table_source(costs: dict[str, Any]) -> str:
         f"run over a fixed vector set ({COST_RANDOM_VECTORS} seeded random steps, seed "
         f"{COST_SEED}, plus",
         "the edge vectors); do not edit. TIMER1 at clk/1 counts each call, overhead",
-        "removed (docs/flash_equivalence.md). Handler paths and main-loop steps 2, 3, 7:",
+        "removed (docs/flash_equivalence.md). Handler paths and main-loop steps 2, 3, 4, 7:",
         "their C twins (firmware/avr/handlers.c), path by path, prologue to reti",
         "excluded (emulator/testbed/avr/handler_costs.py). ``tests/test_equiv_costs.py``",
         "fails when this table and a fresh measurement disagree. Read by",

@@ -1,9 +1,9 @@
-"""Measured cycles of every interrupt-handler path and of main-loop steps 2, 3 and 7.
+"""Measured cycles of every interrupt-handler path and of main-loop steps 2, 3, 4 and 7.
 
 ``firmware/avr/handlers.c`` holds the C twins of the firmware's handlers
 (``firmware/timing.py``, ``adc.py``, ``uart.py``, ``rc.py``, ``motors.py``,
 ``main.py``'s TIMER3 handler with ``indicators.py``) and of main-loop steps 2
-(S.Bus decode / PPM frame), 3 (sensor sums) and 7 (TWI round start). The
+(S.Bus decode / PPM frame), 3 (sensor sums), 4 (modes) and 7 (TWI round start). The
 harness's request ``'H'`` puts the C state in the one that makes one *path*
 run, times the call with TIMER1 at clk/1 and checks that the path did what it
 is named for. Each path here is ``(name, number, arguments)``: the number is
@@ -95,6 +95,7 @@ PATHS: tuple[tuple[str, int, Sequence[int]], ...] = (
     ("LOAD_PERMILLE", 120, (*range(0, 39062, 61), 39062)),
     ("STEP_ACCOUNTING", 121, tuple(range(0, 19531, 37))),
     ("STEP3_CRITICAL", 130, _ONE),
+    ("STEP4_MODES", 140, tuple(scene | t << 3 for scene in range(7) for t in (0, 1, 777, 4095))),
     ("LOAD_PERMILLE_CRITICAL", 131, _ONE),
 )
 """Every measured path. TIMER3's argument is its handler-load input (``isr_cycles`` / 4,
@@ -205,6 +206,10 @@ DOCS: dict[str, str] = {
     "COST_STEP7_TWI_BUSY": "Step 7 while the previous round still runs (skipped).",
     "COST_LOAD_PERMILLE": "Start of the loop: last frame's handler load in permille (division).",
     "COST_STEP_ACCOUNTING": "End of the loop: loop time in us, its maximum, loop count.",
+    "COST_STEP4_MODES": (
+        "Step 4: R/C check, sticks, mode machine, in-air, failsafe, battery, hold switch, "
+        "indicator patterns (worst of 7 situations)."
+    ),
     "COST_STEP3_CRITICAL": (
         "Step 3's critical section (cli .. sei: the 8 ring sums), timed as its own function."
     ),
