@@ -16,7 +16,7 @@ figures come from:
 * **Estimated** (counted by hand from the work the code does, ~2 cycles per
   SRAM access, 1 per 8-bit ALU operation, ~200 per 32-bit division): the
   initialisation steps, the EEPROM and CRC loops, step 1's command handling
-  and step 8's idle check. Each is
+  and step 8's DebugOut payload assembly. Each is
   named in ``docs/firmware.md`` ("Cycle costs") with the reason it is not
   measured yet.
 """
@@ -101,8 +101,8 @@ COST_CRC_BYTE = 30
 """CRC-16 update for one byte (table-less, 8 shift/xor rounds, 16-bit)."""
 
 # --- main-loop steps (section 5.3.1), fixed part + per-item part -----------
-COST_STEP1_IDLE = 20
-"""Step 1 with no frame flagged."""
+COST_STEP1_IDLE = _measured.COST_STEP1_IDLE
+"""Step 1 with no frame: subscription lapse and motor-test checks (measured)."""
 COST_STEP1_PER_BYTE = _measured.MK_DECODE_DEBUG_OUT_CYCLES // 94
 """Step 1 per received frame byte: the measured decoder over the 94 bytes of a DebugOut frame."""
 COST_STEP1_COMMAND = 600
@@ -132,8 +132,8 @@ COST_STEP7_TWI_START = _measured.COST_STEP7_TWI_START
 """Step 7: missing BL-Ctrls, copy six setpoints, write TWCR with TWSTA (measured)."""
 COST_STEP7_TWI_BUSY = _measured.COST_STEP7_TWI_BUSY
 """Step 7 while the previous round still runs (measured)."""
-COST_STEP8_IDLE = 40
-"""Step 8 with nothing to send or the next-frame buffer still full."""
+COST_STEP8_IDLE = _measured.COST_STEP8_IDLE
+"""Step 8 with nothing to send or the next-frame buffer still full (measured)."""
 COST_STEP8_FRAME_BASE = _measured.MK_ENCODE_EMPTY_CYCLES + COST_STEP8_IDLE
 """Step 8 assembling one frame: the measured empty-frame encode plus the idle check."""
 COST_STEP8_PER_PAYLOAD_BYTE = (
@@ -146,6 +146,9 @@ COST_LOAD_PERMILLE_CRITICAL = _measured.COST_LOAD_PERMILLE_CRITICAL
 """Its part with interrupts off (cli .. sei), included in COST_LOAD_PERMILLE."""
 COST_STEP_ACCOUNTING = _measured.COST_STEP_ACCOUNTING
 """End of the main loop: loop time from TCNT3, its maximum, loop count (measured)."""
+COST_CHECK = 20
+"""A flag or counter check in a rarely taken branch (the EEPROM writer while a write is
+under way, the calibration waiting for its next ring refresh)."""
 COST_EEPROM_WRITE_BYTE = 60
 """Start one EEPROM byte write (EEMPE/EEPE sequence) from the write queue."""
 
@@ -153,10 +156,9 @@ ESTIMATED_COSTS: tuple[str, ...] = (
     "COST_INIT_STEP",
     "COST_EEPROM_READ_BYTE",
     "COST_CRC_BYTE",
-    "COST_STEP1_IDLE",
     "COST_STEP1_COMMAND",
     "COST_STEP56_INHIBITED",
-    "COST_STEP8_IDLE",
     "COST_EEPROM_WRITE_BYTE",
+    "COST_CHECK",
 )
 """The figures above that are hand estimates, not measurements (docs/firmware.md says why)."""

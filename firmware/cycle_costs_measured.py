@@ -148,6 +148,10 @@ COST_STEP_ACCOUNTING = 816
 """End of the loop: loop time in us, its maximum, loop count. CPU cycles."""
 COST_STEP3_CRITICAL = 215
 """Step 3's critical section (cli .. sei: the 8 ring sums), timed as its own function. CPU cycles."""
+COST_STEP1_IDLE = 84
+"""Step 1 with no frame: subscription lapse and motor-test checks (worst: both lapse). CPU cycles."""
+COST_STEP8_IDLE = 60
+"""Step 8 sending nothing: DebugOut cadence, slot and queue checks (worst of two). CPU cycles."""
 COST_STEP4_MODES = 267
 """Step 4: R/C check, sticks, mode machine, in-air, failsafe, battery, hold switch, indicator patterns (worst of 7 situations). CPU cycles."""
 COST_LOAD_PERMILLE_CRITICAL = 18

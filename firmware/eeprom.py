@@ -170,8 +170,8 @@ class Eeprom:
         if not self.write_done_pending:
             return 0, False
         if self.busy():
-            return costs.COST_STEP1_IDLE, False
-        cycles = costs.COST_STEP1_IDLE
+            return costs.COST_CHECK, False
+        cycles = costs.COST_CHECK
         while self.queue and self.read_byte(self.queue[0][0]) == self.queue[0][1]:
             self.queue.pop(0)
             cycles += costs.COST_EEPROM_READ_BYTE

@@ -550,7 +550,7 @@ class Firmware:
             self._cal_acc = [0] * board.N_ADC_CHANNELS
             return costs.COST_STEP3_SENSORS
         if r == self._cal_seen:
-            return costs.COST_STEP1_IDLE
+            return costs.COST_CHECK
         self._cal_seen = r
         self._cal_n += 1
         if self._cal_n > NEUTRAL_SETTLE_REFRESHES:

@@ -783,6 +783,62 @@ void hx_step4(void)
 	update_indicators();
 }
 
+/* ---- main-loop step 1 with no frame, step 8 with nothing to send
+ * (firmware/main.py _serial_input, mk_serial.py MkSerial.lapse / output) -- */
+
+#define DEBUG_LAPSE_MS 4000u
+#define MOTOR_TEST_HOLD_MS 500u
+#define ANSWER_QUEUE_LEN 8u
+
+static uint16_t debug_interval_ms, debug_last_request, debug_deadline;
+static uint8_t debug_pending, n_answers;
+static uint8_t motor_test_active, motor_test[N_MOTORS];
+static uint16_t motor_test_since;
+
+static uint8_t check_delay(uint16_t deadline)
+{
+	uint16_t now = ms;
+	return ((uint16_t)(deadline - now) & 0x8000u) != 0 || deadline == now;
+}
+
+void hx_step1_idle(void)
+{
+	if (rx_tail != rx_committed)
+		return; /* a frame: decoded and acted on (measured codec + estimate) */
+	if (debug_interval_ms && (uint16_t)(ms - debug_last_request) >= DEBUG_LAPSE_MS) {
+		debug_interval_ms = 0;
+		debug_pending = 0;
+	}
+	if (motor_test_active &&
+	    ((uint16_t)(ms - motor_test_since) >= MOTOR_TEST_HOLD_MS ||
+	     !(mode == MODE_INHIBITED && !in_air))) {
+		motor_test_active = 0;
+		memset(motor_test, 0, sizeof(motor_test));
+	}
+}
+
+/* returns 1 when a frame is to be encoded (then the measured codec is charged) */
+uint8_t hx_step8_check(void)
+{
+	if (debug_interval_ms && check_delay(debug_deadline)) {
+		debug_pending = 1;
+		uint16_t nxt = (uint16_t)(debug_deadline + debug_interval_ms);
+		debug_deadline = !check_delay(nxt) ? nxt : (uint16_t)(ms + debug_interval_ms);
+	}
+	if (tx_next_len)
+		return 0; /* the next-frame slot is full */
+	if (n_answers)
+		return 1;
+	if (debug_pending)
+		return 1;
+	return 0;
+}
+
+void hx_step8_idle(void)
+{
+	(void)hx_step8_check();
+}
+
 /* ---- start of the loop: handler load; end of the loop: accounting ------- */
 
 #define TIMER3_TOP_PLUS_1 19531UL
@@ -898,6 +954,8 @@ enum {
 	P_STEP3_CRITICAL = 130,
 	P_LOAD_PERMILLE_CRITICAL = 131,
 	P_STEP4 = 140,
+	P_STEP1_IDLE = 150,
+	P_STEP8_IDLE = 160,
 };
 
 /* a snapshot of the counters a path changes, to check it ran */
@@ -1162,6 +1220,26 @@ hx_fn hx_prepare(uint8_t path, uint16_t arg)
 		return hx_load_permille;
 	case P_STEP3_CRITICAL:
 		return hx_step3_critical;
+	case P_STEP1_IDLE:
+		/* arg 0: a debug subscription and a motor test that both lapse; 1: neither */
+		ms = 20000;
+		rx_tail = rx_committed;
+		debug_interval_ms = 10;
+		debug_last_request = arg ? 19000u : 15000u;
+		motor_test_active = 1;
+		motor_test_since = arg ? 19900u : 19000u;
+		mode = MODE_INHIBITED;
+		in_air = 0;
+		return hx_step1_idle;
+	case P_STEP8_IDLE:
+		/* arg 0: DebugOut due but the next-frame slot full; 1: nothing due */
+		ms = 20000;
+		debug_interval_ms = 10;
+		debug_deadline = arg ? 20005u : 19995u;
+		debug_pending = 0;
+		tx_next_len = arg ? 0u : 94u;
+		n_answers = 0;
+		return hx_step8_idle;
 	case P_STEP4: {
 		/* arg: bits 0-2 the scene (below), bits 3-15 a time offset */
 		uint8_t scene = (uint8_t)(arg & 7u);
@@ -1334,6 +1412,12 @@ uint8_t hx_check(uint8_t path, uint16_t arg)
 		return isr_load_permille == (uint16_t)((uint32_t)arg * 4000UL / FRAME_CYCLES);
 	case P_STEP3_CRITICAL:
 		return crit_sums[ADC_BATTERY] == (uint16_t)(adc_sums[ADC_BATTERY] * 3u);
+	case P_STEP1_IDLE:
+		return arg ? motor_test_active && debug_interval_ms == 10
+			   : !motor_test_active && debug_interval_ms == 0;
+	case P_STEP8_IDLE:
+		return arg ? !debug_pending && debug_deadline == 20005u
+			   : debug_pending && debug_deadline == 20005u;
 	case P_STEP4:
 		switch (arg & 7u) {
 		case 0: /* inhibited, start command held: starting */

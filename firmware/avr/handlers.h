@@ -52,7 +52,9 @@ void hx_empty_handler(void) __attribute__((naked, noinline));
 /* main-loop steps (plain functions) */
 void hx_step2(void);
 void hx_step3(void);
+void hx_step1_idle(void);
 void hx_step4(void);
+void hx_step8_idle(void);
 void hx_step7(void);
 void hx_load_permille(void);
 void hx_step3_critical(void);

@@ -95,6 +95,8 @@ PATHS: tuple[tuple[str, int, Sequence[int]], ...] = (
     ("LOAD_PERMILLE", 120, (*range(0, 39062, 61), 39062)),
     ("STEP_ACCOUNTING", 121, tuple(range(0, 19531, 37))),
     ("STEP3_CRITICAL", 130, _ONE),
+    ("STEP1_IDLE", 150, (0, 1)),
+    ("STEP8_IDLE", 160, (0, 1)),
     ("STEP4_MODES", 140, tuple(scene | t << 3 for scene in range(7) for t in (0, 1, 777, 4095))),
     ("LOAD_PERMILLE_CRITICAL", 131, _ONE),
 )
@@ -209,6 +211,12 @@ DOCS: dict[str, str] = {
     "COST_STEP4_MODES": (
         "Step 4: R/C check, sticks, mode machine, in-air, failsafe, battery, hold switch, "
         "indicator patterns (worst of 7 situations)."
+    ),
+    "COST_STEP1_IDLE": (
+        "Step 1 with no frame: subscription lapse and motor-test checks (worst: both lapse)."
+    ),
+    "COST_STEP8_IDLE": (
+        "Step 8 sending nothing: DebugOut cadence, slot and queue checks (worst of two)."
     ),
     "COST_STEP3_CRITICAL": (
         "Step 3's critical section (cli .. sei: the 8 ring sums), timed as its own function."
