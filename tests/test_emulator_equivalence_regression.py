@@ -14,6 +14,11 @@ bytes with their cycles.
 A deliberate change of emulated behaviour (a cost, a rate, an order, what the
 firmware computes, the plant model) must update these values in the same commit,
 with the reason in the commit message; a pure speed-up must never need to.
+
+Re-pinned on 18 December 2026 (branch faithful, issue 18): every handler and most
+main-loop steps now charge cycles measured on simavr, three handlers were shortened,
+the ADC follows the datasheet's auto-trigger timing and the wake-up penalty applies
+only in real sleep. The law's cost is still held at 34,943 cycles.
 """
 
 from __future__ import annotations
@@ -42,10 +47,10 @@ FLIGHT_SEED = 3
 PINNED_COST_STEP5_ESTIMATE = 0
 PINNED_COST_STEP6_LAW = 34_943
 """``firmware/cycle_costs_measured.py`` at d015e71 (CPU cycles), when the digests were taken."""
-PINNED_SERIAL_SHA256 = "adcfdd3f85a6ab8d0a13262bd72266b4d7ac06b1560ae6ef0af98f7248240532"
-PINNED_TRAJECTORY_SHA256 = "67ac004e43ac9009b2406804aaa04d4397741cf3d6bac4b3463384d2e58a3eab"
-PINNED_LAW_TRACE_SHA256 = "e21e6568dfd022fe4a0f67ba60e3675d79ddeb0cee4d1410d25242767729c78d"
-PINNED_CORE_SHA256 = "a23caeb6e359a016fc999021aca92f7bd96c38c1a6bd696e56f81e43f789a0a3"
+PINNED_SERIAL_SHA256 = "cf9de5ceaec8547ee7a5a652fede0a6ea48ca8f5b30db5eab5488de272b356fe"
+PINNED_TRAJECTORY_SHA256 = "5c2769899cd3f0d2161b2da60cc0053512d92c82ac7e954efb95a9f2238013b6"
+PINNED_LAW_TRACE_SHA256 = "b2a1d115a10e4e6a76ee6b51dbd17142ac8910cce8da68a514f1c5d609e6c03e"
+PINNED_CORE_SHA256 = "5e412a156e224a94f2e846325ccf858bb69596689969b6c2d0efe54f7275f154"
 
 
 def _npz_digest(path: Path) -> str:
