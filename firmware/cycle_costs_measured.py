@@ -7,13 +7,13 @@ removed (docs/flash_equivalence.md). ``tests/test_equiv_costs.py`` fails when
 this table and a fresh measurement disagree. Read by ``firmware/costs.py``.
 """
 
-LAW_STEP_CYCLES_MAX = 32620
+LAW_STEP_CYCLES_MAX = 33039
 """Worst law_step (estimation + control, steps 5 and 6) over the fixed set. CPU cycles."""
-LAW_STEP_CYCLES_MEAN = 27886
+LAW_STEP_CYCLES_MEAN = 28299
 """Mean law_step over the fixed set. CPU cycles."""
 COST_STEP5_ESTIMATE = 0
 """Step 5 alone: 0, because law_step does estimation and control in one call, measured together and charged to step 6 (firmware/main.py adds the two). CPU cycles."""
-COST_STEP6_LAW = 32620
+COST_STEP6_LAW = 33039
 """Steps 5 and 6 together: LAW_STEP_CYCLES_MAX (the worst case is charged). CPU cycles."""
 MK_ENCODE_EMPTY_CYCLES = 669
 """mk_encode of a frame without payload (checksum mk). CPU cycles."""

@@ -25,6 +25,10 @@ BARO_TO_MM_SHIFT: Final = 10
 """shift of BARO_TO_MM"""
 G_Q8: Final = 2511
 """Gravity, m/s^2 Q8."""
+ACC_Z_TO_Q8: Final = 8368
+"""Accelerometer z sum LSB (neutral removed) -> specific-force change, m/s^2 Q8 (the adaptive law's measured wdot, firmware/ftc.py) (x 1.02153 = 8368 / 2**13)"""
+ACC_Z_TO_Q8_SHIFT: Final = 13
+"""shift of ACC_Z_TO_Q8"""
 TILT_TO_ACC_Q8: Final = 10042
 """Tilt rad Q12 -> g*tilt, m/s^2 Q8 (x 0.612916 = 10042 / 2**14)"""
 TILT_TO_ACC_Q8_SHIFT: Final = 14

@@ -558,6 +558,7 @@ void law_step(const law_inputs_t *in, law_state_t *s, law_outputs_t *out)
 
 	/* -------------------------------------------------- 5. mixer and setpoints */
 	uint8_t setpoints[N_ROTORS] = {0, 0, 0, 0, 0, 0};
+	int32_t w2_out[N_ROTORS] = {0, 0, 0, 0, 0, 0};
 	if (mode != MODE_OFF) {
 		int16_t mix[N_ROTORS * MIX_COLS];
 		int32_t wsq[N_ROTORS] = {0, 0, 0, 0, 0, 0};
@@ -614,6 +615,7 @@ void law_step(const law_inputs_t *in, law_state_t *s, law_outputs_t *out)
 					flags |= FLAG_IDLE;
 				}
 			}
+			w2_out[i] = w2;
 			int32_t omega_q2 = law_isqrt32((uint32_t)w2);
 			int32_t mv = mulsr(omega_q2, SP_KE_MV, SP_KE_MV_SHIFT) +
 				     mulsr(w2 >> SP_WSQ_SHIFT, SP_KR_MV, SP_KR_MV_SHIFT) + SP_I0_MV;
@@ -664,4 +666,10 @@ void law_step(const law_inputs_t *in, law_state_t *s, law_outputs_t *out)
 	out->int_z = sat16(s->int_z_q7 >> 7);
 	out->mode = mode;
 	out->flags = flags;
+	out->w2_q4_1 = w2_out[0];
+	out->w2_q4_2 = w2_out[1];
+	out->w2_q4_3 = w2_out[2];
+	out->w2_q4_4 = w2_out[3];
+	out->w2_q4_5 = w2_out[4];
+	out->w2_q4_6 = w2_out[5];
 }

@@ -12,6 +12,8 @@
 #define BARO_TO_MM (15371) /* int16_t: Pressure sum LSB (ground minus now) -> altitude, mm (x 15.0104 = 15371 / 2**10) */
 #define BARO_TO_MM_SHIFT (10) /* uint8_t: shift of BARO_TO_MM */
 #define G_Q8 (2511) /* int16_t: Gravity, m/s^2 Q8. */
+#define ACC_Z_TO_Q8 (8368) /* int16_t: Accelerometer z sum LSB (neutral removed) -> specific-force change, m/s^2 Q8 (the adaptive law's measured wdot, firmware/ftc.py) (x 1.02153 = 8368 / 2**13) */
+#define ACC_Z_TO_Q8_SHIFT (13) /* uint8_t: shift of ACC_Z_TO_Q8 */
 #define TILT_TO_ACC_Q8 (10042) /* int16_t: Tilt rad Q12 -> g*tilt, m/s^2 Q8 (x 0.612916 = 10042 / 2**14) */
 #define TILT_TO_ACC_Q8_SHIFT (14) /* uint8_t: shift of TILT_TO_ACC_Q8 */
 #define ACC_TO_TILT_Q12 (13366) /* int16_t: Horizontal accel m/s^2 Q8 -> tilt that cancels it, rad Q12 (small angle) (x 1.63155 = 13366 / 2**13) */
@@ -315,6 +317,12 @@ typedef struct {
     X(int16_t, int_z) \
     X(uint8_t, mode) \
     X(uint8_t, flags) \
+    X(int32_t, w2_q4_1) \
+    X(int32_t, w2_q4_2) \
+    X(int32_t, w2_q4_3) \
+    X(int32_t, w2_q4_4) \
+    X(int32_t, w2_q4_5) \
+    X(int32_t, w2_q4_6) \
 
 typedef struct {
     uint8_t motor1;
@@ -346,6 +354,12 @@ typedef struct {
     int16_t int_z;
     uint8_t mode;
     uint8_t flags;
+    int32_t w2_q4_1;
+    int32_t w2_q4_2;
+    int32_t w2_q4_3;
+    int32_t w2_q4_4;
+    int32_t w2_q4_5;
+    int32_t w2_q4_6;
 } __attribute__((packed)) law_outputs_t;
 
 #define LAW_STATE_FIELDS(X) \

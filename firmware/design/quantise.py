@@ -117,6 +117,12 @@ def quantise(d: FloatDesign) -> list[Constant]:
         "Pressure sum LSB (ground minus now) -> altitude, mm",
     )
     b.int_("G_Q8", round(g * acc_scale), "Gravity, m/s^2 Q8.", "int16_t")
+    b.factor(
+        "ACC_Z_TO_Q8",
+        ph.acc_g_per_count / RING_SUM * g * acc_scale,
+        "Accelerometer z sum LSB (neutral removed) -> specific-force change, m/s^2 Q8"
+        " (the adaptive law's measured wdot, firmware/ftc.py)",
+    )
     b.factor("TILT_TO_ACC_Q8", g * acc_scale / 2**Q_ANGLE, "Tilt rad Q12 -> g*tilt, m/s^2 Q8")
     b.factor(
         "ACC_TO_TILT_Q12",

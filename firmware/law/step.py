@@ -442,6 +442,7 @@ def law_step(inp: LawInputs, st: LawState) -> tuple[LawOutputs, LawState]:
 
     # ------------------------------------------------------------ 5. mixer and setpoints
     setpoints = [0] * N_ROTORS
+    w2_out = [0] * N_ROTORS
     if mode != MODE_OFF:
         wsq = [0] * N_ROTORS
         active = [False] * N_ROTORS
@@ -490,6 +491,7 @@ def law_step(inp: LawInputs, st: LawState) -> tuple[LawOutputs, LawState]:
                 elif w2 <= C.WSQ_IDLE_Q4:
                     w2 = C.WSQ_IDLE_Q4
                     flags |= FLAG_IDLE
+            w2_out[i] = w2
             omega_q2 = isqrt32(w2)
             mv = (
                 mulsr(omega_q2, C.SP_KE_MV, C.SP_KE_MV_SHIFT)
@@ -522,4 +524,5 @@ def law_step(inp: LawInputs, st: LawState) -> tuple[LawOutputs, LawState]:
     out.int_z = sat16(s.int_z_q7 >> 7)
     out.mode = mode
     out.flags = flags
+    (out.w2_q4_1, out.w2_q4_2, out.w2_q4_3, out.w2_q4_4, out.w2_q4_5, out.w2_q4_6) = w2_out
     return out, s

@@ -242,6 +242,12 @@ class LawOutputs(_Codec):
     int_z: I16 = 0
     mode: U8 = 0
     flags: U8 = 0
+    w2_q4_1: I32 = 0
+    w2_q4_2: I32 = 0
+    w2_q4_3: I32 = 0
+    w2_q4_4: I32 = 0
+    w2_q4_5: I32 = 0
+    w2_q4_6: I32 = 0
 
 
 @law_struct
