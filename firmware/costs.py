@@ -81,6 +81,11 @@ COST_STEP5_ESTIMATE = 6000
 """Step 5 estimate until measured on simavr (see the module docstring)."""
 COST_STEP6_LAW = 9000
 """Step 6 estimate until measured on simavr (see the module docstring)."""
+COST_STEP6_ADAPTIVE = 28849 + 400
+"""Step 6, the adaptive law when it flies (``ada_controller`` 1): ``adaptive_step``'s worst
+case on simavr (adaptive.c at 8cded3c, docs/control.md "C twin and cost on simavr":
+28,849 cycles, mixer stage 5) plus an estimate of 400 for the measured-rate pipeline,
+the gates and the 24-entry mixer copy of ``firmware/ftc.py`` (not measured)."""
 COST_STEP56_INHIBITED = 150
 """Steps 5 and 6 while no control law is linked in (setpoints held at 0)."""
 COST_STEP7_TWI_START = 120

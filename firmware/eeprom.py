@@ -1,7 +1,7 @@
 """EEPROM unit: the settings block, CRC-protected, with validation and a non-blocking writer.
 
-Information: the settings (layout ``protocol.messages.Settings``, the same
-block the serial ``q`` / ``s`` commands carry) live at EEPROM address 0 as
+Information: the settings (layout ``protocol.messages.Settings``, version 2, the
+same block the serial ``q`` / ``s`` commands carry) live at EEPROM address 0 as
 
 ====== ======================================================
 offset content
@@ -18,6 +18,18 @@ parse or a field outside ``SETTINGS_LIMITS`` all mean the image is not
 trusted: the factory defaults are used (and written back) and a warning is
 raised (log line, red LED, a hardware-error bit, three beeps).
 
+Versions: byte 2 of the image is the block's ``version``. A version-1 block
+(``protocol.messages.SettingsV1``, 23 bytes, written before the adaptive-law
+settings existed) with a good CRC and valid fields is migrated: its fields are
+kept, the adaptive fields take the build's factory values, a log line says so
+(``settings v1 migrated to v2 ...``) and the version-2 image is written back.
+Any other version is refused with its number in the warning (factory defaults).
+
+The adaptive law's gains, eps, clamps and abandonment threshold are compiled into
+``firmware/law/adaptive.py`` (``firmware/adaptive_constants.py``); a block is
+accepted only with exactly those values (:data:`ADAPTIVE_COMPILED`), so no setting
+claims a behaviour the unit does not have (docs/control.md, "Settings").
+
 A byte write takes 3.4 ms of EEPROM time. Writing a whole block at once
 would stall the 128 Hz loop for ~90 ms, so writes are queued and the main
 loop starts one byte per frame when ``EEPE`` is clear (about 0.2 s per block).
@@ -30,17 +42,46 @@ from typing import TYPE_CHECKING, Any
 
 import crcmod.predefined
 
+from firmware import adaptive_constants as A
 from firmware import costs
+from firmware import law_constants as LC
 from firmware.iom1284p import EEMPE, EEPE, EERE, bv
-from protocol.messages import SETTINGS_DEFAULTS, SETTINGS_LIMITS, MessageError, spec_for
+from protocol.messages import (
+    SETTINGS_DEFAULTS,
+    SETTINGS_LIMITS,
+    MessageError,
+    SettingsV1,
+    spec_for,
+)
 
 EEPROM_MAGIC = 0x48
+SETTINGS_VERSION = 2
 SETTINGS_LAYOUT = spec_for("s").layout
 SETTINGS_SIZE = SETTINGS_LAYOUT.sizeof()
 IMAGE_SIZE = 1 + SETTINGS_SIZE + 2
 SETTINGS_FIELDS: tuple[str, ...] = tuple(
     sc.name for sc in SETTINGS_LAYOUT.subcons if sc.name is not None
 )
+V1_SIZE = SettingsV1.sizeof()
+V1_IMAGE_SIZE = 1 + V1_SIZE + 2
+V1_FIELDS: tuple[str, ...] = tuple(sc.name for sc in SettingsV1.subcons if sc.name is not None)
+ADAPTIVE_FIELDS: tuple[str, ...] = tuple(n for n in SETTINGS_FIELDS if n not in V1_FIELDS)
+CH_NONE = 255
+"""``ch_adaptive``: no adaptation switch on the receiver."""
+ADAPTIVE_COMPILED: dict[str, int] = {
+    # gamma = TG / 2**TG_SHIFT / 4 (Q14 -> Q16) x FRAME_HZ, in 1/s Q8
+    "ada_gamma_q8": (A.TG * LC.FRAME_HZ * 256) >> (A.TG_SHIFT + 2),
+    "ada_eps_ru": A.EPS_RU,
+    "ada_lambda_min_q14": A.LAMBDA_MIN_Q16 >> 2,
+    "ada_lambda_max_q14": A.LAMBDA_MAX_Q16 >> 2,
+    "ada_abandon_q14": A.ABANDON_Q14,
+}
+"""The values the adaptive unit is compiled with; the only ones a block may carry today."""
+CONTROLLER_BASELINE = 0
+CONTROLLER_ADAPTIVE = 1
+CONTROLLER_ADAPTIVE_FROZEN = 2
+"""Build option ``BuildOptions.adaptive_factory``: the factory adaptive settings
+(baseline: ada_controller 0; adaptive: 1 with ada_enable 1; adaptive-frozen: 1 with 0)."""
 FIELD_NONE = 255
 """``field`` value of an 'S' answer that names no field."""
 CHANNEL_FIELDS = ("ch_roll", "ch_pitch", "ch_yaw", "ch_throttle")
@@ -71,9 +112,13 @@ class Settings:
         return bytes(SETTINGS_LAYOUT.build(self.as_dict()))
 
 
-def defaults() -> Settings:
-    """The factory settings (``protocol.messages.SETTINGS_DEFAULTS``)."""
-    return Settings(dict(SETTINGS_DEFAULTS))
+def defaults(factory: int = CONTROLLER_BASELINE) -> Settings:
+    """The factory settings (``protocol.messages.SETTINGS_DEFAULTS``), with the adaptive
+    controller of the build option ``factory`` (``CONTROLLER_*``)."""
+    values = dict(SETTINGS_DEFAULTS)
+    values["ada_controller"] = 0 if factory == CONTROLLER_BASELINE else 1
+    values["ada_enable"] = 0 if factory == CONTROLLER_ADAPTIVE_FROZEN else 1
+    return Settings(values)
 
 
 def validate(values: dict[str, int]) -> tuple[int, str]:
@@ -92,6 +137,14 @@ def validate(values: dict[str, int]) -> tuple[int, str]:
             return SETTINGS_FIELDS.index(name), "channel used twice"
     if values["motor_idle_setpoint"] >= values["motor_max_setpoint"]:
         return SETTINGS_FIELDS.index("motor_idle_setpoint"), "idle not below max"
+    ch = values["ch_adaptive"]
+    if ch != CH_NONE and ch > 15:
+        return SETTINGS_FIELDS.index("ch_adaptive"), "channel 0..15 or 255"
+    if ch != CH_NONE and ch in used:
+        return SETTINGS_FIELDS.index("ch_adaptive"), "channel used twice"
+    for name, v in ADAPTIVE_COMPILED.items():
+        if values[name] != v:
+            return SETTINGS_FIELDS.index(name), f"fixed by build: {v}"
     return FIELD_NONE, ""
 
 
@@ -134,23 +187,56 @@ class Eeprom:
     def busy(self) -> bool:
         return (self.mcu.EECR & bv(EEPE)) != 0
 
-    def load(self) -> tuple[Settings, str, int]:
-        """Initialisation step 4: ``(settings, problem, cycles)``; problem "" when the image is good."""
+    def load(self, factory: int = CONTROLLER_BASELINE) -> tuple[Settings, str, str, int]:
+        """Initialisation step 4: ``(settings, problem, migrated, cycles)``.
+
+        ``problem`` is "" when the image is good (factory defaults of ``factory`` and
+        the reason otherwise); ``migrated`` is "" or the log line of a version-1 block
+        migrated to version 2 (the caller logs it and writes the new image back).
+        """
         raw = bytes(self.read_byte(a) for a in range(IMAGE_SIZE))
         cycles = IMAGE_SIZE * (costs.COST_EEPROM_READ_BYTE + costs.COST_CRC_BYTE)
         if raw[0] != EEPROM_MAGIC:
-            return defaults(), "no settings (blank or foreign EEPROM)", cycles
+            return defaults(factory), "no settings (blank or foreign EEPROM)", "", cycles
+        version = raw[2]
+        if version == 1:
+            return self._migrate_v1(raw[:V1_IMAGE_SIZE], factory, cycles)
+        if version != SETTINGS_VERSION:
+            return defaults(factory), f"settings version {version} unknown", "", cycles
         stored = (raw[-2] << 8) | raw[-1]
         if crc16(raw[:-2]) != stored:
-            return defaults(), "settings CRC mismatch", cycles
+            return defaults(factory), "settings CRC mismatch", "", cycles
         try:
             values = parse_block(raw[1:-2])
         except MessageError:
-            return defaults(), "settings do not parse", cycles
+            return defaults(factory), "settings do not parse", "", cycles
         field, reason = validate(values)
         if field != FIELD_NONE:
-            return defaults(), f"settings invalid: {reason}", cycles
-        return Settings(values), "", cycles
+            return defaults(factory), f"settings invalid: {reason}", "", cycles
+        return Settings(values), "", "", cycles
+
+    def _migrate_v1(self, raw: bytes, factory: int, cycles: int) -> tuple[Settings, str, str, int]:
+        """A version-1 image: its fields plus the factory adaptive fields, or refused."""
+        stored = (raw[-2] << 8) | raw[-1]
+        if crc16(raw[:-2]) != stored:
+            return defaults(factory), "settings (version 1) CRC mismatch", "", cycles
+        try:
+            c = SettingsV1.parse(bytes(raw[1:-2]))
+        except Exception:  # construct raises several kinds
+            return defaults(factory), "settings (version 1) do not parse", "", cycles
+        values = defaults(factory).as_dict()
+        for name in V1_FIELDS:
+            if name != "version":
+                values[name] = int(c[name])
+        field, reason = validate(values)
+        if field != FIELD_NONE:
+            return defaults(factory), f"settings (version 1) invalid: {reason}", "", cycles
+        s = Settings(values)
+        line = (
+            "settings v1 migrated to v2 (adaptive fields: factory values, "
+            f"controller {s.ada_controller} enable {s.ada_enable}); writing EEPROM"
+        )
+        return s, "", line, cycles
 
     def store(self, settings: Settings) -> None:
         """Queue the image of ``settings`` (replacing any queued image).

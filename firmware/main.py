@@ -49,6 +49,7 @@ from firmware import board, costs, debug, eeprom, indicators, mk_serial, modes
 from firmware.adc import Adc
 from firmware.cint import clamp, div, sat16, wrapu16, wrapu32
 from firmware.eeprom import Eeprom, Settings
+from firmware.ftc import Ftc
 from firmware.indicators import Indicators
 from firmware.iom1284p import (
     COM0A1,
@@ -122,10 +123,14 @@ class BuildOptions:
     ``extra_main_cycles``: cycles added to main-loop step 6 (a test build that
     simulates a heavier control law, to prove overruns are counted).
     ``link_law``: link the control law if it exists (False: setpoints stay 0).
+    ``adaptive_factory``: the factory adaptive settings a blank or untrusted EEPROM
+    gets (``firmware.eeprom.CONTROLLER_*``: 0 baseline, 1 adaptive, 2 adaptive with
+    adaptation off); settings in EEPROM take precedence.
     """
 
     extra_main_cycles: int = 0
     link_law: bool = True
+    adaptive_factory: int = eeprom.CONTROLLER_BASELINE
 
 
 class Firmware:
@@ -143,7 +148,12 @@ class Firmware:
         self.modes = Modes(self.timing)
         self.indicators = Indicators(mcu)
         self.serial = MkSerial(self.uart, self.timing, self.modes, mcu.log)
-        self.settings: Settings = eeprom.defaults()
+        self.settings: Settings = eeprom.defaults(self.options.adaptive_factory)
+        self.ftc = Ftc()
+        """The adaptive law (chapter 3) on the FlightCtrl: signals, gates, switches."""
+        self.adaptive_out: Any = None
+        """The adaptive law's ``AdaptiveOutputs`` of the last frame; None while the
+        settings fly the baseline (``ada_controller`` 0)."""
         self.eeprom_defaults = False
         self.calibration_fault = False
         self.pressure_ok = True
@@ -262,6 +272,9 @@ class Firmware:
             self.motor_test_active = True
         elif kind == mk_serial.REQ_RESET:
             self.reset_requested = True
+        elif kind == mk_serial.REQ_ADAPT:
+            self.ftc.serial_on = req.adapt != 0
+            self.mcu.log(f"adaptation {'on' if req.adapt else 'off'} (serial 'f')")
         elif kind == mk_serial.REQ_VISION:
             self.vision = req.vision
             self.vision_ms = self.timing.stopwatch_start()
@@ -276,6 +289,11 @@ class Firmware:
 
     def apply_settings(self, s: Settings) -> None:
         self.settings = s
+        self.ftc.apply_settings(s)
+
+    def ftc_payload(self) -> bytes:
+        """FtcStatus ('F'): the adaptive law's estimates (``firmware.ftc.Ftc.telemetry``)."""
+        return build_payload("F", self.ftc.telemetry())
 
     def hardware_error(self) -> list[int]:
         """The five hardware-error bytes of 'V' (layout in ``protocol.messages.VersionInfo``)."""
@@ -412,15 +430,20 @@ class Firmware:
         yield costs.COST_INIT_STEP
         # 4: settings
         self._step(4)
-        settings, problem, cycles = self.eeprom.load()
+        settings, problem, migrated, cycles = self.eeprom.load(self.options.adaptive_factory)
         yield cycles
-        self.settings = settings
+        self.apply_settings(settings)
         if problem:
             self.eeprom_defaults = True
             m.log(f"WARNING: {problem}; factory defaults loaded")
             self.eeprom.store(settings)
+        elif migrated:
+            m.log(migrated)
+            self.eeprom.store(settings)
         else:
             m.log("settings ok (CRC verified)")
+        if settings.ada_controller:
+            m.log(f"adaptive law flies (adaptation {'on' if settings.ada_enable else 'off'})")
         # 5: R/C
         self.rc.init()
         self._step(5)
@@ -615,7 +638,7 @@ class Firmware:
             yield costs.COST_STEP7_TWI_START
             self._twi_step()
             # 8: serial output
-            cost, frame = self.serial.output(self.debug_payload)
+            cost, frame = self.serial.output(self.debug_payload, self.ftc_payload)
             yield cost
             if frame is not None:
                 self.uart.queue_frame(frame)
@@ -679,6 +702,25 @@ class Firmware:
         self.law_out = out
         if self.law_hook is not None:
             self.law_hook(inputs, state, out, self.law_state)
+        ada_cost = 0
+        if st.ada_controller:
+            # the adaptive law (chapter 3): its mixer 3.42 flies from the next frame
+            ftc = self.ftc
+            rc_ok = not self.modes.rc_lost
+            ch = st.ch_adaptive
+            ftc.rc_switch(st, rc_ok, self.rc.stick(ch) if rc_ok and ch <= 15 else 0)
+            self.law_state = ftc.step(
+                (inputs.gyro_roll, inputs.gyro_pitch, inputs.gyro_yaw),
+                inputs.acc_z,
+                out,
+                self.law_state,
+                running,
+                inputs.in_air != 0,
+            )
+            self.adaptive_out = ftc.out
+            ada_cost = costs.COST_STEP6_ADAPTIVE
+        else:
+            self.adaptive_out = None
         if running:
             self.setpoints = [
                 out.motor1,
@@ -692,7 +734,7 @@ class Firmware:
             self.setpoints = list(self.motor_test)
         else:
             self.setpoints = [0] * 6
-        return costs.COST_STEP5_ESTIMATE + costs.COST_STEP6_LAW
+        return costs.COST_STEP5_ESTIMATE + costs.COST_STEP6_LAW + ada_cost
 
     def _twi_step(self) -> None:
         """Step 7: report the last round, then start the next (setpoints or a parameter write)."""

@@ -43,6 +43,9 @@ Rules:
 * ``R``: reset through the watchdog (``REQ_RESET``), honoured only while the
   motors are off.
 * ``b``: vision estimate (``REQ_VISION``), answered with ``E`` (status).
+* ``f``: FtcStatus ``F`` (the adaptive law's estimates) every ``interval`` x 10 ms,
+  0 stops, lapsing like ``d``; ``adapt`` 0 / 1 switches adaptation off / on
+  (``REQ_ADAPT``), 255 leaves it. A due ``D`` goes before a due ``F``.
 """
 
 from __future__ import annotations
@@ -101,6 +104,10 @@ REQ_RESET: Final = 6
 """'R' allowed: watchdog reset."""
 REQ_VISION: Final = 7
 """'b': adopt ``vision``, then answer with :meth:`MkSerial.answer_status`."""
+REQ_ADAPT: Final = 8
+"""'f' with adapt 0 or 1: the serial adaptation switch (``Request.adapt``)."""
+ADAPT_UNCHANGED: Final = 255
+"""'f' adapt value that leaves the switch as it is."""
 
 BLCTRL_OK: Final[int] = BlCtrlResult["ok"]
 BLCTRL_ABSENT: Final[int] = BlCtrlResult["absent"]
@@ -142,6 +149,8 @@ class Request:
         """``REQ_SETTINGS_WRITE``: the validated block."""
         self.vision: VisionPose | None = None
         """``REQ_VISION``: the estimate."""
+        self.adapt: int = 0
+        """``REQ_ADAPT``: 0 adaptation off, 1 on."""
 
 
 class MkSerial:
@@ -174,6 +183,11 @@ class MkSerial:
         self.debug_last_request: int = 0
         self.debug_pending: bool = False
         self.debug_sent: int = 0
+        self.ftc_interval_ms: int = 0
+        self.ftc_deadline: int = 0
+        self.ftc_last_request: int = 0
+        self.ftc_pending: bool = False
+        self.ftc_sent: int = 0
         self.settings_pending_reply: bool = False
         self.status_sequence: int = 0
 
@@ -239,6 +253,13 @@ class MkSerial:
             self.debug_interval_ms = 0
             self.debug_pending = False
             self.log("debug subscription lapsed (no 'd' for 4 s)")
+        if (
+            self.ftc_interval_ms
+            and self.timing.stopwatch_ms(self.ftc_last_request) >= DEBUG_LAPSE_MS
+        ):
+            self.ftc_interval_ms = 0
+            self.ftc_pending = False
+            self.log("FTC subscription lapsed (no 'f' for 4 s)")
 
     def refuse(self) -> None:
         """Count a command that decoded but is not acted on."""
@@ -283,6 +304,8 @@ class MkSerial:
             else:
                 self.debug_pending = False
             return None
+        if cmd == "f":
+            return self._ftc_request(f)
         if cmd == "q":
             if f.index != 0:
                 self.refuse()
@@ -313,6 +336,24 @@ class MkSerial:
         # a letter the FlightCtrl does not take (layouts exist for it)
         self.refuse()
         return None
+
+    def _ftc_request(self, fields: Any) -> Request | None:
+        """'f': the FtcStatus subscription, and the serial adaptation switch."""
+        if fields.adapt not in (0, 1, ADAPT_UNCHANGED):
+            self.refuse()
+            return None
+        t = self.timing
+        self.ftc_last_request = t.stopwatch_start()
+        self.ftc_interval_ms = fields.interval * DEBUG_INTERVAL_UNIT_MS
+        if fields.interval:
+            self.ftc_deadline = t.set_delay(0)
+        else:
+            self.ftc_pending = False
+        if fields.adapt == ADAPT_UNCHANGED:
+            return None
+        req = Request(REQ_ADAPT)
+        req.adapt = int(fields.adapt)
+        return req
 
     def _settings_write(self, fields: Any) -> Request | None:
         values = {name: int(fields[name]) for name in eeprom.SETTINGS_FIELDS}
@@ -420,12 +461,16 @@ class MkSerial:
         )
 
     # --- step 8 ----------------------------------------------------------------
-    def output(self, debug_payload: Callable[[], bytes]) -> tuple[int, bytes | None]:
+    def output(
+        self,
+        debug_payload: Callable[[], bytes],
+        ftc_payload: Callable[[], bytes] | None = None,
+    ) -> tuple[int, bytes | None]:
         """Main-loop step 8, first part: ``(cycles, frame)``, the next frame to send or None.
 
-        ``debug_payload`` builds the DebugOut payload; it is called only when a
-        DebugOut goes out. The caller yields the cycles and then hands the
-        frame to the transmitter.
+        ``debug_payload`` / ``ftc_payload`` build the DebugOut / FtcStatus payloads;
+        each is called only when its frame goes out. The caller yields the cycles
+        and then hands the frame to the transmitter.
         """
         t = self.timing
         if self.debug_interval_ms and t.check_delay(self.debug_deadline):
@@ -435,6 +480,10 @@ class MkSerial:
             self.debug_deadline = (
                 nxt if not t.check_delay(nxt) else t.set_delay(self.debug_interval_ms)
             )
+        if self.ftc_interval_ms and t.check_delay(self.ftc_deadline):
+            self.ftc_pending = True
+            nxt = wrapu16(self.ftc_deadline + self.ftc_interval_ms)
+            self.ftc_deadline = nxt if not t.check_delay(nxt) else t.set_delay(self.ftc_interval_ms)
         if not self.uart.can_queue():
             return costs.COST_STEP8_IDLE, None
         if self.answers:
@@ -443,6 +492,10 @@ class MkSerial:
             self.debug_pending = False
             cmd, payload = "D", debug_payload()
             self.debug_sent = wrapu16(self.debug_sent + 1)
+        elif self.ftc_pending and ftc_payload is not None:
+            self.ftc_pending = False
+            cmd, payload = "F", ftc_payload()
+            self.ftc_sent = wrapu16(self.ftc_sent + 1)
         else:
             return costs.COST_STEP8_IDLE, None
         frame = encode_frame(ADDR_FC, cmd, payload)

@@ -171,7 +171,7 @@ BlCtrlParamsReply.__doc__ = (
 SettingsRequest = Struct("index" / Int8ul)
 SettingsRequest.__doc__ = "'q': read settings block ``index`` (0: the active block)."
 
-Settings = Struct(
+_SETTINGS_V1_FIELDS = (
     "index" / Int8ul,
     "version" / Int8ul,
     "rc_receiver" / Int8ul,
@@ -191,19 +191,42 @@ Settings = Struct(
     "debug_checksum" / Int8ul,
     "reserved" / Int8ul,
 )
-Settings.__doc__ = """'Q' (from the FlightCtrl) and 's' (to it): one settings block, kept in EEPROM with a CRC.
+SettingsV1 = Struct(*_SETTINGS_V1_FIELDS)
+SettingsV1.__doc__ = """The version-1 settings block (23 bytes; no longer a message): what an
+EEPROM written before the adaptive settings holds. The FlightCtrl migrates it to version 2
+at boot (``firmware.eeprom``)."""
+
+Settings = Struct(
+    *_SETTINGS_V1_FIELDS,
+    "ada_controller" / Int8ul,
+    "ada_enable" / Int8ul,
+    "ch_adaptive" / Int8ul,
+    "ada_gamma_q8" / Int16ul,
+    "ada_eps_ru" / Int16ul,
+    "ada_lambda_min_q14" / Int16ul,
+    "ada_lambda_max_q14" / Int16ul,
+    "ada_abandon_q14" / Int16ul,
+)
+Settings.__doc__ = """'Q' (from the FlightCtrl) and 's' (to it): one settings block (version 2), kept in EEPROM with a CRC.
 
 rc_receiver 0 PPM, 1 S.Bus; ch_*: receiver channel (0-based) of each function;
 motor_idle_setpoint / motor_max_setpoint: BL-Ctrl setpoint while running (0..255);
 failsafe_timeout_ms: R/C silence before the failsafe; failsafe_throttle: throttle
 (0..1000) the failsafe descends with; low_battery_mv_per_cell: warning threshold;
 stick_angle_cdeg: tilt at full roll/pitch stick (0.01 deg); stick_yaw_rate_cdeg_s:
-yaw rate at full yaw stick; debug_checksum 0 mk, 1 crc16 (reserved for later); reserved 0."""
+yaw rate at full yaw stick; debug_checksum 0 mk, 1 crc16 (reserved for later); reserved 0.
+Adaptive law (chapter 3, docs/control.md): ada_controller 0 baseline mixer, 1 the adaptive
+law's mixer 3.42 flies; ada_enable 1 adaptation on at power-up, 0 frozen (estimates held);
+ch_adaptive: receiver channel of the adaptation switch (255 none); ada_gamma_q8: gamma,
+1/s Q8; ada_eps_ru: eps of 3.10 in units of 32 (rad/s)^2; ada_lambda_min_q14 /
+ada_lambda_max_q14: clamps of lambda_hat, Q14; ada_abandon_q14: abandonment threshold, Q14.
+The gains, eps, clamps and threshold are compiled into the adaptive unit today: the
+FlightCtrl accepts only its compiled values (docs/control.md)."""
 
 #: Inclusive range of every settings field the FlightCtrl accepts ('s' outside -> refused).
 SETTINGS_LIMITS: dict[str, tuple[int, int]] = {
     "index": (0, 0),
-    "version": (1, 1),
+    "version": (2, 2),
     "rc_receiver": (0, 1),
     "ch_roll": (0, 15),
     "ch_pitch": (0, 15),
@@ -220,12 +243,20 @@ SETTINGS_LIMITS: dict[str, tuple[int, int]] = {
     "stick_yaw_rate_cdeg_s": (1000, 36000),
     "debug_checksum": (0, 0),
     "reserved": (0, 0),
+    "ada_controller": (0, 1),
+    "ada_enable": (0, 1),
+    "ch_adaptive": (0, 255),
+    "ada_gamma_q8": (1, 4096),
+    "ada_eps_ru": (1, 32767),
+    "ada_lambda_min_q14": (0, 16384),
+    "ada_lambda_max_q14": (16384, 32767),
+    "ada_abandon_q14": (0, 16384),
 }
 
 #: Factory settings (what a blank or corrupt EEPROM falls back to).
 SETTINGS_DEFAULTS: dict[str, int] = {
     "index": 0,
-    "version": 1,
+    "version": 2,
     "rc_receiver": 1,
     "ch_roll": 0,
     "ch_pitch": 1,
@@ -242,6 +273,14 @@ SETTINGS_DEFAULTS: dict[str, int] = {
     "stick_yaw_rate_cdeg_s": 9000,
     "debug_checksum": 0,
     "reserved": 0,
+    "ada_controller": 0,
+    "ada_enable": 1,
+    "ch_adaptive": 255,
+    "ada_gamma_q8": 512,
+    "ada_eps_ru": 659,
+    "ada_lambda_min_q14": 0,
+    "ada_lambda_max_q14": 24576,
+    "ada_abandon_q14": 1638,
 }
 
 SettingsResult = {"accepted": 0, "refused": 1}
@@ -254,6 +293,32 @@ SettingsReply = Struct(
 )
 SettingsReply.__doc__ = """'S': answer to 's': result 0 accepted, 1 refused; field: index of the
 offending field in the Settings layout (255 when none); reason: ASCII, space padded."""
+
+FtcRequest = Struct("interval" / Int8ul, "adapt" / Int8ul)
+FtcRequest.__doc__ = """'f': subscribe to FtcStatus ('F') every ``interval`` x 10 ms (0 stops), and
+switch adaptation: ``adapt`` 0 off (estimates frozen), 1 on, 255 unchanged.
+
+The subscription lapses 4,000 ms after the last 'f' unless renewed (as 'd')."""
+
+FtcStatus = Struct(
+    "lambda_q14" / Array(MOTORS, Int16sl),
+    "rotor" / Int8ul,
+    "flags" / Int8ul,
+    "state" / Int8ul,
+    "abandoned" / Int8ul,
+    "e_uk" / Int16sl,
+    "e_un" / Int16sl,
+)
+FtcStatus.__doc__ = """'F': the adaptive law (chapter 3) from the FlightCtrl, 20 bytes.
+
+lambda_q14: effectiveness estimates lambda_hat of rotors 1..6, Q14 (16384 = 1); rotor: the
+rotor h(e) chose this frame, 1..6 (0 when disarmed or the adaptive law is not flying);
+flags: the adaptive law's AFLAG bits (1 adapted, 2 mixer published, 4 singular, 8 mixer
+entry clipped, 16 estimate at a clamp); state: bit0 the adaptive law flies (ada_controller),
+bit1 adaptation enabled (setting, serial and R/C switch together), bit2 the serial switch
+('f' adapt), bit3 the R/C switch (1 when no channel is set), bit4 armed, bit5 in the air,
+bit6 the mixer saturated (gate closed); abandoned: bit i-1 = rotor i abandoned; e_uk, e_un:
+the chosen rotor's and the other five's error contributions, units of 32 (rad/s)^2."""
 
 MotorTest = Struct("setpoint" / Array(MOTORS, Int8ul))
 MotorTest.__doc__ = (
@@ -300,6 +365,8 @@ _SPECS = [
     MessageSpec("s", TO_FC, "SettingsWrite", Settings),
     MessageSpec("S", FROM_FC, "SettingsReply", SettingsReply),
     MessageSpec("t", TO_FC, "MotorTest", MotorTest),
+    MessageSpec("f", TO_FC, "FtcRequest", FtcRequest),
+    MessageSpec("F", FROM_FC, "FtcStatus", FtcStatus),
     MessageSpec("R", TO_FC, "Reset", Reset),
 ]
 
