@@ -42,6 +42,8 @@ from ground_station.debugstream import TimedDecoder
 from protocol.framing import ADDR_FC, BAUD_NOMINAL, Frame, encode_frame
 from protocol.messages import FROM_FC, Message, MessageError, build_payload, parse_frame
 
+#: 'f' adapt value that leaves the FlightCtrl's adaptation switch unchanged.
+FTC_ADAPT_UNCHANGED = 255
 #: The FlightCtrl drops a debug subscription this long after the last 'd' (s).
 DEBUG_LAPSE_S = 4.0
 #: How often the link renews an active debug subscription (s): well inside the lapse.
@@ -108,6 +110,8 @@ class Link:
         self._handlers: dict[str, list[Handler]] = defaultdict(list)
         self._any_handlers: list[Handler] = []
         self._debug_interval: int | None = None  # 10 ms units while subscribed
+        self._ftc_interval: int | None = None  # 'f' (FtcStatus), 10 ms units while subscribed
+        self._last_ftc_renew_ns = 0
         self._last_renew_ns = 0
         self._last_rx_ns = 0
         self._quiet_reported = False
@@ -197,6 +201,8 @@ class Link:
         self.status(f"link: {self.url} back after {away:.1f} s")
         if self._debug_interval is not None:
             self._renew()
+        if self._ftc_interval is not None:
+            self._renew_ftc()
         return True
 
     # -- sending ----------------------------------------------------------
@@ -362,15 +368,36 @@ class Link:
         self._debug_interval = None
         self.send("d", build_payload("d", interval=0))
 
+    def subscribe_ftc(self, interval_10ms: int) -> None:
+        """Subscribe to FtcStatus ('F') every ``interval_10ms`` x 10 ms and keep it alive
+        (the 'f' it sends leaves the FlightCtrl's adaptation switch as it is)."""
+        if not 1 <= interval_10ms <= 255:
+            raise ValueError(f"FTC interval {interval_10ms} outside 1..255 (x 10 ms)")
+        self._ftc_interval = interval_10ms
+        self._renew_ftc()
+
+    def unsubscribe_ftc(self) -> None:
+        """Stop renewing and ask the FlightCtrl to stop the 'F' stream."""
+        self._ftc_interval = None
+        self.send("f", build_payload("f", interval=0, adapt=FTC_ADAPT_UNCHANGED))
+
+    def _renew_ftc(self) -> None:
+        assert self._ftc_interval is not None
+        self._last_ftc_renew_ns = self.now_ns()
+        self.send("f", build_payload("f", interval=self._ftc_interval, adapt=FTC_ADAPT_UNCHANGED))
+
     def _renew(self) -> None:
         assert self._debug_interval is not None
         self._last_renew_ns = self.now_ns()
         self.send("d", build_payload("d", interval=self._debug_interval))
 
     def _keepalive(self) -> None:
+        period = int(RENEW_INTERVAL_S * 1e9)
+        if self._ftc_interval is not None and self.now_ns() - self._last_ftc_renew_ns >= period:
+            self._renew_ftc()
         if self._debug_interval is None:
             return
-        if self.now_ns() - self._last_renew_ns >= int(RENEW_INTERVAL_S * 1e9):
+        if self.now_ns() - self._last_renew_ns >= period:
             self._renew()
 
 

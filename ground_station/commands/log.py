@@ -9,6 +9,7 @@ from typing import IO
 
 from ground_station.capture import CaptureError, CaptureWriter
 from ground_station.debugstream import DebugCsvWriter, DebugRow, DebugTable, debug_row
+from ground_station.ftcstream import ftc_row, write_ftc_header, write_ftc_row
 from ground_station.link import Link, LinkError, Received, interval_for_rate
 from protocol.cli_support import CliError, silence_stdout
 from protocol.messages import DEBUG_CHANNELS
@@ -47,6 +48,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--out", metavar="FILE.csv", help="CSV output (default: stdout)")
     parser.add_argument("--capture", metavar="FILE", help="record every byte to this capture")
+    parser.add_argument(
+        "--ftc-out",
+        metavar="FILE.csv",
+        help="also subscribe to the adaptive law's FtcStatus ('F') and write its rows here",
+    )
+    parser.add_argument(
+        "--ftc-rate",
+        type=float,
+        default=10.0,
+        metavar="HZ",
+        help="FtcStatus frames per second to request with --ftc-out (default 10: 340 bytes/s)",
+    )
     parser.add_argument(
         "--quiet", action="store_true", help="no live status on stderr (messages still appear)"
     )
@@ -107,6 +120,12 @@ def run(args: argparse.Namespace) -> int:
         raise CliError(f"--rate: {exc}") from None
     if args.seconds is not None and not args.seconds > 0:
         raise CliError(f"--seconds {args.seconds} must be positive")
+    ftc_interval = None
+    if args.ftc_out:
+        try:
+            ftc_interval = interval_for_rate(args.ftc_rate)
+        except ValueError as exc:
+            raise CliError(f"--ftc-rate: {exc}") from None
     status = _Status(enabled=not args.quiet)
     capture = None
     if args.capture:
@@ -125,11 +144,30 @@ def run(args: argparse.Namespace) -> int:
     else:
         out = sys.stdout
     where = args.out or "stdout"
+    ftc_file: IO[str] | None = None
+    if args.ftc_out:
+        try:
+            ftc_file = open(args.ftc_out, "w", newline="")  # noqa: SIM115 - closed below
+        except OSError as exc:
+            if capture:
+                capture.close()
+            if out is not sys.stdout:
+                out.close()
+            raise CliError(f"cannot write {args.ftc_out}: {exc.strerror or exc}") from None
     link = Link(args.url, capture=capture, status=status.message)
     error: str | None = None
     broken_pipe = False
+    if ftc_file is not None and ftc_interval is not None:
+        ftc_writer = write_ftc_header(ftc_file)
+
+        def on_ftc(rec: Received) -> None:
+            row = ftc_row(rec.t_ns, rec.frame)
+            if row is not None:
+                write_ftc_row(ftc_writer, row)
+
+        link.on("F", on_ftc)
     try:
-        return _log(link, args, interval, out, status)
+        return _log(link, args, interval, out, status, ftc_interval)
     except (CliError, CaptureError) as exc:
         error = str(exc)
     except BrokenPipeError:
@@ -140,6 +178,11 @@ def run(args: argparse.Namespace) -> int:
         # Close everything even after an error, then report the first error only:
         # a close that fails after a failed write must not mask the reason.
         link.close()
+        if ftc_file is not None:
+            try:
+                ftc_file.close()
+            except OSError as exc:
+                error = error or f"cannot write {args.ftc_out}: {exc.strerror or exc}"
         if capture:
             try:
                 capture.close()
@@ -159,7 +202,14 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _log(link: Link, args: argparse.Namespace, interval: int, out: IO[str], status: _Status) -> int:
+def _log(
+    link: Link,
+    args: argparse.Namespace,
+    interval: int,
+    out: IO[str],
+    status: _Status,
+    ftc_interval: int | None = None,
+) -> int:
     writer = DebugCsvWriter(out)
     columns: list[str] = []
     early: list[DebugRow] = []  # DebugOut received before the labels were known
@@ -198,6 +248,8 @@ def _log(link: Link, args: argparse.Namespace, interval: int, out: IO[str], stat
     start = time.monotonic()
     deadline = None if args.seconds is None else start + args.seconds
     link.subscribe_debug(interval)
+    if ftc_interval is not None:
+        link.subscribe_ftc(ftc_interval)
     interrupted = False
     try:
         while deadline is None or time.monotonic() < deadline:
@@ -213,6 +265,8 @@ def _log(link: Link, args: argparse.Namespace, interval: int, out: IO[str], stat
     writer.flush()
     if link.connected:
         link.unsubscribe_debug()
+        if ftc_interval is not None:
+            link.unsubscribe_ftc()
     status.update(_status_line(link, rows, time.monotonic() - start), force=True)
     status.finish()
     where = args.out or "stdout"

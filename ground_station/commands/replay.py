@@ -19,6 +19,7 @@ from ground_station.debugstream import (
     stream_stats,
     write_table_csv,
 )
+from ground_station.ftcstream import LAMBDA_ONE, FtcRow, ftc_rows
 from ground_station.reemit import PtyEmitter, ReemitError
 from protocol.cli_support import CliError, silence_stdout
 
@@ -30,7 +31,9 @@ Read CAPTURE (written by `fcgs log --capture`, or a plain raw-byte file such as
 
   --csv OUT      one row per DebugOut: t_s (receive time, s) + 32 labelled values
                  (the same CSV `fcgs log` wrote live for the same run)
-  --plot OUT.png chosen --channels against time (matplotlib)
+  --plot OUT.png chosen --channels against time (matplotlib), plus a panel of
+                 the adaptive law's lambda_hat (rotors 1..6) when the capture
+                 holds FtcStatus ('F') frames
   --stats        frames by command, checksum errors, gaps, effective rate
                  (the default when nothing else is asked)
   --to-pty       re-emit the received bytes on a new virtual serial port with
@@ -99,7 +102,7 @@ def _replay(args: argparse.Namespace, contents: CaptureContents) -> int:
     if args.csv:
         _write_csv(table, args.csv)
     if args.plot:
-        _plot(table, args.plot, args.channels)
+        _plot(table, args.plot, args.channels, ftc_rows(contents))
     if args.stats or args.json or not (args.csv or args.plot):
         frames, counters = decode_capture(contents, Direction.RX)
         tx, _ = decode_capture(contents, Direction.TX)
@@ -148,7 +151,9 @@ def resolve_channels(columns: list[str], wanted: list[str] | None) -> list[int]:
     return out
 
 
-def _plot(table: DebugTable, path: str, wanted: list[str] | None) -> None:
+def _plot(
+    table: DebugTable, path: str, wanted: list[str] | None, ftc: list[FtcRow] | None = None
+) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -159,12 +164,21 @@ def _plot(table: DebugTable, path: str, wanted: list[str] | None) -> None:
     if not table.rows:
         raise CliError("no DebugOut frames in the capture: nothing to plot")
     t = [r[ROW_T] / 1e9 for r in table.rows]
-    fig, axes = plt.subplots(len(chans), 1, sharex=True, figsize=(9, 1.8 * len(chans) + 0.8))
-    if len(chans) == 1:
+    panels = len(chans) + (1 if ftc else 0)
+    fig, axes = plt.subplots(panels, 1, sharex=True, figsize=(9, 1.8 * panels + 0.8))
+    if panels == 1:
         axes = [axes]
-    for ax, ch in zip(axes, chans, strict=True):
+    for ax, ch in zip(axes, chans, strict=False):
         ax.plot(t, [r[ROW_ANALOG + ch] for r in table.rows], linewidth=0.8)
         ax.set_ylabel(columns[1 + ch], fontsize=8)
+        ax.grid(True, alpha=0.3)
+    if ftc:
+        ax = axes[-1]
+        tf = [r[0] / 1e9 for r in ftc]
+        for i in range(6):
+            ax.plot(tf, [r[1 + i] / LAMBDA_ONE for r in ftc], linewidth=0.8, label=f"rotor {i + 1}")
+        ax.set_ylabel("lambda_hat ('F')", fontsize=8)
+        ax.legend(fontsize=6, ncol=6, loc="lower left")
         ax.grid(True, alpha=0.3)
     axes[-1].set_xlabel(f"{TIME_COLUMN} (receive time, s)")
     fig.tight_layout()

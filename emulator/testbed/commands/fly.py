@@ -39,6 +39,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--plot", action="store_true", help="also write PNG figures")
     parser.add_argument(
+        "--controller",
+        metavar="NAME",
+        help="baseline, adaptive or adaptive-frozen (default: the scenario's); the firmware "
+        "is built with the matching factory settings (docs/control.md)",
+    )
+    parser.add_argument(
         "--pty",
         action="store_true",
         help="expose USART0 on a pseudo-terminal and pace to real time (prints 'serial: <path>')",
@@ -71,6 +77,11 @@ def run(args: argparse.Namespace) -> int:
     seconds = _args.seconds("--seconds", args.seconds)
     speed = _args.speed("--speed", args.speed, allow_max=False)
     seed = _args.seed("--seed", args.seed)
+    from emulator.testbed.flight.scenarios import CONTROLLERS
+
+    controller = scenario.controller if args.controller is None else args.controller
+    if controller not in CONTROLLERS:
+        raise CliError(f"--controller must be one of {', '.join(CONTROLLERS)}, got {controller!r}")
     out_dir: Path = args.out if args.out is not None else Path("runs") / scenario.name
     _args.check_output_dir("--out", out_dir)  # before the flight, not after it
     total = scenario.default_seconds if seconds is None else seconds
@@ -102,6 +113,7 @@ def run(args: argparse.Namespace) -> int:
             sensor_noise=scenario.sensor_noise,
             strict=True if args.strict else None,
             pty=args.pty,
+            controller=controller,
             **rig_kwargs,
         )
     except (OSError, ValueError) as exc:

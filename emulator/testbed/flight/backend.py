@@ -26,12 +26,23 @@ from emulator.host.bridges import PtyBridge
 from emulator.testbed import rig as rig_mod
 from emulator.testbed.flight.pilot import PilotSticks
 from emulator.testbed.flight.scenarios import PlantEventSpec
+from firmware import eeprom as fw_eeprom
+from firmware import main as fw_main
 from plant import events as pev
 
 _AXES = {"x": 0, "y": 1, "z": 2}
 RC_UPDATE_S = 0.002
 """How often the pilot's sticks are handed to the rig's receiver model, s (its frames
 come every 14 ms (S.Bus), so a frame's sticks are at most 2 ms old)."""
+
+
+CONTROLLER_FACTORY = {
+    "baseline": fw_eeprom.CONTROLLER_BASELINE,
+    "adaptive": fw_eeprom.CONTROLLER_ADAPTIVE,
+    "adaptive-frozen": fw_eeprom.CONTROLLER_ADAPTIVE_FROZEN,
+}
+"""Controller name -> the firmware build option ``BuildOptions.adaptive_factory`` (the
+factory settings of a blank EEPROM; the emulated board boots with a blank one)."""
 
 
 def plant_event(spec: PlantEventSpec, t_abs_s: float) -> pev.Event:
@@ -59,10 +70,23 @@ class RigBackend:
         sensor_noise: bool = True,
         strict: bool | None = None,
         pty: bool = False,
+        controller: str = "baseline",
         **rig_kwargs: Any,
     ) -> None:
         if strict is not None:  # None: the rig's default (its fastest exact mode)
             rig_kwargs["strict"] = strict
+        if controller not in CONTROLLER_FACTORY:
+            raise ValueError(
+                f"controller must be one of {', '.join(CONTROLLER_FACTORY)}, got {controller!r}"
+            )
+        self.controller = controller
+        """The controller the firmware was built for (its factory adaptive settings)."""
+        if controller != "baseline":
+            if rig_kwargs.get("options") is not None:
+                raise ValueError("give either controller or options, not both")
+            rig_kwargs["options"] = fw_main.BuildOptions(
+                adaptive_factory=CONTROLLER_FACTORY[controller]
+            )
         self.rig = rig_mod.Rig(seed=seed, sensor_noise=sensor_noise, **rig_kwargs)
         self.strict = bool(self.rig.strict)
         """Whether every interrupt is dispatched individually (the rig's only mode so far)."""

@@ -296,6 +296,7 @@ def fly(
         },
     )
     summary = summarize(scenario, traj, counters, plant_crashed=backend.plant_crashed())
+    summary["controller"] = getattr(backend, "controller", "baseline")
     return FlightResult(scenario, seed, summary, traj, fl.trace, fl.tx_bytes, fl.tx_cycles, f)
 
 

@@ -89,6 +89,10 @@ class PlantEventSpec:
         )
 
 
+Controller = Literal["baseline", "adaptive", "adaptive-frozen"]
+CONTROLLERS: tuple[str, ...] = ("baseline", "adaptive", "adaptive-frozen")
+"""The controllers a scenario or ``fcemu fly --controller`` can name."""
+
 Signal = Literal["position", "horizontal", "altitude", "roll", "pitch", "yaw", "tilt"]
 
 
@@ -126,6 +130,11 @@ class Scenario:
     expect_stable: bool = True
     notes: str = ""
     extra: dict[str, float] = field(default_factory=dict)
+    controller: Controller = "baseline"
+    """The FlightCtrl's controller (:data:`CONTROLLERS`): "baseline" (the LQG law and its
+    fixed mixer), "adaptive" (the chapter-3 law's mixer 3.42 with adaptation on) or
+    "adaptive-frozen" (the same path with adaptation off, THESIS_GAPS EXP-14 / 7.2.1);
+    ``fcemu fly --controller`` overrides it."""
 
     @property
     def trial_start_s(self) -> float:
