@@ -1,0 +1,257 @@
+"""The adaptive law on the FlightCtrl: gates, switches, settings v2, the 'F' telemetry, the
+``--controller`` flights (issue 16 items 2, 4, 5, 7).
+
+Rig-level tests boot the emulated board (about 2 emulated seconds, no flight); the
+flight tests fly the hover scenario for a few emulated seconds after take-off.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from emulator.testbed.cli import main as fcemu_main
+from emulator.testbed.rig import Rig
+from firmware import eeprom
+from firmware import law_constants as LC
+from firmware.ftc import STATE_ENABLED, STATE_RC_ON, STATE_SERIAL_ON, Ftc
+from firmware.law.adaptive import AFLAG_ADAPTED
+from firmware.law.step import MIX_FIELDS, law_reset
+from firmware.law.structs import LawOutputs
+from firmware.main import BuildOptions
+from protocol.framing import BAUD_NOMINAL, FrameDecoder, frame_length
+from protocol.messages import SETTINGS_DEFAULTS, SettingsV1, build_frame, parse_frame, spec_for
+
+BOOT_S = 2.5
+"""Emulated seconds until initialisation is done (boot, calibration, pressure range)."""
+HOVER_W2_Q4 = 210794 * 16 // 10  # about omega_hover^2 (rad/s)^2, Q4
+
+
+def _rig(tmp_path=None, image: bytes | None = None, factory: int = 1) -> Rig:
+    path = None
+    if image is not None:
+        path = tmp_path / "eeprom.bin"
+        path.write_bytes(image + b"\xff" * (4096 - len(image)))
+    return Rig(seed=1, eeprom_path=path, options=BuildOptions(adaptive_factory=factory))
+
+
+def _frames(data: bytes) -> list:
+    dec = FrameDecoder()
+    return [parse_frame(f, "from_fc") for f in dec.feed(data) if f.command in "FQS"]
+
+
+# --- unit level: the gate ------------------------------------------------------------
+
+
+def _hover_out(flags: int = 0) -> LawOutputs:
+    o = LawOutputs()
+    for i in range(6):
+        setattr(o, f"w2_q4_{i + 1}", HOVER_W2_Q4 + 4000 * i)
+    o.flags = flags
+    return o
+
+
+def _run_ftc(ftc: Ftc, frames: int, flags: int = 0, in_air: bool = True) -> None:
+    st = law_reset()
+    for n in range(frames):
+        # a lost rotor's worth of roll and a heave error: the gate alone decides
+        st = ftc.step((40 * (n & 1), 0, 0), 300, _hover_out(flags), st, True, in_air)
+
+
+def test_adaptation_runs_only_with_every_gate_open():
+    open_ = Ftc()
+    _run_ftc(open_, 64)
+    assert open_.out is not None and open_.out.flags & AFLAG_ADAPTED
+    assert open_.out.lam_q14_1 != 1 << 14
+    for kw in ({"flags": 1}, {"flags": 4}, {"in_air": False}):
+        ftc = Ftc()
+        _run_ftc(ftc, 64, **kw)
+        assert ftc.out is not None and not ftc.out.flags & AFLAG_ADAPTED, kw
+        assert [getattr(ftc.out, f"lam_q14_{i + 1}") for i in range(6)] == [1 << 14] * 6, kw
+    off = Ftc()
+    off.serial_on = False
+    _run_ftc(off, 64)
+    assert off.out is not None and off.out.lam_q14_1 == 1 << 14
+    assert not off.status & STATE_ENABLED
+
+
+def test_the_adaptive_mixer_is_copied_into_a_new_law_state():
+    ftc = Ftc()
+    st = law_reset()
+    new = ftc.step((0, 0, 0), 0, _hover_out(), st, True, True)
+    assert new is not st
+    assert [getattr(new, n) for n in MIX_FIELDS] == [getattr(ftc.out, n) for n in MIX_FIELDS]
+    assert [getattr(st, n) for n in MIX_FIELDS] == list(LC.MIXERS[:24])
+
+
+def test_rc_switch_follows_its_channel_and_holds_while_rc_is_lost():
+    ftc = Ftc()
+    st = eeprom.defaults(eeprom.CONTROLLER_ADAPTIVE)
+    ftc.rc_switch(st, True, -1000)
+    assert ftc.rc_on  # no channel set: the switch is always on
+    st.ch_adaptive = 6
+    ftc.rc_switch(st, True, -1000)
+    assert not ftc.rc_on
+    ftc.rc_switch(st, False, 1000)
+    assert not ftc.rc_on  # held while the signal is lost
+    ftc.rc_switch(st, True, 1000)
+    assert ftc.rc_on
+
+
+# --- settings v2 -----------------------------------------------------------------------
+
+
+def test_compiled_adaptive_values_are_the_factory_settings():
+    for name, v in eeprom.ADAPTIVE_COMPILED.items():
+        assert SETTINGS_DEFAULTS[name] == v, name
+    assert eeprom.ADAPTIVE_COMPILED["ada_gamma_q8"] == 2 * 256  # thesis 7.2.1: gamma = 2
+
+
+def test_a_setting_the_build_does_not_honour_is_refused_with_a_reason():
+    values = eeprom.defaults().as_dict()
+    values["ada_gamma_q8"] = 1024
+    field, reason = eeprom.validate(values)
+    assert eeprom.SETTINGS_FIELDS[field] == "ada_gamma_q8"
+    assert reason == "fixed by build: 512"
+    values = eeprom.defaults().as_dict()
+    values["ch_adaptive"] = values["ch_throttle"]
+    assert eeprom.validate(values)[1] == "channel used twice"
+
+
+def _v1_image(**changes: int) -> bytes:
+    v1 = {k: SETTINGS_DEFAULTS[k] for k in (sc.name for sc in SettingsV1.subcons)}
+    v1.update(version=1, **changes)
+    body = bytes([eeprom.EEPROM_MAGIC]) + SettingsV1.build(v1)
+    c = eeprom.crc16(body)
+    return body + bytes([c >> 8, c & 0xFF])
+
+
+def test_a_version_1_eeprom_block_is_migrated_and_written_back(tmp_path):
+    rig = _rig(tmp_path, _v1_image(stick_angle_cdeg=3000, ch_pos_hold=7), factory=0)
+    rig.run_for(BOOT_S)
+    log = [s for _, s in rig.log_lines()]
+    assert any(s.startswith("settings v1 migrated to v2") for s in log), log
+    assert not rig.fw.eeprom_defaults
+    st = rig.fw.settings
+    assert (st.version, st.stick_angle_cdeg, st.ch_pos_hold, st.ada_controller) == (2, 3000, 7, 0)
+    image = (tmp_path / "eeprom.bin").read_bytes()[: eeprom.IMAGE_SIZE]
+    assert image == eeprom.make_image(st)
+
+
+def test_a_damaged_version_1_block_or_an_unknown_version_is_refused(tmp_path):
+    bad = bytearray(_v1_image())
+    bad[5] ^= 1
+    rig = _rig(tmp_path, bytes(bad))
+    rig.run_for(BOOT_S)
+    assert any("settings (version 1) CRC mismatch" in s for _, s in rig.log_lines())
+    assert rig.fw.eeprom_defaults
+    v9 = bytearray(_v1_image())
+    v9[2] = 9
+    rig = _rig(tmp_path, bytes(v9))
+    rig.run_for(BOOT_S)
+    assert any("settings version 9 unknown" in s for _, s in rig.log_lines())
+
+
+# --- the switches and the telemetry on the running firmware ------------------------------
+
+
+def test_serial_f_switches_adaptation_and_streams_ftc_status_within_budget():
+    rig = _rig()
+    tx = bytearray()
+    rig.on_usart0_tx(tx.append)
+    rig.run_for(BOOT_S)
+    ftc = rig.fw.ftc
+    assert ftc.serial_on and rig.fw.adaptive_out is not None
+    rig.usart0_write(build_frame("f", interval=10, adapt=0))
+    rig.run_for(0.2)
+    assert not ftc.serial_on and not ftc.status & STATE_ENABLED
+    start = len(tx)
+    rig.usart0_write(build_frame("f", interval=10, adapt=255))
+    rig.run_for(2.0)
+    assert not ftc.serial_on  # 255 leaves the switch
+    msgs = [m for m in _frames(bytes(tx[start:])) if m.command == "F"]
+    assert 19 <= len(msgs) <= 21  # 10 Hz
+    m = msgs[-1]
+    assert list(m.lambda_q14) == [1 << 14] * 6 and m.rotor == 0  # disarmed: reset
+    assert m.state & STATE_RC_ON and not m.state & STATE_SERIAL_ON
+    rig.usart0_write(build_frame("f", interval=10, adapt=1))
+    rig.run_for(0.2)
+    assert ftc.serial_on and ftc.status & STATE_ENABLED
+    # the budget: 34 bytes per frame at 10 Hz, under 6 % of the 57,600-baud line
+    per_s = frame_length(spec_for("F").size) * 10
+    assert per_s == 340 and per_s < 0.06 * BAUD_NOMINAL / 10
+
+
+def test_rc_switch_channel_turns_adaptation_off_and_on(tmp_path):
+    values = eeprom.defaults(eeprom.CONTROLLER_ADAPTIVE).as_dict()
+    values["ch_adaptive"] = 6
+    rig = _rig(tmp_path, eeprom.make_image(eeprom.Settings(values)))
+    rig.set_rc_channels([0, 0, -1000, 0, -1000, -1000, -1000])
+    rig.run_for(BOOT_S)
+    assert rig.fw.settings.ch_adaptive == 6 and not rig.fw.eeprom_defaults
+    assert not rig.fw.ftc.rc_on and not rig.fw.ftc.status & STATE_ENABLED
+    rig.set_rc_channels([0, 0, -1000, 0, -1000, -1000, 1000])
+    rig.run_for(0.2)
+    assert rig.fw.ftc.rc_on and rig.fw.ftc.status & STATE_ENABLED
+
+
+def test_the_ftc_status_message_round_trips():
+    ftc = Ftc()
+    _run_ftc(ftc, 40)
+    fields = ftc.telemetry()
+    dec = FrameDecoder()
+    (frame,) = dec.feed(build_frame("F", fields))
+    m = parse_frame(frame, "from_fc")
+    assert {k: (list(v) if k == "lambda_q14" else v) for k, v in m.fields.items()
+            if not k.startswith("_")} == fields  # fmt: skip
+
+
+# --- fcemu fly --controller ------------------------------------------------------------
+
+
+def test_fly_refuses_an_unknown_controller(capsys, tmp_path):
+    rc = fcemu_main(["fly", "--scenario", "hover", "--controller", "lqr", "--out", str(tmp_path)])
+    assert rc != 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--controller must be one of" in err[0]
+
+
+def _fly(controller: str, seconds: float) -> tuple[dict, list, list]:
+    from emulator.testbed.flight import runner
+    from emulator.testbed.flight.backend import RigBackend
+    from emulator.testbed.flight.scenarios import get
+
+    be = RigBackend(seed=2, controller=controller)
+    mixers: list[tuple[int, ...]] = []
+    outs: list = []
+
+    def hook(_cycle, _inputs, state, _outputs, _next) -> None:
+        mixers.append(tuple(getattr(state, n) for n in MIX_FIELDS))
+        fw = be.rig.fw
+        if fw.modes.in_air:
+            outs.append(fw.adaptive_out)
+
+    be.on_law_step(hook)
+    try:
+        res = runner.fly(be, get("hover"), seconds=seconds, seed=2)
+    finally:
+        be.close()
+    return res.summary, mixers, outs
+
+
+@pytest.mark.slow
+def test_controller_choice_reaches_the_flown_mixer_and_the_gate():
+    seconds = 9.0  # boot 3 s, arm, take-off: about 4 s in the air
+    base, mix_b, out_b = _fly("baseline", seconds)
+    assert base["controller"] == "baseline" and out_b and all(o is None for o in out_b)
+    assert set(mix_b) == {tuple(LC.MIXERS[:24])}
+    frozen, mix_f, out_f = _fly("adaptive-frozen", seconds)
+    assert frozen["controller"] == "adaptive-frozen" and out_f
+    # in the air, adaptation off: every estimate stays exactly 1, nothing adapts
+    for o in out_f:
+        assert [getattr(o, f"lam_q14_{i + 1}") for i in range(6)] == [1 << 14] * 6
+        assert not o.flags & AFLAG_ADAPTED
+    ada, mix_a, out_a = _fly("adaptive", seconds)
+    assert ada["controller"] == "adaptive"
+    assert any(o.flags & AFLAG_ADAPTED for o in out_a)
+    assert any(m != tuple(LC.MIXERS[:24]) for m in mix_a)  # 3.42 from the estimates flies
+    assert not ada["crashed"]
