@@ -14,6 +14,13 @@ bytes with their cycles.
 A deliberate change of emulated behaviour (a cost, a rate, an order, what the
 firmware computes, the plant model) must update these values in the same commit,
 with the reason in the commit message; a pure speed-up must never need to.
+
+Re-pinned (issue 16, branch ftcwire): ``LawOutputs`` gained ``w2_q4_1..6`` (the law
+trace's columns; alone it leaves the serial and trajectory digests as they were,
+checked at b21aa74), and the settings block became version 2 (36 bytes: the EEPROM
+image the firmware reads at boot and writes back to a blank EEPROM grows from 26 to 39
+bytes, which shifts the main loop's timing in the first frames and so the sensor
+sampling, the debug stream and the trajectory by LSBs). The core digest is unchanged.
 """
 
 from __future__ import annotations
@@ -42,9 +49,9 @@ FLIGHT_SEED = 3
 PINNED_COST_STEP5_ESTIMATE = 0
 PINNED_COST_STEP6_LAW = 34_943
 """``firmware/cycle_costs_measured.py`` at d015e71 (CPU cycles), when the digests were taken."""
-PINNED_SERIAL_SHA256 = "adcfdd3f85a6ab8d0a13262bd72266b4d7ac06b1560ae6ef0af98f7248240532"
-PINNED_TRAJECTORY_SHA256 = "67ac004e43ac9009b2406804aaa04d4397741cf3d6bac4b3463384d2e58a3eab"
-PINNED_LAW_TRACE_SHA256 = "e21e6568dfd022fe4a0f67ba60e3675d79ddeb0cee4d1410d25242767729c78d"
+PINNED_SERIAL_SHA256 = "de4833de1ff39ffc6aa6364ed921858e2becaec745dbb9b655d63d875bcfd909"
+PINNED_TRAJECTORY_SHA256 = "e86a6f1025f343c07b4ac9fe3253384ab00ba2c6047edb8366f4873726ede406"
+PINNED_LAW_TRACE_SHA256 = "1d0345a29d839edc7471aa6876ff79aa93ca25c85eaaa0576434e3381d9497b3"
 PINNED_CORE_SHA256 = "a23caeb6e359a016fc999021aca92f7bd96c38c1a6bd696e56f81e43f789a0a3"
 
 
