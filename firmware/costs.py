@@ -86,6 +86,9 @@ COST_STEP6_ADAPTIVE = 28849 + 400
 case on simavr (adaptive.c at 8cded3c, docs/control.md "C twin and cost on simavr":
 28,849 cycles, mixer stage 5) plus an estimate of 400 for the measured-rate pipeline,
 the gates and the 24-entry mixer copy of ``firmware/ftc.py`` (not measured)."""
+COST_STEP6_ADAPTIVE_DISARMED = 2771 + 400
+"""Step 6, the adaptive law while disarmed (it resets): the unit's simavr cost of that
+path (2,771 cycles, the same table) plus the same 400 for ``firmware/ftc.py``."""
 COST_STEP56_INHIBITED = 150
 """Steps 5 and 6 while no control law is linked in (setpoints held at 0)."""
 COST_STEP7_TWI_START = 120

@@ -25,7 +25,9 @@ start, serial output; then CPU accounting: loop time (from ``TCNT3``), worst
 case, overruns (a tick that arrives while the loop still runs) and handler
 load (handler cycles in the last frame). Steps 5 and 6 call the control law
 ``firmware.law.law_step`` when it is linked in; without it the setpoints
-stay 0 (motors inhibited).
+stay 0 (motors inhibited). When the settings say so (``ada_controller``),
+step 6 then runs the chapter-3 adaptive law (``firmware.ftc``), whose mixer
+3.42 the next ``law_step`` flies; ``Firmware.adaptive_out`` holds its outputs.
 
 Serial input (step 1): the USART0 receive handler delimits the frames (the
 only framing pass); for each one ``firmware.mk_serial.MkSerial.receive``
@@ -718,7 +720,7 @@ class Firmware:
                 inputs.in_air != 0,
             )
             self.adaptive_out = ftc.out
-            ada_cost = costs.COST_STEP6_ADAPTIVE
+            ada_cost = costs.COST_STEP6_ADAPTIVE if running else costs.COST_STEP6_ADAPTIVE_DISARMED
         else:
             self.adaptive_out = None
         if running:
