@@ -60,3 +60,30 @@ def test_replay_plot_adds_a_lambda_panel_only_when_the_capture_has_ftc_frames(tm
         _plot(table, str(png), ["0", "1"], ftc_rows(contents))
         heights.append(_png_height(png))
     assert heights[1] > heights[0]
+
+
+def test_fcgs_log_ftc_out_writes_the_emulated_flightctrls_ftc_status(tmp_path):
+    import csv
+    import subprocess
+    import sys
+
+    from tests.test_gs_e2e import _start_fcemu, _stop
+
+    out, ftc = tmp_path / "d.csv", tmp_path / "ftc.csv"
+    fc, url = _start_fcemu("--seconds", "30", where=("--tcp", "127.0.0.1:0"))
+    try:
+        log = subprocess.run(
+            [sys.executable, "-m", "ground_station", "log", url, "--seconds", "2",
+             "--out", str(out), "--ftc-out", str(ftc), "--ftc-rate", "20"],
+            capture_output=True, text=True, timeout=60,
+        )  # fmt: skip
+    finally:
+        _stop(fc)
+    assert log.returncode == 0, log.stderr
+    with open(ftc, newline="") as f:
+        table = list(csv.reader(f))
+    assert table[0] == list(FTC_COLUMNS)
+    rows = table[1:]
+    assert len(rows) >= 15  # 20 Hz for 2 s, less the start-up
+    # fcemu run flies the baseline on the ground: estimates 1, no rotor chosen, state 0
+    assert all(r[1:7] == ["1.00000"] * 6 and r[7] == "0" and r[9] == "0" for r in rows)
