@@ -126,6 +126,14 @@ COST_STEP5_ESTIMATE = _measured.COST_STEP5_ESTIMATE
 """Step 5: 0, measured together with step 6 in one law_step call (measured)."""
 COST_STEP6_LAW = _measured.COST_STEP6_LAW
 """Steps 5 and 6: the worst law_step over the fixed vector set (measured)."""
+COST_STEP6_ADAPTIVE = 7845 + 400
+"""Step 6, the adaptive law when it flies (``ada_controller`` 1): ``adaptive_step``'s worst
+frame on simavr (adaptive.c with the 4-slot schedule, docs/control.md "C twin and cost on
+simavr": 7,845 cycles, mixer stage 4) plus an estimate of 400 for the measured-rate
+pipeline, the gates and the 24-entry mixer copy of ``firmware/ftc.py`` (not measured)."""
+COST_STEP6_ADAPTIVE_DISARMED = 2623 + 400
+"""Step 6, the adaptive law while disarmed (it resets): the unit's simavr cost of that
+path (2,623 cycles, the same table) plus the same 400 for ``firmware/ftc.py``."""
 COST_STEP56_INHIBITED = 150
 """Steps 5 and 6 while no control law is linked in (setpoints held at 0)."""
 COST_STEP7_TWI_START = _measured.COST_STEP7_TWI_START
@@ -160,5 +168,7 @@ ESTIMATED_COSTS: tuple[str, ...] = (
     "COST_STEP56_INHIBITED",
     "COST_EEPROM_WRITE_BYTE",
     "COST_CHECK",
+    "COST_STEP6_ADAPTIVE",
+    "COST_STEP6_ADAPTIVE_DISARMED",
 )
 """The figures above that are hand estimates, not measurements (docs/firmware.md says why)."""

@@ -28,7 +28,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from emulator.testbed.cli import main as fcemu_main  # noqa: E402
-from emulator.testbed.flight.scenarios import SCENARIOS, controller_available  # noqa: E402
+from emulator.testbed.flight.scenarios import SCENARIOS  # noqa: E402
 from emulator.testbed.flight.summary import fault_of  # noqa: E402
 
 TRIALS: tuple[str, ...] = (
@@ -46,10 +46,7 @@ END = "<!-- trial-table:end -->"
 
 
 def fly(name: str, seed: int, out: Path, refly: bool) -> dict | None:
-    """``summary.json`` of ``name`` flown into ``out`` (flown now if missing or ``refly``);
-    None if this build cannot fly it."""
-    if not controller_available(SCENARIOS[name]):
-        return None
+    """``summary.json`` of ``name`` flown into ``out`` (flown now if missing or ``refly``)."""
     summ = out / "summary.json"
     if refly or not summ.is_file() or json.loads(summ.read_text()).get("seed") != seed:
         t = time.perf_counter()

@@ -19,6 +19,17 @@ Re-pinned on 18 December 2026 (branch faithful, issue 18): every handler and mos
 main-loop steps now charge cycles measured on simavr, three handlers were shortened,
 the ADC follows the datasheet's auto-trigger timing and the wake-up penalty applies
 only in real sleep. The law's cost is still held at 34,943 cycles.
+
+Re-pinned (issue 16, branch ftcwire): ``LawOutputs`` gained ``w2_q4_1..6`` (the law
+trace's columns; alone it leaves the serial and trajectory digests as they were,
+checked at b21aa74), and the settings block became version 2 (36 bytes: the EEPROM
+image the firmware reads at boot and writes back to a blank EEPROM grows from 26 to 39
+bytes, which shifts the main loop's timing in the first frames and so the sensor
+sampling, the debug stream and the trajectory by LSBs). The core digest is unchanged.
+
+Re-pinned once more when both landed together on main (18 December 2026): the
+measured costs and chip timing of the first, the version-2 settings block and
+``w2`` of the second, and the law's cost regenerated for ``law.c`` with ``w2``.
 """
 
 from __future__ import annotations

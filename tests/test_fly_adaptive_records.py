@@ -11,7 +11,6 @@ from emulator.testbed.cli import main as fcemu_main
 from emulator.testbed.flight import runner
 from emulator.testbed.flight.scenarios import (
     SCENARIOS,
-    controller_available,
     controller_of,
     get,
 )
@@ -40,15 +39,6 @@ def test_plant_configurations_and_adaptive_variants_are_listed():
         assert get(f"{name}-adaptive").events == get(name).events
     assert controller_of(get("transit-fast-adaptive-frozen")) == "adaptive-frozen"
     assert controller_of(get("fail-prop1")) == "baseline"
-
-
-def test_fcemu_fly_refuses_an_adaptive_variant_the_firmware_cannot_fly(tmp_path, capsys):
-    sc = get("fail-prop1-adaptive")
-    if controller_available(sc):
-        pytest.skip("the firmware has the adaptive controller")
-    assert fcemu_main(["fly", "--scenario", sc.name, "--out", str(tmp_path / "x")]) != 0
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "adaptive controller" in err[0]
 
 
 class _AdaptiveFake(FakeBackend):

@@ -47,6 +47,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         " and seed, e.g. runs/fail-prop1 beside fail-prop1-adaptive (repeatable)",
     )
     parser.add_argument(
+        "--controller",
+        metavar="NAME",
+        help="baseline, adaptive or adaptive-frozen (default: the scenario's); the firmware "
+        "is built with the matching factory settings (docs/control.md)",
+    )
+    parser.add_argument(
         "--pty",
         action="store_true",
         help="expose USART0 on a pseudo-terminal and pace to real time (prints 'serial: <path>')",
@@ -71,8 +77,6 @@ def run(args: argparse.Namespace) -> int:
     from emulator.testbed.flight import runner
     from emulator.testbed.flight.scenarios import (
         UnknownScenario,
-        controller_available,
-        controller_of,
         get,
     )
     from emulator.testbed.flight.summary import format_summary
@@ -81,11 +85,6 @@ def run(args: argparse.Namespace) -> int:
         scenario = get(args.scenario)
     except UnknownScenario as exc:
         raise CliError(str(exc)) from None
-    if not controller_available(scenario):
-        raise CliError(
-            f"scenario {scenario.name} needs the {controller_of(scenario)} controller, which"
-            " this firmware does not have yet (issue 16); fly its baseline instead"
-        )
     if args.compare and not args.plot:
         raise CliError("--compare only draws into the --plot figure; add --plot")
     for d in args.compare or []:
@@ -94,6 +93,11 @@ def run(args: argparse.Namespace) -> int:
     seconds = _args.seconds("--seconds", args.seconds)
     speed = _args.speed("--speed", args.speed, allow_max=False)
     seed = _args.seed("--seed", args.seed)
+    from emulator.testbed.flight.scenarios import CONTROLLERS
+
+    controller = scenario.controller if args.controller is None else args.controller
+    if controller not in CONTROLLERS:
+        raise CliError(f"--controller must be one of {', '.join(CONTROLLERS)}, got {controller!r}")
     out_dir: Path = args.out if args.out is not None else Path("runs") / scenario.name
     _args.check_output_dir("--out", out_dir)  # before the flight, not after it
     total = scenario.default_seconds if seconds is None else seconds
@@ -130,6 +134,7 @@ def run(args: argparse.Namespace) -> int:
             sensor_noise=scenario.sensor_noise,
             strict=True if args.strict else None,
             pty=args.pty,
+            controller=controller,
             **rig_kwargs,
         )
     except (OSError, ValueError) as exc:

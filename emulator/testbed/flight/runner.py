@@ -315,6 +315,7 @@ def fly(
     summary = summarize(
         scenario, traj, counters, plant_crashed=backend.plant_crashed(), adaptive=adaptive
     )
+    summary["controller"] = getattr(backend, "controller", "baseline")
     return FlightResult(
         scenario, seed, summary, traj, fl.trace, fl.tx_bytes, fl.tx_cycles, f, adaptive=adaptive
     )

@@ -96,6 +96,10 @@ class PlantEventSpec:
         )
 
 
+Controller = Literal["baseline", "adaptive", "adaptive-frozen"]
+CONTROLLERS: tuple[str, ...] = ("baseline", "adaptive", "adaptive-frozen")
+"""The controllers a scenario or ``fcemu fly --controller`` can name."""
+
 Signal = Literal["position", "horizontal", "altitude", "roll", "pitch", "yaw", "tilt"]
 
 
@@ -136,6 +140,11 @@ class Scenario:
     expect_stable: bool = True
     notes: str = ""
     extra: dict[str, float] = field(default_factory=dict)
+    controller: Controller = "baseline"
+    """The FlightCtrl's controller (:data:`CONTROLLERS`): "baseline" (the LQG law and its
+    fixed mixer), "adaptive" (the chapter-3 law's mixer 3.42 with adaptation on) or
+    "adaptive-frozen" (the same path with adaptation off, THESIS_GAPS EXP-14 / 7.2.1);
+    ``fcemu fly --controller`` overrides it."""
 
     @property
     def plant_config(self) -> str:
@@ -445,31 +454,15 @@ def _build() -> dict[str, Scenario]:
     return {s.name: s for s in out}
 
 
-CONTROLLERS = ("baseline", "adaptive", "adaptive-frozen")
-"""The FlightCtrl laws a scenario can name (``Scenario.controller`` once the firmware
-wiring lands; see :func:`with_controller`)."""
-_INTENDED_CONTROLLER: dict[str, str] = {}
-"""Scenario name -> controller, for variants made while ``Scenario`` has no
-``controller`` field yet (:func:`controller_of`)."""
-
-
 def get_from(scenarios: list[Scenario], name: str) -> Scenario:
     """The scenario called ``name`` in ``scenarios`` (while the registry is being built)."""
     return next(s for s in scenarios if s.name == name)
 
 
-def has_controller_field() -> bool:
-    """Whether ``Scenario`` has the ``controller`` field (the firmware wiring has landed)."""
-    return "controller" in {f.name for f in dataclasses.fields(Scenario)}
-
-
 def with_controller(sc: Scenario, controller: str) -> Scenario:
     """``sc`` flown by ``controller``, named ``<name>-<controller>``.
 
-    The one place that sets the controller of a variant: it passes
-    ``controller=`` when ``Scenario`` has that field and otherwise records the
-    intent, which :func:`controller_of` reports and ``fcemu fly`` refuses to fly
-    (a baseline flight must not be labelled adaptive).
+    The one place that makes a controller variant of a scenario.
     """
     if controller not in CONTROLLERS:
         raise ValueError(f"controller must be one of {CONTROLLERS}, got {controller!r}")
@@ -478,22 +471,12 @@ def with_controller(sc: Scenario, controller: str) -> Scenario:
     desc = sc.description.replace("non-adaptive baseline", what)
     if desc == sc.description:
         desc = f"{sc.description}; {what}"
-    kw: dict[str, object] = {"name": name, "description": desc}
-    if has_controller_field():
-        kw["controller"] = controller
-    else:
-        _INTENDED_CONTROLLER[name] = controller
-    return dataclasses.replace(sc, **kw)  # type: ignore[arg-type]
+    return dataclasses.replace(sc, name=name, description=desc, controller=controller)  # type: ignore[arg-type]
 
 
 def controller_of(sc: Scenario) -> str:
-    """The controller ``sc`` is meant to be flown with (``"baseline"`` unless it says)."""
-    return str(getattr(sc, "controller", None) or _INTENDED_CONTROLLER.get(sc.name, "baseline"))
-
-
-def controller_available(sc: Scenario) -> bool:
-    """Whether this build can fly ``sc`` with its controller (the baseline always can)."""
-    return controller_of(sc) == "baseline" or has_controller_field()
+    """The controller ``sc`` is flown with (:attr:`Scenario.controller`)."""
+    return sc.controller
 
 
 def baseline_of(sc: Scenario) -> str:
