@@ -87,7 +87,7 @@ def test_report_writes_the_survival_table(tiny, capsys):
     text = capsys.readouterr().out
     assert "| dist-x | baseline | 2 | 0 | 2 | 1 | 2 |" in text  # 1 s: still on the ground
     assert (out / "report" / "survival.csv").exists()
-    assert "adaptive law" in text
+    assert "No gamma axis" in text
 
 
 def test_a_run_that_raises_or_hangs_becomes_a_row_with_its_error():
@@ -103,7 +103,17 @@ def test_a_run_that_raises_or_hangs_becomes_a_row_with_its_error():
 
 def test_unknown_spec_is_a_one_line_cli_error(tmp_path, capsys):
     f = tmp_path / "s.toml"
-    f.write_text('[sweep]\nscenario = "hover"\n[axes]\ncontroller = ["baseline", "adaptive"]\n')
+    f.write_text('[sweep]\nscenario = "hover"\n[axes]\n"adaptive.eps" = [0.1, 0.2]\n')
     assert fcemu(["sweep", str(f), "--out", str(tmp_path / "o")]) != 0
     err = capsys.readouterr().err
-    assert "adaptive law" in err and len(err.strip().splitlines()) == 1
+    assert "build constants" in err and len(err.strip().splitlines()) == 1
+
+
+def test_the_controller_axis_flies_the_law_it_names():
+    import json
+
+    run = sp.Run(3, "hover", 1, 2.0, None, {}, {"controller": "adaptive"})
+    row = run_task(run.to_dict(), 120.0)
+    assert row["status"] == "ok", row.get("error")
+    assert row["controller"] == "adaptive"
+    assert json.loads(row["summary_json"])["controller"] == "adaptive"  # the firmware's, flown

@@ -78,8 +78,11 @@ def test_explicit_seed_axis_gives_the_noise_seed(tmp_path):
         ),
         ('[sweep]\nscenario = "hover"\n[axes]\n"disturbance.g" = [1]\n', ["'hover'", "dist-x"]),
         ('[sweep]\nscenario = "hover"\n[axes]\n"transit.speed_m_s" = [1]\n', ["transit-slow"]),
-        ('[sweep]\nscenario = "hover"\n[axes]\ncontroller = ["adaptive"]\n', ["adaptive law"]),
-        ('[sweep]\nscenario = "hover"\n[axes]\n"adaptive.gamma" = [0.5, 2]\n', ["adaptive law"]),
+        (
+            '[sweep]\nscenario = "hover"\n[axes]\ncontroller = ["fuzzy"]\n',
+            ["not one of", "adaptive"],
+        ),
+        ('[sweep]\nscenario = "hover"\n[axes]\n"adaptive.gamma" = [0.5, 2]\n', ["build constants"]),
         ('[sweep]\nscenario = "hover"\n[axes]\n"fault.t_s" = [1]\n', ["needs axes.fault.rotor"]),
         ('[sweep]\nscenario = "hover"\n[uncertainty]\nmass = 2\n', ["uncertainty", "[0, 1)"]),
         (

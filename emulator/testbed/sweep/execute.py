@@ -155,7 +155,7 @@ def base_row(run: Run, sweep_id: str = "") -> dict[str, Any]:
         "seed": run.seed,
         "seconds_requested": run.seconds,
         "plant_variation_seed": run.plant_variation_seed,
-        "controller": run.params.get("controller", "baseline"),
+        "controller": run.params.get("controller", SCENARIOS[run.scenario].controller),
     }
     for a in AXES:
         if a in ("seed", "controller"):
@@ -221,6 +221,7 @@ def fly_run(run: Run, out_dir: Path | None = None) -> dict[str, Any]:
         seed=run.seed,
         sensor_noise=scenario.sensor_noise,
         params=configured(scenario, plant_params(run)),  # + the scenario's reversible rotor
+        controller=str(run.params.get("controller", scenario.controller)),
     )
     try:
         result = runner.fly(backend, scenario, seconds=run.seconds, seed=run.seed)

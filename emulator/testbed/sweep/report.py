@@ -16,11 +16,11 @@ same SQL works on ``read_parquet('DIR/rows/*.parquet', union_by_name = true)``,
   settled, and how many did not);
 * stability maps (thesis 7.2.1, "stability bounds"): survival against the
   disturbance magnitude or the transit speed, one curve per controller
-  (baseline beside adaptive; adaptive rows appear once the adaptive law
-  exists), with ``--plot`` a PNG per map axis (and a heat map when a second
+  (baseline beside adaptive; adaptive rows appear when the sweep has
+  ``axes.controller``), with ``--plot`` a PNG per map axis (and a heat map when a second
   axis was swept);
 * for the adaptive law, survival and identification time against gamma (empty
-  until the law exists: the sweep refuses the adaptive axes until then).
+  while gamma is a build constant: the sweep refuses the adaptive.* axes).
 
 Everything is also written to ``DIR/report/``: ``report.md``, ``survival.csv``,
 ``by_axis.csv`` and the PNGs.
@@ -218,8 +218,8 @@ def build_report(root: Path, plot: bool = False) -> Report:
         lines += [_fmt_table(g), ""]
     else:
         lines += [
-            "No adaptive runs: the firmware has no adaptive law yet, so sweeps refuse the "
-            "controller 'adaptive' and the adaptive.* axes (docs/sweeps.md).",
+            "No gamma axis: gamma is a build constant of the adaptive unit, so sweeps refuse "
+            "the adaptive.* axes; sweep axes.controller to compare the laws (docs/sweeps.md).",
             "",
         ]
     if plot:

@@ -50,9 +50,10 @@ from emulator.testbed.sweep.variation import (
     check_uncertainty,
 )
 
-ADAPTIVE_MISSING = (
-    "controller 'adaptive' is not available: the firmware has no adaptive law yet "
-    "(thesis chapter 3, being ported to firmware/law/); sweep 'baseline' for now"
+ADAPTIVE_FIXED = (
+    "the adaptive law's gamma, eps and abandonment threshold are build constants of its "
+    "integer unit (firmware/adaptive_constants.py; the version-2 settings refuse other "
+    "values), so a sweep cannot vary them yet; sweep axes.controller instead"
 )
 
 
@@ -70,7 +71,11 @@ class Axis:
 
 AXES: dict[str, Axis] = {
     "seed": Axis("int", 0, 2**32 - 1, doc="noise seed of the plant's sensors (default: derived)"),
-    "controller": Axis("str", choices=("baseline", "adaptive"), doc="'baseline' (the LQR law)"),
+    "controller": Axis(
+        "str",
+        choices=("baseline", "adaptive", "adaptive-frozen"),
+        doc="'baseline' (the LQR law), 'adaptive' (chapter 3) or 'adaptive-frozen'",
+    ),
     "baseline.gain_scale": Axis("float", 0.05, 4.0, doc="every LQR gain times this"),
     "adaptive.gamma": Axis("float", 0.0, 100.0, doc="adaptive gain (needs the adaptive law)"),
     "adaptive.eps": Axis("float", 0.0, 100.0, doc="dead zone eps (needs the adaptive law)"),
@@ -277,12 +282,10 @@ def _axis_values(path: Path, name: str, raw: Any, sampling: str) -> Any:
 
 
 def _check_applicable(path: Path, name: str, values: Any, scenarios: list[Scenario]) -> None:
-    """Refuse axes that mean nothing for one of the scenarios (or need the adaptive law)."""
+    """Refuse axes that mean nothing for one of the scenarios (or that the firmware fixes)."""
     key = f"axes.{name}"
     if name in ADAPTIVE_AXES:
-        raise _err(path, key, ADAPTIVE_MISSING)
-    if name == "controller" and "adaptive" in (values if isinstance(values, list) else []):
-        raise _err(path, key, ADAPTIVE_MISSING)
+        raise _err(path, key, ADAPTIVE_FIXED)
 
     def having(pred: Any) -> list[str]:
         return [s.name for s in SCENARIOS.values() if pred(s)]
