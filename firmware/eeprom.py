@@ -69,8 +69,9 @@ ADAPTIVE_FIELDS: tuple[str, ...] = tuple(n for n in SETTINGS_FIELDS if n not in 
 CH_NONE = 255
 """``ch_adaptive``: no adaptation switch on the receiver."""
 ADAPTIVE_COMPILED: dict[str, int] = {
-    # gamma = TG / 2**TG_SHIFT / 4 (Q14 -> Q16) x FRAME_HZ, in 1/s Q8
-    "ada_gamma_q8": (A.TG * LC.FRAME_HZ * 256) >> (A.TG_SHIFT + 2),
+    # gamma = TG / 2**TG_SHIFT / 4 (Q14 -> Q16) x FRAME_HZ / ADAPT_PERIOD (3.41 runs once
+    # per ADAPT_PERIOD frames, so TG is T gamma of that period), in 1/s Q8
+    "ada_gamma_q8": (A.TG * LC.FRAME_HZ * 256) // (A.ADAPT_PERIOD << (A.TG_SHIFT + 2)),
     "ada_eps_ru": A.EPS_RU,
     "ada_lambda_min_q14": A.LAMBDA_MIN_Q16 >> 2,
     "ada_lambda_max_q14": A.LAMBDA_MAX_Q16 >> 2,

@@ -410,6 +410,10 @@ def test_calibration_stick_command_measures_the_neutrals_again():
     rig, c = booted()
     before = list(rig.fw.neutral)
     c.send("d", interval=10)
+    # the roll gyro's offset drifts by 3 deg/s (as with temperature) before the command:
+    # the new neutral must follow it (the plant's sensor noise is below an ADC count
+    # here, so an unchanged sensor may give the very same average twice)
+    rig.plant.sensors.gyro_bias_x_deg_s += 3.0
     rig.set_rc_channels([0, 0, 1000, -1000])  # throttle full, yaw full left
     rig.run_for(1.2)
     assert rig.fw.modes.mode == modes.MODE_CALIBRATING
@@ -423,8 +427,8 @@ def test_calibration_stick_command_measures_the_neutrals_again():
     six = (1, 2, 0, 7, 6, 5)  # gyro roll, pitch, yaw, acc x, y, z (ADC channels)
     new = [rig.fw.neutral[ch] for ch in six]
     old = [before[ch] for ch in six]
-    assert new != old  # a new average (sensor noise)
-    assert all(abs(a - b) < 12 * 3 for a, b in zip(new, old, strict=True))
+    assert new[0] != old[0]  # the roll gyro's neutral followed its drift
+    assert all(abs(a - b) < 12 * 3 for a, b in zip(new[1:], old[1:], strict=True))
 
 
 def test_sbus_byte_with_a_parity_error_voids_only_its_frame():

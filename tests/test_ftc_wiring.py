@@ -50,22 +50,26 @@ def _hover_out(flags: int = 0) -> LawOutputs:
     return o
 
 
-def _run_ftc(ftc: Ftc, frames: int, flags: int = 0, in_air: bool = True) -> None:
+def _run_ftc(ftc: Ftc, frames: int, flags: int = 0, in_air: bool = True) -> int:
+    """Step ``frames`` frames; the OR of the unit's flags over them (3.41 runs in one
+    frame of every ``ADAPT_PERIOD``, so one frame's flags may not show it)."""
     st = law_reset()
+    seen = 0
     for n in range(frames):
         # a lost rotor's worth of roll and a heave error: the gate alone decides
         st = ftc.step((40 * (n & 1), 0, 0), 300, _hover_out(flags), st, True, in_air)
+        seen |= ftc.out.flags if ftc.out is not None else 0
+    return seen
 
 
 def test_adaptation_runs_only_with_every_gate_open():
     open_ = Ftc()
-    _run_ftc(open_, 64)
-    assert open_.out is not None and open_.out.flags & AFLAG_ADAPTED
-    assert open_.out.lam_q14_1 != 1 << 14
+    assert _run_ftc(open_, 64) & AFLAG_ADAPTED
+    assert open_.out is not None and open_.out.lam_q14_1 != 1 << 14
     for kw in ({"flags": 1}, {"flags": 4}, {"in_air": False}):
         ftc = Ftc()
-        _run_ftc(ftc, 64, **kw)
-        assert ftc.out is not None and not ftc.out.flags & AFLAG_ADAPTED, kw
+        assert not _run_ftc(ftc, 64, **kw) & AFLAG_ADAPTED, kw
+        assert ftc.out is not None, kw
         assert [getattr(ftc.out, f"lam_q14_{i + 1}") for i in range(6)] == [1 << 14] * 6, kw
     off = Ftc()
     off.serial_on = False
