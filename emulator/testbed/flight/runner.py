@@ -315,7 +315,9 @@ def fly(
     summary = summarize(
         scenario, traj, counters, plant_crashed=backend.plant_crashed(), adaptive=adaptive
     )
-    summary["controller"] = getattr(backend, "controller", "baseline")
+    flown = getattr(backend, "controller", None)  # the rig's; a stand-in may not say
+    if flown is not None:
+        summary["controller"] = flown
     return FlightResult(
         scenario, seed, summary, traj, fl.trace, fl.tx_bytes, fl.tx_cycles, f, adaptive=adaptive
     )

@@ -94,7 +94,13 @@ def error_signal(traj: Mapping[str, np.ndarray], spec: SettleSpec, t0_s: float) 
     if spec.signal == "tilt":
         return tilt_deg(traj["euler_rad"])
     axis = {"roll": 0, "pitch": 1, "yaw": 2}[spec.signal]
-    ang = np.degrees(traj["euler_rad"][:, axis])
+    # Yaw is measured on the FlightCtrl's heading estimate when the trajectory has it:
+    # with gyros alone the heading is unobservable, and the true heading drifts with the
+    # gyro bias walk (0.02 deg/s/sqrt(s): about 1.6 deg, one sigma, over the 20 s after
+    # a trial's event), a drift no law on these sensors can remove and that is not the
+    # disturbance response (docs/flight.md, "Settling").
+    source = "est_euler_rad" if axis == 2 and "est_euler_rad" in traj else "euler_rad"
+    ang = np.degrees(traj[source][:, axis])
     before = ang[max(ie - 1, 0)] if len(ang) else 0.0
     return np.abs(wrap_deg(ang - before))
 
