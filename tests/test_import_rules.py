@@ -16,13 +16,15 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 
-OURS = ("protocol", "firmware", "emulator", "plant", "ground_station")
+OURS = ("protocol", "firmware", "emulator", "plant", "ground_station", "vision")
 
 RULES: dict[str, frozenset[str]] = {
     # folder (relative to the repository): the rooms its modules may import
     "protocol": frozenset({"protocol"}),
     "plant": frozenset({"plant"}),
-    "ground_station": frozenset({"ground_station", "protocol"}),
+    "ground_station": frozenset({"ground_station", "protocol", "vision"}),
+    # the vision computer's model, shared by fcgs vision and fcemu fly (docs/architecture.md)
+    "vision": frozenset({"vision", "protocol"}),
     # the package's own files: `python -m emulator` is the testbed's `fcemu`
     "emulator": frozenset({"emulator.testbed"}),
     # the ATmega1284p: knows nothing outside itself
@@ -41,6 +43,7 @@ RULES: dict[str, frozenset[str]] = {
             "emulator.devices",
             "emulator.host",
             "emulator.testbed",
+            "vision",
         }
     ),
 }

@@ -16,7 +16,7 @@ import argparse
 import signal
 import sys
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from emulator.testbed.commands import _args
 from protocol.cli_support import CliError
@@ -90,6 +90,38 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--log", action="store_true", help="print the emulator log (init steps, warnings) on stderr"
     )
+    add_camera_arguments(parser)
+
+
+def add_camera_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--camera-port`` and ``--camera-rate`` (shared with ``fcemu fly``)."""
+    parser.add_argument(
+        "--camera-port",
+        metavar="PORT",
+        help="also serve the camera (true camera pose per frame, docs/vision.md) on TCP "
+        "127.0.0.1:PORT; 0 picks a free port, printed as 'camera: HOST:PORT'",
+    )
+    parser.add_argument(
+        "--camera-rate",
+        default="60",
+        metavar="HZ",
+        help="camera frames per emulated second: 30, 60 or 120 (thesis table 5.5; default 60)",
+    )
+
+
+def camera_options(args: argparse.Namespace) -> tuple[int | None, int]:
+    """``(port or None, rate Hz)`` from ``--camera-port`` / ``--camera-rate``, checked."""
+    from vision.camera import RATES_HZ
+
+    rate_text = str(args.camera_rate)
+    if not rate_text.isdigit() or int(rate_text) not in RATES_HZ:
+        raise CliError(f"--camera-rate must be 30, 60 or 120, got {rate_text}")
+    if args.camera_port is None:
+        return None, int(rate_text)
+    port_text = str(args.camera_port)
+    if not port_text.isdigit() or not 0 <= int(port_text) <= 65535:
+        raise CliError(f"--camera-port expects a TCP port 0..65535, got {port_text}")
+    return int(port_text), int(rate_text)
 
 
 def _warn(msg: str) -> None:
@@ -105,6 +137,21 @@ def link_report(bridge: Bridge, rig: Rig) -> str:
         f"full), {b['rx_overruns']} lost to overrun (DOR), {b['bytes_to_host']} bytes out, "
         f"{b['tx_dropped']} unread; {ser.frames_ok} requests acted on, "
         f"{ser.answers_dropped} unanswered (answer queue full)"
+    )
+
+
+def rig_f_cpu() -> int:
+    from emulator.testbed.rig import F_CPU
+
+    return int(F_CPU)
+
+
+def camera_report(camera: Any) -> str:
+    """The camera port's counts, for the exit line."""
+    c = camera.counters()
+    return (
+        f"; camera: {c['camera_frames_sent']} frames sent, {c['camera_frames_dropped']} "
+        f"dropped (client too slow), {c['camera_clients']} clients"
     )
 
 
@@ -127,6 +174,7 @@ def run(args: argparse.Namespace) -> int:
     if args.vcd:
         _args.check_output_file("--vcd", Path(args.vcd))
     eeprom_existed = eeprom is not None and eeprom.exists()
+    camera_port, camera_rate = camera_options(args)
 
     log_sink = None
     if args.log:
@@ -160,7 +208,31 @@ def run(args: argparse.Namespace) -> int:
     except (BridgeError, OSError, EepromImageError) as exc:
         _close_tracer(tracer)
         raise CliError(f"cannot open the serial endpoint: {exc}") from None
+    camera = None
+    if camera_port is not None:
+        from emulator.testbed.camera import CameraPort, CameraPortError
+
+        def truth() -> tuple[tuple[float, ...], tuple[float, ...]]:
+            tr = rig.plant.truth
+            return tr.position_m, tr.euler_rad
+
+        try:
+            camera = CameraPort(
+                rig.mcu.schedule,
+                lambda: rig.mcu.cycles,
+                rig_f_cpu(),
+                truth,
+                rate_hz=camera_rate,
+                port=camera_port,
+            )
+        except CameraPortError as exc:
+            bridge.close()
+            _close_tracer(tracer)
+            raise CliError(str(exc)) from None
+        camera.start()
     print(f"serial: {name}", flush=True)
+    if camera is not None:
+        print(f"camera: {camera.address}", flush=True)
     if isinstance(bridge, PtyBridge) and bridge.took_over:
         _warn(f"--link {bridge.link} pointed to {bridge.took_over}, a live pty; it now points here")
 
@@ -184,7 +256,8 @@ def run(args: argparse.Namespace) -> int:
     interrupted = False
     failure: str | None = None
     try:
-        run_paced(rig.mcu, seconds, [bridge], speed=speed, should_stop=should_stop)
+        polled: list[Any] = [bridge] if camera is None else [bridge, camera]
+        run_paced(rig.mcu, seconds, polled, speed=speed, should_stop=should_stop)
     except KeyboardInterrupt:
         interrupted = True
     except EepromImageError as exc:
@@ -194,6 +267,8 @@ def run(args: argparse.Namespace) -> int:
     finally:
         signal.signal(signal.SIGTERM, old)
         bridge.close()
+        if camera is not None:
+            camera.close()
         closed = _close_tracer(tracer)
         if failure is None and closed is not None:
             failure = closed
@@ -202,7 +277,8 @@ def run(args: argparse.Namespace) -> int:
     print(
         f"fcemu run: {how} after {rig.time_s:.2f} s "
         f"emulated; {c['loops']} main loops, {c['overruns']} overruns, worst loop "
-        f"{c['loop_max_us']} us, {c['serial_errors']} serial errors; {link_report(bridge, rig)}",
+        f"{c['loop_max_us']} us, {c['serial_errors']} serial errors; {link_report(bridge, rig)}"
+        + (camera_report(camera) if camera is not None else ""),
         file=sys.stderr,
         flush=True,
     )
