@@ -123,7 +123,7 @@ def test_a_foreign_stream_is_refused_and_a_bad_rate_is_an_error():
         CameraDecoder().feed(b"X" * HEADER.size)
     with pytest.raises(CameraPortError):
         _port(_Clock(), rate=50)
-    assert FRAME.size == 76 and HEADER.size == 36
+    assert FRAME.size == 76 and HEADER.size == 32
 
 
 def test_euler_and_quaternion_round_trip():

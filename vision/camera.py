@@ -4,7 +4,7 @@ Information: the emulated world offers its camera on a TCP port (``fcemu run`` /
 ``fcemu fly --camera-port``). A client receives, little endian, first one header
 record, then one frame record per camera frame, in emulated-time order:
 
-* header, :data:`HEADER` (36 bytes): magic ``b"HXCH"``, version u16 (1), rate u16 (frames
+* header, :data:`HEADER` (32 bytes): magic ``b"HXCH"``, version u16 (1), rate u16 (frames
   per emulated second: 30, 60 or 120, thesis table 5.5), camera offset in the body frame
   3 x float64 (m, from the centre of gravity to the optical centre; body x forward,
   y right, z down: the camera looks down along body z).
