@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 import socket
 import subprocess
@@ -10,7 +11,7 @@ import time
 
 import pytest
 
-from emulator.testbed.camera import CAMERA_OFFSET_BODY_M, CameraPort, CameraPortError
+from emulator.testbed.camera import CameraPort, CameraPortError
 from vision.camera import (
     FRAME,
     HEADER,
@@ -21,6 +22,7 @@ from vision.camera import (
     quaternion_to_euler,
     rotate,
 )
+from vision.params import CAMERA_OFFSET_BODY_M
 
 F_CPU = 20_000_000
 
@@ -74,10 +76,8 @@ def _read_frames(s: socket.socket, port: CameraPort, want: int) -> list[CameraFr
     end = time.monotonic() + 5
     while len(out) < want and time.monotonic() < end:
         port.poll()
-        try:
+        with contextlib.suppress(TimeoutError):
             out += dec.feed(s.recv(65536))
-        except TimeoutError:
-            pass
     assert dec.header is not None and dec.header.rate_hz == port.rate_hz
     return out
 
@@ -97,7 +97,9 @@ def test_frames_come_at_the_frame_times_with_the_camera_pose():
         q = euler_to_quaternion(0.0, 0.0, 0.5)
         off = rotate(q, CAMERA_OFFSET_BODY_M)
         t = f.t_ns / 1e9
-        assert f.position_ned_m == pytest.approx((t + off[0], 2 * t + off[1], -1 + off[2]), abs=1e-6)
+        assert f.position_ned_m == pytest.approx(
+            (t + off[0], 2 * t + off[1], -1 + off[2]), abs=1e-6
+        )
         assert quaternion_to_euler(f.quaternion_wxyz) == pytest.approx((0, 0, 0.5), abs=1e-12)
         assert f.dropped == 0
 

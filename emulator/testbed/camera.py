@@ -28,11 +28,8 @@ from collections import deque
 from collections.abc import Callable
 
 from vision.camera import RATES_HZ, CameraFrame, CameraHeader, euler_to_quaternion, rotate
+from vision.params import CAMERA_OFFSET_BODY_M
 
-CAMERA_OFFSET_BODY_M = (0.0, 0.0, 0.10)
-"""Optical centre from the centre of gravity, body frame, m [P]. The thesis gives the
-camera's direction (down along body z) but not its place; the Mac mini and camera hang
-under the centre plate, so 0.10 m below the cg is taken (docs/vision.md)."""
 MAX_QUEUED_FRAMES = 120
 """Frames kept for a slow client: 1 s at 120 Hz, 4 s at 30 Hz; older ones are dropped."""
 MAX_PENDING_BYTES = 1 << 16
