@@ -46,8 +46,9 @@ from typing import Any
 
 from firmware import adc as adc_unit
 from firmware import board, costs, debug, eeprom, indicators, mk_serial, modes
+from firmware import law_constants as LC
 from firmware.adc import Adc
-from firmware.cint import clamp, div, sat16, wrapu16, wrapu32
+from firmware.cint import clamp, div, mulsr, sat16, wrapu16, wrapu32
 from firmware.eeprom import Eeprom, Settings
 from firmware.indicators import Indicators
 from firmware.iom1284p import (
@@ -266,6 +267,24 @@ class Firmware:
             self.vision = req.vision
             self.vision_ms = self.timing.stopwatch_start()
             ser.answer_status(self.position_hold, self.vision_stale(), self.altitude_setpoint_mm)
+
+    def _imu_sample(self) -> int:
+        """Step 3, 'I' subscribed: this frame's rates (rad/s Q12) and specific forces (g Q12)
+        on the law's own scales (``law_constants``) to the serial unit; cycles."""
+        s = self.sensor
+        g = LC.GYRO_TO_RATE_Q12
+        gs = LC.GYRO_TO_RATE_Q12_SHIFT
+        a = LC.ACC_TO_ANGLE_Q12
+        as_ = LC.ACC_TO_ANGLE_Q12_SHIFT
+        values = [
+            mulsr(sat16(s[board.ADC_GYRO_ROLL]), g, gs),
+            mulsr(sat16(s[board.ADC_GYRO_PITCH]), g, gs),
+            mulsr(sat16(s[board.ADC_GYRO_YAW]), g, gs),
+            mulsr(sat16(s[board.ADC_ACC_X]), a, as_),
+            mulsr(sat16(s[board.ADC_ACC_Y]), a, as_),
+            mulsr(sat16(s[board.ADC_ACC_Z]), a, as_),
+        ]
+        return self.serial.imu_sample(self.frames, values)
 
     def vision_stale(self) -> bool:
         """No vision estimate yet, or none for ``mk_serial.VISION_STALE_MS``."""
@@ -590,6 +609,8 @@ class Firmware:
             ]
             self.battery_mv = self._battery_mv(sums[board.ADC_BATTERY])
             yield costs.COST_STEP3_SENSORS
+            if self.serial.imu_interval:
+                yield self._imu_sample()
             # 4: modes
             st = self.settings
             rc_ok = self.rc.signal_ok(st.failsafe_timeout_ms)

@@ -43,6 +43,10 @@ Rules:
 * ``R``: reset through the watchdog (``REQ_RESET``), honoured only while the
   motors are off.
 * ``b``: vision estimate (``REQ_VISION``), answered with ``E`` (status).
+* ``i``: ImuData ``I`` every ``interval`` main-loop frames (0 stops), the mean of the
+  gyro rates and accelerations over those frames (:meth:`MkSerial.imu_sample`); lapses
+  like ``d``. A due ``I`` goes out after the answers and before a DebugOut; one not
+  yet sent when the next is due is replaced (counted in ``imu_replaced``).
 """
 
 from __future__ import annotations
@@ -51,7 +55,7 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING, Any, Final
 
 from firmware import costs, debug, eeprom
-from firmware.cint import wrapu16
+from firmware.cint import div, sat16, wrapu16
 from protocol.framing import ADDR_ANY, ADDR_FC, Frame, encode_frame
 from protocol.messages import (
     BlCtrlResult,
@@ -74,6 +78,12 @@ DEBUG_LAPSE_MS = 4000
 DEBUG_INTERVAL_UNIT_MS = 10
 MOTOR_TEST_HOLD_MS = 500
 VISION_STALE_MS = 500
+IMU_MAX_INTERVAL = 64
+"""Longest 'i' interval, main-loop frames (0.5 s); longer ones are refused."""
+COST_IMU_SAMPLE = 90
+"""Step 3 while 'I' is subscribed: six Q12 conversions and sums (int32) [estimate]."""
+COST_IMU_MEAN = 160
+"""Step 3 when an 'I' is due: six int32 divisions by the count (avr-gcc's __divmodsi4) [estimate]."""
 
 # --- the frame layout (docs/protocol.md; checksum "mk") ----------------------
 OFFSET: Final = 0x3D
@@ -176,6 +186,17 @@ class MkSerial:
         self.debug_sent: int = 0
         self.settings_pending_reply: bool = False
         self.status_sequence: int = 0
+        self.imu_interval: int = 0
+        """'i' interval, main-loop frames; 0 = not subscribed."""
+        self.imu_last_request: int = 0
+        self.imu_sums: list[int] = [0, 0, 0, 0, 0, 0]
+        """Gyro p, q, r (rad/s Q12) and acc x, y, z (g Q12) summed since the last 'I', int32."""
+        self.imu_n: int = 0
+        self.imu_payload: bytes | None = None
+        """The due 'I' payload, None when none waits."""
+        self.imu_sent: int = 0
+        self.imu_replaced: int = 0
+        """Due 'I' payloads replaced by a newer one before the line was free, uint16_t."""
 
     # --- step 1 ----------------------------------------------------------------
     def decode_errors(self) -> int:
@@ -239,6 +260,10 @@ class MkSerial:
             self.debug_interval_ms = 0
             self.debug_pending = False
             self.log("debug subscription lapsed (no 'd' for 4 s)")
+        if self.imu_interval and self.timing.stopwatch_ms(self.imu_last_request) >= DEBUG_LAPSE_MS:
+            self.imu_interval = 0
+            self.imu_payload = None
+            self.log("IMU subscription lapsed (no 'i' for 4 s)")
 
     def refuse(self) -> None:
         """Count a command that decoded but is not acted on."""
@@ -282,6 +307,17 @@ class MkSerial:
                 self.debug_deadline = t.set_delay(0)
             else:
                 self.debug_pending = False
+            return None
+        if cmd == "i":
+            if f.interval > IMU_MAX_INTERVAL:
+                self.refuse()
+                return None
+            self.imu_last_request = self.timing.stopwatch_start()
+            if f.interval != self.imu_interval:
+                self.imu_interval = f.interval
+                self.imu_sums = [0, 0, 0, 0, 0, 0]
+                self.imu_n = 0
+                self.imu_payload = None
             return None
         if cmd == "q":
             if f.index != 0:
@@ -419,6 +455,33 @@ class MkSerial:
             "H", build_payload("H", hold=1 if hold else 0, sequence=self.status_sequence & 0xFF)
         )
 
+    # --- step 3 (IMU subscription) -----------------------------------------------------
+    def imu_sample(self, frame: int, values: list[int]) -> int:
+        """Add one main-loop frame's ``values`` (gyro p, q, r rad/s Q12; acc x, y, z g Q12)
+        while 'I' is subscribed; when ``imu_interval`` frames are in, make the 'I' payload
+        of their means (``frame``: the 128 Hz counter). Returns the cycles."""
+        n = self.imu_interval
+        if not n:
+            return 0
+        sums = self.imu_sums
+        for k in range(6):
+            sums[k] += values[k]
+        self.imu_n += 1
+        if self.imu_n < n:
+            return COST_IMU_SAMPLE
+        if self.imu_payload is not None:
+            self.imu_replaced = wrapu16(self.imu_replaced + 1)
+        self.imu_payload = build_payload(
+            "I",
+            frame=frame & 0xFFFF,
+            count=n,
+            gyro_q12=[sat16(div(sums[k], n)) for k in range(3)],
+            acc_q12=[sat16(div(sums[k], n)) for k in range(3, 6)],
+        )
+        self.imu_sums = [0, 0, 0, 0, 0, 0]
+        self.imu_n = 0
+        return COST_IMU_SAMPLE + COST_IMU_MEAN
+
     # --- step 8 ----------------------------------------------------------------
     def output(self, debug_payload: Callable[[], bytes]) -> tuple[int, bytes | None]:
         """Main-loop step 8, first part: ``(cycles, frame)``, the next frame to send or None.
@@ -439,6 +502,10 @@ class MkSerial:
             return costs.COST_STEP8_IDLE, None
         if self.answers:
             cmd, payload = self.answers.pop(0)
+        elif self.imu_payload is not None:
+            cmd, payload = "I", self.imu_payload
+            self.imu_payload = None
+            self.imu_sent = wrapu16(self.imu_sent + 1)
         elif self.debug_pending:
             self.debug_pending = False
             cmd, payload = "D", debug_payload()

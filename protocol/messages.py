@@ -127,12 +127,17 @@ VisionEstimate = Struct(
     "velocity_mm_s" / Array(3, Int16sl),
     "attitude_cdeg" / Array(3, Int16sl),
     "target_mm" / Array(3, Int16sl),
+    "age_ms" / Int8ul,
 )
 VisionEstimate.__doc__ = """'b': estimate from the vision computer (to the FlightCtrl).
 
 flags: bit0 position valid, bit1 velocity valid, bit2 attitude valid, bit3 target valid.
 position_mm / target_mm: earth frame (north, east, down), millimetres, +-32.767 m.
-velocity_mm_s: earth frame, mm/s. attitude_cdeg: roll, pitch, yaw in 0.01 deg."""
+velocity_mm_s: earth frame, mm/s. attitude_cdeg: roll, pitch, yaw in 0.01 deg.
+age_ms: how old the estimate is when the frame's first byte is sent, ms (the time it
+is valid for, before the send; 255 = 255 ms or more); 0 = current or not given. Added
+in the frame's padding byte: a 26-byte 'b' of an older sender reads as age 0 and the
+frame length (42 bytes) is unchanged."""
 
 VisionStatus = Struct(
     "mode" / Int8ul,
@@ -146,6 +151,26 @@ mode: 0 motors inhibited, 1 starting, 2 running, 3 stopping, 4 calibrating.
 requests: bit0 position hold requested, bit1 vision estimate stale, bit2 in air,
 bit3 R/C lost. altitude_setpoint_mm: pilot's altitude setpoint above take-off (up
 positive). sequence: frames sent, wrapping."""
+
+ImuRequest = Struct("interval" / Int8ul)
+ImuRequest.__doc__ = """'i': subscribe to ImuData every ``interval`` main-loop frames (1/128 s; 0 stops).
+
+The subscription lapses 4,000 ms after the last 'i' unless renewed (as 'd')."""
+
+ImuData = Struct(
+    "frame" / Int16ul,
+    "count" / Int8ul,
+    "gyro_q12" / Array(3, Int16sl),
+    "acc_q12" / Array(3, Int16sl),
+)
+ImuData.__doc__ = """'I': the FlightCtrl's inertial sensors, for the vision computer's EKF.
+
+frame: low 16 bits of the 128 Hz main-loop frame counter at the newest sample (the
+FlightCtrl's clock, 7.8125 ms per count). count: frames averaged (the interval).
+gyro_q12: mean body rates p, q, r, rad/s Q12 (4096 = 1 rad/s), bias as calibrated at
+rest. acc_q12: mean specific force, g Q12 (4096 = 1 g), body x and y; z is the
+deviation from the reading at rest (positive = accelerating down), so the specific
+force along z is acc_q12[2] / 4096 g - 1 g."""
 
 PositionHold = Struct("hold" / Int8ul, "sequence" / Int8ul)
 PositionHold.__doc__ = "'H': the pilot's position-hold switch changed: hold 1 = hold, 0 = release."
@@ -293,6 +318,8 @@ _SPECS = [
     MessageSpec("b", TO_FC, "VisionEstimate", VisionEstimate),
     MessageSpec("E", FROM_FC, "VisionStatus", VisionStatus),
     MessageSpec("H", FROM_FC, "PositionHold", PositionHold),
+    MessageSpec("i", TO_FC, "ImuRequest", ImuRequest),
+    MessageSpec("I", FROM_FC, "ImuData", ImuData),
     MessageSpec("w", TO_FC, "BlCtrlParams", BlCtrlParams),
     MessageSpec("W", FROM_FC, "BlCtrlParamsReply", BlCtrlParamsReply),
     MessageSpec("q", TO_FC, "SettingsRequest", SettingsRequest),

@@ -394,6 +394,7 @@ def test_vision_estimate_is_answered_with_status_and_hold_switch_sends_h():
         velocity_mm_s=[0, 0, 0],
         attitude_cdeg=[0, 0, 0],
         target_mm=[0, 0, -1000],
+        age_ms=0,
     )
     e = c.wait("E")
     assert e.mode == modes.MODE_INHIBITED and not e.requests & 2  # estimate fresh

@@ -94,6 +94,7 @@ def test_commands_that_need_the_firmware_come_back_as_requests():
         velocity_mm_s=[0, 0, 0],
         attitude_cdeg=[0, 0, 0],
         target_mm=[0, 0, -1000],
+        age_ms=0,
     )
     assert b.kind == mk_serial.REQ_VISION
     assert (b.vision.flags, b.vision.position_mm, b.vision.target_mm) == (

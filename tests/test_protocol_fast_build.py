@@ -62,7 +62,7 @@ def _construct_message(command: str, values: dict[str, Any]) -> str:
 
 
 def test_fast_build_covers_exactly_the_integer_only_layouts():
-    assert sorted(FAST_BUILD_COMMANDS) == sorted("vVadDbEHwqQstR")
+    assert sorted(FAST_BUILD_COMMANDS) == sorted("vVadDbEHwqQstRiI")
     # text labels (A, S) and the nested BlCtrlParams (W) stay with construct
     assert sorted(ALL_COMMANDS - FAST_BUILD_COMMANDS) == sorted("ASW")
 
@@ -124,6 +124,7 @@ INVALID = [
             "velocity_mm_s": [0] * 3,
             "attitude_cdeg": [0] * 3,
             "target_mm": [0] * 3,
+            "age_ms": 0,
         },
         id="float-in-array",
     ),  # fmt: skip

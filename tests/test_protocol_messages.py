@@ -23,7 +23,8 @@ from protocol.messages import (
 )
 
 EXPECTED_SIZES = {
-    "v": 0, "V": 10, "a": 1, "A": 17, "d": 1, "D": 66, "b": 26, "E": 6, "H": 2,
+    "v": 0, "V": 10, "a": 1, "A": 17, "d": 1, "D": 66, "b": 27, "E": 6, "H": 2,
+    "i": 1, "I": 15,
     "w": 5, "W": 6, "q": 1, "Q": 23, "s": 23, "S": 27, "t": 6, "R": 0,
 }  # fmt: skip
 
@@ -34,8 +35,8 @@ def test_every_command_of_protocol_md_is_declared_with_its_size():
 
 def test_directions_follow_the_command_table():
     to_fc = {c for (c, d) in MESSAGES if d == TO_FC}
-    assert to_fc == set("vadbwqstR")
-    assert {c for (c, d) in MESSAGES if d == FROM_FC} == set("VADEHWQS")
+    assert to_fc == set("vadbwqstRi")
+    assert {c for (c, d) in MESSAGES if d == FROM_FC} == set("VADEHWQSI")
 
 
 def test_debugout_is_two_status_bytes_and_32_little_endian_int16():

@@ -159,6 +159,7 @@ class VisionComputer:
             velocity_mm_s=vel,
             attitude_cdeg=att,
             target_mm=tgt,
+            age_ms=0,
         )
         if self.log_frames:
             self.sent_log.append((t_s, (self.sequence, flags, *pos, *vel, *att, *tgt)))
