@@ -149,3 +149,14 @@ def rotate(q: Sequence[float], v: Sequence[float]) -> tuple[float, float, float]
         r10 * a + r11 * b + r12 * c,
         r20 * a + r21 * b + r22 * c,
     )
+
+
+def camera_pose(
+    position_ned_m: Sequence[float], euler_rad: Sequence[float], offset_body_m: Sequence[float]
+) -> tuple[tuple[float, float, float], tuple[float, float, float, float]]:
+    """(optical centre NED m, quaternion wxyz) of a camera at ``offset_body_m`` on a body at
+    ``position_ned_m`` with ZYX Euler angles ``euler_rad``."""
+    q = euler_to_quaternion(euler_rad[0], euler_rad[1], euler_rad[2])
+    off = rotate(q, offset_body_m)
+    p = position_ned_m
+    return (p[0] + off[0], p[1] + off[1], p[2] + off[2]), q

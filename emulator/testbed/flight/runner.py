@@ -45,11 +45,20 @@ from emulator.testbed.flight.summary import RunCounters, summarize
 from emulator.testbed.flight.vision import VisionComputer
 from protocol.framing import ADDR_FC
 from protocol.messages import build_frame
+from vision import computer as vcomp
+from vision.camera import CameraFrame, camera_pose
+from vision.params import CAMERA_OFFSET_BODY_M
 
 SAMPLE_HZ = 128
 """Trajectory samples per emulated second (one per main-loop frame)."""
 DEBUG_INTERVAL_10MS = 2
 """DebugOut subscription interval, units of 10 ms (50 Hz)."""
+DEBUG_INTERVAL_WITH_MODEL_10MS = 10
+"""DebugOut interval beside the vision computer's 'b', 'E' and 'I' (10 Hz): the
+line budget of docs/protocol.md."""
+VISION_MODES = ("truth", "model")
+"""``truth``: the in-process stand-in (truth, no noise, no delay); ``model``: the vision
+computer of ``vision.computer`` (PTAM model + EKF), the same code as ``fcgs vision``."""
 DEBUG_RENEW_S = 2.0
 """Renewal period of the debug subscription, s (it lapses after 4 s)."""
 CHUNK_S = 0.25
@@ -150,7 +159,14 @@ class _Periodic:
 class _Flight:
     """The per-run state the scheduled callbacks share."""
 
-    def __init__(self, backend: Backend, scenario: Scenario, end_cycle: int) -> None:
+    def __init__(
+        self,
+        backend: Backend,
+        scenario: Scenario,
+        end_cycle: int,
+        computer: vcomp.VisionComputer | None = None,
+        targets: vcomp.PlanTargets | None = None,
+    ) -> None:
         self.b = backend
         self.sc = scenario
         self.end_cycle = end_cycle
@@ -162,8 +178,14 @@ class _Flight:
         self.last_out: Any = None
         self.crashed_at_s: float | None = None
         """Emulated time of the first sample at which the plant reported a crash, s."""
+        self.computer = computer
+        """The vision computer (``--vision model``), fed in memory; None: the stand-in."""
+        self.targets = targets
+        self.camera_k = 0
         self.vision = (
-            VisionComputer(scenario.vision, scenario.trial_start_s) if scenario.vision else None
+            VisionComputer(scenario.vision, scenario.trial_start_s)
+            if scenario.vision and computer is None
+            else None
         )
 
     # --- scheduled work ---------------------------------------------------------
@@ -176,15 +198,40 @@ class _Flight:
         tr = self.b.truth()
         self.b.usart0_write(self.vision.frame(t_s, tr["pos"], tr["vel"], tr["euler"]))
 
+    def camera_tick(self, t_s: float) -> None:
+        """A camera frame (``--vision model``): its true pose to the vision computer, and
+        the computer's output due when the tracker's pose is released."""
+        comp = self.computer
+        assert comp is not None
+        tr = self.b.truth()
+        pos, q = camera_pose(tr["pos"], tr["euler"], CAMERA_OFFSET_BODY_M)
+        t_ns = self.b.cycles * 1_000_000_000 // self.f_cpu
+        comp.on_camera(CameraFrame(self.camera_k, t_ns, pos, q))
+        self.camera_k += 1
+        due = comp.next_release_s()
+        if due is not None:
+            self.b.schedule(max(self.b.cycles, round(due * self.f_cpu)), self.vision_release)
+
+    def vision_release(self, _seq: int) -> None:
+        comp = self.computer
+        assert comp is not None
+        data = comp.poll(self.b.cycles / self.f_cpu)
+        if data:
+            self.b.usart0_write(data)
+
     def debug_renew(self, _t_s: float) -> None:
-        self.b.usart0_write(build_frame("d", address=ADDR_FC, interval=DEBUG_INTERVAL_10MS))
+        interval = DEBUG_INTERVAL_WITH_MODEL_10MS if self.computer else DEBUG_INTERVAL_10MS
+        self.b.usart0_write(build_frame("d", address=ADDR_FC, interval=interval))
 
     def sample(self, t_s: float) -> None:
         tr = self.b.truth()
         if self.crashed_at_s is None and self.b.plant_crashed():
             self.crashed_at_s = t_s
         out = self.last_out
-        target = self.vision.target_at(t_s) if self.vision else None
+        if self.targets is not None:
+            target = self.targets.target_at(t_s)
+        else:
+            target = self.vision.target_at(t_s) if self.vision else None
         row: dict[str, Any] = {
             "t_s": t_s,
             "pos_ned_m": tr["pos"],
@@ -214,7 +261,10 @@ class _Flight:
 
     def tx(self, byte: int) -> None:
         self.tx_bytes.append(byte)
-        self.tx_cycles.append(self.b.cycles)
+        c = self.b.cycles
+        self.tx_cycles.append(c)
+        if self.computer is not None:
+            self.computer.on_fc_bytes(bytes((byte,)), c / self.f_cpu)
 
 
 def fly(
@@ -225,6 +275,9 @@ def fly(
     progress: Callable[[float], None] | None = None,
     pace: float | None = None,
     io_poll: Callable[[], None] | None = None,
+    vision: str = "truth",
+    camera_rate: int = 60,
+    latency_ms: float | None = None,
 ) -> FlightResult:
     """Fly ``scenario`` on ``backend`` for ``seconds`` (default: the scenario's length).
 
@@ -232,14 +285,36 @@ def fly(
     holds emulated time to ``pace`` x the wall clock (1.0 = real time, for
     watching on a pty); None runs as fast as possible. ``io_poll()`` (the
     pty bridge) is called every :data:`PACED_CHUNK_S` of emulated time when
-    pacing, every :data:`CHUNK_S` otherwise.
+    pacing, every :data:`CHUNK_S` otherwise. ``vision`` (:data:`VISION_MODES`):
+    who sends the scenario's 'b' frames; with ``model`` the camera runs at
+    ``camera_rate`` Hz and the tracker's latency is ``latency_ms`` (None: the
+    default of ``vision.params``), the model seeded with ``seed``.
     """
+    if vision not in VISION_MODES:
+        raise ValueError(f"vision must be one of {VISION_MODES}, got {vision!r}")
     total_s = scenario.default_seconds if seconds is None else float(seconds)
     if not (math.isfinite(total_s) and total_s > 0):
         raise ValueError(f"flight length must be a positive number of seconds, got {seconds!r}")
     f = backend.f_cpu
     end_cycle = round(total_s * f)
-    fl = _Flight(backend, scenario, end_cycle)
+    computer = targets = None
+    if vision == "model" and scenario.vision is not None:
+        plan = scenario.vision
+        targets = vcomp.PlanTargets(
+            scenario.trial_start_s,
+            plan.hold_s,
+            [(w.t_s, w.offset_ned_m) for w in plan.waypoints],
+            send_velocity=plan.send_velocity,
+            send_attitude=plan.send_attitude,
+        )
+        computer = vcomp.VisionComputer(
+            camera_rate,
+            targets,
+            latency_s=None if latency_ms is None else latency_ms / 1000.0,
+            seed=seed,
+            log=True,
+        )
+    fl = _Flight(backend, scenario, end_cycle, computer, targets)
     backend.on_usart0_tx(fl.tx)
     backend.on_law_step(fl.law_step)
     t0 = scenario.trial_start_s
@@ -250,7 +325,10 @@ def fly(
         xy = round(v.transit_xy_m_s * 1000) if v.transit_xy_m_s is not None else 0
         z = round(v.transit_z_m_s * 1000) if v.transit_z_m_s is not None else 0
         backend.set_transit(xy, z)
-        fl._every(1.0 / v.rate_hz, fl.vision_tick, phase_s=0.5 / v.rate_hz)
+        if computer is not None:
+            fl._every(1.0 / camera_rate, fl.camera_tick)
+        else:
+            fl._every(1.0 / v.rate_hz, fl.vision_tick, phase_s=0.5 / v.rate_hz)
     backend.set_stick_source(PilotSticks(scenario.pilot, f))
     fl._every(DEBUG_RENEW_S, fl.debug_renew, phase_s=0.1)
     fl._every(1.0 / SAMPLE_HZ, fl.sample)
@@ -285,7 +363,9 @@ def fly(
             "seed": seed,
             "law_steps": len(fl.trace),
             "serial_tx_bytes": len(fl.tx_bytes),
-            "vision_frames": fl.vision.frames_sent if fl.vision else 0,
+            "vision_frames": fl.vision.frames_sent
+            if fl.vision
+            else (computer.counters["b_sent"] if computer else 0),
             "plant_crashed_at_s": fl.crashed_at_s,
             "crash_reason": getattr(backend, "crash_reason", lambda: "")(),
             "serial": getattr(backend, "serial_counters", dict)(),
@@ -295,8 +375,40 @@ def fly(
             "python": f"{platform.python_version()} ({sys.executable})",
         },
     )
+    if computer is not None:
+        counters.extra.update(_model_summary(computer, traj, camera_rate))
     summary = summarize(scenario, traj, counters, plant_crashed=backend.plant_crashed())
     return FlightResult(scenario, seed, summary, traj, fl.trace, fl.tx_bytes, fl.tx_cycles, f)
+
+
+def _model_summary(
+    comp: vcomp.VisionComputer, traj: dict[str, np.ndarray], camera_rate: int
+) -> dict[str, Any]:
+    """What ``--vision model`` adds to summary.json: the computer's settings and counters,
+    the RMS of its sent estimates against the truth at the time each is valid for (m),
+    and the RMS of the truth position against the target while one is set (m)."""
+    out: dict[str, Any] = {
+        "vision": "model",
+        "camera_rate_hz": camera_rate,
+        "vision_latency_ms": round(comp.latency_s * 1000.0, 3),
+        "vision_counters": dict(comp.counters),
+        "vision_map_scale": comp.model.scale,
+        "vision_map_yaw_deg": math.degrees(comp.model.yaw_error_rad),
+    }
+    t = traj["t_s"]
+    est = [e for e in comp.estimates if e.flags & vcomp.FLAG_POSITION]
+    if est and len(t):
+        te = np.array([e.t_s for e in est])
+        pe = np.array([e.position_m for e in est])
+        truth = np.stack([np.interp(te, t, traj["pos_ned_m"][:, k]) for k in range(3)], axis=1)
+        out["vision_estimate_rms_m"] = float(np.sqrt(((pe - truth) ** 2).sum(axis=1).mean()))
+        out["vision_age_ms_mean"] = float(np.mean([(e.sent_s - e.t_s) * 1000.0 for e in est]))
+    tgt = traj["target_ned_m"]
+    ok = ~np.isnan(tgt).any(axis=1) if len(t) else np.zeros(0, bool)
+    if np.any(ok):
+        err = traj["pos_ned_m"][ok] - tgt[ok]
+        out["position_rms_to_target_m"] = float(np.sqrt((err**2).sum(axis=1).mean()))
+    return out
 
 
 def _atomic(path: Path, write: Callable[[Path], object]) -> None:
