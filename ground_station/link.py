@@ -93,8 +93,11 @@ class Link:
         status: Callable[[str], None] = _stderr_status,
         clock: Callable[[], int] = time.monotonic_ns,
         address: int = ADDR_FC,
+        read_timeout_s: float = READ_TIMEOUT_S,
     ) -> None:
         self.url = url
+        self.read_timeout_s = read_timeout_s
+        """Longest a poll waits for the first byte, s (``fcgs vision`` polls at 1 ms)."""
         self.baud = baud
         self.checksum = checksum
         self.capture = capture
@@ -129,7 +132,7 @@ class Link:
     # -- port -------------------------------------------------------------
 
     def _open_port(self) -> serial.SerialBase:
-        return serial.serial_for_url(self.url, baudrate=self.baud, timeout=READ_TIMEOUT_S)
+        return serial.serial_for_url(self.url, baudrate=self.baud, timeout=self.read_timeout_s)
 
     def open(self) -> Link:
         """Open the port; :class:`LinkError` with the reason when it cannot be."""

@@ -36,10 +36,10 @@ from typing import Protocol
 import numpy as np
 
 from protocol.framing import ADDR_FC, FrameDecoder
-from protocol.messages import FROM_FC, MessageError, build_frame, parse_frame
+from protocol.messages import FROM_FC, Message, MessageError, build_frame, parse_frame
 from vision import params as P
 from vision.camera import CameraFrame, quaternion_to_euler
-from vision.ekf import G, Ekf, qrot
+from vision.ekf import Ekf, G, qrot
 from vision.ptam import LOST, POOR, PtamModel
 
 FLAG_POSITION = 0x01
@@ -239,19 +239,23 @@ class VisionComputer:
             except MessageError:
                 self.counters["fc_frame_errors"] += 1
                 continue
-            if msg.command == "I":
-                f = msg.fields
-                t_end = self._clock.map(int(f.frame), t_s)
-                gyro = np.array([int(v) for v in f.gyro_q12], float) / 4096.0
-                a = [int(v) / 4096.0 for v in f.acc_q12]
-                acc = np.array([a[0] * G, a[1] * G, (a[2] - 1.0) * G])
-                self._imu.append(ImuSample(t_end, gyro, acc))
-                self.counters["imu_received"] += 1
-            elif msg.command == "E":
-                req = int(msg.fields.requests)
-                self.in_air = bool(req & 4)
-                self.fc_stale = bool(req & 2)
-                self.counters["status_received"] += 1
+            self.on_fc_message(msg, t_s)
+
+    def on_fc_message(self, msg: Message, t_s: float) -> None:
+        """One decoded frame from the FlightCtrl, received at ``t_s`` (others are ignored)."""
+        if msg.command == "I":
+            f = msg.fields
+            t_end = self._clock.map(int(f.frame), t_s)
+            gyro = np.array([int(v) for v in f.gyro_q12], float) / 4096.0
+            a = [int(v) / 4096.0 for v in f.acc_q12]
+            acc = np.array([a[0] * G, a[1] * G, (a[2] - 1.0) * G])
+            self._imu.append(ImuSample(t_end, gyro, acc))
+            self.counters["imu_received"] += 1
+        elif msg.command == "E":
+            req = int(msg.fields.requests)
+            self.in_air = bool(req & 4)
+            self.fc_stale = bool(req & 2)
+            self.counters["status_received"] += 1
 
     # --- outputs --------------------------------------------------------------------
     def next_release_s(self) -> float | None:
