@@ -45,8 +45,8 @@ Rules:
 * ``b``: vision estimate (``REQ_VISION``), answered with ``E`` (status).
 * ``i``: ImuData ``I`` every ``interval`` main-loop frames (0 stops), the mean of the
   gyro rates and accelerations over those frames (:meth:`MkSerial.imu_sample`); lapses
-  like ``d``. A due ``I`` goes out after the answers and before a DebugOut; one not
-  yet sent when the next is due is replaced (counted in ``imu_replaced``).
+  like ``d``. A due ``I`` goes out after the answers and before a DebugOut; while it
+  waits for the line the sums go on, so it then averages more frames (``count``).
 """
 
 from __future__ import annotations
@@ -83,7 +83,9 @@ IMU_MAX_INTERVAL = 64
 COST_IMU_SAMPLE = 90
 """Step 3 while 'I' is subscribed: six Q12 conversions and sums (int32) [estimate]."""
 COST_IMU_MEAN = 160
-"""Step 3 when an 'I' is due: six int32 divisions by the count (avr-gcc's __divmodsi4) [estimate]."""
+"""Step 8 sending an 'I': six int32 divisions by the count (avr-gcc's __divmodsi4) [estimate]."""
+IMU_MAX_COUNT = 255
+"""Most frames one 'I' averages (its u8 ``count``, 2 s)."""
 
 # --- the frame layout (docs/protocol.md; checksum "mk") ----------------------
 OFFSET: Final = 0x3D
@@ -192,11 +194,11 @@ class MkSerial:
         self.imu_sums: list[int] = [0, 0, 0, 0, 0, 0]
         """Gyro p, q, r (rad/s Q12) and acc x, y, z (g Q12) summed since the last 'I', int32."""
         self.imu_n: int = 0
-        self.imu_payload: bytes | None = None
-        """The due 'I' payload, None when none waits."""
+        self.imu_frame: int = 0
+        """Frame counter of the newest sample in the sums."""
         self.imu_sent: int = 0
-        self.imu_replaced: int = 0
-        """Due 'I' payloads replaced by a newer one before the line was free, uint16_t."""
+        self.imu_restarts: int = 0
+        """Times the sums restarted because no 'I' went out for IMU_MAX_COUNT frames, uint16_t."""
 
     # --- step 1 ----------------------------------------------------------------
     def decode_errors(self) -> int:
@@ -262,7 +264,8 @@ class MkSerial:
             self.log("debug subscription lapsed (no 'd' for 4 s)")
         if self.imu_interval and self.timing.stopwatch_ms(self.imu_last_request) >= DEBUG_LAPSE_MS:
             self.imu_interval = 0
-            self.imu_payload = None
+            self.imu_n = 0
+            self.imu_sums = [0, 0, 0, 0, 0, 0]
             self.log("IMU subscription lapsed (no 'i' for 4 s)")
 
     def refuse(self) -> None:
@@ -317,7 +320,6 @@ class MkSerial:
                 self.imu_interval = f.interval
                 self.imu_sums = [0, 0, 0, 0, 0, 0]
                 self.imu_n = 0
-                self.imu_payload = None
             return None
         if cmd == "q":
             if f.index != 0:
@@ -458,29 +460,36 @@ class MkSerial:
     # --- step 3 (IMU subscription) -----------------------------------------------------
     def imu_sample(self, frame: int, values: list[int]) -> int:
         """Add one main-loop frame's ``values`` (gyro p, q, r rad/s Q12; acc x, y, z g Q12)
-        while 'I' is subscribed; when ``imu_interval`` frames are in, make the 'I' payload
-        of their means (``frame``: the 128 Hz counter). Returns the cycles."""
-        n = self.imu_interval
-        if not n:
+        while 'I' is subscribed (``frame``: the 128 Hz counter). An 'I' is due once
+        ``imu_interval`` frames are in; until the line takes it the sums go on, so a late
+        'I' averages more frames (its ``count``) and no sample is lost. Returns the cycles."""
+        if not self.imu_interval:
             return 0
         sums = self.imu_sums
         for k in range(6):
             sums[k] += values[k]
+        self.imu_frame = frame
         self.imu_n += 1
-        if self.imu_n < n:
-            return COST_IMU_SAMPLE
-        if self.imu_payload is not None:
-            self.imu_replaced = wrapu16(self.imu_replaced + 1)
-        self.imu_payload = build_payload(
+        if self.imu_n > IMU_MAX_COUNT:  # the line has not taken one for 2 s: start afresh
+            self.imu_sums = [0, 0, 0, 0, 0, 0]
+            self.imu_n = 0
+            self.imu_restarts = wrapu16(self.imu_restarts + 1)
+        return COST_IMU_SAMPLE
+
+    def _imu_payload(self) -> bytes:
+        """The due 'I': means of the sums (C integer division), then the sums restart."""
+        n = self.imu_n
+        sums = self.imu_sums
+        payload = build_payload(
             "I",
-            frame=frame & 0xFFFF,
+            frame=self.imu_frame & 0xFFFF,
             count=n,
             gyro_q12=[sat16(div(sums[k], n)) for k in range(3)],
             acc_q12=[sat16(div(sums[k], n)) for k in range(3, 6)],
         )
         self.imu_sums = [0, 0, 0, 0, 0, 0]
         self.imu_n = 0
-        return COST_IMU_SAMPLE + COST_IMU_MEAN
+        return payload
 
     # --- step 8 ----------------------------------------------------------------
     def output(self, debug_payload: Callable[[], bytes]) -> tuple[int, bytes | None]:
@@ -502,10 +511,12 @@ class MkSerial:
             return costs.COST_STEP8_IDLE, None
         if self.answers:
             cmd, payload = self.answers.pop(0)
-        elif self.imu_payload is not None:
-            cmd, payload = "I", self.imu_payload
-            self.imu_payload = None
+        elif self.imu_interval and self.imu_n >= self.imu_interval:
+            cmd, payload = "I", self._imu_payload()
             self.imu_sent = wrapu16(self.imu_sent + 1)
+            cost = costs.COST_STEP8_FRAME_BASE + COST_IMU_MEAN
+            frame = encode_frame(ADDR_FC, cmd, payload)
+            return cost + costs.COST_STEP8_PER_PAYLOAD_BYTE * len(payload), frame
         elif self.debug_pending:
             self.debug_pending = False
             cmd, payload = "D", debug_payload()

@@ -12,10 +12,8 @@ def test_imu_subscription_streams_means_at_the_interval_and_lapses():
     rig.run_for(1.0)
     imu = [(t, m) for t, m in c.frames if m.command == "I"]
     assert 62 <= len(imu) <= 66  # 64 Hz for 1 s
-    frames = [m.frame for _, m in imu]
-    assert all((b - a) & 0xFFFF == 2 for a, b in zip(frames, frames[1:], strict=False))
+    assert all((b.frame - a.frame) & 0xFFFF == b.count == 2 for (_, a), (_, b) in zip(imu, imu[1:]))
     last = imu[-1][1]
-    assert last.count == 2
     # resting level on the ground: rates near 0 rad/s, specific force deviation near 0 g
     assert all(abs(v) < 0.05 * 4096 for v in last.gyro_q12)
     assert all(abs(v) < 0.1 * 4096 for v in last.acc_q12)

@@ -176,7 +176,8 @@ class VisionComputer:
     """See the module docstring. ``rate_hz`` camera rate; ``latency_s`` capture to pose
     (None: :func:`vision.params.default_latency_s`); ``seed`` of the PTAM model;
     ``offset_body_m`` camera offset (the camera port's header); ``use_imu`` subscribes
-    to 'I' and fuses it; ``log`` keeps every :class:`Estimate`."""
+    to 'I' and fuses it; ``log`` keeps every :class:`Estimate`; ``outages`` are forced
+    tracking losses (capture-time intervals, s; :class:`vision.ptam.PtamModel`)."""
 
     def __init__(
         self,
@@ -187,13 +188,14 @@ class VisionComputer:
         offset_body_m: Sequence[float] = P.CAMERA_OFFSET_BODY_M,
         use_imu: bool = True,
         log: bool = False,
+        outages: tuple[tuple[float, float], ...] = (),
     ) -> None:
         if latency_s is not None and not (0.0 <= latency_s <= 1.0):
             raise ValueError(f"latency must be 0..1000 ms, got {latency_s * 1000:g} ms")
         self.rate_hz = rate_hz
         self.latency_s = P.default_latency_s(rate_hz) if latency_s is None else latency_s
         self.targets = targets
-        self.model = PtamModel(seed)
+        self.model = PtamModel(seed, outages=outages)
         self.ekf = Ekf()
         self.offset = np.asarray(offset_body_m, float)
         self.use_imu = use_imu

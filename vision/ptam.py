@@ -70,7 +70,16 @@ def rotvec_quat(v: np.ndarray) -> np.ndarray:
 class PtamModel:
     """The error model, fed one true camera pose per frame (:meth:`track`)."""
 
-    def __init__(self, seed: int = 0, noise_scale: float = 1.0) -> None:
+    def __init__(
+        self,
+        seed: int = 0,
+        noise_scale: float = 1.0,
+        outages: tuple[tuple[float, float], ...] = (),
+    ) -> None:
+        """``noise_scale`` multiplies the white noise (0: none); ``outages``: capture-time
+        intervals ``[t0, t1)`` (s) in which the camera sees nothing usable (an occlusion,
+        a covered lens): tracking is lost there and recovers afterwards as after any loss."""
+        self.outages = tuple(outages)
         ss = np.random.SeedSequence(seed)
         marker, noise, drift, tracking = (np.random.default_rng(s) for s in ss.spawn(4))
         self.scale = 1.0 + P.SCALE_ERROR_SIGMA * float(marker.standard_normal())
@@ -123,7 +132,9 @@ class PtamModel:
         self._drift = a * self._drift + math.sqrt(1.0 - a * a) * self._drift_rng.standard_normal(3)
         # tracking state machine
         u = float(self._track_rng.random())
-        if self.state == LOST:
+        if any(a <= t_s < b for a, b in self.outages):
+            self.state = LOST
+        elif self.state == LOST:
             if not poor and u < 1.0 - math.exp(-dt / P.RECOVERY_S):
                 self.state = POOR if poor else GOOD
         else:

@@ -57,6 +57,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="draw the plant's parameters (+-10 %%, docs/sweeps.md) from SEED; the firmware "
         "keeps its nominal design (default: the nominal plant)",
     )
+    parser.add_argument(
+        "--vision",
+        choices=("truth", "model"),
+        default="truth",
+        help="who sends the scenario's vision estimates: 'truth' (the in-process stand-in: "
+        "true position, no noise or delay; default) or 'model' (the vision computer of "
+        "fcgs vision in memory: PTAM error model + EKF on the FlightCtrl's IMU; docs/vision.md)",
+    )
+    parser.add_argument(
+        "--latency",
+        metavar="MS",
+        help="with --vision model: capture to pose, ms (default one frame + 23 ms)",
+    )
+    from emulator.testbed.commands.run import add_camera_arguments
+
+    add_camera_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -81,6 +97,14 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
             flush=True,
         )
+    from emulator.testbed.commands.run import camera_options
+
+    camera_port, camera_rate = camera_options(args)
+    latency_ms = None
+    if args.latency is not None:
+        latency_ms = _args.number("--latency", args.latency)
+        if not 0 <= latency_ms <= 1000:
+            raise CliError(f"--latency must be 0..1000 ms, got {args.latency}")
     try:
         from emulator.testbed.flight.backend import RigBackend
     except ImportError as exc:
@@ -102,12 +126,16 @@ def run(args: argparse.Namespace) -> int:
             sensor_noise=scenario.sensor_noise,
             strict=True if args.strict else None,
             pty=args.pty,
+            camera_port=camera_port,
+            camera_rate=camera_rate,
             **rig_kwargs,
         )
     except (OSError, ValueError) as exc:
         raise CliError(f"cannot build the rig: {exc}") from None
     if args.pty:
         print(f"serial: {backend.pty_path}", flush=True)
+    if backend.camera is not None:
+        print(f"camera: {backend.camera.address}", flush=True)
     bar = None
     if not args.quiet and sys.stderr.isatty():
         from tqdm import tqdm
@@ -127,7 +155,10 @@ def run(args: argparse.Namespace) -> int:
             seed=seed,
             progress=progress,
             pace=speed if args.pty else None,
-            io_poll=backend.poll_io if args.pty else None,
+            io_poll=backend.poll_io if args.pty or backend.camera is not None else None,
+            vision=args.vision,
+            camera_rate=camera_rate,
+            latency_ms=latency_ms,
         )
     finally:
         if bar is not None:

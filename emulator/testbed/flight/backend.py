@@ -24,6 +24,7 @@ from typing import Any
 
 from emulator.host.bridges import PtyBridge
 from emulator.testbed import rig as rig_mod
+from emulator.testbed.camera import CameraPort, CameraPortError
 from emulator.testbed.flight.pilot import PilotSticks
 from emulator.testbed.flight.scenarios import PlantEventSpec
 from plant import events as pev
@@ -59,6 +60,8 @@ class RigBackend:
         sensor_noise: bool = True,
         strict: bool | None = None,
         pty: bool = False,
+        camera_port: int | None = None,
+        camera_rate: int = 60,
         **rig_kwargs: Any,
     ) -> None:
         if strict is not None:  # None: the rig's default (its fastest exact mode)
@@ -70,6 +73,30 @@ class RigBackend:
         self._law_fns: list[Callable[..., None]] = []
         self.rig.on_law_step = self._law
         self.bridge: Any = PtyBridge(self.rig.mcu.usart0) if pty else None
+        self.camera: CameraPort | None = None
+        """The camera port of the emulated world (``--camera-port``), or None."""
+        if camera_port is not None:
+            plant = self.rig.plant
+
+            def truth() -> tuple[tuple[float, ...], tuple[float, ...]]:
+                tr = plant.truth
+                return tr.position_m, tr.euler_rad
+
+            mcu = self.rig.mcu
+            try:
+                self.camera = CameraPort(
+                    mcu.schedule,
+                    lambda: mcu.cycles,
+                    self.f_cpu,
+                    truth,
+                    camera_rate,
+                    port=camera_port,
+                )
+            except CameraPortError as exc:
+                if self.bridge is not None:
+                    self.bridge.close()
+                raise ValueError(str(exc)) from None
+            self.camera.start()
 
     @property
     def pty_path(self) -> str:
@@ -89,9 +116,11 @@ class RigBackend:
         self.rig.mcu.run_until(cycle)
 
     def poll_io(self) -> None:
-        """Move bytes between the pty and USART0 (no-op without ``--pty``)."""
+        """Move bytes between the pty and USART0, and camera frames to their client."""
         if self.bridge is not None:
             self.bridge.poll()
+        if self.camera is not None:
+            self.camera.poll()
 
     def usart0_write(self, data: bytes) -> None:
         self.rig.usart0_write(data)
@@ -163,3 +192,5 @@ class RigBackend:
     def close(self) -> None:
         if self.bridge is not None:
             self.bridge.close()
+        if self.camera is not None:
+            self.camera.close()

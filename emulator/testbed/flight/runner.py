@@ -278,6 +278,7 @@ def fly(
     vision: str = "truth",
     camera_rate: int = 60,
     latency_ms: float | None = None,
+    vision_outages: tuple[tuple[float, float], ...] = (),
 ) -> FlightResult:
     """Fly ``scenario`` on ``backend`` for ``seconds`` (default: the scenario's length).
 
@@ -288,7 +289,8 @@ def fly(
     pacing, every :data:`CHUNK_S` otherwise. ``vision`` (:data:`VISION_MODES`):
     who sends the scenario's 'b' frames; with ``model`` the camera runs at
     ``camera_rate`` Hz and the tracker's latency is ``latency_ms`` (None: the
-    default of ``vision.params``), the model seeded with ``seed``.
+    default of ``vision.params``), the model seeded with ``seed``;
+    ``vision_outages``: forced tracking losses, s since the trial start.
     """
     if vision not in VISION_MODES:
         raise ValueError(f"vision must be one of {VISION_MODES}, got {vision!r}")
@@ -313,6 +315,9 @@ def fly(
             latency_s=None if latency_ms is None else latency_ms / 1000.0,
             seed=seed,
             log=True,
+            outages=tuple(
+                (scenario.trial_start_s + a, scenario.trial_start_s + b) for a, b in vision_outages
+            ),
         )
     fl = _Flight(backend, scenario, end_cycle, computer, targets)
     backend.on_usart0_tx(fl.tx)
@@ -376,17 +381,17 @@ def fly(
         },
     )
     if computer is not None:
-        counters.extra.update(_model_summary(computer, traj, camera_rate))
+        counters.extra.update(_model_summary(computer, traj, camera_rate, t0))
     summary = summarize(scenario, traj, counters, plant_crashed=backend.plant_crashed())
     return FlightResult(scenario, seed, summary, traj, fl.trace, fl.tx_bytes, fl.tx_cycles, f)
 
 
 def _model_summary(
-    comp: vcomp.VisionComputer, traj: dict[str, np.ndarray], camera_rate: int
+    comp: vcomp.VisionComputer, traj: dict[str, np.ndarray], camera_rate: int, trial_start_s: float
 ) -> dict[str, Any]:
     """What ``--vision model`` adds to summary.json: the computer's settings and counters,
     the RMS of its sent estimates against the truth at the time each is valid for (m),
-    and the RMS of the truth position against the target while one is set (m)."""
+    and the RMS of the truth position against the target from the trial start (m)."""
     out: dict[str, Any] = {
         "vision": "model",
         "camera_rate_hz": camera_rate,
@@ -404,7 +409,7 @@ def _model_summary(
         out["vision_estimate_rms_m"] = float(np.sqrt(((pe - truth) ** 2).sum(axis=1).mean()))
         out["vision_age_ms_mean"] = float(np.mean([(e.sent_s - e.t_s) * 1000.0 for e in est]))
     tgt = traj["target_ned_m"]
-    ok = ~np.isnan(tgt).any(axis=1) if len(t) else np.zeros(0, bool)
+    ok = (~np.isnan(tgt).any(axis=1)) & (t >= trial_start_s) if len(t) else np.zeros(0, bool)
     if np.any(ok):
         err = traj["pos_ned_m"][ok] - tgt[ok]
         out["position_rms_to_target_m"] = float(np.sqrt((err**2).sum(axis=1).mean()))

@@ -1,0 +1,66 @@
+"""``fcemu fly --vision model``: the vision computer of ``fcgs vision`` flies the scenarios in memory."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from emulator.testbed.flight import runner
+from emulator.testbed.flight.scenarios import get
+from protocol.framing import FrameDecoder
+from protocol.messages import parse_frame
+
+backend = pytest.importorskip("emulator.testbed.flight.backend")
+
+
+def _fly(seconds: float, seed: int = 0, **kw):
+    be = backend.RigBackend(seed=seed)
+    try:
+        return runner.fly(be, get("hover"), seconds=seconds, seed=seed, vision="model", **kw)
+    finally:
+        be.close()
+
+
+def test_model_vision_is_deterministic_and_the_firmware_streams_imu():
+    a = _fly(4.0)
+    b = _fly(4.0)
+    assert bytes(a.tx_bytes) == bytes(b.tx_bytes) and a.tx_cycles == b.tx_cycles
+    frames = [parse_frame(f) for f in FrameDecoder().feed(bytes(a.tx_bytes))]
+    cmds = [m.command for m in frames]
+    # 'I' at 64 Hz once subscribed, 'E' for every 'b', DebugOut at 10 Hz (the line budget)
+    imu = [m for m in frames if m.command == "I"]
+    assert len(imu) >= 150  # from the end of boot (about 1 s) on
+    # no frame is lost: each 'I' averages the frames since the previous one (2, or more
+    # when it waited behind a DebugOut)
+    assert all((y.frame - x.frame) & 0xFFFF == y.count for x, y in zip(imu, imu[1:], strict=False))
+    assert all(m.count >= 2 for m in imu) and sum(m.count == 2 for m in imu) > len(imu) // 2
+    # every 'b' after boot is answered (the FlightCtrl listens from about 0.7 s on)
+    assert a.summary["vision_frames"] - 60 <= cmds.count("E") <= a.summary["vision_frames"]
+    assert 15 <= cmds.count("D") <= 40  # at most 10 Hz over 4 s
+    c = a.summary["vision_counters"]
+    assert 240 <= c["camera_frames"] <= 241 and c["imu_received"] == cmds.count("I")
+    assert a.summary["serial"]["answers_dropped"] == 0
+
+
+@pytest.mark.slow
+def test_hover_on_the_vision_model_holds_position_and_survives_a_vision_outage():
+    """20 s from boot: hold engages at 12 s, the trial starts at 16 s; the camera sees
+    nothing from 17 to 18 s of the trial clock (t = 1..2 s)."""
+    res = _fly(21.0, vision_outages=((1.0, 2.0),))
+    s = res.summary
+    assert not s["crashed"] and s["overruns"] == 0
+    assert s["position_rms_to_target_m"] < 0.1
+    assert s["vision_estimate_rms_m"] < 0.06
+    assert s["vision_counters"]["lost"] >= 55 and s["vision_counters"]["reinitialised"] == 1
+    law = res.law_trace.arrays()
+    t = law["cycle"] / 20e6
+    valid = law["LawInputs.pos_valid"]
+    t0 = 16.0
+    # valid before the outage; the FlightCtrl loses the position within the EKF's stale
+    # time (0.3 s) + the latency + one main-loop frame; valid again after recovery
+    assert np.all(valid[(t > t0 + 0.5) & (t < t0 + 1.0)] == 1)
+    off = t[(t > t0 + 1.0) & (valid == 0)]
+    assert off.size and off[0] - (t0 + 1.0) <= 0.3 + 0.04 + 1 / 60 + 1 / 128 + 0.01
+    assert np.all(valid[(t > t0 + 4.0)] == 1)
+    # attitude held without position: tilt stays small through the outage
+    assert s["max_tilt_deg"] < 5.0
