@@ -12,7 +12,10 @@ def test_imu_subscription_streams_means_at_the_interval_and_lapses():
     rig.run_for(1.0)
     imu = [(t, m) for t, m in c.frames if m.command == "I"]
     assert 62 <= len(imu) <= 66  # 64 Hz for 1 s
-    assert all((b.frame - a.frame) & 0xFFFF == b.count == 2 for (_, a), (_, b) in zip(imu, imu[1:]))
+    assert all(
+        (b.frame - a.frame) & 0xFFFF == b.count == 2
+        for (_, a), (_, b) in zip(imu, imu[1:], strict=False)
+    )
     last = imu[-1][1]
     # resting level on the ground: rates near 0 rad/s, specific force deviation near 0 g
     assert all(abs(v) < 0.05 * 4096 for v in last.gyro_q12)
