@@ -21,10 +21,13 @@ def _fly(seconds: float, seed: int = 0, **kw):
         be.close()
 
 
-def test_model_vision_is_deterministic_and_the_firmware_streams_imu():
+def test_model_vision_is_deterministic_and_the_firmware_streams_imu(tmp_path):
     a = _fly(4.0)
     b = _fly(4.0)
     assert bytes(a.tx_bytes) == bytes(b.tx_bytes) and a.tx_cycles == b.tx_cycles
+    files = runner.write_result(a, tmp_path)
+    with np.load(files["vision_estimates"]) as z:
+        assert len(z["t_s"]) == a.summary["vision_frames"] and z["pos_ned_m"].shape[1] == 3
     frames = [parse_frame(f) for f in FrameDecoder().feed(bytes(a.tx_bytes))]
     cmds = [m.command for m in frames]
     # 'I' at 64 Hz once subscribed, 'E' for every 'b', DebugOut at 10 Hz (the line budget)

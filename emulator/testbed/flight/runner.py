@@ -115,6 +115,8 @@ class FlightResult:
     tx_cycles: list[int]
     f_cpu: int
     files: dict[str, Path] = field(default_factory=dict)
+    vision_estimates: dict[str, np.ndarray] | None = None
+    """``--vision model``: every estimate sent (``vision_estimates.npz``), else None."""
 
 
 class _Periodic:
@@ -383,7 +385,25 @@ def fly(
     if computer is not None:
         counters.extra.update(_model_summary(computer, traj, camera_rate, t0))
     summary = summarize(scenario, traj, counters, plant_crashed=backend.plant_crashed())
-    return FlightResult(scenario, seed, summary, traj, fl.trace, fl.tx_bytes, fl.tx_cycles, f)
+    est = _estimate_arrays(computer) if computer is not None else None
+    return FlightResult(
+        scenario, seed, summary, traj, fl.trace, fl.tx_bytes, fl.tx_cycles, f, vision_estimates=est
+    )
+
+
+def _estimate_arrays(comp: vcomp.VisionComputer) -> dict[str, np.ndarray]:
+    """The vision computer's sent estimates as arrays: ``t_s`` (the time each is valid for,
+    emulated s), ``sent_s``, ``pos_ned_m`` / ``vel_ned_m_s`` / ``euler_rad`` (n, 3) of the cg,
+    ``flags`` (the 'b' flags; bit 0 = position valid)."""
+    e = comp.estimates
+    return {
+        "t_s": np.array([x.t_s for x in e], float),
+        "sent_s": np.array([x.sent_s for x in e], float),
+        "pos_ned_m": np.array([x.position_m for x in e], float).reshape(len(e), 3),
+        "vel_ned_m_s": np.array([x.velocity_m_s for x in e], float).reshape(len(e), 3),
+        "euler_rad": np.array([x.euler_rad for x in e], float).reshape(len(e), 3),
+        "flags": np.array([x.flags for x in e], np.int64),
+    }
 
 
 def _model_summary(
@@ -456,6 +476,10 @@ def write_result(result: FlightResult, out_dir: Path, plot: bool = False) -> dic
     _atomic(files["trajectory"], lambda p: save_npz(p, result.trajectory))
     files["law_trace"] = out_dir / "law_trace.npz"
     _atomic(files["law_trace"], result.law_trace.save)
+    if result.vision_estimates is not None:
+        est = result.vision_estimates
+        files["vision_estimates"] = out_dir / "vision_estimates.npz"
+        _atomic(files["vision_estimates"], lambda p: save_npz(p, est))
     if plot:
         from emulator.testbed.flight.plots import plot_overview, plot_trials
 
