@@ -64,3 +64,41 @@ def test_bad_options_and_a_dead_camera_are_one_line_errors(args, message):
     )  # fmt: skip
     assert r.returncode == 1
     assert len(r.stderr.strip().splitlines()) == 1 and message in r.stderr, r.stderr
+
+
+@pytest.mark.slow
+def test_fcemu_fly_hovers_on_a_separate_fcgs_vision_process(tmp_path):
+    """Two processes on a pty, as a new user would run them: the scripted hover flown with
+    its estimates from ``fcgs vision`` (position hold engaged by the pilot's switch)."""
+    import numpy as np
+
+    out = tmp_path / "run"
+    emu = subprocess.Popen(
+        [sys.executable, "-m", "emulator", "fly", "--scenario", "hover", "--seconds", "22",
+         "--pty", "--camera-port", "0", "--vision", "external", "--out", str(out), "--quiet"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        pty = emu.stdout.readline().strip().split(": ", 1)[1]
+        cam = emu.stdout.readline().strip().split(": ", 1)[1]
+        vis = subprocess.Popen(
+            [sys.executable, "-m", "ground_station", "vision", pty, "--camera", cam],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        )  # fmt: skip
+        emu_out, emu_err = emu.communicate(timeout=180)
+        _, vis_err = vis.communicate(timeout=30)
+    finally:
+        for p in (emu,):
+            if p.poll() is None:
+                p.kill()
+    assert emu.returncode == 0, emu_err
+    assert "camera stream ended" in vis_err, vis_err
+    traj = np.load(out / "trajectory.npz")
+    t, pos = traj["t_s"], traj["pos_ned_m"]
+    trial = t >= 16.0
+    horiz = pos[trial][:, :2]
+    assert -pos[trial][:, 2].min() > 0.5  # airborne
+    assert np.abs(horiz - horiz.mean(axis=0)).max() < 0.15  # position held
+    law = np.load(out / "law_trace.npz")
+    valid = law["LawInputs.pos_valid"][law["cycle"] / 20e6 > 16.0]
+    assert valid.mean() > 0.95  # the estimates came from the separate process

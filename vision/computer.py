@@ -19,7 +19,7 @@ emulator's cycle clock). It knows nothing of the plant or the firmware. Per came
 
 What the estimate flies to comes from a :class:`Targets` object: the scripted flight's
 plan (:class:`PlanTargets`) or "hold where you are once in the air" (:class:`InAirHold`,
-``fcgs vision``). Before it engages, and whenever the pose is stale, the 'b' carries no
+``fcgs vision``: the pilot's position-hold switch, reported in 'E'). Before it engages, and whenever the pose is stale, the 'b' carries no
 valid field (flags 0), so the FlightCtrl flies on its own sensors.
 
 Clock: ``t_s`` arguments are seconds on one caller clock (emulated time in both uses).
@@ -81,17 +81,21 @@ class Targets(Protocol):
 
 @dataclass
 class InAirHold:
-    """``fcgs vision``: engage once the FlightCtrl reports "in air" ('E' bit 2) and hold the
-    position estimated at that moment."""
+    """``fcgs vision``: position hold as the pilot asks for it. Engaged while the FlightCtrl
+    reports "in air" and "position hold requested" ('E' bits 2 and 0, the pilot's switch);
+    the target is the position estimated when it engaged; released with the switch."""
 
     send_velocity: bool = True
     send_attitude: bool = True
     hold_m: tuple[float, float, float] | None = None
+    hold_requested: bool = False
 
     def update(
         self, t_s: float, estimate_m: tuple[float, float, float], in_air: bool
     ) -> tuple[bool, tuple[float, float, float] | None]:
-        if self.hold_m is None and in_air:
+        if not (in_air and self.hold_requested):
+            self.hold_m = None
+        elif self.hold_m is None:
             self.hold_m = estimate_m
         return self.hold_m is not None, self.hold_m
 
@@ -257,6 +261,8 @@ class VisionComputer:
             req = int(msg.fields.requests)
             self.in_air = bool(req & 4)
             self.fc_stale = bool(req & 2)
+            if isinstance(self.targets, InAirHold):
+                self.targets.hold_requested = bool(req & 1)
             self.counters["status_received"] += 1
 
     # --- outputs --------------------------------------------------------------------

@@ -59,11 +59,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--vision",
-        choices=("truth", "model"),
+        choices=("truth", "model", "external"),
         default="truth",
         help="who sends the scenario's vision estimates: 'truth' (the in-process stand-in: "
-        "true position, no noise or delay; default) or 'model' (the vision computer of "
-        "fcgs vision in memory: PTAM error model + EKF on the FlightCtrl's IMU; docs/vision.md)",
+        "true position, no noise or delay; default), 'model' (the vision computer of "
+        "fcgs vision in memory: PTAM error model + EKF on the FlightCtrl's IMU; docs/vision.md) "
+        "or 'external' (none in the process: run fcgs vision on the --pty and --camera-port)",
     )
     parser.add_argument(
         "--latency",
@@ -100,6 +101,8 @@ def run(args: argparse.Namespace) -> int:
     from emulator.testbed.commands.run import camera_options
 
     camera_port, camera_rate = camera_options(args)
+    if args.vision == "external" and not (args.pty and camera_port is not None):
+        raise CliError("--vision external needs --pty and --camera-port (for fcgs vision)")
     latency_ms = None
     if args.latency is not None:
         latency_ms = _args.number("--latency", args.latency)

@@ -56,9 +56,12 @@ DEBUG_INTERVAL_10MS = 2
 DEBUG_INTERVAL_WITH_MODEL_10MS = 10
 """DebugOut interval beside the vision computer's 'b', 'E' and 'I' (10 Hz): the
 line budget of docs/protocol.md."""
-VISION_MODES = ("truth", "model")
+VISION_MODES = ("truth", "model", "external")
 """``truth``: the in-process stand-in (truth, no noise, no delay); ``model``: the vision
-computer of ``vision.computer`` (PTAM model + EKF), the same code as ``fcgs vision``."""
+computer of ``vision.computer`` (PTAM model + EKF), the same code as ``fcgs vision``;
+``external``: no vision in the process: a separate ``fcgs vision`` on the pty and the
+camera port sends the estimates (the scenario's waypoints and transit speeds are not
+flown; the pilot's position-hold switch engages the hold)."""
 DEBUG_RENEW_S = 2.0
 """Renewal period of the debug subscription, s (it lapses after 4 s)."""
 CHUNK_S = 0.25
@@ -168,6 +171,7 @@ class _Flight:
         end_cycle: int,
         computer: vcomp.VisionComputer | None = None,
         targets: vcomp.PlanTargets | None = None,
+        external: bool = False,
     ) -> None:
         self.b = backend
         self.sc = scenario
@@ -180,13 +184,15 @@ class _Flight:
         self.last_out: Any = None
         self.crashed_at_s: float | None = None
         """Emulated time of the first sample at which the plant reported a crash, s."""
+        self.external = external
+        """Vision from a separate process (``--vision external``)."""
         self.computer = computer
         """The vision computer (``--vision model``), fed in memory; None: the stand-in."""
         self.targets = targets
         self.camera_k = 0
         self.vision = (
             VisionComputer(scenario.vision, scenario.trial_start_s)
-            if scenario.vision and computer is None
+            if scenario.vision and computer is None and not external
             else None
         )
 
@@ -222,7 +228,8 @@ class _Flight:
             self.b.usart0_write(data)
 
     def debug_renew(self, _t_s: float) -> None:
-        interval = DEBUG_INTERVAL_WITH_MODEL_10MS if self.computer else DEBUG_INTERVAL_10MS
+        with_vision = self.computer is not None or self.external
+        interval = DEBUG_INTERVAL_WITH_MODEL_10MS if with_vision else DEBUG_INTERVAL_10MS
         self.b.usart0_write(build_frame("d", address=ADDR_FC, interval=interval))
 
     def sample(self, t_s: float) -> None:
@@ -321,13 +328,13 @@ def fly(
                 (scenario.trial_start_s + a, scenario.trial_start_s + b) for a, b in vision_outages
             ),
         )
-    fl = _Flight(backend, scenario, end_cycle, computer, targets)
+    fl = _Flight(backend, scenario, end_cycle, computer, targets, external=vision == "external")
     backend.on_usart0_tx(fl.tx)
     backend.on_law_step(fl.law_step)
     t0 = scenario.trial_start_s
     for ev in scenario.events:
         backend.schedule_plant_event(ev, t0 + ev.t_s)
-    if scenario.vision is not None:
+    if scenario.vision is not None and vision != "external":
         v = scenario.vision
         xy = round(v.transit_xy_m_s * 1000) if v.transit_xy_m_s is not None else 0
         z = round(v.transit_z_m_s * 1000) if v.transit_z_m_s is not None else 0
