@@ -67,3 +67,37 @@ def test_hover_on_the_vision_model_holds_position_and_survives_a_vision_outage()
     assert np.all(valid[(t > t0 + 4.0)] == 1)
     # attitude held without position: tilt stays small through the outage
     assert s["max_tilt_deg"] < 5.0
+
+
+@pytest.mark.slow
+def test_imu_stream_carries_the_body_rates_and_the_ekf_attitude_follows_the_truth():
+    """dist-roll to 2 s into its trial (a 20 deg/s^2 roll push from t = 1 s): the 'I' gyro
+    means match the plant's body rates (units and signs), the EKF's roll and pitch the
+    truth to a fraction of a degree."""
+    be = backend.RigBackend(seed=0)
+    try:
+        r = runner.fly(be, get("dist-roll"), seconds=14.0, seed=0, vision="model")
+    finally:
+        be.close()
+    data = bytes(r.tx_bytes)
+    imu = []
+    start = 0
+    for end, byte in enumerate(data):
+        if byte == 13:
+            for fr in FrameDecoder().feed(data[data.rfind(b"#", start, end) : end + 1]):
+                m = parse_frame(fr)
+                if m.command == "I":
+                    imu.append((r.tx_cycles[end] / 20e6, [v / 4096 for v in m.gyro_q12]))
+            start = end
+    t = np.array([x[0] for x in imu])
+    gyro = np.array([x[1] for x in imu])
+    tr = r.trajectory
+    for k in (0, 1):  # p, q: the roll push and the hover's corrections
+        ref = np.interp(t - 0.01, tr["t_s"], tr["rates_rad_s"][:, k])
+        assert np.corrcoef(gyro[:, k], ref)[0, 1] > 0.98
+        assert abs(np.dot(gyro[:, k], ref) / np.dot(ref, ref) - 1.0) < 0.05
+    est = r.vision_estimates
+    ok = (est["flags"] & 1) == 1
+    for k in (0, 1):
+        ref = np.interp(est["t_s"][ok], tr["t_s"], tr["euler_rad"][:, k])
+        assert np.degrees(np.sqrt(np.mean((est["euler_rad"][ok][:, k] - ref) ** 2))) < 0.5
