@@ -26,6 +26,7 @@ from construct import (
     Bytes,
     Construct,
     Container,
+    Default,
     FormatField,
     Int8ul,
     Int16sl,
@@ -127,7 +128,7 @@ VisionEstimate = Struct(
     "velocity_mm_s" / Array(3, Int16sl),
     "attitude_cdeg" / Array(3, Int16sl),
     "target_mm" / Array(3, Int16sl),
-    "age_ms" / Int8ul,
+    "age_ms" / Default(Int8ul, 0),
 )
 VisionEstimate.__doc__ = """'b': estimate from the vision computer (to the FlightCtrl).
 
@@ -137,7 +138,7 @@ velocity_mm_s: earth frame, mm/s. attitude_cdeg: roll, pitch, yaw in 0.01 deg.
 age_ms: how old the estimate is when the frame's first byte is sent, ms (the time it
 is valid for, before the send; 255 = 255 ms or more); 0 = current or not given. Added
 in the frame's padding byte: a 26-byte 'b' of an older sender reads as age 0 and the
-frame length (42 bytes) is unchanged."""
+frame length (42 bytes) is unchanged; a builder that does not name it sends 0."""
 
 VisionStatus = Struct(
     "mode" / Int8ul,
@@ -473,8 +474,8 @@ def _fast_plan(layout: Construct) -> _FastPlan | None:
     """The fast build plan of ``layout``, or None if it holds anything but named integers/arrays.
 
     Accepted: a :class:`Struct` whose subcons are all named (not ``_``-prefixed)
-    integer :class:`FormatField` s or :class:`Array` s of a fixed int count of
-    them, all of one byte order. The format comes from :func:`_format_of`.
+    integer :class:`FormatField` s (also inside a :class:`Default`) or :class:`Array` s
+    of a fixed int count of them, all of one byte order. The format comes from :func:`_format_of`.
     """
     if type(layout) is not Struct:
         return None
@@ -485,6 +486,8 @@ def _fast_plan(layout: Construct) -> _FastPlan | None:
         if type(name) is not str or not name or name.startswith("_"):
             return None
         inner, count = sc.subcon, None
+        if type(inner) is Default:  # packed when given; when missing construct fills it in
+            inner = inner.subcon
         if type(inner) is Array:
             if type(inner.count) is not int or inner.count < 0:
                 return None

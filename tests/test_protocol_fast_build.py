@@ -7,7 +7,7 @@ import struct
 from typing import Any
 
 import pytest
-from construct import Array, Container, FormatField, ListContainer
+from construct import Array, Container, Default, FormatField, ListContainer
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -41,6 +41,8 @@ def _draw_values(data: st.DataObject, command: str) -> dict[str, Any]:
     values: dict[str, Any] = {}
     for sc in spec_for(command).layout.subcons:
         inner = sc.subcon
+        if isinstance(inner, Default):  # an optional field ('b' age_ms): drawn like the rest
+            inner = inner.subcon
         if isinstance(inner, Array):
             items = data.draw(
                 st.lists(_int_strategy(inner.subcon), min_size=inner.count, max_size=inner.count)

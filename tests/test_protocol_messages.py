@@ -93,3 +93,18 @@ def test_fast_unpacker_agrees_with_the_construct_layout_for_every_integer_messag
         except TypeError:
             continue  # layouts with text fields have no flat struct form
         assert unpacker.size == spec.size, cmd
+
+
+def test_vision_estimate_age_is_optional_and_fits_the_old_padding():
+    kw = dict(
+        sequence=1, flags=1, position_mm=[1, -2, 3], velocity_mm_s=[0, 0, 0],
+        attitude_cdeg=[0, 0, 0], target_mm=[0, 0, 0],
+    )  # fmt: skip
+    old = build_payload("b", **kw)  # a sender that does not know age_ms
+    assert old == build_payload("b", age_ms=0, **kw) and len(old) == 27
+    new = build_frame("b", age_ms=25, **kw)
+    assert len(new) == len(build_frame("b", **kw)) == 42  # the frame did not grow
+    from protocol.framing import FrameDecoder
+
+    (frame,) = FrameDecoder().feed(new)
+    assert parse_frame(frame).age_ms == 25
