@@ -67,6 +67,9 @@ def test_hover_on_the_vision_model_holds_position_and_survives_a_vision_outage()
     assert np.all(valid[(t > t0 + 4.0)] == 1)
     # attitude held without position: tilt stays small through the outage
     assert s["max_tilt_deg"] < 5.0
+    # the line budget of docs/protocol.md, measured over the trial: under 80 % each way
+    load = s["serial_load"]
+    assert 0.40 < load["to_fc"] < 0.80 and 0.40 < load["from_fc"] < 0.80, load
 
 
 @pytest.mark.slow

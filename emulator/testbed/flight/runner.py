@@ -184,6 +184,8 @@ class _Flight:
         self.last_out: Any = None
         self.crashed_at_s: float | None = None
         """Emulated time of the first sample at which the plant reported a crash, s."""
+        self.rx_log: list[tuple[int, int]] = []
+        """(cycle, bytes) of every write to the FlightCtrl from this process."""
         self.external = external
         """Vision from a separate process (``--vision external``)."""
         self.computer = computer
@@ -226,11 +228,14 @@ class _Flight:
         data = comp.poll(self.b.cycles / self.f_cpu)
         if data:
             self.b.usart0_write(data)
+            self.rx_log.append((self.b.cycles, len(data)))
 
     def debug_renew(self, _t_s: float) -> None:
         with_vision = self.computer is not None or self.external
         interval = DEBUG_INTERVAL_WITH_MODEL_10MS if with_vision else DEBUG_INTERVAL_10MS
-        self.b.usart0_write(build_frame("d", address=ADDR_FC, interval=interval))
+        data = build_frame("d", address=ADDR_FC, interval=interval)
+        self.b.usart0_write(data)
+        self.rx_log.append((self.b.cycles, len(data)))
 
     def sample(self, t_s: float) -> None:
         tr = self.b.truth()
@@ -391,11 +396,29 @@ def fly(
     )
     if computer is not None:
         counters.extra.update(_model_summary(computer, traj, camera_rate, t0))
+        counters.extra["serial_load"] = _line_load(fl, t0, end_cycle / f)
     summary = summarize(scenario, traj, counters, plant_crashed=backend.plant_crashed())
     est = _estimate_arrays(computer) if computer is not None else None
     return FlightResult(
         scenario, seed, summary, traj, fl.trace, fl.tx_bytes, fl.tx_cycles, f, vision_estimates=est
     )
+
+
+LINE_BYTES_PER_S = 5814.0
+"""Bytes per second each way at 58,140 baud, 10 bits per byte (docs/protocol.md)."""
+
+
+def _line_load(fl: _Flight, t_from_s: float, t_to_s: float) -> dict[str, float]:
+    """Share of the line used each way from ``t_from_s`` to ``t_to_s`` (emulated s):
+    ``to_fc`` the bytes this process wrote, ``from_fc`` the bytes the FlightCtrl sent."""
+    f = fl.f_cpu
+    c0, c1 = round(t_from_s * f), round(t_to_s * f)
+    span = (c1 - c0) / f
+    if span <= 0:
+        return {"to_fc": math.nan, "from_fc": math.nan}
+    rx = sum(n for c, n in fl.rx_log if c0 <= c < c1)
+    tx = sum(1 for c in fl.tx_cycles if c0 <= c < c1)
+    return {"to_fc": rx / span / LINE_BYTES_PER_S, "from_fc": tx / span / LINE_BYTES_PER_S}
 
 
 def _estimate_arrays(comp: vcomp.VisionComputer) -> dict[str, np.ndarray]:
