@@ -54,6 +54,8 @@ def test_hover_on_the_vision_model_holds_position_and_survives_a_vision_outage()
     assert not s["crashed"] and s["overruns"] == 0
     assert s["position_rms_to_target_m"] < 0.1
     assert s["vision_estimate_rms_m"] < 0.06
+    # the EKF's estimate is better than the tracker's raw poses (VIS-4)
+    assert s["vision_estimate_rms_m"] < s["vision_raw_rms_m"]
     assert s["vision_counters"]["lost"] >= 55 and s["vision_counters"]["reinitialised"] == 1
     law = res.law_trace.arrays()
     t = law["cycle"] / 20e6

@@ -215,6 +215,8 @@ class VisionComputer:
         self.fc_stale = True
         self.log_enabled = log
         self.estimates: list[Estimate] = []
+        self.raw_poses: list[tuple[float, tuple[float, float, float]]] = []
+        """With ``log``: (capture s, cg position NED m) of every tracker pose, before the EKF."""
         self.counters = {
             "camera_frames": 0,
             "poses": 0,
@@ -295,6 +297,8 @@ class VisionComputer:
             self.counters["poses"] += 1
             qm = np.asarray(pose.quaternion_wxyz, float)  # type: ignore[attr-defined]
             p_cg = np.asarray(pose.position_m, float) - qrot(qm) @ self.offset  # type: ignore[attr-defined]
+            if self.log_enabled:
+                self.raw_poses.append((t_cap, (float(p_cg[0]), float(p_cg[1]), float(p_cg[2]))))
             gap = None if self._last_pose_s is None else t_cap - self._last_pose_s
             if not ekf.initialised or (gap is not None and gap > P.EKF_STALE_S):
                 if ekf.initialised:

@@ -440,7 +440,8 @@ def _model_summary(
     comp: vcomp.VisionComputer, traj: dict[str, np.ndarray], camera_rate: int, trial_start_s: float
 ) -> dict[str, Any]:
     """What ``--vision model`` adds to summary.json: the computer's settings and counters,
-    the RMS of its sent estimates against the truth at the time each is valid for (m),
+    the RMS of its sent estimates against the truth at the time each is valid for (m) and
+    of the tracker's raw poses over the same span (m),
     and the RMS of the truth position against the target from the trial start (m)."""
     out: dict[str, Any] = {
         "vision": "model",
@@ -458,6 +459,16 @@ def _model_summary(
         truth = np.stack([np.interp(te, t, traj["pos_ned_m"][:, k]) for k in range(3)], axis=1)
         out["vision_estimate_rms_m"] = float(np.sqrt(((pe - truth) ** 2).sum(axis=1).mean()))
         out["vision_age_ms_mean"] = float(np.mean([(e.sent_s - e.t_s) * 1000.0 for e in est]))
+        # the tracker's own poses over the same span, before the EKF
+        t_lo, t_hi = float(te.min()), float(te.max())
+        raw = [(t, p) for t, p in comp.raw_poses if t_lo <= t <= t_hi]
+        if raw:
+            tr_ = np.array([t for t, _ in raw])
+            pr = np.array([p for _, p in raw])
+            truth_r = np.stack(
+                [np.interp(tr_, t, traj["pos_ned_m"][:, k]) for k in range(3)], axis=1
+            )
+            out["vision_raw_rms_m"] = float(np.sqrt(((pr - truth_r) ** 2).sum(axis=1).mean()))
     tgt = traj["target_ned_m"]
     ok = (~np.isnan(tgt).any(axis=1)) & (t >= trial_start_s) if len(t) else np.zeros(0, bool)
     if np.any(ok):
