@@ -44,7 +44,9 @@ def test_vision_process_talks_to_the_emulator_over_a_pty():
     assert 200 <= frames <= 260  # 4 s at 60 Hz
     assert sent >= frames - lost - 5
     assert imu >= 150  # 'i' at 64 Hz answered over the pty
-    assert status >= sent - 10  # every 'b' answered with 'E'
+    # every 'b' answered with 'E', but those of the FlightCtrl's first 0.7 s (it boots as
+    # the port opens) and of the last moments before the vision process stops
+    assert sent - 60 <= status <= sent
     assert "camera:" in emu_err and "0 dropped (client too slow)" in emu_err
 
 

@@ -40,7 +40,7 @@ from protocol.messages import FROM_FC, Message, MessageError, build_frame, parse
 from vision import params as P
 from vision.camera import CameraFrame, quaternion_to_euler
 from vision.ekf import Ekf, G, qrot
-from vision.ptam import LOST, POOR, PtamModel
+from vision.ptam import POOR, PtamModel, PtamPose
 
 FLAG_POSITION = 0x01
 FLAG_VELOCITY = 0x02
@@ -204,7 +204,7 @@ class VisionComputer:
         self.offset = np.asarray(offset_body_m, float)
         self.use_imu = use_imu
         self.send_every = max(1, math.ceil(rate_hz / MAX_B_RATE_HZ))
-        self._pending: deque[tuple[float, int, float, object]] = deque()
+        self._pending: deque[tuple[float, int, float, PtamPose]] = deque()
         self._imu: deque[ImuSample] = deque(maxlen=IMU_KEEP)
         self._clock = _ClockMap()
         self._dec = FrameDecoder()
@@ -285,18 +285,18 @@ class VisionComputer:
                 out += frame
         return bytes(out)
 
-    def _process(self, t_send: float, seq: int, t_cap: float, pose: object) -> bytes:
+    def _process(self, t_send: float, seq: int, t_cap: float, pose: PtamPose) -> bytes:
         ekf = self.ekf
-        state = getattr(pose, "state", LOST)
-        have = getattr(pose, "position_m", None) is not None
+        state = pose.state
+        have = pose.position_m is not None and pose.quaternion_wxyz is not None
         if state == POOR:
             self.counters["poor"] += 1
         if not have:
             self.counters["lost"] += 1
-        if have:
+        if pose.position_m is not None and pose.quaternion_wxyz is not None:
             self.counters["poses"] += 1
-            qm = np.asarray(pose.quaternion_wxyz, float)  # type: ignore[attr-defined]
-            p_cg = np.asarray(pose.position_m, float) - qrot(qm) @ self.offset  # type: ignore[attr-defined]
+            qm = np.array(pose.quaternion_wxyz, dtype=np.float64)
+            p_cg = np.array(pose.position_m, dtype=np.float64) - qrot(qm) @ self.offset
             if self.log_enabled:
                 self.raw_poses.append((t_cap, (float(p_cg[0]), float(p_cg[1]), float(p_cg[2]))))
             gap = None if self._last_pose_s is None else t_cap - self._last_pose_s
@@ -341,7 +341,10 @@ class VisionComputer:
     def _estimate_frame(self, t_send: float, state: str) -> bytes:
         ekf = self.ekf
         flags = 0
-        pos = vel = att = tgt = (0, 0, 0)
+        pos: tuple[int, ...] = (0, 0, 0)
+        vel: tuple[int, ...] = (0, 0, 0)
+        att: tuple[int, ...] = (0, 0, 0)
+        tgt: tuple[int, ...] = (0, 0, 0)
         age_ms = 0
         est: Ekf | None = None
         fresh = self._last_pose_s is not None and t_send - self._last_pose_s <= (
@@ -363,7 +366,7 @@ class VisionComputer:
                     vel = tuple(_mm(x) for x in est.v)
                 if self.targets.send_attitude:
                     flags |= FLAG_ATTITUDE
-                    att = tuple(_cdeg(a) for a in quaternion_to_euler(est.q))
+                    att = tuple(_cdeg(a) for a in quaternion_to_euler(est.q.tolist()))
                 if target is not None:
                     flags |= FLAG_TARGET
                     tgt = tuple(_mm(x) for x in target)
@@ -387,7 +390,7 @@ class VisionComputer:
                     est.t_s,
                     (float(est.p[0]), float(est.p[1]), float(est.p[2])),
                     (float(est.v[0]), float(est.v[1]), float(est.v[2])),
-                    quaternion_to_euler(est.q),
+                    quaternion_to_euler(est.q.tolist()),
                     flags,
                     state,
                 )

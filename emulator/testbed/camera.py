@@ -50,7 +50,7 @@ class CameraPort:
 
     def __init__(
         self,
-        schedule: Callable[[int, Callable[[int], None]], None],
+        schedule: Callable[[int, Callable[[int], None]], object],
         cycles: Callable[[], int],
         f_cpu: int,
         truth: Callable[[], tuple[tuple[float, ...], tuple[float, ...]]],

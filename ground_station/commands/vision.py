@@ -30,7 +30,7 @@ import time
 
 from ground_station.link import Link, LinkError, Received
 from protocol.cli_support import CliError
-from vision.camera import RATES_HZ, CameraDecoder, CameraStreamError
+from vision.camera import RATES_HZ, CameraDecoder, CameraFrame, CameraStreamError
 from vision.computer import InAirHold, VisionComputer
 
 NAME = "vision"
@@ -141,18 +141,14 @@ def run(args: argparse.Namespace) -> int:
         offset_body_m=dec.header.offset_body_m,
         use_imu=not args.no_imu,
     )
-    clock = {"t": None, "wall": 0.0, "t0": None}
+    clock = _Clock(speed)
 
     def now() -> float:
-        if clock["t"] is None:
-            return 0.0
-        return clock["t"] + (time.monotonic() - clock["wall"]) * speed
+        return clock.now()
 
-    def feed(frames: list) -> None:
+    def feed(frames: list[CameraFrame]) -> None:
         for f in frames:
-            clock["t"], clock["wall"] = f.t_s, time.monotonic()
-            if clock["t0"] is None:
-                clock["t0"] = f.t_s
+            clock.frame(f.t_s)
             if f.sequence % step == 0:
                 comp.on_camera(f)
 
@@ -193,7 +189,7 @@ def run(args: argparse.Namespace) -> int:
                 out = comp.poll(t)
                 if out:
                     link.send_raw(out)
-            if seconds is not None and clock["t0"] is not None and t - clock["t0"] >= seconds:
+            if seconds is not None and clock.t0 is not None and t - clock.t0 >= seconds:
                 break
     except KeyboardInterrupt:
         how = "interrupted"
@@ -211,6 +207,27 @@ def run(args: argparse.Namespace) -> int:
         flush=True,
     )
     return 0
+
+
+class _Clock:
+    """Emulated time as the camera tells it: the last frame's capture time plus the wall
+    time since it arrived, times the emulator's pacing ``speed``."""
+
+    def __init__(self, speed: float) -> None:
+        self.speed = speed
+        self.t: float | None = None
+        self.t0: float | None = None
+        self.wall = 0.0
+
+    def frame(self, t_s: float) -> None:
+        self.t, self.wall = t_s, time.monotonic()
+        if self.t0 is None:
+            self.t0 = t_s
+
+    def now(self) -> float:
+        if self.t is None:
+            return 0.0
+        return self.t + (time.monotonic() - self.wall) * self.speed
 
 
 def _on_fc(comp: VisionComputer, rec: Received, t_s: float) -> None:
