@@ -106,3 +106,16 @@ def test_imu_stream_carries_the_body_rates_and_the_ekf_attitude_follows_the_trut
     for k in (0, 1):
         ref = np.interp(est["t_s"][ok], tr["t_s"], tr["euler_rad"][:, k])
         assert np.degrees(np.sqrt(np.mean((est["euler_rad"][ok][:, k] - ref) ** 2))) < 0.5
+
+
+def test_fly_vision_options_are_checked_before_the_flight(capsys):
+    from emulator.testbed.cli import main as fcemu_main
+
+    for argv, message in (
+        (["--vision", "external"], "--vision external needs --pty and --camera-port"),
+        (["--vision", "model", "--latency", "2000"], "--latency must be 0..1000 ms"),
+        (["--camera-rate", "50"], "--camera-rate must be 30, 60 or 120"),
+    ):
+        assert fcemu_main(["fly", "--scenario", "hover", "--quiet", *argv]) == 1
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and message in err[0]
