@@ -113,3 +113,20 @@ def test_fast_rotation_makes_tracking_poor_then_lost_and_it_recovers():
     assert all(o.position_m is None for o in out if o.state == LOST)
     assert states[-rate:] == ["good"] * rate  # recovered once the spin stopped
     assert P.default_latency_s(60) == pytest.approx(0.0397, abs=1e-4)
+
+
+def test_noise_follows_the_camera_modes_resolution():
+    """Table 5.5: 800x600 at 30 Hz, 640x480 at 60 Hz, 320x240 at 120 Hz (calibrated at 60)."""
+
+    def rms(rate: int) -> float:
+        ts, pos, quat = camera_track(rate)
+        m = PtamModel(0, rate_hz=rate)
+        out = [
+            m.track(i, float(t), tuple(p), tuple(q))
+            for i, (t, p, q) in enumerate(zip(ts, pos, quat, strict=True))
+        ]
+        return _aligned_rms_of(out, pos)
+
+    r30, r60, r120 = rms(30), rms(60), rms(120)
+    assert r30 < r60 < r120
+    assert 1.7 < r120 / r60 < 2.1 and 0.75 < r30 / r60 < 0.9

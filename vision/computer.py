@@ -199,7 +199,7 @@ class VisionComputer:
         self.rate_hz = rate_hz
         self.latency_s = P.default_latency_s(rate_hz) if latency_s is None else latency_s
         self.targets = targets
-        self.model = PtamModel(seed, outages=outages)
+        self.model = PtamModel(seed, outages=outages, rate_hz=rate_hz)
         self.ekf = Ekf()
         self.offset = np.asarray(offset_body_m, float)
         self.use_imu = use_imu
@@ -309,7 +309,9 @@ class VisionComputer:
                 self.counters["late_poses"] += 1
             else:
                 self._propagate(ekf, t_cap, consume=True)
-                k = P.POOR_NOISE_FACTOR if state == POOR else 1.0
+                k = P.RESOLUTION_NOISE_SCALE.get(self.rate_hz, 1.0) * (
+                    P.POOR_NOISE_FACTOR if state == POOR else 1.0
+                )
                 sig = np.array([P.NOISE_XY_M, P.NOISE_XY_M, P.NOISE_XY_M * P.NOISE_Z_RATIO]) * k
                 ekf.update_pose(p_cg, qm, sig, P.ATTITUDE_NOISE_RAD * k)
             self._last_pose_s = t_cap

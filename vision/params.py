@@ -37,9 +37,16 @@ def default_latency_s(rate_hz: float) -> float:
 
 # --- pose noise (calibrated) -----------------------------------------------------------
 NOISE_XY_M = 0.0109
-"""White position noise, north and east, 1 sigma per frame. Calibrated so that the
-aligned RMS of the model on the calibration flight (``vision.calibration``) is 2.4 cm
-(thesis 6.2.2); measured value and method in docs/vision.md."""
+"""White position noise, north and east, 1 sigma per frame at 60 Hz (640x480). Calibrated so
+that the aligned RMS of the model on the calibration flight (``vision.calibration``) is
+2.4 cm (thesis 6.2.2); measured value and method in docs/vision.md
+(``scripts/vision_calibration.py``)."""
+RESOLUTION_NOISE_SCALE = {30: 640 / 800, 60: 1.0, 120: 640 / 320}
+"""White-noise multiplier per camera rate [P]: table 5.5 ties the rate to the image size
+(800x600 at 30 Hz, 640x480 at 60 Hz, 320x240 at 120 Hz) and a feature's position error
+scales with the pixel size, so the noise scales with 640 / width. The calibration
+(:data:`NOISE_XY_M`) is at 60 Hz: the thesis's "several centimeters at rates as fast
+as 60 Hz" (6.2.3) puts its 2.4 cm at 60 Hz or below."""
 NOISE_Z_RATIO = 1.5
 """Vertical (depth) noise / horizontal noise [P]: a camera looking down measures
 depth from feature spread, which is less precise than the image-plane directions."""

@@ -75,8 +75,10 @@ class PtamModel:
         seed: int = 0,
         noise_scale: float = 1.0,
         outages: tuple[tuple[float, float], ...] = (),
+        rate_hz: int = 60,
     ) -> None:
-        """``noise_scale`` multiplies the white noise (0: none); ``outages``: capture-time
+        """``noise_scale`` multiplies the white noise (0: none), on top of the camera mode's
+        :data:`vision.params.RESOLUTION_NOISE_SCALE` for ``rate_hz``; ``outages``: capture-time
         intervals ``[t0, t1)`` (s) in which the camera sees nothing usable (an occlusion,
         a covered lens): tracking is lost there and recovers afterwards as after any loss."""
         self.outages = tuple(outages)
@@ -89,7 +91,7 @@ class PtamModel:
         self._noise = noise
         self._drift_rng = drift
         self._track_rng = tracking
-        self._noise_scale = noise_scale
+        self._noise_scale = noise_scale * P.RESOLUTION_NOISE_SCALE.get(rate_hz, 1.0)
         self._drift = drift.standard_normal(3)
         self._last: tuple[float, np.ndarray, np.ndarray] | None = None
         self.state = GOOD
