@@ -25,7 +25,9 @@ start, serial output; then CPU accounting: loop time (from ``TCNT3``), worst
 case, overruns (a tick that arrives while the loop still runs) and handler
 load (handler cycles in the last frame). Steps 5 and 6 call the control law
 ``firmware.law.law_step`` when it is linked in; without it the setpoints
-stay 0 (motors inhibited).
+stay 0 (motors inhibited). When the settings say so (``ada_controller``),
+step 6 then runs the chapter-3 adaptive law (``firmware.ftc``), whose mixer
+3.42 the next ``law_step`` flies; ``Firmware.adaptive_out`` holds its outputs.
 
 Serial input (step 1): the USART0 receive handler delimits the frames (the
 only framing pass); for each one ``firmware.mk_serial.MkSerial.receive``
@@ -50,6 +52,7 @@ from firmware import law_constants as LC
 from firmware.adc import Adc
 from firmware.cint import clamp, div, mulsr, sat16, wrapu16, wrapu32
 from firmware.eeprom import Eeprom, Settings
+from firmware.ftc import Ftc
 from firmware.indicators import Indicators
 from firmware.iom1284p import (
     COM0A1,
@@ -123,10 +126,14 @@ class BuildOptions:
     ``extra_main_cycles``: cycles added to main-loop step 6 (a test build that
     simulates a heavier control law, to prove overruns are counted).
     ``link_law``: link the control law if it exists (False: setpoints stay 0).
+    ``adaptive_factory``: the factory adaptive settings a blank or untrusted EEPROM
+    gets (``firmware.eeprom.CONTROLLER_*``: 0 baseline, 1 adaptive, 2 adaptive with
+    adaptation off); settings in EEPROM take precedence.
     """
 
     extra_main_cycles: int = 0
     link_law: bool = True
+    adaptive_factory: int = eeprom.CONTROLLER_BASELINE
 
 
 class Firmware:
@@ -144,7 +151,12 @@ class Firmware:
         self.modes = Modes(self.timing)
         self.indicators = Indicators(mcu)
         self.serial = MkSerial(self.uart, self.timing, self.modes, mcu.log)
-        self.settings: Settings = eeprom.defaults()
+        self.settings: Settings = eeprom.defaults(self.options.adaptive_factory)
+        self.ftc = Ftc()
+        """The adaptive law (chapter 3) on the FlightCtrl: signals, gates, switches."""
+        self.adaptive_out: Any = None
+        """The adaptive law's ``AdaptiveOutputs`` of the last frame; None while the
+        settings fly the baseline (``ada_controller`` 0)."""
         self.eeprom_defaults = False
         self.calibration_fault = False
         self.pressure_ok = True
@@ -190,6 +202,8 @@ class Firmware:
         self.loop_us: int = 0
         self.loop_max_us: int = 0
         self.isr_load_permille: int = 0
+        self.isr_cycles_frame: int = 0
+        """Handler cycles of the last whole frame, taken by the TIMER3 handler (uint32_t)."""
         self.loops: int = 0
         self._t3_div = 0
         self._cal_active = False
@@ -201,20 +215,26 @@ class Firmware:
     def isr_128hz(self) -> int:
         """TIMER3_COMPA: release the main loop, count overruns, every 16th tick the indicators."""
         self.frames = wrapu32(self.frames + 1)
-        if self.loop_busy:
+        overrun = self.loop_busy
+        if overrun:
             self.overruns = wrapu16(self.overruns + 1)
         self.frame_flag = True
         t = self.timing
-        self.isr_load_permille = div(wrapu32(t.isr_cycles) * 1000, FRAME_CYCLES)
+        self.isr_cycles_frame = wrapu32(t.isr_cycles)  # the main loop divides (no division here)
         t.isr_cycles = 0
         self._t3_div += 1
         if self._t3_div >= indicators.TICKS_PER_SLOT:
             self._t3_div = 0
             self.indicators.update()
-            t.isr_cycles += costs.COST_ISR_TIMER3_INDICATORS
-            return costs.COST_ISR_TIMER3_INDICATORS
-        t.isr_cycles += costs.COST_ISR_TIMER3_128HZ
-        return costs.COST_ISR_TIMER3_128HZ
+            cost = (
+                costs.COST_ISR_TIMER3_INDICATORS_OVERRUN
+                if overrun
+                else costs.COST_ISR_TIMER3_INDICATORS
+            )
+        else:
+            cost = costs.COST_ISR_TIMER3_OVERRUN if overrun else costs.COST_ISR_TIMER3_128HZ
+        t.isr_cycles += cost
+        return cost
 
     # --- the serial unit's requests -------------------------------------------------
     def _serial_input(self) -> int:
@@ -263,6 +283,9 @@ class Firmware:
             self.motor_test_active = True
         elif kind == mk_serial.REQ_RESET:
             self.reset_requested = True
+        elif kind == mk_serial.REQ_ADAPT:
+            self.ftc.serial_on = req.adapt != 0
+            self.mcu.log(f"adaptation {'on' if req.adapt else 'off'} (serial 'f')")
         elif kind == mk_serial.REQ_VISION:
             self.vision = req.vision
             self.vision_ms = self.timing.stopwatch_start()
@@ -295,6 +318,11 @@ class Firmware:
 
     def apply_settings(self, s: Settings) -> None:
         self.settings = s
+        self.ftc.apply_settings(s)
+
+    def ftc_payload(self) -> bytes:
+        """FtcStatus ('F'): the adaptive law's estimates (``firmware.ftc.Ftc.telemetry``)."""
+        return build_payload("F", self.ftc.telemetry())
 
     def hardware_error(self) -> list[int]:
         """The five hardware-error bytes of 'V' (layout in ``protocol.messages.VersionInfo``)."""
@@ -431,15 +459,20 @@ class Firmware:
         yield costs.COST_INIT_STEP
         # 4: settings
         self._step(4)
-        settings, problem, cycles = self.eeprom.load()
+        settings, problem, migrated, cycles = self.eeprom.load(self.options.adaptive_factory)
         yield cycles
-        self.settings = settings
+        self.apply_settings(settings)
         if problem:
             self.eeprom_defaults = True
             m.log(f"WARNING: {problem}; factory defaults loaded")
             self.eeprom.store(settings)
+        elif migrated:
+            m.log(migrated)
+            self.eeprom.store(settings)
         else:
             m.log("settings ok (CRC verified)")
+        if settings.ada_controller:
+            m.log(f"adaptive law flies (adaptation {'on' if settings.ada_enable else 'off'})")
         # 5: R/C
         self.rc.init()
         self._step(5)
@@ -561,7 +594,7 @@ class Firmware:
             self._cal_acc = [0] * board.N_ADC_CHANNELS
             return costs.COST_STEP3_SENSORS
         if r == self._cal_seen:
-            return costs.COST_STEP1_IDLE
+            return costs.COST_CHECK
         self._cal_seen = r
         self._cal_n += 1
         if self._cal_n > NEUTRAL_SETTLE_REFRESHES:
@@ -584,6 +617,9 @@ class Firmware:
         # returns is exactly `while not flag: yield SLEEP` (docs/mcu_interface.md), without
         # resuming this generator after each of the ~24,000 other handlers per second.
         frame_wait = m.wake_on("TIMER3_COMPA")
+        # a tick that came during initialisation is stale: the first loop starts at the next
+        # one, so that it has a whole frame (else it is counted as an overrun)
+        self.frame_flag = False
         while True:
             while not self.frame_flag:
                 yield frame_wait
@@ -591,8 +627,14 @@ class Firmware:
             self.loop_busy = True
             start_frame = self.frames
             start_tcnt = m.TCNT3
+            m.cli()  # a uint32_t the TIMER3 handler writes: interrupts wait for the copy
+            frame_isr_cycles = self.isr_cycles_frame
+            yield costs.COST_LOAD_PERMILLE_CRITICAL
+            m.sei()
+            self.isr_load_permille = div(frame_isr_cycles * 1000, FRAME_CYCLES)
             # 1: serial input (and the EEPROM writer)
-            cost = self._serial_input()
+            cost = costs.COST_LOAD_PERMILLE - costs.COST_LOAD_PERMILLE_CRITICAL
+            cost += self._serial_input()
             ee_cost, written = self.eeprom.service()
             if written:
                 self.serial.settings_written()
@@ -601,14 +643,17 @@ class Firmware:
                 yield from self._software_reset()  # (after a pending EEPROM write)
             # 2: serial R/C
             yield self.rc.process(self.settings.rc_receiver)
-            # 3: sensors
-            sums = self.adc.scaled_sums()
+            # 3: sensors (the copy of the ring sums with interrupts off, for its cycles)
+            m.cli()
+            sums = self.adc.copy_sums()
+            yield costs.COST_STEP3_CRITICAL
+            m.sei()
             self.sensor = [
                 s - n if ch not in (board.ADC_PRESSURE, board.ADC_BATTERY) else s
                 for ch, (s, n) in enumerate(zip(sums, self.neutral, strict=True))
             ]
             self.battery_mv = self._battery_mv(sums[board.ADC_BATTERY])
-            yield costs.COST_STEP3_SENSORS
+            yield costs.COST_STEP3_SENSORS - costs.COST_STEP3_CRITICAL
             if self.serial.imu_interval:
                 yield self._imu_sample()
             # 4: modes
@@ -632,11 +677,12 @@ class Firmware:
             yield cost
             # 5 + 6: estimation and control law
             yield self._law() + self.options.extra_main_cycles
-            # 7: TWI
-            yield costs.COST_STEP7_TWI_START
-            self._twi_step()
+            # 7: TWI (busy is read first, as the C step does; its TWCR write ends the step)
+            twi_busy = self.motors.busy
+            yield costs.COST_STEP7_TWI_BUSY if twi_busy else costs.COST_STEP7_TWI_START
+            self._twi_step(twi_busy)
             # 8: serial output
-            cost, frame = self.serial.output(self.debug_payload)
+            cost, frame = self.serial.output(self.debug_payload, self.ftc_payload)
             yield cost
             if frame is not None:
                 self.uart.queue_frame(frame)
@@ -700,6 +746,25 @@ class Firmware:
         self.law_out = out
         if self.law_hook is not None:
             self.law_hook(inputs, state, out, self.law_state)
+        ada_cost = 0
+        if st.ada_controller:
+            # the adaptive law (chapter 3): its mixer 3.42 flies from the next frame
+            ftc = self.ftc
+            rc_ok = not self.modes.rc_lost
+            ch = st.ch_adaptive
+            ftc.rc_switch(st, rc_ok, self.rc.stick(ch) if rc_ok and ch <= 15 else 0)
+            self.law_state = ftc.step(
+                (inputs.gyro_roll, inputs.gyro_pitch, inputs.gyro_yaw),
+                inputs.acc_z,
+                out,
+                self.law_state,
+                running,
+                inputs.in_air != 0,
+            )
+            self.adaptive_out = ftc.out
+            ada_cost = costs.COST_STEP6_ADAPTIVE if running else costs.COST_STEP6_ADAPTIVE_DISARMED
+        else:
+            self.adaptive_out = None
         if running:
             self.setpoints = [
                 out.motor1,
@@ -713,12 +778,15 @@ class Firmware:
             self.setpoints = list(self.motor_test)
         else:
             self.setpoints = [0] * 6
-        return costs.COST_STEP5_ESTIMATE + costs.COST_STEP6_LAW
+        return costs.COST_STEP5_ESTIMATE + costs.COST_STEP6_LAW + ada_cost
 
-    def _twi_step(self) -> None:
-        """Step 7: report the last round, then start the next (setpoints or a parameter write)."""
+    def _twi_step(self, busy: bool) -> None:
+        """Step 7: report the last round, then start the next (setpoints or a parameter write).
+
+        ``busy``: the round in progress when the step began (then the step only counts it).
+        """
         mo = self.motors
-        if mo.busy:
+        if busy:
             mo.skipped = wrapu16(mo.skipped + 1)
             return
         done = self.param_pending

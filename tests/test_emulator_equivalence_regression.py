@@ -14,6 +14,22 @@ bytes with their cycles.
 A deliberate change of emulated behaviour (a cost, a rate, an order, what the
 firmware computes, the plant model) must update these values in the same commit,
 with the reason in the commit message; a pure speed-up must never need to.
+
+Re-pinned on 18 December 2026 (branch faithful, issue 18): every handler and most
+main-loop steps now charge cycles measured on simavr, three handlers were shortened,
+the ADC follows the datasheet's auto-trigger timing and the wake-up penalty applies
+only in real sleep. The law's cost is still held at 34,943 cycles.
+
+Re-pinned (issue 16, branch ftcwire): ``LawOutputs`` gained ``w2_q4_1..6`` (the law
+trace's columns; alone it leaves the serial and trajectory digests as they were,
+checked at b21aa74), and the settings block became version 2 (36 bytes: the EEPROM
+image the firmware reads at boot and writes back to a blank EEPROM grows from 26 to 39
+bytes, which shifts the main loop's timing in the first frames and so the sensor
+sampling, the debug stream and the trajectory by LSBs). The core digest is unchanged.
+
+Re-pinned once more when both landed together on main (18 December 2026): the
+measured costs and chip timing of the first, the version-2 settings block and
+``w2`` of the second, and the law's cost regenerated for ``law.c`` with ``w2``.
 """
 
 from __future__ import annotations
@@ -42,17 +58,24 @@ FLIGHT_SEED = 3
 PINNED_COST_STEP5_ESTIMATE = 0
 PINNED_COST_STEP6_LAW = 34_943
 """``firmware/cycle_costs_measured.py`` at d015e71 (CPU cycles), when the digests were taken."""
-PINNED_SERIAL_SHA256 = "adcfdd3f85a6ab8d0a13262bd72266b4d7ac06b1560ae6ef0af98f7248240532"
-PINNED_TRAJECTORY_SHA256 = "67ac004e43ac9009b2406804aaa04d4397741cf3d6bac4b3463384d2e58a3eab"
-PINNED_LAW_TRACE_SHA256 = "e21e6568dfd022fe4a0f67ba60e3675d79ddeb0cee4d1410d25242767729c78d"
-PINNED_CORE_SHA256 = "a23caeb6e359a016fc999021aca92f7bd96c38c1a6bd696e56f81e43f789a0a3"
+PINNED_SERIAL_SHA256 = "f36047af9b8c1d7645705dfed011e2337a0ab2016a4b31b4109c28e81981450c"
+PINNED_TRAJECTORY_SHA256 = "7cf6c7f6cc96e74abe667f9df8ebe384f3f3be452f1002df17f5f3d5a2e2ab68"
+PINNED_LAW_TRACE_SHA256 = "c7988f0224def5c50067991e6b53da487b11d71e50a2df70afbf4ae3bc7a2b56"
+PINNED_CORE_SHA256 = "5e412a156e224a94f2e846325ccf858bb69596689969b6c2d0efe54f7275f154"
 
 
-def _npz_digest(path: Path) -> str:
-    """SHA-256 over every array's name, dtype and bytes (the zip container has timestamps)."""
+NEW_TRAJECTORY_COLUMNS = ("rotor_effectiveness_true",)
+"""Columns added to trajectory.npz after the pin (issue 16): left out of the digest, so
+the pin still covers every byte of every column it was taken over; the test checks
+them on their own."""
+
+
+def _npz_digest(path: Path, skip: tuple[str, ...] = ()) -> str:
+    """SHA-256 over every array's name, dtype and bytes (the zip container has timestamps),
+    except the arrays named in ``skip``."""
     h = hashlib.sha256()
     with np.load(path) as z:
-        for name in sorted(z.files):
+        for name in sorted(n for n in z.files if n not in skip):
             a = z[name]
             h.update(name.encode())
             h.update(str(a.dtype).encode())
@@ -75,9 +98,11 @@ def _flight_digests(out_dir: Path, monkeypatch: pytest.MonkeyPatch) -> tuple[str
     finally:
         be.close()
     files = runner.write_result(res, out_dir)
+    with np.load(files["trajectory"]) as z:  # a hover: every rotor fully effective throughout
+        assert np.all(z["rotor_effectiveness_true"] == 1.0)
     return (
         file_digest(files["serial"]),
-        _npz_digest(files["trajectory"]),
+        _npz_digest(files["trajectory"], skip=NEW_TRAJECTORY_COLUMNS),
         _npz_digest(files["law_trace"]),
     )
 

@@ -85,6 +85,26 @@ def qk_bounded(f: float, k_max: int, s_max: int = 62) -> tuple[int, int]:
     return k, s
 
 
+def recip_seeds() -> tuple[int, ...]:
+    """Seeds of the AVR's ``adaptive_recip30`` (firmware/avr/adaptive.c): for a divisor
+    ``d`` with top byte ``128 + i``, ``t = floor(N / (256 (i + 128) + 128))`` (the middle
+    of its 256), ``N = 2**30 - 1``. The C then takes ``e = N - t d``,
+    ``q = t + (((e >> 9) t) >> 21)`` (one Newton step, ``t / 2**30 ~ 1/d``) and moves ``q``
+    by one toward ``floor(N / d)`` by the sign of ``N - q d`` and ``d``. Checked here for
+    all 32,768 divisors (``ValueError`` otherwise): ``|e >> 9| < 2**13`` and the step
+    lands within one of the quotient, so the C is exact (tests/test_adaptive_equiv.py
+    checks it on simavr for every divisor too)."""
+    num = (1 << 30) - 1
+    seeds = tuple(num // (256 * (i + 128) + 128) for i in range(128))
+    for d in range(1 << 15, 1 << 16):
+        t = seeds[(d >> 8) - 128]
+        e = num - t * d
+        q = t + (((e >> 9) * t) >> 21)
+        if abs(e >> 9) >= 1 << 13 or abs(num // d - q) > 1:
+            raise ValueError(f"recip30 seed and Newton step miss the quotient at d = {d}")
+    return seeds
+
+
 def structure(e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``(D, E2)``: row scales and the integer matrix ``E2 = 2 E / D`` (see module doc)."""
     d = np.max(np.abs(e), axis=1)
@@ -127,7 +147,11 @@ def constants(params: AdaptiveParams = DEFAULT, phys: Physical | None = None) ->
     eps_ru = round(params.eps() / RU)
     c("EPS_RU", eps_ru, f"eps of 3.10 ({params.eps():.1f} (rad/s)^2), RU.")
     k("INV_EPS_Q14", 2.0**Q_LAM_MUL / eps_ru, 16383, "RU -> Q14 fraction of eps")
-    k("TG", t_s * params.gamma_per_s * 2 ** (Q_LAM - Q_LAM_MUL), 16383, "T gamma, Q14 -> Q16")
+    if (params.adapt_period_frames, params.mixer_period_frames) != (4, 16):
+        raise ValueError("the integer law's schedule is fixed: 3.41 every 4 frames, 3.42 in 16")
+    c("ADAPT_PERIOD", params.adapt_period_frames, "Frames per update of 3.41.", "uint8_t")
+    t_upd = t_s * params.adapt_period_frames
+    k("TG", t_upd * params.gamma_per_s * 2 ** (Q_LAM - Q_LAM_MUL), 16383, "T gamma, Q14 -> Q16")
     # model prediction E r (Q12) from sum2_a = sum_i E2_ai r_i (RU): E r = D_a (sum2/2) RU
     for a, row in enumerate("WPQR"):
         k(
@@ -140,8 +164,13 @@ def constants(params: AdaptiveParams = DEFAULT, phys: Physical | None = None) ->
     # increment per RU of difference), the measurement low-pass (Q12 per Q10)
     alpha_lag = 1.0 - math.exp(-t_s / phys.motor_tau_s)
     alpha_meas = 1.0 - math.exp(-t_s / params.meas_filter_tau_s)
-    c("ULAG_SHIFT", U_SHIFT - 4, "u_q4 >> this: the lag state's format, RU x 16.", "uint8_t")
-    k("LAG", alpha_lag * 16, 16383, f"motor lag tau {phys.motor_tau_s} s")
+    # the lag state is RU (int16): ul += mulsr(u - ul, LAG, 16); LAG < 2**15 keeps the
+    # step below |u - ul| (no overshoot) and the product of two int16 below 2**30
+    lag_q16 = round(alpha_lag * 2**16)
+    if not 0 < lag_q16 < 2**15:
+        raise ValueError("the motor lag's alpha no longer fits the int16 lag step")
+    c("LAG", lag_q16, f"motor lag tau {phys.motor_tau_s} s, alpha Q16 (real {alpha_lag:.9g})")
+    c("LAG_SHIFT", 16, "shift of LAG", "uint8_t")
     k(
         "MEAS",
         alpha_meas * 2 ** (Q_ERR - Q_ERR_H),
@@ -167,6 +196,16 @@ def constants(params: AdaptiveParams = DEFAULT, phys: Physical | None = None) ->
             "k = 0..2 (0 = row unusable); candidate k+3 has -d.",
         )
     )
+    out.append(
+        Constant(
+            "RECIP_SEED",
+            recip_seeds(),
+            "uint16_t",
+            "C only: seeds of adaptive_recip30, floor((2**30 - 1) / (256 (i + 128) + 128)) for "
+            "the divisors with top byte i + 128; one Newton step and one correction from there "
+            "give firmware.cint.recip30 exactly (recip_seeds).",
+        )
+    )
     k("INV3", 1.0 / 3.0, 16383, "1/3")
     k("INV6", 1.0 / 6.0, 16383, "1/6")
     out.append(
@@ -184,8 +223,6 @@ def constants(params: AdaptiveParams = DEFAULT, phys: Physical | None = None) ->
         shift_j = getattr(LC, f"MIX_SHIFT_{j}")
         cj = 2.0 ** (shift_j - 3) / d[j]
         k(f"MIXC_{j}", cj * 16 / 2**Q_N, K_MAX_WIDE, f"N2^-1 (Q24) -> mixer LSB x 16, column {j}")
-    if params.mixer_period_frames < 8:
-        raise ValueError("the mixer recomputation needs 8 frames (stages 0..7)")
     return out
 
 

@@ -19,28 +19,34 @@ One frame:
 
 1. not armed: everything back to the power-up state (every estimate 1, nominal mixer);
 2. ``r_i = lambda_hat_i ulag_i`` (3.4) in RU = 32 (rad/s)^2, ``ulag`` the command
-   through the motor lag;
+   through the motor lag (int16 state in RU);
 3. model prediction ``E r`` (Q12) from the integer ``E2 = 2 E / D``, with ``r`` formed
    from the command *through the motor lag* (2.17: what the rotors deliver; the
    estimate itself does not lag); the measured rate minus that prediction passes the
    measurement low-pass, so model and measurement see the same filters (THESIS_GAPS
    1.6.2) and the lag does not read as lost effectiveness;
-4. h(e) (3.40) in closed form (THESIS_GAPS 1.4.2): ``x_a = e_a / D_a``, ``s = e_w /
+Steps 2 and 3 run every frame; the rest by the slot ``frame & 3`` of a 16-frame
+schedule (``MIXER_PERIOD``), so that no frame carries more than one of them (the
+AVR's cycle budget, docs/control.md):
+
+4. slot 0 (32 Hz): h(e) (3.40) in closed form (THESIS_GAPS 1.4.2): ``x_a = e_a / D_a``, ``s = e_w /
    E_w``, for candidate k the usable attitude rows give ``d_a = x_a / E_bar_ak``;
    variance of the pairwise solutions ``= 26/36 var(d)``, the smallest wins, a tie
    (always between opposite rotors, whose ``d`` are computed as exact negatives) goes
-   to the smallest ``|e_un| = |s - mean d| / 6``;
-5. 3.41 forward Euler, gated (armed, in the air, enabled, mixer not saturated):
+   to the smallest ``|e_un| = |s - mean d| / 6``; held in the state for the next
+   3.41 and output until the next h(e);
+5. slot 1 (32 Hz, ``T`` = 4 frames in ``TG``): 3.41 forward Euler with the held h(e), gated (armed, in the air, enabled, mixer not saturated):
    ``lambda_hat_i += T gamma lambda_hat_i e_u,i g(r_i, eps)`` with the protected
    inverse 3.10 through ``firmware.cint.recip_norm``, clamped to
    ``[LAMBDA_MIN, LAMBDA_MAX]``;
-6. one stage of the mixer 3.42 per frame, ``MIXER_PERIOD`` = 8 frames per mixer:
+6. slots 2 and 3: one stage of the mixer 3.42 each, stage ``2 (frame >> 2) + slot - 2``,
+   eight stages per ``MIXER_PERIOD`` = 16 frames (8 Hz):
    stage 0 snapshots the estimates (below ``ABANDON`` -> 0, abandoned) and builds
    ``N2 = E2 diag(lambda^2) E2^T`` (adds only); stages 1-4 sweep one pivot each (one
    reciprocal, nine 64-bit products) into ``-N2^-1``; stage 5 scales by the mixer
    format's column constants; stages 6-7 assemble rows 1-3 and 4-6 of
    ``pinv(E Lambda) = Lambda E^T (E Lambda^2 E^T)^-1`` and stage 7 publishes it. A
-   published mixer uses the estimates of 7 frames earlier (55 ms).
+   published mixer uses the estimates of 13 frames earlier (102 ms).
 
 Formats: estimates Q16 in the state (Q14 as operands and outputs); rotor speed
 squared in RU (``u_q4 >> 9``); model, error filters Q12; h(e) reads the error in Q10;
@@ -183,11 +189,11 @@ def adaptive_step(inp: AdaptiveInputs, st: AdaptiveState) -> tuple[AdaptiveOutpu
     lam14 = [0] * N_ROTORS
     for i in range(N_ROTORS):
         lam14[i] = getattr(s, LAM[i]) >> 2
-        ul = getattr(s, ULAG[i])
-        ur = clamp(ul >> 4, 0, A.ADA_R_MAX)
-        r[i] = clamp(mulsr(ur, lam14[i], 14), 0, A.ADA_R_MAX)  # ur lam14 < 2**30
-        u16 = getattr(inp, U[i]) >> A.ULAG_SHIFT
-        ul = ul + mulsr(sat16((u16 - ul) >> 4), A.LAG, A.LAG_SHIFT)
+        ul = getattr(s, ULAG[i])  # RU, 0 .. ADA_R_MAX
+        r[i] = clamp(mulsr(ul, lam14[i], 14), 0, A.ADA_R_MAX)  # ul lam14 < 2**30
+        u = clamp(getattr(inp, U[i]) >> A.ADA_U_SHIFT, 0, A.ADA_R_MAX)
+        # between ul and u (LAG < 2**15), so within 0 .. ADA_R_MAX; |u - ul| LAG < 2**30
+        ul = ul + mulsr(u - ul, A.LAG, A.LAG_SHIFT)
         setattr(s, ULAG[i], ul)
 
     # ------------------------------------------------ 3. model, error, filter
@@ -203,11 +209,17 @@ def adaptive_step(inp: AdaptiveInputs, st: AdaptiveState) -> tuple[AdaptiveOutpu
         setattr(s, ERR[a], err)
         eh[a] = sat16(err >> 2)  # Q10
 
-    # ------------------------------------------------ 4. h(e)
-    k, e_uk, e_un = project_q10(eh)
-
-    # ------------------------------------------------ 5. 3.41, gated
-    if inp.in_air and inp.enabled and not inp.saturated:
+    # ------------------------------------------------ 4., 5. the slot of this frame
+    # frame mod 4: 0 h(e), 1 3.41, 2 and 3 one mixer stage each (the cycle budget)
+    slot = s.frame & 3
+    if slot == 0:
+        k, e_uk, e_un = project_q10(eh)
+        s.he_k = k
+        s.he_uk = e_uk
+        s.he_un = e_un
+    else:
+        k, e_uk, e_un = s.he_k, s.he_uk, s.he_un
+    if slot == 1 and inp.in_air and inp.enabled and not inp.saturated:
         flags |= AFLAG_ADAPTED
         for i in range(N_ROTORS):
             eu = e_uk if i == k else e_un
@@ -223,7 +235,7 @@ def adaptive_step(inp: AdaptiveInputs, st: AdaptiveState) -> tuple[AdaptiveOutpu
             setattr(s, LAM[i], lam)
 
     # ------------------------------------------------ 6. one stage of 3.42
-    stage = s.frame
+    stage = ((s.frame >> 2) << 1) | (slot - 2) if slot >= 2 else -1
     if stage == 0:
         mu = [0] * N_ROTORS
         for i in range(N_ROTORS):
@@ -240,7 +252,7 @@ def adaptive_step(inp: AdaptiveInputs, st: AdaptiveState) -> tuple[AdaptiveOutpu
                 setattr(s, _n_name(a, b), acc)
         s.solve_ok = 1
         s.clip = 0
-    elif stage <= 4:
+    elif 1 <= stage <= 4:
         if s.solve_ok:
             kp = stage - 1
             piv = getattr(s, _n_name(kp, kp))
@@ -271,7 +283,7 @@ def adaptive_step(inp: AdaptiveInputs, st: AdaptiveState) -> tuple[AdaptiveOutpu
                 for j in range(MIX_COLS):
                     xa = wrap32(-getattr(s, _n_name(a, j)))  # N2^-1, Q24
                     setattr(s, G[4 * a + j], mulsr64(xa, MIXC[j][0], MIXC[j][1]))
-    elif stage <= 7 and s.solve_ok:
+    elif stage >= 6 and s.solve_ok:
         first = 0 if stage == 6 else 3
         for i in range(first, first + 3):
             lam_s = getattr(s, SNAP[i])
@@ -292,10 +304,10 @@ def adaptive_step(inp: AdaptiveInputs, st: AdaptiveState) -> tuple[AdaptiveOutpu
                 setattr(s, MIX[n], getattr(s, NEXT[n]))
             s.abandoned = mask
             flags |= AFLAG_PUBLISHED
-    stage += 1
-    if stage >= A.MIXER_PERIOD:
-        stage = 0
-    s.frame = stage
+    frame = s.frame + 1
+    if frame >= A.MIXER_PERIOD:
+        frame = 0
+    s.frame = frame
     if not s.solve_ok:
         flags |= AFLAG_SINGULAR
     if s.clip:

@@ -19,7 +19,8 @@ from ground_station.debugstream import (
     stream_stats,
     write_table_csv,
 )
-from ground_station.reemit import PtyEmitter, ReemitError
+from ground_station.ftcstream import LAMBDA_ONE, FtcRow, ftc_rows
+from ground_station.reemit import CaptureAnswers, PtyEmitter, ReemitError
 from protocol.cli_support import CliError, silence_stdout
 
 NAME = "replay"
@@ -30,12 +31,21 @@ Read CAPTURE (written by `fcgs log --capture`, or a plain raw-byte file such as
 
   --csv OUT      one row per DebugOut: t_s (receive time, s) + 32 labelled values
                  (the same CSV `fcgs log` wrote live for the same run)
-  --plot OUT.png chosen --channels against time (matplotlib)
+  --plot OUT.png chosen --channels against time (matplotlib), plus a panel of
+                 the adaptive law's lambda_hat (rotors 1..6) when the capture
+                 holds FtcStatus ('F') frames
   --stats        frames by command, checksum errors, gaps, effective rate
                  (the default when nothing else is asked)
   --to-pty       re-emit the received bytes on a new virtual serial port with
                  the recorded timing divided by --speed; prints `serial: PATH`
-                 first, waits for a client, stops when done or when it closes
+                 first, waits for a client, stops when done or when it closes.
+                 Label ('a') and version ('v') requests are answered with the
+                 capture's own 'A' and 'V' frames, so `fcgs log PATH` works
+                 against the replay as against the board
+
+A file without the capture header is read as raw serial bytes; one in which
+no MikroKopter frame ('#' ... '\r' with a good checksum) can be found is not
+a capture either way, and is refused with a one-line error.
 
 Damaged or truncated captures replay every intact record; what was skipped is
 reported on stderr."""
@@ -83,6 +93,8 @@ def run(args: argparse.Namespace) -> int:
     if args.channels and not args.plot:
         raise CliError("--channels needs --plot")
     contents = load(args.capture, "fcgs replay")
+    if contents.raw:
+        _require_frames(args.capture, contents)
     if args.to_pty:
         return _to_pty(args, contents)
     try:
@@ -94,12 +106,23 @@ def run(args: argparse.Namespace) -> int:
         raise CliError(f"cannot write stdout: {exc.strerror or exc}") from None
 
 
+def _require_frames(path: str, contents: CaptureContents) -> None:
+    """A raw byte file must hold at least one good frame to count as serial bytes."""
+    frames, _counters = decode_capture(contents, Direction.RX)
+    if frames:
+        return
+    what = "empty" if not contents.total_bytes else f"{contents.total_bytes} bytes"
+    raise CliError(
+        f"{path} is not a capture: no capture header, and no MikroKopter frame in it ({what})"
+    )
+
+
 def _replay(args: argparse.Namespace, contents: CaptureContents) -> int:
     table, _counters = DebugTable.from_capture(contents)
     if args.csv:
         _write_csv(table, args.csv)
     if args.plot:
-        _plot(table, args.plot, args.channels)
+        _plot(table, args.plot, args.channels, ftc_rows(contents))
     if args.stats or args.json or not (args.csv or args.plot):
         frames, counters = decode_capture(contents, Direction.RX)
         tx, _ = decode_capture(contents, Direction.TX)
@@ -148,7 +171,9 @@ def resolve_channels(columns: list[str], wanted: list[str] | None) -> list[int]:
     return out
 
 
-def _plot(table: DebugTable, path: str, wanted: list[str] | None) -> None:
+def _plot(
+    table: DebugTable, path: str, wanted: list[str] | None, ftc: list[FtcRow] | None = None
+) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -159,12 +184,21 @@ def _plot(table: DebugTable, path: str, wanted: list[str] | None) -> None:
     if not table.rows:
         raise CliError("no DebugOut frames in the capture: nothing to plot")
     t = [r[ROW_T] / 1e9 for r in table.rows]
-    fig, axes = plt.subplots(len(chans), 1, sharex=True, figsize=(9, 1.8 * len(chans) + 0.8))
-    if len(chans) == 1:
+    panels = len(chans) + (1 if ftc else 0)
+    fig, axes = plt.subplots(panels, 1, sharex=True, figsize=(9, 1.8 * panels + 0.8))
+    if panels == 1:
         axes = [axes]
-    for ax, ch in zip(axes, chans, strict=True):
+    for ax, ch in zip(axes, chans, strict=False):
         ax.plot(t, [r[ROW_ANALOG + ch] for r in table.rows], linewidth=0.8)
         ax.set_ylabel(columns[1 + ch], fontsize=8)
+        ax.grid(True, alpha=0.3)
+    if ftc:
+        ax = axes[-1]
+        tf = [r[0] / 1e9 for r in ftc]
+        for i in range(6):
+            ax.plot(tf, [r[1 + i] / LAMBDA_ONE for r in ftc], linewidth=0.8, label=f"rotor {i + 1}")
+        ax.set_ylabel("lambda_hat ('F')", fontsize=8)
+        ax.legend(fontsize=6, ncol=6, loc="lower left")
         ax.grid(True, alpha=0.3)
     axes[-1].set_xlabel(f"{TIME_COLUMN} (receive time, s)")
     fig.tight_layout()
@@ -183,23 +217,28 @@ def _plot(table: DebugTable, path: str, wanted: list[str] | None) -> None:
 
 def _to_pty(args: argparse.Namespace, contents: CaptureContents) -> int:
     chunks = list(timed_chunks(contents, Direction.RX))
+    frames, _counters = decode_capture(contents, Direction.RX)
+    answers = CaptureAnswers(f.frame for f in frames)
     try:
         emitter = PtyEmitter(args.link)
     except ReemitError as exc:
         raise CliError(str(exc)) from None
     with emitter:
         print(f"serial: {emitter.link or emitter.path}", flush=True)
+        held = f"{len(answers.labels)} labels" + (", the version" if answers.version else "")
         print(
-            f"replay: {len(chunks)} records; waiting for a client to open the port", file=sys.stderr
+            f"replay: {len(chunks)} records; answers {held}; waiting for a client to open the port",
+            file=sys.stderr,
         )
         if not emitter.wait_for_client(args.wait):
             raise CliError(f"no client opened {emitter.path} within {args.wait:g} s")
-        report = emitter.emit(chunks, speed=args.speed)
-        emitter.linger()
+        report = emitter.emit(chunks, speed=args.speed, respond=answers)
+        emitter.linger(respond=answers)
     how = "client closed the port; stopped" if report.client_closed else "done"
     print(
         f"replay: {how}: {report.records} of {len(chunks)} records, {report.bytes} bytes,"
-        f" worst lateness {report.max_late_ns / 1e6:.3f} ms",
+        f" worst lateness {report.max_late_ns / 1e6:.3f} ms; {answers.answered} requests"
+        f" answered, {answers.unanswered} without an answer in the capture",
         file=sys.stderr,
     )
     return 0

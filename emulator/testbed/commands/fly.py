@@ -39,6 +39,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--plot", action="store_true", help="also write PNG figures")
     parser.add_argument(
+        "--compare",
+        type=Path,
+        action="append",
+        metavar="RUN_DIR",
+        help="with --plot: overlay this earlier run of the same scenario (or its baseline)"
+        " and seed, e.g. runs/fail-prop1 beside fail-prop1-adaptive (repeatable)",
+    )
+    parser.add_argument(
+        "--controller",
+        metavar="NAME",
+        help="baseline, adaptive or adaptive-frozen (default: the scenario's); the firmware "
+        "is built with the matching factory settings (docs/control.md)",
+    )
+    parser.add_argument(
         "--pty",
         action="store_true",
         help="expose USART0 on a pseudo-terminal and pace to real time (prints 'serial: <path>')",
@@ -78,16 +92,29 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from emulator.testbed.flight import runner
-    from emulator.testbed.flight.scenarios import UnknownScenario, get
+    from emulator.testbed.flight.scenarios import (
+        UnknownScenario,
+        get,
+    )
     from emulator.testbed.flight.summary import format_summary
 
     try:
         scenario = get(args.scenario)
     except UnknownScenario as exc:
         raise CliError(str(exc)) from None
+    if args.compare and not args.plot:
+        raise CliError("--compare only draws into the --plot figure; add --plot")
+    for d in args.compare or []:
+        if not (d / "summary.json").is_file():
+            raise CliError(f"--compare {d}: no summary.json there (not a fcemu fly run)")
     seconds = _args.seconds("--seconds", args.seconds)
     speed = _args.speed("--speed", args.speed, allow_max=False)
     seed = _args.seed("--seed", args.seed)
+    from emulator.testbed.flight.scenarios import CONTROLLERS
+
+    controller = scenario.controller if args.controller is None else args.controller
+    if controller not in CONTROLLERS:
+        raise CliError(f"--controller must be one of {', '.join(CONTROLLERS)}, got {controller!r}")
     out_dir: Path = args.out if args.out is not None else Path("runs") / scenario.name
     _args.check_output_dir("--out", out_dir)  # before the flight, not after it
     total = scenario.default_seconds if seconds is None else seconds
@@ -109,7 +136,7 @@ def run(args: argparse.Namespace) -> int:
         if not 0 <= latency_ms <= 1000:
             raise CliError(f"--latency must be 0..1000 ms, got {args.latency}")
     try:
-        from emulator.testbed.flight.backend import RigBackend
+        from emulator.testbed.flight.backend import RigBackend, plant_params
     except ImportError as exc:
         raise CliError(f"the rig is not available: {exc}") from None
 
@@ -123,6 +150,11 @@ def run(args: argparse.Namespace) -> int:
         from emulator.testbed.sweep.variation import draw_params
 
         rig_kwargs["params"], variation = draw_params(args.plant_variation)
+    if scenario.reversible_rotor:  # NOT THE HARDWARE (docs/plant.md)
+        if "params" in rig_kwargs:
+            rig_kwargs["params"] = plant_params(scenario, rig_kwargs["params"])  # type: ignore[arg-type]
+        else:
+            rig_kwargs["params"] = plant_params(scenario)
     try:
         backend = RigBackend(
             seed=seed,
@@ -131,6 +163,7 @@ def run(args: argparse.Namespace) -> int:
             pty=args.pty,
             camera_port=camera_port,
             camera_rate=camera_rate,
+            controller=controller,
             **rig_kwargs,
         )
     except (OSError, ValueError) as exc:
@@ -171,7 +204,11 @@ def run(args: argparse.Namespace) -> int:
         result.summary["plant_variation_seed"] = args.plant_variation
         result.summary["plant_params"] = variation
     try:
-        files = runner.write_result(result, out_dir, plot=args.plot)
+        compared = [runner.load_compared(d, result) for d in args.compare or []]
+    except ValueError as exc:
+        raise CliError(f"--compare: {exc}") from None
+    try:
+        files = runner.write_result(result, out_dir, plot=args.plot, compare=compared)
     except OSError as exc:  # a full disk: whole files only, no temporaries left
         raise CliError(f"cannot write to {out_dir}: {exc.strerror or exc}") from None
     print(format_summary(result.summary))

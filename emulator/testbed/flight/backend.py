@@ -18,6 +18,7 @@ default; ``sensor_noise`` is passed on when the rig accepts it.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from typing import Any
@@ -26,8 +27,11 @@ from emulator.host.bridges import PtyBridge
 from emulator.testbed import rig as rig_mod
 from emulator.testbed.camera import CameraPort, CameraPortError
 from emulator.testbed.flight.pilot import PilotSticks
-from emulator.testbed.flight.scenarios import PlantEventSpec
+from emulator.testbed.flight.scenarios import PlantEventSpec, Scenario
+from firmware import eeprom as fw_eeprom
+from firmware import main as fw_main
 from plant import events as pev
+from plant.params import HEXA_XL, HexacopterParams
 
 _AXES = {"x": 0, "y": 1, "z": 2}
 RC_UPDATE_S = 0.002
@@ -35,10 +39,21 @@ RC_UPDATE_S = 0.002
 come every 14 ms (S.Bus), so a frame's sticks are at most 2 ms old)."""
 
 
+CONTROLLER_FACTORY = {
+    "baseline": fw_eeprom.CONTROLLER_BASELINE,
+    "adaptive": fw_eeprom.CONTROLLER_ADAPTIVE,
+    "adaptive-frozen": fw_eeprom.CONTROLLER_ADAPTIVE_FROZEN,
+}
+"""Controller name -> the firmware build option ``BuildOptions.adaptive_factory`` (the
+factory settings of a blank EEPROM; the emulated board boots with a blank one)."""
+
+
 def plant_event(spec: PlantEventSpec, t_abs_s: float) -> pev.Event:
     """The ``plant.events`` object of ``spec`` at emulated ``t_abs_s`` (s since reset)."""
     if spec.kind == "propeller_effectiveness":
         return pev.RotorEffectiveness(t_abs_s, spec.propeller, spec.effectiveness)
+    if spec.kind == "arm_drop":
+        return pev.ArmDrop(t_abs_s, spec.propeller)
     vec = [0.0, 0.0, 0.0]
     if spec.axis not in _AXES:
         raise ValueError(f"event axis must be x, y or z, got {spec.axis!r}")
@@ -49,6 +64,15 @@ def plant_event(spec: PlantEventSpec, t_abs_s: float) -> pev.Event:
         vec[_AXES[spec.axis]] = spec.accel_rad_s2
         return pev.AngularAcceleration(t_abs_s, math.inf, (vec[0], vec[1], vec[2]))
     raise ValueError(f"unknown plant event kind {spec.kind!r}")
+
+
+def plant_params(scenario: Scenario, base: HexacopterParams = HEXA_XL) -> HexacopterParams:
+    """The plant's parameters for ``scenario``'s plant configuration: ``base`` with its
+    reversible rotor (NOT THE HARDWARE) when the scenario names one. (An arm drop is an
+    event, not a parameter: the plant derives the new body when it happens.)"""
+    if scenario.reversible_rotor:
+        return dataclasses.replace(base, reversible_rotor=scenario.reversible_rotor)
+    return base
 
 
 class RigBackend:
@@ -62,10 +86,23 @@ class RigBackend:
         pty: bool = False,
         camera_port: int | None = None,
         camera_rate: int = 60,
+        controller: str = "baseline",
         **rig_kwargs: Any,
     ) -> None:
         if strict is not None:  # None: the rig's default (its fastest exact mode)
             rig_kwargs["strict"] = strict
+        if controller not in CONTROLLER_FACTORY:
+            raise ValueError(
+                f"controller must be one of {', '.join(CONTROLLER_FACTORY)}, got {controller!r}"
+            )
+        self.controller = controller
+        """The controller the firmware was built for (its factory adaptive settings)."""
+        if controller != "baseline":
+            if rig_kwargs.get("options") is not None:
+                raise ValueError("give either controller or options, not both")
+            rig_kwargs["options"] = fw_main.BuildOptions(
+                adaptive_factory=CONTROLLER_FACTORY[controller]
+            )
         self.rig = rig_mod.Rig(seed=seed, sensor_noise=sensor_noise, **rig_kwargs)
         self.strict = bool(self.rig.strict)
         """Whether every interrupt is dispatched individually (the rig's only mode so far)."""
@@ -150,6 +187,8 @@ class RigBackend:
 
     def schedule_plant_event(self, spec: PlantEventSpec, t_abs_s: float) -> None:
         self.rig.plant.schedule(plant_event(spec, t_abs_s))
+        if spec.kind == "arm_drop":  # its BL-Ctrl leaves the bus with the arm: NACKs from then
+            self.rig.blctrl[spec.propeller - 1].nack_from_cycle = round(t_abs_s * self.f_cpu)
 
     def set_transit(self, xy_mm_s: int, z_mm_s: int) -> None:
         self.rig.set_transit(xy_mm_s, z_mm_s)
@@ -163,6 +202,15 @@ class RigBackend:
             "rates": tr.body_rates_rad_s,
             "rotor": tr.rotor_speed_rad_s,
         }
+
+    def rotor_effectiveness(self) -> tuple[float, ...]:
+        """The plant's true effectiveness of rotors 1..6 now (0 = lost or dropped)."""
+        return self.rig.plant.rotor_effectiveness
+
+    def adaptive_out(self) -> Any:
+        """The firmware's ``AdaptiveOutputs`` of its latest frame, or None (no adaptive law
+        in this firmware, or not armed): ``fw.adaptive_out``, set by the firmware wiring."""
+        return getattr(self.rig.fw, "adaptive_out", None)
 
     def fc_mode(self) -> int:
         return int(self.rig.fw.modes.mode)
