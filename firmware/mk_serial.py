@@ -43,6 +43,10 @@ Rules:
 * ``R``: reset through the watchdog (``REQ_RESET``), honoured only while the
   motors are off.
 * ``b``: vision estimate (``REQ_VISION``), answered with ``E`` (status).
+* ``i``: ImuData ``I`` every ``interval`` main-loop frames (0 stops), the mean of the
+  gyro rates and accelerations over those frames (:meth:`MkSerial.imu_sample`); lapses
+  like ``d``. A due ``I`` goes out after the answers and before a DebugOut; while it
+  waits for the line the sums go on, so it then averages more frames (``count``).
 * ``f``: FtcStatus ``F`` (the adaptive law's estimates) every ``interval`` x 10 ms,
   0 stops, lapsing like ``d``; ``adapt`` 0 / 1 switches adaptation off / on
   (``REQ_ADAPT``), 255 leaves it. A due ``D`` goes before a due ``F``.
@@ -54,7 +58,7 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING, Any, Final
 
 from firmware import costs, debug, eeprom
-from firmware.cint import wrapu16
+from firmware.cint import div, sat16, wrapu16
 from protocol.framing import ADDR_ANY, ADDR_FC, Frame, encode_frame
 from protocol.messages import (
     BlCtrlResult,
@@ -77,6 +81,14 @@ DEBUG_LAPSE_MS = 4000
 DEBUG_INTERVAL_UNIT_MS = 10
 MOTOR_TEST_HOLD_MS = 500
 VISION_STALE_MS = 500
+IMU_MAX_INTERVAL = 64
+"""Longest 'i' interval, main-loop frames (0.5 s); longer ones are refused."""
+COST_IMU_SAMPLE = 90
+"""Step 3 while 'I' is subscribed: six Q12 conversions and sums (int32) [estimate]."""
+COST_IMU_MEAN = 160
+"""Step 8 sending an 'I': six int32 divisions by the count (avr-gcc's __divmodsi4) [estimate]."""
+IMU_MAX_COUNT = 255
+"""Most frames one 'I' averages (its u8 ``count``, 2 s)."""
 
 # --- the frame layout (docs/protocol.md; checksum "mk") ----------------------
 OFFSET: Final = 0x3D
@@ -190,6 +202,17 @@ class MkSerial:
         self.ftc_sent: int = 0
         self.settings_pending_reply: bool = False
         self.status_sequence: int = 0
+        self.imu_interval: int = 0
+        """'i' interval, main-loop frames; 0 = not subscribed."""
+        self.imu_last_request: int = 0
+        self.imu_sums: list[int] = [0, 0, 0, 0, 0, 0]
+        """Gyro p, q, r (rad/s Q12) and acc x, y, z (g Q12) summed since the last 'I', int32."""
+        self.imu_n: int = 0
+        self.imu_frame: int = 0
+        """Frame counter of the newest sample in the sums."""
+        self.imu_sent: int = 0
+        self.imu_restarts: int = 0
+        """Times the sums restarted because no 'I' went out for IMU_MAX_COUNT frames, uint16_t."""
 
     # --- step 1 ----------------------------------------------------------------
     def decode_errors(self) -> int:
@@ -253,6 +276,11 @@ class MkSerial:
             self.debug_interval_ms = 0
             self.debug_pending = False
             self.log("debug subscription lapsed (no 'd' for 4 s)")
+        if self.imu_interval and self.timing.stopwatch_ms(self.imu_last_request) >= DEBUG_LAPSE_MS:
+            self.imu_interval = 0
+            self.imu_n = 0
+            self.imu_sums = [0, 0, 0, 0, 0, 0]
+            self.log("IMU subscription lapsed (no 'i' for 4 s)")
         if (
             self.ftc_interval_ms
             and self.timing.stopwatch_ms(self.ftc_last_request) >= DEBUG_LAPSE_MS
@@ -303,6 +331,16 @@ class MkSerial:
                 self.debug_deadline = t.set_delay(0)
             else:
                 self.debug_pending = False
+            return None
+        if cmd == "i":
+            if f.interval > IMU_MAX_INTERVAL:
+                self.refuse()
+                return None
+            self.imu_last_request = self.timing.stopwatch_start()
+            if f.interval != self.imu_interval:
+                self.imu_interval = f.interval
+                self.imu_sums = [0, 0, 0, 0, 0, 0]
+                self.imu_n = 0
             return None
         if cmd == "f":
             return self._ftc_request(f)
@@ -460,6 +498,40 @@ class MkSerial:
             "H", build_payload("H", hold=1 if hold else 0, sequence=self.status_sequence & 0xFF)
         )
 
+    # --- step 3 (IMU subscription) -----------------------------------------------------
+    def imu_sample(self, frame: int, values: list[int]) -> int:
+        """Add one main-loop frame's ``values`` (gyro p, q, r rad/s Q12; acc x, y, z g Q12)
+        while 'I' is subscribed (``frame``: the 128 Hz counter). An 'I' is due once
+        ``imu_interval`` frames are in; until the line takes it the sums go on, so a late
+        'I' averages more frames (its ``count``) and no sample is lost. Returns the cycles."""
+        if not self.imu_interval:
+            return 0
+        sums = self.imu_sums
+        for k in range(6):
+            sums[k] += values[k]
+        self.imu_frame = frame
+        self.imu_n += 1
+        if self.imu_n > IMU_MAX_COUNT:  # the line has not taken one for 2 s: start afresh
+            self.imu_sums = [0, 0, 0, 0, 0, 0]
+            self.imu_n = 0
+            self.imu_restarts = wrapu16(self.imu_restarts + 1)
+        return COST_IMU_SAMPLE
+
+    def _imu_payload(self) -> bytes:
+        """The due 'I': means of the sums (C integer division), then the sums restart."""
+        n = self.imu_n
+        sums = self.imu_sums
+        payload = build_payload(
+            "I",
+            frame=self.imu_frame & 0xFFFF,
+            count=n,
+            gyro_q12=[sat16(div(sums[k], n)) for k in range(3)],
+            acc_q12=[sat16(div(sums[k], n)) for k in range(3, 6)],
+        )
+        self.imu_sums = [0, 0, 0, 0, 0, 0]
+        self.imu_n = 0
+        return payload
+
     # --- step 8 ----------------------------------------------------------------
     def output(
         self,
@@ -488,6 +560,12 @@ class MkSerial:
             return costs.COST_STEP8_IDLE, None
         if self.answers:
             cmd, payload = self.answers.pop(0)
+        elif self.imu_interval and self.imu_n >= self.imu_interval:
+            cmd, payload = "I", self._imu_payload()
+            self.imu_sent = wrapu16(self.imu_sent + 1)
+            cost = costs.COST_STEP8_FRAME_BASE + COST_IMU_MEAN
+            frame = encode_frame(ADDR_FC, cmd, payload)
+            return cost + costs.COST_STEP8_PER_PAYLOAD_BYTE * len(payload), frame
         elif self.debug_pending:
             self.debug_pending = False
             cmd, payload = "D", debug_payload()

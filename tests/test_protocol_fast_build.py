@@ -7,7 +7,7 @@ import struct
 from typing import Any
 
 import pytest
-from construct import Array, Container, FormatField, ListContainer
+from construct import Array, Container, Default, FormatField, ListContainer
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -41,6 +41,8 @@ def _draw_values(data: st.DataObject, command: str) -> dict[str, Any]:
     values: dict[str, Any] = {}
     for sc in spec_for(command).layout.subcons:
         inner = sc.subcon
+        if isinstance(inner, Default):  # an optional field ('b' age_ms): drawn like the rest
+            inner = inner.subcon
         if isinstance(inner, Array):
             items = data.draw(
                 st.lists(_int_strategy(inner.subcon), min_size=inner.count, max_size=inner.count)
@@ -62,7 +64,7 @@ def _construct_message(command: str, values: dict[str, Any]) -> str:
 
 
 def test_fast_build_covers_exactly_the_integer_only_layouts():
-    assert sorted(FAST_BUILD_COMMANDS) == sorted("vVadDbEHwqQstRfF")
+    assert sorted(FAST_BUILD_COMMANDS) == sorted("vVadDbEHwqQstRfFiI")
     # text labels (A, S) and the nested BlCtrlParams (W) stay with construct
     assert sorted(ALL_COMMANDS - FAST_BUILD_COMMANDS) == sorted("ASW")
 
@@ -124,6 +126,7 @@ INVALID = [
             "velocity_mm_s": [0] * 3,
             "attitude_cdeg": [0] * 3,
             "target_mm": [0] * 3,
+            "age_ms": 0,
         },
         id="float-in-array",
     ),  # fmt: skip

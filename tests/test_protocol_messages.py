@@ -23,8 +23,9 @@ from protocol.messages import (
 )
 
 EXPECTED_SIZES = {
-    "v": 0, "V": 10, "a": 1, "A": 17, "d": 1, "D": 66, "b": 26, "E": 6, "H": 2,
+    "v": 0, "V": 10, "a": 1, "A": 17, "d": 1, "D": 66, "b": 27, "E": 6, "H": 2,
     "w": 5, "W": 6, "q": 1, "Q": 36, "s": 36, "S": 27, "t": 6, "R": 0, "f": 2, "F": 20,
+    "i": 1, "I": 15,
 }  # fmt: skip
 
 
@@ -34,8 +35,8 @@ def test_every_command_of_protocol_md_is_declared_with_its_size():
 
 def test_directions_follow_the_command_table():
     to_fc = {c for (c, d) in MESSAGES if d == TO_FC}
-    assert to_fc == set("vadbwqstRf")
-    assert {c for (c, d) in MESSAGES if d == FROM_FC} == set("VADEHWQSF")
+    assert to_fc == set("vadbwqstRfi")
+    assert {c for (c, d) in MESSAGES if d == FROM_FC} == set("VADEHWQSFI")
 
 
 def test_debugout_is_two_status_bytes_and_32_little_endian_int16():
@@ -92,3 +93,18 @@ def test_fast_unpacker_agrees_with_the_construct_layout_for_every_integer_messag
         except TypeError:
             continue  # layouts with text fields have no flat struct form
         assert unpacker.size == spec.size, cmd
+
+
+def test_vision_estimate_age_is_optional_and_fits_the_old_padding():
+    kw = dict(
+        sequence=1, flags=1, position_mm=[1, -2, 3], velocity_mm_s=[0, 0, 0],
+        attitude_cdeg=[0, 0, 0], target_mm=[0, 0, 0],
+    )  # fmt: skip
+    old = build_payload("b", **kw)  # a sender that does not know age_ms
+    assert old == build_payload("b", age_ms=0, **kw) and len(old) == 27
+    new = build_frame("b", age_ms=25, **kw)
+    assert len(new) == len(build_frame("b", **kw)) == 42  # the frame did not grow
+    from protocol.framing import FrameDecoder
+
+    (frame,) = FrameDecoder().feed(new)
+    assert parse_frame(frame).age_ms == 25

@@ -18,7 +18,7 @@ import signal
 import sys
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from emulator.testbed.commands import _args
 from protocol.cli_support import CliError
@@ -105,6 +105,38 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--log", action="store_true", help="print the emulator log (init steps, warnings) on stderr"
     )
+    add_camera_arguments(parser)
+
+
+def add_camera_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--camera-port`` and ``--camera-rate`` (shared with ``fcemu fly``)."""
+    parser.add_argument(
+        "--camera-port",
+        metavar="PORT",
+        help="also serve the camera (true camera pose per frame, docs/vision.md) on TCP "
+        "127.0.0.1:PORT; 0 picks a free port, printed as 'camera: HOST:PORT'",
+    )
+    parser.add_argument(
+        "--camera-rate",
+        default="60",
+        metavar="HZ",
+        help="camera frames per emulated second: 30, 60 or 120 (thesis table 5.5; default 60)",
+    )
+
+
+def camera_options(args: argparse.Namespace) -> tuple[int | None, int]:
+    """``(port or None, rate Hz)`` from ``--camera-port`` / ``--camera-rate``, checked."""
+    from vision.camera import RATES_HZ
+
+    rate_text = str(args.camera_rate)
+    if not rate_text.isdigit() or int(rate_text) not in RATES_HZ:
+        raise CliError(f"--camera-rate must be 30, 60 or 120, got {rate_text}")
+    if args.camera_port is None:
+        return None, int(rate_text)
+    port_text = str(args.camera_port)
+    if not port_text.isdigit() or not 0 <= int(port_text) <= 65535:
+        raise CliError(f"--camera-port expects a TCP port 0..65535, got {port_text}")
+    return int(port_text), int(rate_text)
 
 
 def _warn(msg: str) -> None:
@@ -120,6 +152,21 @@ def link_report(bridge: Bridge, rig: Rig) -> str:
         f"full), {b['rx_overruns']} lost to overrun (DOR), {b['bytes_to_host']} bytes out, "
         f"{b['tx_dropped']} unread; {ser.frames_ok} requests acted on, "
         f"{ser.answers_dropped} unanswered (answer queue full)"
+    )
+
+
+def rig_f_cpu() -> int:
+    from emulator.testbed.rig import F_CPU
+
+    return int(F_CPU)
+
+
+def camera_report(camera: Any) -> str:
+    """The camera port's counts, for the exit line."""
+    c = camera.counters()
+    return (
+        f"; camera: {c['camera_frames_sent']} frames sent, {c['camera_frames_dropped']} "
+        f"dropped (client too slow), {c['camera_clients']} clients"
     )
 
 
@@ -146,6 +193,7 @@ def run(args: argparse.Namespace) -> int:
         _args.check_output_file("--vcd", Path(args.vcd))
         _args.check_output_file("--vcd", cpu_path(args.vcd))
     eeprom_existed = eeprom is not None and eeprom.exists()
+    camera_port, camera_rate = camera_options(args)
 
     log_sink = None
     if args.log:
@@ -179,6 +227,28 @@ def run(args: argparse.Namespace) -> int:
     except (BridgeError, OSError, EepromImageError) as exc:
         _close_tracer(tracer)
         raise CliError(f"cannot open the serial endpoint: {exc}") from None
+    camera = None
+    if camera_port is not None:
+        from emulator.testbed.camera import CameraPort, CameraPortError
+
+        def truth() -> tuple[tuple[float, ...], tuple[float, ...]]:
+            tr = rig.plant.truth
+            return tr.position_m, tr.euler_rad
+
+        try:
+            camera = CameraPort(
+                rig.mcu.schedule,
+                lambda: rig.mcu.cycles,
+                rig_f_cpu(),
+                truth,
+                rate_hz=camera_rate,
+                port=camera_port,
+            )
+        except CameraPortError as exc:
+            bridge.close()
+            _close_tracer(tracer)
+            raise CliError(str(exc)) from None
+        camera.start()
     rc_port = None
     if rc_kind is not None:
         from emulator.host.rc_port import RcPort, RcPortError
@@ -187,12 +257,16 @@ def run(args: argparse.Namespace) -> int:
             rc_port = RcPort(lambda: rig.mcu.cycles, rc_kind, port=rc_port_no)
         except RcPortError as exc:
             bridge.close()
+            if camera is not None:
+                camera.close()
             _close_tracer(tracer)
             raise CliError(f"--rc: {exc}") from None
         receiver = rig.board.sbus or rig.board.ppm
         assert receiver is not None  # the rig always connects one
         receiver.sticks = rc_port
     print(f"serial: {name}", flush=True)
+    if camera is not None:
+        print(f"camera: {camera.address}", flush=True)
     if rc_port is not None:
         print(f"rc: {rc_port.name}", flush=True)
     if isinstance(bridge, PtyBridge) and bridge.took_over:
@@ -219,7 +293,11 @@ def run(args: argparse.Namespace) -> int:
     interrupted = False
     failure: str | None = None
     try:
-        ports: list[Bridge] = [bridge] if rc_port is None else [bridge, rc_port]  # type: ignore[list-item]
+        ports: list[Any] = [bridge]
+        if camera is not None:
+            ports.append(camera)
+        if rc_port is not None:
+            ports.append(rc_port)
         run_paced(rig.mcu, seconds, ports, speed=speed, should_stop=should_stop)
     except KeyboardInterrupt:
         interrupted = True
@@ -230,6 +308,8 @@ def run(args: argparse.Namespace) -> int:
     finally:
         signal.signal(signal.SIGTERM, old)
         bridge.close()
+        if camera is not None:
+            camera.close()
         if rc_port is not None:
             rc_port.close()
         closed = _close_tracer(tracer)
@@ -241,6 +321,7 @@ def run(args: argparse.Namespace) -> int:
         f"fcemu run: {how} after {rig.time_s:.2f} s "
         f"emulated; {c['loops']} main loops, {c['overruns']} overruns, worst loop "
         f"{c['loop_max_us']} us, {c['serial_errors']} serial errors; {link_report(bridge, rig)}"
+        + (camera_report(camera) if camera is not None else "")
         + (_rc_report(rc_port.counters()) if rc_port is not None else "")
         + _pace_report(rig.time_s - emulated0, time.monotonic() - wall0),
         file=sys.stderr,

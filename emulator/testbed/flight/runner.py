@@ -46,11 +46,23 @@ from emulator.testbed.flight.summary import RunCounters, summarize
 from emulator.testbed.flight.vision import VisionComputer
 from protocol.framing import ADDR_FC
 from protocol.messages import build_frame
+from vision import computer as vcomp
+from vision.camera import CameraFrame, camera_pose
+from vision.params import CAMERA_OFFSET_BODY_M
 
 SAMPLE_HZ = 128
 """Trajectory samples per emulated second (one per main-loop frame)."""
 DEBUG_INTERVAL_10MS = 2
 """DebugOut subscription interval, units of 10 ms (50 Hz)."""
+DEBUG_INTERVAL_WITH_MODEL_10MS = 10
+"""DebugOut interval beside the vision computer's 'b', 'E' and 'I' (10 Hz): the
+line budget of docs/protocol.md."""
+VISION_MODES = ("truth", "model", "external")
+"""``truth``: the in-process stand-in (truth, no noise, no delay); ``model``: the vision
+computer of ``vision.computer`` (PTAM model + EKF), the same code as ``fcgs vision``;
+``external``: no vision in the process: a separate ``fcgs vision`` on the pty and the
+camera port sends the estimates (the scenario's waypoints and transit speeds are not
+flown; the pilot's position-hold switch engages the hold)."""
 DEBUG_RENEW_S = 2.0
 """Renewal period of the debug subscription, s (it lapses after 4 s)."""
 CHUNK_S = 0.25
@@ -107,6 +119,8 @@ class FlightResult:
     tx_cycles: list[int]
     f_cpu: int
     files: dict[str, Path] = field(default_factory=dict)
+    vision_estimates: dict[str, np.ndarray] | None = None
+    """``--vision model``: every estimate sent (``vision_estimates.npz``), else None."""
     adaptive: dict[str, np.ndarray] | None = None
     """``adaptive_trace.npz``'s arrays (``AdaptiveTraceRecorder``), None when the
     firmware gave no adaptive outputs (the baseline law)."""
@@ -154,7 +168,15 @@ class _Periodic:
 class _Flight:
     """The per-run state the scheduled callbacks share."""
 
-    def __init__(self, backend: Backend, scenario: Scenario, end_cycle: int) -> None:
+    def __init__(
+        self,
+        backend: Backend,
+        scenario: Scenario,
+        end_cycle: int,
+        computer: vcomp.VisionComputer | None = None,
+        targets: vcomp.PlanTargets | None = None,
+        external: bool = False,
+    ) -> None:
         self.b = backend
         self.sc = scenario
         self.end_cycle = end_cycle
@@ -171,8 +193,18 @@ class _Flight:
         self.last_out: Any = None
         self.crashed_at_s: float | None = None
         """Emulated time of the first sample at which the plant reported a crash, s."""
+        self.rx_log: list[tuple[int, int]] = []
+        """(cycle, bytes) of every write to the FlightCtrl from this process."""
+        self.external = external
+        """Vision from a separate process (``--vision external``)."""
+        self.computer = computer
+        """The vision computer (``--vision model``), fed in memory; None: the stand-in."""
+        self.targets = targets
+        self.camera_k = 0
         self.vision = (
-            VisionComputer(scenario.vision, scenario.trial_start_s) if scenario.vision else None
+            VisionComputer(scenario.vision, scenario.trial_start_s)
+            if scenario.vision and computer is None and not external
+            else None
         )
 
     # --- scheduled work ---------------------------------------------------------
@@ -185,15 +217,44 @@ class _Flight:
         tr = self.b.truth()
         self.b.usart0_write(self.vision.frame(t_s, tr["pos"], tr["vel"], tr["euler"]))
 
+    def camera_tick(self, t_s: float) -> None:
+        """A camera frame (``--vision model``): its true pose to the vision computer, and
+        the computer's output due when the tracker's pose is released."""
+        comp = self.computer
+        assert comp is not None
+        tr = self.b.truth()
+        pos, q = camera_pose(tr["pos"], tr["euler"], CAMERA_OFFSET_BODY_M)
+        t_ns = self.b.cycles * 1_000_000_000 // self.f_cpu
+        comp.on_camera(CameraFrame(self.camera_k, t_ns, pos, q))
+        self.camera_k += 1
+        due = comp.next_release_s()
+        if due is not None:
+            self.b.schedule(max(self.b.cycles, round(due * self.f_cpu)), self.vision_release)
+
+    def vision_release(self, _seq: int) -> None:
+        comp = self.computer
+        assert comp is not None
+        data = comp.poll(self.b.cycles / self.f_cpu)
+        if data:
+            self.b.usart0_write(data)
+            self.rx_log.append((self.b.cycles, len(data)))
+
     def debug_renew(self, _t_s: float) -> None:
-        self.b.usart0_write(build_frame("d", address=ADDR_FC, interval=DEBUG_INTERVAL_10MS))
+        with_vision = self.computer is not None or self.external
+        interval = DEBUG_INTERVAL_WITH_MODEL_10MS if with_vision else DEBUG_INTERVAL_10MS
+        data = build_frame("d", address=ADDR_FC, interval=interval)
+        self.b.usart0_write(data)
+        self.rx_log.append((self.b.cycles, len(data)))
 
     def sample(self, t_s: float) -> None:
         tr = self.b.truth()
         if self.crashed_at_s is None and self.b.plant_crashed():
             self.crashed_at_s = t_s
         out = self.last_out
-        target = self.vision.target_at(t_s) if self.vision else None
+        if self.targets is not None:
+            target = self.targets.target_at(t_s)
+        else:
+            target = self.vision.target_at(t_s) if self.vision else None
         row: dict[str, Any] = {
             "t_s": t_s,
             "pos_ned_m": tr["pos"],
@@ -230,7 +291,10 @@ class _Flight:
 
     def tx(self, byte: int) -> None:
         self.tx_bytes.append(byte)
-        self.tx_cycles.append(self.b.cycles)
+        c = self.b.cycles
+        self.tx_cycles.append(c)
+        if self.computer is not None:
+            self.computer.on_fc_bytes(bytes((byte,)), c / self.f_cpu)
 
 
 def fly(
@@ -241,6 +305,10 @@ def fly(
     progress: Callable[[float], None] | None = None,
     pace: float | None = None,
     io_poll: Callable[[], None] | None = None,
+    vision: str = "truth",
+    camera_rate: int = 60,
+    latency_ms: float | None = None,
+    vision_outages: tuple[tuple[float, float], ...] = (),
 ) -> FlightResult:
     """Fly ``scenario`` on ``backend`` for ``seconds`` (default: the scenario's length).
 
@@ -248,25 +316,54 @@ def fly(
     holds emulated time to ``pace`` x the wall clock (1.0 = real time, for
     watching on a pty); None runs as fast as possible. ``io_poll()`` (the
     pty bridge) is called every :data:`PACED_CHUNK_S` of emulated time when
-    pacing, every :data:`CHUNK_S` otherwise.
+    pacing, every :data:`CHUNK_S` otherwise. ``vision`` (:data:`VISION_MODES`):
+    who sends the scenario's 'b' frames; with ``model`` the camera runs at
+    ``camera_rate`` Hz and the tracker's latency is ``latency_ms`` (None: the
+    default of ``vision.params``), the model seeded with ``seed``;
+    ``vision_outages``: forced tracking losses, s since the trial start.
     """
+    if vision not in VISION_MODES:
+        raise ValueError(f"vision must be one of {VISION_MODES}, got {vision!r}")
     total_s = scenario.default_seconds if seconds is None else float(seconds)
     if not (math.isfinite(total_s) and total_s > 0):
         raise ValueError(f"flight length must be a positive number of seconds, got {seconds!r}")
     f = backend.f_cpu
     end_cycle = round(total_s * f)
-    fl = _Flight(backend, scenario, end_cycle)
+    computer = targets = None
+    if vision == "model" and scenario.vision is not None:
+        plan = scenario.vision
+        targets = vcomp.PlanTargets(
+            scenario.trial_start_s,
+            plan.hold_s,
+            [(w.t_s, w.offset_ned_m) for w in plan.waypoints],
+            send_velocity=plan.send_velocity,
+            send_attitude=plan.send_attitude,
+        )
+        computer = vcomp.VisionComputer(
+            camera_rate,
+            targets,
+            latency_s=None if latency_ms is None else latency_ms / 1000.0,
+            seed=seed,
+            log=True,
+            outages=tuple(
+                (scenario.trial_start_s + a, scenario.trial_start_s + b) for a, b in vision_outages
+            ),
+        )
+    fl = _Flight(backend, scenario, end_cycle, computer, targets, external=vision == "external")
     backend.on_usart0_tx(fl.tx)
     backend.on_law_step(fl.law_step)
     t0 = scenario.trial_start_s
     for ev in scenario.events:
         backend.schedule_plant_event(ev, t0 + ev.t_s)
-    if scenario.vision is not None:
+    if scenario.vision is not None and vision != "external":
         v = scenario.vision
         xy = round(v.transit_xy_m_s * 1000) if v.transit_xy_m_s is not None else 0
         z = round(v.transit_z_m_s * 1000) if v.transit_z_m_s is not None else 0
         backend.set_transit(xy, z)
-        fl._every(1.0 / v.rate_hz, fl.vision_tick, phase_s=0.5 / v.rate_hz)
+        if computer is not None:
+            fl._every(1.0 / camera_rate, fl.camera_tick)
+        else:
+            fl._every(1.0 / v.rate_hz, fl.vision_tick, phase_s=0.5 / v.rate_hz)
     backend.set_stick_source(PilotSticks(scenario.pilot, f))
     fl._every(DEBUG_RENEW_S, fl.debug_renew, phase_s=0.1)
     fl._every(1.0 / SAMPLE_HZ, fl.sample)
@@ -301,7 +398,9 @@ def fly(
             "seed": seed,
             "law_steps": len(fl.trace),
             "serial_tx_bytes": len(fl.tx_bytes),
-            "vision_frames": fl.vision.frames_sent if fl.vision else 0,
+            "vision_frames": fl.vision.frames_sent
+            if fl.vision
+            else (computer.counters["b_sent"] if computer else 0),
             "plant_crashed_at_s": fl.crashed_at_s,
             "crash_reason": getattr(backend, "crash_reason", lambda: "")(),
             "serial": getattr(backend, "serial_counters", dict)(),
@@ -311,6 +410,9 @@ def fly(
             "python": f"{platform.python_version()} ({sys.executable})",
         },
     )
+    if computer is not None:
+        counters.extra.update(_model_summary(computer, traj, camera_rate, t0))
+        counters.extra["serial_load"] = _line_load(fl, t0, end_cycle / f)
     adaptive = fl.adaptive.arrays() if len(fl.adaptive) else None
     summary = summarize(
         scenario, traj, counters, plant_crashed=backend.plant_crashed(), adaptive=adaptive
@@ -319,8 +421,90 @@ def fly(
     if flown is not None:
         summary["controller"] = flown
     return FlightResult(
-        scenario, seed, summary, traj, fl.trace, fl.tx_bytes, fl.tx_cycles, f, adaptive=adaptive
+        scenario,
+        seed,
+        summary,
+        traj,
+        fl.trace,
+        fl.tx_bytes,
+        fl.tx_cycles,
+        f,
+        adaptive=adaptive,
+        vision_estimates=_estimate_arrays(computer) if computer is not None else None,
     )
+
+
+LINE_BYTES_PER_S = 5814.0
+"""Bytes per second each way at 58,140 baud, 10 bits per byte (docs/protocol.md)."""
+
+
+def _line_load(fl: _Flight, t_from_s: float, t_to_s: float) -> dict[str, float]:
+    """Share of the line used each way from ``t_from_s`` to ``t_to_s`` (emulated s):
+    ``to_fc`` the bytes this process wrote, ``from_fc`` the bytes the FlightCtrl sent."""
+    f = fl.f_cpu
+    c0, c1 = round(t_from_s * f), round(t_to_s * f)
+    span = (c1 - c0) / f
+    if span <= 0:
+        return {"to_fc": math.nan, "from_fc": math.nan}
+    rx = sum(n for c, n in fl.rx_log if c0 <= c < c1)
+    tx = sum(1 for c in fl.tx_cycles if c0 <= c < c1)
+    return {"to_fc": rx / span / LINE_BYTES_PER_S, "from_fc": tx / span / LINE_BYTES_PER_S}
+
+
+def _estimate_arrays(comp: vcomp.VisionComputer) -> dict[str, np.ndarray]:
+    """The vision computer's sent estimates as arrays: ``t_s`` (the time each is valid for,
+    emulated s), ``sent_s``, ``pos_ned_m`` / ``vel_ned_m_s`` / ``euler_rad`` (n, 3) of the cg,
+    ``flags`` (the 'b' flags; bit 0 = position valid)."""
+    e = comp.estimates
+    return {
+        "t_s": np.array([x.t_s for x in e], float),
+        "sent_s": np.array([x.sent_s for x in e], float),
+        "pos_ned_m": np.array([x.position_m for x in e], float).reshape(len(e), 3),
+        "vel_ned_m_s": np.array([x.velocity_m_s for x in e], float).reshape(len(e), 3),
+        "euler_rad": np.array([x.euler_rad for x in e], float).reshape(len(e), 3),
+        "flags": np.array([x.flags for x in e], np.int64),
+    }
+
+
+def _model_summary(
+    comp: vcomp.VisionComputer, traj: dict[str, np.ndarray], camera_rate: int, trial_start_s: float
+) -> dict[str, Any]:
+    """What ``--vision model`` adds to summary.json: the computer's settings and counters,
+    the RMS of its sent estimates against the truth at the time each is valid for (m) and
+    of the tracker's raw poses over the same span (m),
+    and the RMS of the truth position against the target from the trial start (m)."""
+    out: dict[str, Any] = {
+        "vision": "model",
+        "camera_rate_hz": camera_rate,
+        "vision_latency_ms": round(comp.latency_s * 1000.0, 3),
+        "vision_counters": dict(comp.counters),
+        "vision_map_scale": comp.model.scale,
+        "vision_map_yaw_deg": math.degrees(comp.model.yaw_error_rad),
+    }
+    t = traj["t_s"]
+    est = [e for e in comp.estimates if e.flags & vcomp.FLAG_POSITION]
+    if est and len(t):
+        te = np.array([e.t_s for e in est])
+        pe = np.array([e.position_m for e in est])
+        truth = np.stack([np.interp(te, t, traj["pos_ned_m"][:, k]) for k in range(3)], axis=1)
+        out["vision_estimate_rms_m"] = float(np.sqrt(((pe - truth) ** 2).sum(axis=1).mean()))
+        out["vision_age_ms_mean"] = float(np.mean([(e.sent_s - e.t_s) * 1000.0 for e in est]))
+        # the tracker's own poses over the same span, before the EKF
+        t_lo, t_hi = float(te.min()), float(te.max())
+        raw = [(t, p) for t, p in comp.raw_poses if t_lo <= t <= t_hi]
+        if raw:
+            tr_ = np.array([t for t, _ in raw])
+            pr = np.array([p for _, p in raw])
+            truth_r = np.stack(
+                [np.interp(tr_, t, traj["pos_ned_m"][:, k]) for k in range(3)], axis=1
+            )
+            out["vision_raw_rms_m"] = float(np.sqrt(((pr - truth_r) ** 2).sum(axis=1).mean()))
+    tgt = traj["target_ned_m"]
+    ok = (~np.isnan(tgt).any(axis=1)) & (t >= trial_start_s) if len(t) else np.zeros(0, bool)
+    if np.any(ok):
+        err = traj["pos_ned_m"][ok] - tgt[ok]
+        out["position_rms_to_target_m"] = float(np.sqrt((err**2).sum(axis=1).mean()))
+    return out
 
 
 def _atomic(path: Path, write: Callable[[Path], object]) -> None:
@@ -415,6 +599,10 @@ def write_result(
     _atomic(files["trajectory"], lambda p: save_npz(p, result.trajectory))
     files["law_trace"] = out_dir / "law_trace.npz"
     _atomic(files["law_trace"], result.law_trace.save)
+    if result.vision_estimates is not None:
+        est = result.vision_estimates
+        files["vision_estimates"] = out_dir / "vision_estimates.npz"
+        _atomic(files["vision_estimates"], lambda p: save_npz(p, est))
     adaptive = result.adaptive
     if adaptive is not None:
         files["adaptive_trace"] = out_dir / "adaptive_trace.npz"
