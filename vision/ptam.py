@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from vision import params as P
+from vision.quat import qexp, qmul
 
 GOOD, POOR, LOST = "good", "poor", "lost"
 
@@ -43,28 +44,6 @@ class PtamPose:
     state: str
     position_m: tuple[float, float, float] | None
     quaternion_wxyz: tuple[float, float, float, float] | None
-
-
-def _qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    w1, x1, y1, z1 = a
-    w2, x2, y2, z2 = b
-    return np.array(
-        [
-            w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
-            w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-            w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
-            w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
-        ]
-    )
-
-
-def rotvec_quat(v: np.ndarray) -> np.ndarray:
-    """Rotation vector (rad) -> unit quaternion (w, x, y, z)."""
-    a = float(np.linalg.norm(v))
-    if a < 1e-12:
-        return np.array([1.0, 0.5 * v[0], 0.5 * v[1], 0.5 * v[2]])
-    s = math.sin(a / 2) / a
-    return np.array([math.cos(a / 2), s * v[0], s * v[1], s * v[2]])
 
 
 class PtamModel:
@@ -150,8 +129,8 @@ class PtamModel:
         sig = np.array([P.NOISE_XY_M, P.NOISE_XY_M, P.NOISE_XY_M * P.NOISE_Z_RATIO]) * k
         dist = float(np.linalg.norm(pos))
         meas = self.scale * (self._rz @ pos) + sig * n[:3] + P.DRIFT_PER_M * dist * self._drift
-        dq = rotvec_quat(P.ATTITUDE_NOISE_RAD * k * n[3:])
-        qm = _qmul(_qmul(self._qz, q), dq)
+        dq = qexp(P.ATTITUDE_NOISE_RAD * k * n[3:])
+        qm = qmul(qmul(self._qz, q), dq)
         qm /= np.linalg.norm(qm)
         if qm[0] < 0:
             qm = -qm
