@@ -34,6 +34,7 @@ measured costs and chip timing of the first, the version-2 settings block and
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 from pathlib import Path
 
@@ -91,7 +92,12 @@ def _flight_digests(out_dir: Path, monkeypatch: pytest.MonkeyPatch) -> tuple[str
     # that this test sees only the emulator, the firmware runtime and the plant.
     monkeypatch.setattr(fw_costs, "COST_STEP5_ESTIMATE", PINNED_COST_STEP5_ESTIMATE)
     monkeypatch.setattr(fw_costs, "COST_STEP6_LAW", PINNED_COST_STEP6_LAW)
-    sc = get("hover")
+    # The hover as the digests were measured: position hold engaged 4 s before the trial
+    # (the scenarios now engage it 6 s before, issue 19's settled hover). This test is
+    # about the emulator, firmware and plant, not the scenario, so it keeps its flight.
+    base = get("hover")
+    assert base.vision is not None
+    sc = dataclasses.replace(base, vision=dataclasses.replace(base.vision, hold_s=-4.0))
     be = backend.RigBackend(seed=FLIGHT_SEED, sensor_noise=sc.sensor_noise, strict=True)
     try:
         res = runner.fly(be, sc, seconds=FLIGHT_SECONDS, seed=FLIGHT_SEED)

@@ -57,7 +57,9 @@ def test_short_flight_writes_summary_capture_trajectory_and_law_trace(tmp_path, 
         "crashed", "overruns", "main_loop_max_cycles", "handler_load",
     ):  # fmt: skip
         assert key in s
-    assert s["sim_seconds"] == 2.0
+    # --seconds counts the trial: boot, take-off and settle come first and are stated
+    assert s["sim_seconds"] == s["boot_s"] + 2.0 and s["trial_seconds"] == 2.0
+    assert f"({s['boot_s']:.1f} s boot, take-off and settle + 2.0 s trial)" in text
     cap = read_raw_capture(out / "serial_tx.hxraw")
     assert len(cap.data) == s["serial_tx_bytes"] > 0
     with np.load(out / "trajectory.npz") as z:
@@ -109,15 +111,15 @@ def test_a_full_disk_while_writing_is_one_line_and_leaves_whole_files_only(
     assert len(read_raw_capture(out / "serial_tx.hxraw").data) > 0
 
 
-def test_a_run_too_short_for_its_trial_says_so(tmp_path, capsys):
+def test_a_trial_too_short_for_its_event_says_so(tmp_path, capsys):
     out = tmp_path / "short"
-    argv = ["fly", "--scenario", "fail-prop1", "--seconds", "1", "--out", str(out), "--quiet"]
+    argv = ["fly", "--scenario", "fail-prop1", "--seconds", "0.5", "--out", str(out), "--quiet"]
     assert fcemu_main(argv) == 0
     text, err = capsys.readouterr()
-    assert "no trial will be flown" in err
-    assert "WARNING: the run ends at 1.0 s, before the trial starts" in text
+    assert "ends the trial before 1 of its events (t=1s propeller 1 at 0%)" in err
+    assert "WARNING: 1 event(s) after the end of the run were not flown" in text
     s = json.loads((out / "summary.json").read_text())
-    assert s["trial_reached"] is False and s["events"] == []
+    assert s["trial_reached"] is True and s["events"] == [] and not s["crashed"]
     assert s["events_not_reached"] == ["t=1s propeller 1 at 0%"]
     assert set(s["serial"]) == {
         "link_dropped", "tx_unread", "rx_overruns", "answers_dropped", "serial_errors",

@@ -13,7 +13,11 @@ import pytest
 
 from emulator.testbed.flight import runner
 from emulator.testbed.flight.scenarios import SCENARIOS, get
-from emulator.testbed.flight.summary import format_summary
+from emulator.testbed.flight.summary import (
+    CRASH_IMPACT_M_S,
+    CRASH_TOUCHDOWN_HORIZONTAL_M_S,
+    format_summary,
+)
 
 backend = pytest.importorskip("emulator.testbed.flight.backend")
 
@@ -22,6 +26,14 @@ pytestmark = pytest.mark.slow
 AIRBORNE_M = 0.5
 """Height above the resting height that counts as flying, m (a copter that never took off
 would trivially keep level)."""
+
+
+PRE_EVENT_SPEED_M_S = 0.05
+"""A settled hover moves less than this horizontally, m/s (it would take 2 s to cross the
+0.1 m position band; measured 0.009 m/s on dist-roll, seed 0, against 0.3 m/s while the
+position hold was still capturing its point)."""
+PRE_EVENT_TILT_DEG = 0.5
+"""...and tilts less than this, deg (measured 0.08 deg; 3.3 deg during the capture)."""
 
 
 def _fly(name: str, seconds: float | None = None, seed: int = 0) -> runner.FlightResult:
@@ -83,6 +95,15 @@ def test_disturbance_trial_settles_back_into_its_bands(name):
     t = res.trajectory["t_s"]
     at_event = int(np.searchsorted(t, sc.trial_start_s + sc.events[0].t_s))
     assert _height_m(res)[at_event] > AIRBORNE_M, "the trial must start from hover"
+    # ... from a settled hover: the position hold's capture transient (engaged when the
+    # pilot centres the throttle, 6 s before the trial) is over before the trial starts,
+    # so the pre-event second shows hover noise, not a transient larger than the response
+    # (issue 19: before, dist-roll's pre-event tilt of 0.98 deg exceeded its response).
+    pre = (t >= sc.trial_start_s) & (t < sc.trial_start_s + sc.events[0].t_s)
+    vel = res.trajectory["vel_ned_m_s"][pre]
+    assert np.hypot(vel[:, 0], vel[:, 1]).max() < PRE_EVENT_SPEED_M_S
+    tilt = np.degrees(np.abs(res.trajectory["euler_rad"][pre, :2])).max()
+    assert tilt < PRE_EVENT_TILT_DEG
     assert not s["crashed"], s.get("crash_reason")
     unsettled = {k: v for k, v in s["settling_s"].items() if v is None}
     assert not unsettled, f"not settled: {unsettled} (bands {s['settle_bands']})"
@@ -238,7 +259,16 @@ def test_pilot_arms_takes_off_holds_lands_and_disarms_by_stick():
     # baro noise, so other sources dominate the wander (not yet explained).
     assert np.ptp(h[hold]) < 0.35
     assert h[-1] < 0.05 and mode[-1] == 0  # landed and disarmed
-    assert not res.summary["crashed"]
+    # One touchdown, reported with its speeds. The scripted pilot flies this trial without
+    # a position hold and cannot see the drift (an uncorrected tilt of under a degree grows
+    # it to metres per second over the 27 s in the air), so it touches down sideways; the
+    # summary calls that a crash exactly when it exceeds the airframe's tip speed
+    # (docs/flight.md, "What a summary says").
+    (td,) = res.summary["touchdowns"]
+    assert td["t_s"] > labels["descend"] and 0.0 < td["vertical_m_s"] < CRASH_IMPACT_M_S
+    tipped = td["horizontal_m_s"] > CRASH_TOUCHDOWN_HORIZONTAL_M_S
+    assert res.summary["crashed"] is tipped
+    assert not tipped or "sideways" in res.summary["crash"]["cause"]
 
 
 def test_roll_and_pitch_stick_steps_reach_the_commanded_angle():

@@ -45,7 +45,11 @@ def test_unknown_scenario_names_the_known_ones():
 
 def test_fcemu_scenarios_lists_each_with_its_description(capsys):
     assert fcemu_main(["scenarios"]) == 0
-    out = capsys.readouterr().out.splitlines()
+    lines = capsys.readouterr().out.splitlines()
+    head, out, foot = lines[0], lines[1:-1], lines[-1]
+    assert head.split()[:4] == ["name", "figure", "boot", "trial"]
+    assert "'fcemu fly --seconds' counts the trial" in foot
     assert len(out) == len(SCENARIOS)
     for line, s in zip(out, SCENARIOS.values(), strict=True):
         assert line.startswith(s.name) and s.description in line
+        assert f"{s.trial_start_s:6.1f} s {s.trial_s:6.1f} s" in line

@@ -27,7 +27,13 @@ DESCRIPTION = __doc__
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     _args.allow_negative_numbers(parser)
     parser.add_argument("--scenario", required=True, metavar="NAME", help="scenario to fly")
-    parser.add_argument("--seconds", metavar="S", help="emulated seconds (default: the scenario's)")
+    parser.add_argument(
+        "--seconds",
+        metavar="S",
+        help="emulated seconds of the trial, counted from its start (t = 0 of the thesis's "
+        "figures) after boot, take-off and settle (default: the scenario's trial length; "
+        "'fcemu scenarios' lists both)",
+    )
     parser.add_argument(
         "--seed", default="0", metavar="N", help=f"noise seed, 0..{_args.SEED_MAX} (default 0)"
     )
@@ -117,11 +123,13 @@ def run(args: argparse.Namespace) -> int:
         raise CliError(f"--controller must be one of {', '.join(CONTROLLERS)}, got {controller!r}")
     out_dir: Path = args.out if args.out is not None else Path("runs") / scenario.name
     _args.check_output_dir("--out", out_dir)  # before the flight, not after it
-    total = scenario.default_seconds if seconds is None else seconds
-    if total <= scenario.trial_start_s:
+    # --seconds counts from the trial start; the runner takes seconds since reset
+    total = scenario.default_seconds if seconds is None else scenario.trial_start_s + seconds
+    late = [e for e in scenario.events if e.t_s > total - scenario.trial_start_s]
+    if late:
         print(
-            f"fcemu fly: warning: --seconds {total:g} ends before the trial starts at"
-            f" {scenario.trial_start_s:g} s: no trial will be flown",
+            f"fcemu fly: warning: --seconds {seconds:g} ends the trial before"
+            f" {len(late)} of its events ({late[0].describe()}): they will not be flown",
             file=sys.stderr,
             flush=True,
         )
@@ -187,7 +195,7 @@ def run(args: argparse.Namespace) -> int:
         result = runner.fly(
             backend,
             scenario,
-            seconds=seconds,
+            seconds=total,
             seed=seed,
             progress=progress,
             pace=speed if args.pty else None,

@@ -6,8 +6,8 @@ import argparse
 
 NAME = "scenarios"
 HELP = (
-    "list the flight scenarios (name, thesis figure, emulated length, plant configuration,"
-    " description)"
+    "list the flight scenarios (name, thesis figure, boot + trial seconds, plant"
+    " configuration, description)"
 )
 
 
@@ -25,10 +25,15 @@ def run(args: argparse.Namespace) -> int:
             print(name)
         return 0
     width = max(len(n) for n in SCENARIOS)
+    print(f"{'name':<{width}}  {'figure':<8} {'boot':>6}   {'trial':>6}   {'plant':<10}  what")
     for s in SCENARIOS.values():
         fig = f"fig {s.figure}" if s.figure else ""
         print(
-            f"{s.name:<{width}}  {fig:<8} {s.default_seconds:6.1f} s  {s.plant_config:<10}"
-            f"  {s.description}"
+            f"{s.name:<{width}}  {fig:<8} {s.trial_start_s:6.1f} s {s.trial_s:6.1f} s"
+            f"  {s.plant_config:<10}  {s.description}"
         )
+    print(
+        "(boot: reset to the trial start, i.e. boot, arming, take-off and settle;"
+        " 'fcemu fly --seconds' counts the trial)"
+    )
     return 0

@@ -140,6 +140,10 @@ class Scenario:
     expect_stable: bool = True
     notes: str = ""
     extra: dict[str, float] = field(default_factory=dict)
+    holds_altitude: bool = True
+    """The trial holds an altitude (altitude hold on, throttle centred): the summary's
+    altitude error means something. False for a scenario that climbs or lands in its
+    trial (``takeoff-land``): ``max_altitude_error_m`` is then not reported."""
     controller: Controller = "baseline"
     """The FlightCtrl's controller (:data:`CONTROLLERS`): "baseline" (the LQG law and its
     fixed mixer), "adaptive" (the chapter-3 law's mixer 3.42 with adaptation on) or
@@ -263,6 +267,7 @@ def _build() -> dict[str, Scenario]:
             pilot=tl,
             trial_s=b.t_s - tl.label_times()["trial"],
             vision=None,
+            holds_altitude=False,
         )
     )
 

@@ -11,11 +11,30 @@ the plant) or taken from the emulator's counters; nothing is estimated.
   scenario has no target.
 * ``max_altitude_error_m``: largest vertical distance from the altitude at the
   trial start (or the target's, when there is one).
-* ``crashed``: the vehicle tipped past :data:`CRASH_TILT_DEG` or hit the ground
-  faster than :data:`CRASH_IMPACT_M_S` (ground level = the cg height at reset,
-  where the vehicle rests on its legs), or the plant says it crashed.
+* ``max_altitude_error_m`` is NaN (``null``) for a scenario whose trial holds no altitude
+  (``Scenario.holds_altitude`` False: ``takeoff-land``), as the position error is for one
+  without a position target.
+* ``event_s``: the first event's time, s since the trial start (None without events);
+  ``max_tilt_after_event_deg``, ``max_position_error_after_event_m``,
+  ``max_altitude_error_after_event_m``: the same maxima from that event to the end
+  (None without an event), so a pre-event transient cannot pass for the response;
+  ``max_tilt_whole_run_deg``: the tilt maximum from reset to the end (take-off included).
+* ``crashed``: the vehicle tipped past :data:`CRASH_TILT_DEG`, hit the ground faster than
+  :data:`CRASH_IMPACT_M_S`, touched down faster sideways than
+  :data:`CRASH_TOUCHDOWN_HORIZONTAL_M_S` (the speed that tips this airframe), has a
+  non-finite state, or the plant says it crashed (ground level = the cg height at reset,
+  where the vehicle rests on its legs). ``crash`` says when and why (the earliest of
+  these): ``{"t_s": s since reset, "after_trial_s": s since the trial start, "cause":
+  text}``, None without a crash; ``crash_after_trial_s`` and ``crash_cause`` repeat it as
+  scalars for datasets. ``touchdowns``: every arrival at ground level after take-off
+  (``t_s``, ``after_trial_s``, ``vertical_m_s`` down, ``horizontal_m_s``).
 * settling times per :class:`~emulator.testbed.flight.scenarios.SettleSpec`: from the
-  event to the last exit from the band, s; None if outside at the end.
+  event to the last exit from the band, s; None if outside at the end; 0.0 if the
+  error never left the band. ``settling`` gives each with its unit and a state that
+  says which: ``{"s", "state": "never left the band" | "settled" | "not settled",
+  "signal", "band", "unit"}``.
+* ``boot_s``: emulated seconds from reset to the trial start (boot, arming, take-off and
+  settle); ``trial_seconds``: emulated seconds flown after it.
 * ``trial_reached``: the run lasted past the trial start. ``events`` lists the
   scenario's events that happened (their instant was reached), ``events_not_reached``
   those after the end of the run: a run too short for its trial does not report
@@ -55,6 +74,18 @@ CRASH_IMPACT_M_S = 2.0
 """Downward speed at ground level beyond which the flight counts as crashed (m/s)."""
 GROUND_CONTACT_M = 0.05
 """Height above the resting height at reset below which the vehicle is at ground level (m)."""
+AIRBORNE_M = 0.20
+"""Height above the resting height at reset from which the vehicle has left the ground (m):
+an arrival at ground level after that is a touchdown."""
+CRASH_TOUCHDOWN_HORIZONTAL_M_S = 0.63
+"""Horizontal speed at touchdown from which this airframe tips over (m/s). Measured on the
+plant's own ground contact (three feet 0.12 m from the cg axis and 0.20 m below the cg,
+Coulomb friction 0.8, ``plant.params``): dropped with its motors off at 0.5 m/s descent,
+the airframe flips from 0.63 m/s towards an edge between two feet and from 0.92 m/s
+towards a foot (``scripts/touchdown_tip_speed.py``, 12 headings, 18 December 2026; a test
+checks the value against the plant)."""
+UNITS = {"position": "m", "horizontal": "m", "altitude": "m"}
+"""Unit of each settling signal's band (the angles are deg)."""
 
 
 def tilt_deg(euler_rad: np.ndarray) -> np.ndarray:
@@ -124,6 +155,106 @@ def settling_time_s(
         return 0.0
     last = int(np.nonzero(outside)[0][-1])
     return float(tt[last + 1] - after_t_s)
+
+
+def touchdowns(traj: Mapping[str, np.ndarray], t0_s: float) -> list[dict[str, float]]:
+    """Every arrival at ground level (below :data:`GROUND_CONTACT_M` above the rest height)
+    after the vehicle was above :data:`AIRBORNE_M`: ``t_s`` (since reset),
+    ``after_trial_s``, ``vertical_m_s`` (down, m/s) and ``horizontal_m_s`` at that sample."""
+    pos = traj["pos_ned_m"]
+    if not len(pos):
+        return []
+    vel = traj["vel_ned_m_s"]
+    t = traj["t_s"]
+    height = pos[0, 2] - pos[:, 2]
+    out: list[dict[str, float]] = []
+    airborne = False
+    for i in range(len(t)):
+        h = height[i]
+        if not math.isfinite(h):
+            break
+        if h > AIRBORNE_M:
+            airborne = True
+        elif airborne and h < GROUND_CONTACT_M:
+            airborne = False
+            out.append(
+                {
+                    "t_s": float(t[i]),
+                    "after_trial_s": float(t[i] - t0_s),
+                    "vertical_m_s": float(vel[i, 2]),
+                    "horizontal_m_s": float(np.hypot(vel[i, 0], vel[i, 1])),
+                }
+            )
+    return out
+
+
+def crash_of(
+    traj: Mapping[str, np.ndarray],
+    tilt: np.ndarray,
+    t0_s: float,
+    plant_crashed: bool,
+    plant_crashed_at_s: float | None,
+    plant_reason: str,
+    landings: list[dict[str, float]],
+) -> dict[str, Any] | None:
+    """When and why the flight crashed (the earliest cause; see the module docstring)."""
+    t = traj["t_s"]
+    pos = traj["pos_ned_m"]
+    found: list[tuple[float, str]] = []
+    if plant_crashed:
+        at = plant_crashed_at_s if plant_crashed_at_s is not None else (t[-1] if len(t) else 0.0)
+        found.append((float(at), f"the plant: {plant_reason}" if plant_reason else "the plant"))
+    if len(tilt):
+        over = np.nonzero(tilt > CRASH_TILT_DEG)[0]
+        if len(over):
+            found.append((float(t[over[0]]), f"tilted over past {CRASH_TILT_DEG:g} deg"))
+    if len(pos):
+        height = pos[0, 2] - pos[:, 2]
+        hit = np.nonzero(
+            (height < GROUND_CONTACT_M) & (traj["vel_ned_m_s"][:, 2] > CRASH_IMPACT_M_S)
+        )[0]
+        if len(hit):
+            v = float(traj["vel_ned_m_s"][hit[0], 2])
+            found.append(
+                (
+                    float(t[hit[0]]),
+                    f"hit the ground at {v:.1f} m/s (crash from {CRASH_IMPACT_M_S:g})",
+                )
+            )
+        bad = np.nonzero(~np.isfinite(pos).all(axis=1))[0]
+        if len(bad):
+            found.append((float(t[bad[0]]), "the state diverged (non-finite position)"))
+    for td in landings:
+        if td["horizontal_m_s"] > CRASH_TOUCHDOWN_HORIZONTAL_M_S:
+            found.append(
+                (
+                    td["t_s"],
+                    f"touched down at {td['horizontal_m_s']:.2f} m/s sideways (the airframe tips"
+                    f" from {CRASH_TOUCHDOWN_HORIZONTAL_M_S:g} m/s)",
+                )
+            )
+            break
+    if not found:
+        return None
+    at, cause = min(found, key=lambda f: f[0])
+    return {"t_s": at, "after_trial_s": at - t0_s, "cause": cause}
+
+
+def settling_detail(spec: SettleSpec, value: float | None) -> dict[str, Any]:
+    """One settling time with its unit and what it means (``summary["settling"]``)."""
+    if value is None:
+        state = "not settled"
+    elif value == 0.0:
+        state = "never left the band"
+    else:
+        state = "settled"
+    return {
+        "s": value,
+        "state": state,
+        "signal": spec.signal,
+        "band": spec.band,
+        "unit": UNITS.get(spec.signal, "deg"),
+    }
 
 
 @dataclass
@@ -282,11 +413,34 @@ def summarize(
     )
     crashed = bool(plant_crashed or impact or (len(tilt) and np.nanmax(tilt) > CRASH_TILT_DEG))
     crashed = crashed or bool(len(pos) and not np.all(np.isfinite(pos)))
+    landings = touchdowns(traj, t0)
+    crash = crash_of(
+        traj,
+        tilt,
+        t0,
+        plant_crashed,
+        counters.extra.get("plant_crashed_at_s"),
+        str(counters.extra.get("crash_reason") or ""),
+        landings,
+    )
+    crashed = crashed or crash is not None
 
     settling: dict[str, float | None] = {}
+    detail: dict[str, dict[str, Any]] = {}
     for spec in scenario.settle:
         err = error_signal(traj, spec, t0)
         settling[spec.name] = settling_time_s(t, err, spec.band, t0 + spec.after_s)
+        detail[spec.name] = settling_detail(spec, settling[spec.name])
+
+    alt_err = np.abs(pos[:, 2] - ref[:, 2]) if len(pos) else np.zeros(0)
+    event_s = min((e.t_s for e in scenario.events), default=None)
+    after = (t >= t0 + event_s) if event_s is not None else np.zeros(len(t), dtype=bool)
+
+    def amax(a: np.ndarray) -> float | None:
+        if event_s is None:
+            return None
+        a = a[after]
+        return float(np.nanmax(a)) if len(a) and not np.all(np.isnan(a)) else None
 
     rtf = counters.sim_seconds / counters.wall_seconds if counters.wall_seconds > 0 else math.inf
     out: dict[str, Any] = {
@@ -301,12 +455,24 @@ def summarize(
         "max_hold_error_m": (
             float(np.nanmax(pos_err[hold_win])) if has_target and np.any(hold_win) else math.nan
         ),
-        "max_altitude_error_m": wmax(np.abs(pos[:, 2] - ref[:, 2])) if len(pos) else math.nan,
+        "max_altitude_error_m": wmax(alt_err) if scenario.holds_altitude else math.nan,
+        "event_s": event_s,
+        "max_tilt_after_event_deg": amax(tilt),
+        "max_position_error_after_event_m": amax(pos_err) if has_target else None,
+        "max_altitude_error_after_event_m": amax(alt_err) if scenario.holds_altitude else None,
+        "max_tilt_whole_run_deg": float(np.nanmax(tilt)) if len(tilt) else math.nan,
+        "boot_s": t0,
+        "trial_seconds": max(0.0, counters.sim_seconds - t0),
         "crashed": crashed,
+        "crash": crash,
+        "crash_after_trial_s": crash["after_trial_s"] if crash else None,
+        "crash_cause": crash["cause"] if crash else None,
+        "touchdowns": landings,
         "overruns": counters.overruns,
         "main_loop_max_cycles": counters.main_loop_max_cycles,
         "handler_load": counters.handler_load,
         "settling_s": settling,
+        "settling": detail,
         "settle_bands": {s.name: {"signal": s.signal, "band": s.band} for s in scenario.settle},
         "trial_reached": counters.sim_seconds > t0,
         "events": [e.describe() for e in scenario.events if t0 + e.t_s <= counters.sim_seconds],
@@ -350,16 +516,37 @@ def format_summary(summary: Mapping[str, Any]) -> str:
     lines = [
         f"scenario {summary['scenario']}"
         + (f" (figure {summary['figure']})" if summary.get("figure") else ""),
-        f"  emulated {f('sim_seconds', '.1f', ' s')} in {f('wall_seconds', '.1f', ' s')}"
+        f"  emulated {f('sim_seconds', '.1f', ' s')}"
+        + (
+            f" ({f('boot_s', '.1f', ' s')} boot, take-off and settle"
+            f" + {f('trial_seconds', '.1f', ' s')} trial)"
+            if summary.get("boot_s") is not None
+            else ""
+        )
+        + f" in {f('wall_seconds', '.1f', ' s')}"
         f" wall: {f('rtf', '.1f', 'x')} real time"
         + (f" ({summary['build']} build)" if summary.get("build") else ""),
         f"  max tilt {f('max_tilt_deg', '.2f', ' deg')}, max position error"
         f" {f('max_position_error_m', '.3f', ' m')}, max altitude error"
-        f" {f('max_altitude_error_m', '.3f', ' m')}",
-        f"  crashed: {'YES' if summary.get('crashed') else 'no'}; overruns {summary.get('overruns')};"
-        f" main loop max {summary.get('main_loop_max_cycles')} cycles;"
-        f" handler load {f('handler_load', '.1%')}",
+        f" {f('max_altitude_error_m', '.3f', ' m')} (trial)",
     ]
+    if summary.get("event_s") is not None:
+        lines.append(
+            f"  after the event (t={summary['event_s']:g} s): max tilt"
+            f" {f('max_tilt_after_event_deg', '.2f', ' deg')}, max position error"
+            f" {f('max_position_error_after_event_m', '.3f', ' m')}, max altitude error"
+            f" {f('max_altitude_error_after_event_m', '.3f', ' m')}"
+        )
+    crash = summary.get("crash")
+    if crash:
+        shown = f"YES, {crash['after_trial_s']:.2f} s after the trial start: {crash['cause']}"
+    else:
+        shown = "YES" if summary.get("crashed") else "no"
+    lines.append(
+        f"  crashed: {shown}; overruns {summary.get('overruns')};"
+        f" main loop max {summary.get('main_loop_max_cycles')} cycles;"
+        f" handler load {f('handler_load', '.1%')}"
+    )
     if summary.get("plant_config") not in (None, "hardware"):
         lines.append(f"  plant configuration: {summary['plant_config']}")
     if summary.get("lambda_hat_final") is not None:
@@ -396,8 +583,17 @@ def format_summary(summary: Mapping[str, Any]) -> str:
         lines.append(
             "  serial: " + ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in sorted(ser.items()))
         )
+    detail = summary.get("settling") or {}
     for name, value in (summary.get("settling_s") or {}).items():
-        band = (summary.get("settle_bands") or {}).get(name, {}).get("band")
-        shown = "not settled" if value is None else f"{value:.2f} s"
-        lines.append(f"  settling ({name}, band {band}): {shown}")
+        d = detail.get(name) or {}
+        band = d.get("band", (summary.get("settle_bands") or {}).get(name, {}).get("band"))
+        unit = d.get("unit", "")
+        if value is None:
+            shown = "not settled by the end"
+        elif value == 0.0:
+            shown = "never left the band"
+        else:
+            shown = f"{value:.2f} s after the event"
+        band_txt = f"{band:g} {unit}".strip() if isinstance(band, int | float) else "?"
+        lines.append(f"  settling ({name}, band {band_txt}): {shown}")
     return "\n".join(lines)

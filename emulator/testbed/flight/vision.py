@@ -59,12 +59,15 @@ class VisionPlan:
 
     ``rate_hz``: estimates per second (PTAM on the Hexamac ran at camera rate,
     tens of Hz); ``hold_s``: when the target is captured, s since the trial
-    start (negative = before it); ``transit_xy_m_s`` / ``transit_z_m_s``: the
+    start (negative = before it; the default -6 s is the instant the pilot centres the
+    throttle after the climb, ``PilotProfile.settle_s`` before the trial, so the
+    position hold's capture transient, about 4 s, is over when the trial starts);
+    ``transit_xy_m_s`` / ``transit_z_m_s``: the
     transit speeds of eq. 2.35 for this flight (None = the law's default).
     """
 
     rate_hz: float = 50.0
-    hold_s: float = -4.0
+    hold_s: float = -6.0
     waypoints: tuple[Waypoint, ...] = ()
     send_velocity: bool = True
     send_attitude: bool = False
