@@ -95,6 +95,12 @@ def _flight_digests(out_dir: Path, monkeypatch: pytest.MonkeyPatch) -> tuple[str
     be = backend.RigBackend(seed=FLIGHT_SEED, sensor_noise=sc.sensor_noise, strict=True)
     try:
         res = runner.fly(be, sc, seconds=FLIGHT_SECONDS, seed=FLIGHT_SEED)
+        # a normal flight never meets the BL-Ctrls' command timeout (512 ms): none stopped
+        # its motor, and each motor, flying, runs on the byte the firmware wrote last
+        motors = be.rig.blctrl
+        assert [b.timeouts for b in motors] == [0] * 6
+        assert [b.command for b in motors] == [b.setpoint for b in motors]
+        assert min(b.command for b in motors) > 0
     finally:
         be.close()
     files = runner.write_result(res, out_dir)

@@ -121,6 +121,7 @@ class FlightCtrlBoard:
         self.motors = [BlCtrl(i, present=motors_present[i]) for i in range(N_MOTORS)]
         for dev in self.motors:
             mcu.twi.attach(dev)
+            dev.schedule = mcu.schedule  # the BL-Ctrl's command timeout runs in emulated time
         self.led_green = False
         self.led_red = False
         self.buzzer = False
@@ -166,7 +167,8 @@ class FlightCtrlBoard:
 
     # --- motors -------------------------------------------------------------------------------
     def setpoints(self) -> list[int]:
-        """The six BL-Ctrl setpoints (0..255) last written by the firmware."""
+        """The six BL-Ctrl setpoints (0..255) last written by the firmware (raw bytes; what
+        each motor is driven with is ``motors[i].command``: limited, 0 after a timeout)."""
         return [d.setpoint for d in self.motors]
 
     # --- outputs ------------------------------------------------------------------------------
