@@ -131,13 +131,13 @@ def table(rows: list[tuple[str, dict | None, dict | None]], seed: int) -> str:
     )
 
 
-def write_table(doc: Path, text: str) -> None:
+def write_table(doc: Path, text: str, begin: str = BEGIN, end: str = END) -> None:
     """Replace the text between the markers of ``doc`` (appended with them if absent)."""
     src = doc.read_text()
-    block = f"{BEGIN}\n{text}{END}"
-    if BEGIN in src and END in src:
-        pre, rest = src.split(BEGIN, 1)
-        _, post = rest.split(END, 1)
+    block = f"{begin}\n{text}{end}"
+    if begin in src and end in src:
+        pre, rest = src.split(begin, 1)
+        _, post = rest.split(end, 1)
         src = pre + block + post
     else:
         src = src.rstrip("\n") + "\n\n" + block + "\n"

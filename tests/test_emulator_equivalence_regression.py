@@ -34,7 +34,6 @@ measured costs and chip timing of the first, the version-2 settings block and
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 from pathlib import Path
 
@@ -92,12 +91,12 @@ def _flight_digests(out_dir: Path, monkeypatch: pytest.MonkeyPatch) -> tuple[str
     # that this test sees only the emulator, the firmware runtime and the plant.
     monkeypatch.setattr(fw_costs, "COST_STEP5_ESTIMATE", PINNED_COST_STEP5_ESTIMATE)
     monkeypatch.setattr(fw_costs, "COST_STEP6_LAW", PINNED_COST_STEP6_LAW)
-    # The hover as the digests were measured: position hold engaged 4 s before the trial
-    # (the scenarios now engage it 6 s before, issue 19's settled hover). This test is
-    # about the emulator, firmware and plant, not the scenario, so it keeps its flight.
-    base = get("hover")
-    assert base.vision is not None
-    sc = dataclasses.replace(base, vision=dataclasses.replace(base.vision, hold_s=-4.0))
+    # The hover as the digests were measured: position hold engaged 12 s after reset.
+    # Issue 19's settled hover moved the trial start from 16 to 18 s and the engagement
+    # from 4 to 6 s before it, which keeps that instant and every stick of the first
+    # FLIGHT_SECONDS, so the digests still pin the same flight (asserted here).
+    sc = get("hover")
+    assert sc.vision is not None and sc.trial_start_s + sc.vision.hold_s == 12.0
     be = backend.RigBackend(seed=FLIGHT_SEED, sensor_noise=sc.sensor_noise, strict=True)
     try:
         res = runner.fly(be, sc, seconds=FLIGHT_SECONDS, seed=FLIGHT_SEED)

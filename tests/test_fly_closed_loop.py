@@ -30,10 +30,10 @@ would trivially keep level)."""
 
 PRE_EVENT_SPEED_M_S = 0.05
 """A settled hover moves less than this horizontally, m/s (it would take 2 s to cross the
-0.1 m position band; measured 0.009 m/s on dist-roll, seed 0, against 0.3 m/s while the
+0.1 m position band; measured 0.028 m/s on dist-roll, seed 0, against 0.3 m/s while the
 position hold was still capturing its point)."""
 PRE_EVENT_TILT_DEG = 0.5
-"""...and tilts less than this, deg (measured 0.08 deg; 3.3 deg during the capture)."""
+"""...and tilts less than this, deg (measured 0.19 deg; 3.3 deg during the capture)."""
 
 
 def _fly(name: str, seconds: float | None = None, seed: int = 0) -> runner.FlightResult:
@@ -95,8 +95,8 @@ def test_disturbance_trial_settles_back_into_its_bands(name):
     t = res.trajectory["t_s"]
     at_event = int(np.searchsorted(t, sc.trial_start_s + sc.events[0].t_s))
     assert _height_m(res)[at_event] > AIRBORNE_M, "the trial must start from hover"
-    # ... from a settled hover: the position hold's capture transient (engaged when the
-    # pilot centres the throttle, 6 s before the trial) is over before the trial starts,
+    # ... from a settled hover: the position hold's capture transient (engaged 6 s before
+    # the trial, 2 s after the pilot centres the throttle) is over before the trial starts,
     # so the pre-event second shows hover noise, not a transient larger than the response
     # (issue 19: before, dist-roll's pre-event tilt of 0.98 deg exceeded its response).
     pre = (t >= sc.trial_start_s) & (t < sc.trial_start_s + sc.events[0].t_s)

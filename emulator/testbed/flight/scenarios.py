@@ -50,7 +50,7 @@ class PilotProfile:
     climb_throttle: int = 700
     climb_s: float = 4.0
     hover_throttle: int = 500
-    settle_s: float = 6.0
+    settle_s: float = 8.0
 
 
 PROFILE = PilotProfile()

@@ -59,9 +59,10 @@ class VisionPlan:
 
     ``rate_hz``: estimates per second (PTAM on the Hexamac ran at camera rate,
     tens of Hz); ``hold_s``: when the target is captured, s since the trial
-    start (negative = before it; the default -6 s is the instant the pilot centres the
-    throttle after the climb, ``PilotProfile.settle_s`` before the trial, so the
-    position hold's capture transient, about 4 s, is over when the trial starts);
+    start (negative = before it; the default -6 s is 2 s after the pilot centres the
+    throttle, when the climb has stopped, with ``PilotProfile.settle_s`` = 8 s to the
+    trial, so the position hold's capture transient, about 4 s, is over when the trial
+    starts);
     ``transit_xy_m_s`` / ``transit_z_m_s``: the
     transit speeds of eq. 2.35 for this flight (None = the law's default).
     """
