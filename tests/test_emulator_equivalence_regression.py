@@ -30,6 +30,12 @@ sampling, the debug stream and the trajectory by LSBs). The core digest is uncha
 Re-pinned once more when both landed together on main (18 December 2026): the
 measured costs and chip timing of the first, the version-2 settings block and
 ``w2`` of the second, and the law's cost regenerated for ``law.c`` with ``w2``.
+
+Serial digest re-pinned (issue 19, branch plots19): after the last sample the runner
+cancels the debug subscription and asks for the 32 debug labels, so the capture gains
+the firmware's 'A' answers (and one DebugOut already on its way) after the flight's
+last byte. The capture up to the old end is byte and cycle identical (checked), and
+the trajectory and law-trace digests are unchanged.
 """
 
 from __future__ import annotations
@@ -59,7 +65,7 @@ FLIGHT_SEED = 3
 PINNED_COST_STEP5_ESTIMATE = 0
 PINNED_COST_STEP6_LAW = 34_943
 """``firmware/cycle_costs_measured.py`` at d015e71 (CPU cycles), when the digests were taken."""
-PINNED_SERIAL_SHA256 = "f36047af9b8c1d7645705dfed011e2337a0ab2016a4b31b4109c28e81981450c"
+PINNED_SERIAL_SHA256 = "97643d68e25ac3f84e0f1bf3b37ba07c5d48f8c7d58070acacf243e48173f0c0"
 PINNED_TRAJECTORY_SHA256 = "7cf6c7f6cc96e74abe667f9df8ebe384f3f3be452f1002df17f5f3d5a2e2ab68"
 PINNED_LAW_TRACE_SHA256 = "c7988f0224def5c50067991e6b53da487b11d71e50a2df70afbf4ae3bc7a2b56"
 PINNED_CORE_SHA256 = "5e412a156e224a94f2e846325ccf858bb69596689969b6c2d0efe54f7275f154"

@@ -128,8 +128,13 @@ def test_debug_stream_is_subscribed_and_renewed_within_its_lapse(flown):
     b, _ = flown
     frames = [parse_frame(f) for f in FrameDecoder().feed(bytes(b.rx))]
     subs = [m for m in frames if m.command == "d"]
-    assert subs and all(m.interval == runner.DEBUG_INTERVAL_10MS for m in subs)
-    assert len(subs) >= 16.0 / 4.0
+    *during, cancel = subs  # after the flight: cancelled, then the labels asked for
+    assert during and all(m.interval == runner.DEBUG_INTERVAL_10MS for m in during)
+    assert len(during) >= 16.0 / 4.0
+    assert cancel.interval == 0
+    after = frames[frames.index(cancel) + 1 :]
+    assert [m.index for m in after if m.command == "a"] == list(range(32))
+    assert not any(m.command == "a" for m in frames[: frames.index(cancel)])
 
 
 def test_transit_speed_events_and_pilot_are_handed_to_the_rig(flown):

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import bisect
+
 import numpy as np
 import pytest
 
@@ -28,7 +30,9 @@ def test_model_vision_is_deterministic_and_the_firmware_streams_imu(tmp_path):
     files = runner.write_result(a, tmp_path)
     with np.load(files["vision_estimates"]) as z:
         assert len(z["t_s"]) == a.summary["vision_frames"] and z["pos_ned_m"].shape[1] == 3
-    frames = [parse_frame(f) for f in FrameDecoder().feed(bytes(a.tx_bytes))]
+    # the flight's part of the capture (after it, the runner asks for the debug labels)
+    n = bisect.bisect_right(a.tx_cycles, round(4.0 * a.f_cpu))
+    frames = [parse_frame(f) for f in FrameDecoder().feed(bytes(a.tx_bytes[:n]))]
     cmds = [m.command for m in frames]
     # 'I' at 64 Hz once subscribed, 'E' for every 'b', DebugOut at 10 Hz (the line budget)
     imu = [m for m in frames if m.command == "I"]

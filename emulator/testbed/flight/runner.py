@@ -11,6 +11,9 @@ through a :class:`Backend` (``emulator.testbed.flight.backend.RigBackend`` wraps
   emulated time into USART0's receive side, and the in-process ground station
   subscribes to the debug stream ('d', interval :data:`DEBUG_INTERVAL_10MS`)
   and renews the subscription every :data:`DEBUG_RENEW_S`;
+* after the last sample it cancels the subscription and asks for the 32 debug
+  labels (:func:`_ask_labels`), so that the capture ends with the firmware's own
+  'A' answers (channel names with units) and ``fcgs replay`` names every column;
 * the trajectory is sampled at :data:`SAMPLE_HZ`; every law step is traced;
 * every byte the FlightCtrl transmits on USART0 is captured with its cycle.
 
@@ -45,7 +48,7 @@ from emulator.testbed.flight.scenarios import PlantEventSpec, Scenario
 from emulator.testbed.flight.summary import RunCounters, summarize
 from emulator.testbed.flight.vision import VisionComputer
 from protocol.framing import ADDR_FC
-from protocol.messages import build_frame
+from protocol.messages import DEBUG_CHANNELS, build_frame
 from vision import computer as vcomp
 from vision.camera import CameraFrame, camera_pose
 from vision.params import CAMERA_OFFSET_BODY_M
@@ -65,6 +68,13 @@ camera port sends the estimates (the scenario's waypoints and transit speeds are
 flown; the pilot's position-hold switch engages the hold)."""
 DEBUG_RENEW_S = 2.0
 """Renewal period of the debug subscription, s (it lapses after 4 s)."""
+LABEL_REQUEST_SPACING_S = 0.008
+"""Time between the 32 debug-label requests after the flight, s: one 'A' answer is 30
+bytes, 5.2 ms of line at 58,140 baud, so each has left before the next is asked for and
+the firmware's answer queue (8) never fills; the epilogue lasts 32 x 8 ms + the last
+answer, about 0.29 s of emulated time after ``--seconds``."""
+LABEL_TAIL_S = 0.03
+"""Emulated time run after the last label request, s, so that its answer has left."""
 CHUNK_S = 0.25
 """Emulated time advanced between progress updates, s."""
 PACED_CHUNK_S = 0.002
@@ -192,6 +202,8 @@ class _Flight:
         self.tx_cycles: list[int] = []
         self.last_out: Any = None
         self.crashed_at_s: float | None = None
+        self.closed = False
+        """The flight is over (:func:`_ask_labels` runs): law steps are no longer traced."""
         """Emulated time of the first sample at which the plant reported a crash, s."""
         self.rx_log: list[tuple[int, int]] = []
         """(cycle, bytes) of every write to the FlightCtrl from this process."""
@@ -234,6 +246,8 @@ class _Flight:
     def vision_release(self, _seq: int) -> None:
         comp = self.computer
         assert comp is not None
+        if self.closed:  # a release due after the flight: the vision computer is off
+            return
         data = comp.poll(self.b.cycles / self.f_cpu)
         if data:
             self.b.usart0_write(data)
@@ -282,6 +296,8 @@ class _Flight:
         self.traj.append(**row)
 
     def law_step(self, cycle: int, inputs: Any, state: Any, outputs: Any, state_next: Any) -> None:
+        if self.closed:
+            return
         self.trace.append(cycle, inputs, state, outputs, state_next)
         self.last_out = outputs
         if self._adaptive_out is not None:
@@ -293,7 +309,7 @@ class _Flight:
         self.tx_bytes.append(byte)
         c = self.b.cycles
         self.tx_cycles.append(c)
-        if self.computer is not None:
+        if self.computer is not None and not self.closed:
             self.computer.on_fc_bytes(bytes((byte,)), c / self.f_cpu)
 
 
@@ -386,6 +402,7 @@ def fly(
             next_progress = c / f + CHUNK_S
     wall = time.perf_counter() - wall0
 
+    plant_crashed = backend.plant_crashed()
     traj = fl.traj.arrays()
     overruns, main_max, load = backend.counters()
     counters = RunCounters(
@@ -414,9 +431,9 @@ def fly(
         counters.extra.update(_model_summary(computer, traj, camera_rate, t0))
         counters.extra["serial_load"] = _line_load(fl, t0, end_cycle / f)
     adaptive = fl.adaptive.arrays() if len(fl.adaptive) else None
-    summary = summarize(
-        scenario, traj, counters, plant_crashed=backend.plant_crashed(), adaptive=adaptive
-    )
+    _ask_labels(fl, end_cycle)  # every figure above is taken: the flight is not changed
+    counters.extra["serial_tx_bytes"] = len(fl.tx_bytes)
+    summary = summarize(scenario, traj, counters, plant_crashed=plant_crashed, adaptive=adaptive)
     flown = getattr(backend, "controller", None)  # the rig's; a stand-in may not say
     if flown is not None:
         summary["controller"] = flown
@@ -432,6 +449,33 @@ def fly(
         adaptive=adaptive,
         vision_estimates=_estimate_arrays(computer) if computer is not None else None,
     )
+
+
+def _ask_labels(fl: _Flight, end_cycle: int) -> None:
+    """After the flight: cancel the debug (and IMU) subscriptions, ask for the 32 labels.
+
+    Asked for during the flight (as ``fcgs log`` does when it starts), the requests would
+    shift the firmware's main-loop timing and with it the sensor samples and their noise
+    draws: a different flight (the hover's drift before position hold moved by 0.6 m when
+    they were sent at boot, measured). Asked for afterwards, the flight's trajectory, law
+    trace and capture up to ``end_cycle`` are exactly those of a flight without them; the
+    capture ends with the firmware's 'A' answers, which ``fcgs replay`` reads wherever
+    they are. Nothing is recorded but the transmitted bytes; the run lasts about
+    ``32 x LABEL_REQUEST_SPACING_S + LABEL_TAIL_S`` (0.29 s) longer than ``end_cycle``.
+    """
+    fl.closed = True
+    b = fl.b
+    f = fl.f_cpu
+    b.usart0_write(build_frame("d", address=ADDR_FC, interval=0))
+    if fl.computer is not None:  # and the vision computer's IMU stream ('i', docs/vision.md)
+        b.usart0_write(build_frame("i", address=ADDR_FC, interval=0))
+    step = round(LABEL_REQUEST_SPACING_S * f)
+    c = end_cycle
+    for k in range(DEBUG_CHANNELS):
+        c += step
+        b.run_until(c)
+        b.usart0_write(build_frame("a", address=ADDR_FC, index=k))
+    b.run_until(c + round(LABEL_TAIL_S * f))
 
 
 LINE_BYTES_PER_S = 5814.0
