@@ -572,6 +572,8 @@ class ComparedRun:
     controller: str
     trajectory: dict[str, np.ndarray]
     adaptive: dict[str, np.ndarray] | None
+    summary: dict[str, Any] | None = None
+    """Its ``summary.json`` (the figure marks its crash from it)."""
 
 
 def load_compared(run_dir: Path, result: FlightResult) -> ComparedRun:
@@ -605,7 +607,52 @@ def load_compared(run_dir: Path, result: FlightResult) -> ComparedRun:
         with np.load(ap) as z:
             adaptive = {k: z[k] for k in z.files}
     controller = str(summ.get("controller") or ("adaptive" if adaptive is not None else "baseline"))
-    return ComparedRun(f"{controller} ({run_dir.name})", controller, traj, adaptive)
+    return ComparedRun(f"{controller} ({run_dir.name})", controller, traj, adaptive, summ)
+
+
+def _write_figures(
+    result: FlightResult, out_dir: Path, files: dict[str, Path], compare: list[ComparedRun]
+) -> None:
+    """``<scenario>.png`` (the trial), ``<scenario>-track.png`` (the ground track, runs
+    with a position target only) and ``overview.png`` (reset to end); docs/flight.md,
+    "Figures"."""
+    from emulator.testbed.flight import plots
+
+    sc = result.scenario
+    summ = result.summary
+    me = str(summ.get("controller") or sc.controller)
+    label = me if not compare else f"{me} (this run)"
+    runs = [(label, result.trajectory, plots.style_of(me))]
+    lam = {label: result.adaptive}
+    t0 = sc.trial_start_s
+    crashes = {label: plots.crash_marker(summ, result.trajectory, t0)}
+    for c in compare:
+        runs.append((c.label, c.trajectory, plots.style_of(c.controller)))
+        lam[c.label] = c.adaptive
+        crashes[c.label] = plots.crash_marker(c.summary, c.trajectory, t0, run=c.label)
+    title = plots.figure_title(sc, summ)
+    markers = plots.scenario_markers(sc)
+    event = plots.first_event_s(sc)
+    law = result.law_trace.arrays() if len(result.law_trace) else None
+    f = result.f_cpu
+    files["figure"] = out_dir / f"{sc.name}.png"
+    _atomic(
+        files["figure"],
+        lambda p: plots.plot_trials(
+            runs, t0, title, p, event_s=event, adaptive=lam, markers=markers,
+            crashes=crashes, law=law, f_cpu_hz=f,
+        ),
+    )  # fmt: skip
+    fig = plots.ground_track_figure(runs, t0, title, event, markers, crashes)
+    if fig is not None:
+        files["track"] = out_dir / f"{sc.name}-track.png"
+        _atomic(files["track"], lambda p: plots.save_figure(fig, p))
+    own = [m for m in [crashes[label]] if m is not None]
+    files["overview"] = out_dir / "overview.png"
+    _atomic(
+        files["overview"],
+        lambda p: plots.plot_overview(result.trajectory, title, p, markers + own, t0, law, f),
+    )
 
 
 def write_result(
@@ -652,29 +699,7 @@ def write_result(
         files["adaptive_trace"] = out_dir / "adaptive_trace.npz"
         _atomic(files["adaptive_trace"], lambda p: save_npz(p, adaptive))
     if plot:
-        from emulator.testbed.flight.plots import plot_overview, plot_trials, style_of
-        from emulator.testbed.flight.scenarios import controller_of
-
-        sc = result.scenario
-        me = controller_of(sc)
-        runs = [(me, result.trajectory, style_of(me))]
-        lam = {me: result.adaptive}
-        for c in compare or []:
-            runs.append((c.label, c.trajectory, style_of(c.controller)))
-            lam[c.label] = c.adaptive
-        title = f"{sc.name}: {sc.description}" + (
-            f" (cf. thesis figure {sc.figure})" if sc.figure else ""
-        )
-        event = min((e.t_s for e in sc.events), default=None)
-        if event is None and sc.vision and sc.vision.waypoints:
-            event = sc.vision.waypoints[0].t_s
-        files["figure"] = out_dir / f"{sc.name}.png"
-        _atomic(
-            files["figure"],
-            lambda p: plot_trials(runs, sc.trial_start_s, title, p, event_s=event, adaptive=lam),
-        )
-        files["overview"] = out_dir / "overview.png"
-        _atomic(files["overview"], lambda p: plot_overview(result.trajectory, title, p))
+        _write_figures(result, out_dir, files, compare or [])
     files["summary"] = out_dir / "summary.json"
     text = json.dumps(json_ready(result.summary), indent=2, sort_keys=True, allow_nan=False) + "\n"
     _atomic(files["summary"], lambda p: p.write_text(text))
