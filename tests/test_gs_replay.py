@@ -125,6 +125,60 @@ def test_plot_writes_a_png_of_the_chosen_channels(tmp_path):
     assert "Traceback" not in bad.stderr
 
 
+def _emulator_capture(path: Path, labels: bool) -> None:
+    """An ``fcemu fly`` serial_tx.hxraw: DebugOut frames, then (optionally) the 'A' labels
+    at the end as the runner asks for them after the flight; cycles at 20 MHz."""
+    import struct
+
+    data = bytearray()
+    cycles: list[int] = []
+    c = 20_000_000
+    frames = [build_frame("D", status=[0, 0], analog=_analog(k)) for k in range(10)]
+    if labels:
+        frames += [build_frame("A", index=i, label=lb) for i, lb in enumerate(LABELS)]
+    for f in frames:
+        for byte in f:
+            data.append(byte)
+            cycles.append(c)
+            c += 3440
+        c += 200_000
+    head = struct.pack("<8sII", b"HXRAWTX1", 20_000_000, len(data))
+    path.write_bytes(head + bytes(data) + struct.pack(f"<{len(cycles)}Q", *cycles))
+
+
+def test_replay_plot_names_channels_by_label_and_says_which_clock_the_time_axis_is(tmp_path):
+    import matplotlib.pyplot as plt
+
+    from ground_station.capture import read_capture
+    from ground_station.commands.replay import replay_figure
+    from ground_station.debugstream import DebugTable
+
+    emu = tmp_path / "serial_tx.hxraw"
+    _emulator_capture(emu, labels=True)
+    contents = read_capture(emu)
+    table, _ = DebugTable.from_capture(contents)
+    fig = replay_figure(table, ["chan 3", "5"], None, contents.time_basis)
+    assert [ax.get_ylabel() for ax in fig.axes] == ["chan 3", "chan 5"]
+    assert "emulated FlightCtrl times" in fig.axes[-1].get_xlabel()
+    assert fig.axes[0].get_title(loc="left") == ""
+    plt.close(fig)
+    bare = tmp_path / "bare.hxraw"
+    _emulator_capture(bare, labels=False)
+    contents = read_capture(bare)
+    table, _ = DebugTable.from_capture(contents)
+    fig = replay_figure(table, None, None, contents.time_basis)
+    assert fig.axes[0].get_ylabel() == "analog0"
+    assert "no debug labels" in fig.axes[0].get_title(loc="left")
+    plt.close(fig)
+    cap = tmp_path / "c.hxcap"
+    _make_capture(cap)
+    contents = read_capture(cap)
+    table, _ = DebugTable.from_capture(contents)
+    fig = replay_figure(table, None, None, contents.time_basis)
+    assert "receive times" in fig.axes[-1].get_xlabel()
+    plt.close(fig)
+
+
 def test_truncated_capture_replays_every_complete_row_and_says_what_was_cut(tmp_path):
     cap = tmp_path / "c.hxcap"
     _make_capture(cap)

@@ -7,6 +7,7 @@ import io
 import json
 import os
 import sys
+from typing import Any
 
 from ground_station.capture import CaptureContents, Direction, timed_chunks
 from ground_station.commands._common import load, write_output, write_output_bytes
@@ -29,11 +30,13 @@ DESCRIPTION = """\
 Read CAPTURE (written by `fcgs log --capture`, or a plain raw-byte file such as
 `cat /dev/ttyUSB0 > file`) and, as asked:
 
-  --csv OUT      one row per DebugOut: t_s (receive time, s) + 32 labelled values
-                 (the same CSV `fcgs log` wrote live for the same run)
+  --csv OUT      one row per DebugOut: t_s + 32 labelled values (the same CSV
+                 `fcgs log` wrote live for the same run); t_s is the receive
+                 time of a `fcgs log` capture, the emulated FlightCtrl clock
+                 (s since reset) of an `fcemu fly` serial_tx.hxraw
   --plot OUT.png chosen --channels against time (matplotlib), plus a panel of
                  the adaptive law's lambda_hat (rotors 1..6) when the capture
-                 holds FtcStatus ('F') frames
+                 holds FtcStatus ('F') frames; the time axis says which clock
   --stats        frames by command, checksum errors, gaps, effective rate
                  (the default when nothing else is asked)
   --to-pty       re-emit the received bytes on a new virtual serial port with
@@ -122,7 +125,7 @@ def _replay(args: argparse.Namespace, contents: CaptureContents) -> int:
     if args.csv:
         _write_csv(table, args.csv)
     if args.plot:
-        _plot(table, args.plot, args.channels, ftc_rows(contents))
+        _plot(table, args.plot, args.channels, ftc_rows(contents), contents.time_basis)
     if args.stats or args.json or not (args.csv or args.plot):
         frames, counters = decode_capture(contents, Direction.RX)
         tx, _ = decode_capture(contents, Direction.TX)
@@ -171,9 +174,46 @@ def resolve_channels(columns: list[str], wanted: list[str] | None) -> list[int]:
     return out
 
 
+def time_axis_label(time_basis: str) -> str:
+    """The plot's time-axis label for a capture's ``time_basis`` (``CaptureContents``)."""
+    return f"{TIME_COLUMN} (s): {time_basis}"
+
+
 def _plot(
-    table: DebugTable, path: str, wanted: list[str] | None, ftc: list[FtcRow] | None = None
+    table: DebugTable,
+    path: str,
+    wanted: list[str] | None,
+    ftc: list[FtcRow] | None = None,
+    time_basis: str = "receive times",
 ) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig = replay_figure(table, wanted, ftc, time_basis)
+    # Rendered in memory, then written whole: matplotlib does not report a write
+    # that fails when its file is closed (``--plot /dev/full`` "succeeded").
+    image = io.BytesIO()
+    fmt = os.path.splitext(path)[1][1:].lower() or "png"
+    try:
+        fig.savefig(image, dpi=100, format=fmt)
+    except ValueError as exc:
+        raise CliError(f"cannot write {path}: {exc}") from None
+    finally:
+        plt.close(fig)
+    write_output_bytes(path, image.getvalue())
+
+
+def replay_figure(
+    table: DebugTable,
+    wanted: list[str] | None,
+    ftc: list[FtcRow] | None = None,
+    time_basis: str = "receive times",
+) -> Any:
+    """The ``--plot`` figure (a matplotlib ``Figure``, not closed): one panel per channel,
+    labelled with the channel's debug label (name and unit, or ``analog<i>`` when the
+    capture has no labels), and the lambda_hat panel; the time axis names the clock."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -200,19 +240,13 @@ def _plot(
         ax.set_ylabel("lambda_hat ('F')", fontsize=8)
         ax.legend(fontsize=6, ncol=6, loc="lower left")
         ax.grid(True, alpha=0.3)
-    axes[-1].set_xlabel(f"{TIME_COLUMN} (receive time, s)")
+    axes[-1].set_xlabel(time_axis_label(time_basis))
+    if not any(table.labels):
+        axes[0].set_title(
+            "no debug labels ('A') in the capture: channels by index", fontsize=8, loc="left"
+        )
     fig.tight_layout()
-    # Rendered in memory, then written whole: matplotlib does not report a write
-    # that fails when its file is closed (``--plot /dev/full`` "succeeded").
-    image = io.BytesIO()
-    fmt = os.path.splitext(path)[1][1:].lower() or "png"
-    try:
-        fig.savefig(image, dpi=100, format=fmt)
-    except ValueError as exc:
-        raise CliError(f"cannot write {path}: {exc}") from None
-    finally:
-        plt.close(fig)
-    write_output_bytes(path, image.getvalue())
+    return fig
 
 
 def _to_pty(args: argparse.Namespace, contents: CaptureContents) -> int:
