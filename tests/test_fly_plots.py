@@ -233,13 +233,13 @@ def test_the_title_names_scenario_controller_gains_seed_and_overrides():
     ):
         assert part in plain
     s = {
-        "controller": "adaptive", "seed": 7, "plant_variation_seed": 3, "sim_seconds": 20.0,
+        "controller": "adaptive", "seed": 7, "plant_variation_seed": 3, "sim_seconds": sc.trial_start_s + 4.0,
         "gain_set": "soft.params", "vision": "model", "vision_latency_ms": 40.0,
     }  # fmt: skip
     title = plots.figure_title(sc, s)
     for part in (
         "controller adaptive", "gains soft.params", "seed 7", "--controller adaptive",
-        "--plant-variation 3", "--vision model (40 ms latency)", "--seconds 20",
+        "--plant-variation 3", "--vision model (40 ms latency)", "--seconds 4 (trial of 10 s)",
     ):  # fmt: skip
         assert part in title
     rev = plots.figure_title(get("fail-prop1-reversible"), {"seed": 0})

@@ -234,9 +234,9 @@ def figure_title(sc: Scenario, summary: Mapping[str, Any] | None, extra: str = "
     if s.get("vision") not in (None, "truth"):
         lat = s.get("vision_latency_ms")
         over.append(f"--vision {s['vision']}" + (f" ({lat:g} ms latency)" if lat else ""))
-    sim = s.get("sim_seconds")
+    sim = s.get("sim_seconds")  # since reset; --seconds counts the trial
     if isinstance(sim, int | float) and not math.isclose(sim, sc.default_seconds, abs_tol=1e-6):
-        over.append(f"--seconds {sim:g} (of {sc.default_seconds:g})")
+        over.append(f"--seconds {sim - sc.trial_start_s:g} (trial of {sc.trial_s:g} s)")
     parts.append("overrides: " + (", ".join(over) if over else "none"))
     if extra:
         parts.append(extra)
