@@ -509,7 +509,8 @@ def trial_figure(
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     if len(runs) > 1:
-        handles = [Line2D([], [], color="black", linestyle=st) for _, _, st in runs]
+        styles: list[Any] = [st for _, _, st in runs]  # matplotlib's stubs want a Literal
+        handles = [Line2D([], [], color="black", linestyle=st) for st in styles]
         fig.legend(handles, [lb for lb, _, _ in runs], loc="upper right", fontsize=7,
                    ncol=len(runs), bbox_to_anchor=(0.99, 0.995))  # fmt: skip
     fig.suptitle(title, fontsize=8.5, x=0.01, ha="left")
