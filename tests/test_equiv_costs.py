@@ -73,3 +73,65 @@ def test_estimated_costs_are_named_in_the_firmware_docs():
 
     doc = (Path(__file__).resolve().parents[1] / "docs" / "firmware.md").read_text()
     assert [n for n in fw_costs.ESTIMATED_COSTS if n not in doc] == []
+
+
+def _add_instructions(avr_gcc: str, tmp_path, value: int) -> list[str]:
+    """The instructions avr-gcc emits, with the firmware's flags, for the handlers'
+    ``isr_cycles += value`` on a volatile uint32_t."""
+    import subprocess
+
+    from emulator.testbed.avr.build import AVR_CFLAGS
+
+    src = tmp_path / "add.c"
+    src.write_text(
+        "#include <stdint.h>\nvolatile uint32_t isr_cycles;\n"
+        f"void f(void) {{ isr_cycles += (uint32_t){value}; }}\n"
+    )
+    flags = [f for f in AVR_CFLAGS if not f.startswith("-W")]
+    asm = subprocess.run(
+        [avr_gcc, *flags, "-S", "-o", "-", str(src)], capture_output=True, text=True, check=True
+    ).stdout
+    body = asm.split("f:", 1)[1].split(".size", 1)[0]
+    words = [ln.split() for ln in body.splitlines() if ln.startswith("\t")]
+    return [w[0] for w in words if w and not w[0].startswith(".")]
+
+
+ADD_CYCLES = {"lds": 2, "sts": 2, "subi": 1, "sbci": 1, "add": 1, "adc": 1, "ldi": 1,
+              "mov": 1, "movw": 1, "adiw": 2, "sbiw": 2, "clr": 1}  # fmt: skip
+"""ATmega1284p cycles of the instructions avr-gcc uses for a 32-bit add of a constant
+(datasheet instruction set summary; ``ret`` is left out, the handlers inline the add)."""
+
+
+def _cycles(instructions: list[str]) -> int:
+    body = [i for i in instructions if i != "ret"]
+    unknown = sorted({i for i in body if i not in ADD_CYCLES})
+    assert not unknown, f"no cycle count for {unknown}"
+    return sum(ADD_CYCLES[i] for i in body)
+
+
+def test_the_handlers_placeholder_cost_add_takes_the_cycles_of_every_charged_cost(tmp_path):
+    # handlers.c measures each path with `isr_cycles += HX_COST` (100); the firmware adds
+    # the measured cost itself. avr-gcc picks the add's instructions by the constant's
+    # bytes (adiw + adc for one below 64, one subi fewer for a zero low byte such as
+    # 256), so the measurement holds only if every cost the handlers charge takes the
+    # placeholder's cycles.
+    from emulator.testbed.avr.toolchain import find_toolchain
+    from firmware import cycle_costs_measured as measured
+
+    try:
+        tc = find_toolchain()
+    except ToolchainError as exc:
+        pytest.skip(str(exc))
+    placeholder = _cycles(_add_instructions(tc.avr_gcc, tmp_path, 100))
+    assert placeholder == 4 * 2 + 4 * 1 + 4 * 2  # four lds, subi + three sbci, four sts
+    assert _cycles(_add_instructions(tc.avr_gcc, tmp_path, 256)) != placeholder  # can fail
+    charged = sorted(
+        {v for k, v in vars(measured).items() if k.startswith("COST_ISR_") and isinstance(v, int)}
+    )
+    assert charged
+    differ = {
+        v: c
+        for v in charged
+        if (c := _cycles(_add_instructions(tc.avr_gcc, tmp_path, v))) != placeholder
+    }
+    assert differ == {}, f"placeholder {placeholder} cycles"

@@ -51,9 +51,10 @@ def test_model_vision_is_deterministic_and_the_firmware_streams_imu(tmp_path):
 
 @pytest.mark.slow
 def test_hover_on_the_vision_model_holds_position_and_survives_a_vision_outage():
-    """20 s from boot: hold engages at 12 s, the trial starts at 16 s; the camera sees
-    nothing from 17 to 18 s of the trial clock (t = 1..2 s)."""
-    res = _fly(21.0, vision_outages=((1.0, 2.0),))
+    """Hold engages at 12 s, the trial starts at 18 s (the scenario's trial_start_s); the
+    camera sees nothing from t = 1 to 2 s of the trial clock; 5 s of trial are flown."""
+    t0 = get("hover").trial_start_s
+    res = _fly(t0 + 5.0, vision_outages=((1.0, 2.0),))
     s = res.summary
     assert not s["crashed"] and s["overruns"] == 0
     assert s["position_rms_to_target_m"] < 0.1
@@ -64,7 +65,6 @@ def test_hover_on_the_vision_model_holds_position_and_survives_a_vision_outage()
     law = res.law_trace.arrays()
     t = law["cycle"] / 20e6
     valid = law["LawInputs.pos_valid"]
-    t0 = 16.0
     # valid before the outage; the FlightCtrl loses the position within the EKF's stale
     # time (0.3 s) + the latency + one main-loop frame; valid again after recovery
     assert np.all(valid[(t > t0 + 0.5) & (t < t0 + 1.0)] == 1)

@@ -76,7 +76,7 @@ def test_fcemu_fly_hovers_on_a_separate_fcgs_vision_process(tmp_path):
 
     out = tmp_path / "run"
     emu = subprocess.Popen(
-        [sys.executable, "-m", "emulator", "fly", "--scenario", "hover", "--seconds", "22",
+        [sys.executable, "-m", "emulator", "fly", "--scenario", "hover", "--seconds", "4",
          "--pty", "--camera-port", "0", "--vision", "external", "--out", str(out), "--quiet"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
@@ -97,10 +97,13 @@ def test_fcemu_fly_hovers_on_a_separate_fcgs_vision_process(tmp_path):
     assert "camera stream ended" in vis_err, vis_err
     traj = np.load(out / "trajectory.npz")
     t, pos = traj["t_s"], traj["pos_ned_m"]
-    trial = t >= 16.0
+    from emulator.testbed.flight.scenarios import get
+
+    t0 = get("hover").trial_start_s  # --seconds 4 counts from it
+    trial = t >= t0
     horiz = pos[trial][:, :2]
     assert -pos[trial][:, 2].min() > 0.5  # airborne
     assert np.abs(horiz - horiz.mean(axis=0)).max() < 0.15  # position held
     law = np.load(out / "law_trace.npz")
-    valid = law["LawInputs.pos_valid"][law["cycle"] / 20e6 > 16.0]
+    valid = law["LawInputs.pos_valid"][law["cycle"] / 20e6 > t0]
     assert valid.mean() > 0.95  # the estimates came from the separate process

@@ -19,8 +19,10 @@
  *   accounting    firmware/main.py     main_program, end of the loop
  * Integer types are the Python docstrings' (uint16_t counters, ...). Every
  * handler adds its declared cost to hx_isr_cycles as the Python does; the
- * value added (HX_COST, a placeholder immediate) does not change the
- * instructions of a 32-bit add of a constant.
+ * value added here is a placeholder (HX_COST). avr-gcc chooses the add's
+ * instructions by the constant's bytes (adiw + adc below 64, one subi fewer
+ * for a zero low byte), but every cost the handlers charge takes the
+ * placeholder's 20 cycles (tests/test_equiv_costs.py compiles each and counts).
  */
 #include <avr/interrupt.h>
 #include <avr/io.h>
