@@ -153,3 +153,15 @@ def test_grid_order_is_the_product_of_the_sorted_axes(tmp_path):
         dict(zip(names, v, strict=True)) for v in itertools.product(*(s.axes[a] for a in names))
     ]
     assert [r.params for r in s.runs()] == want
+
+
+def test_trial_seconds_count_from_each_scenarios_trial_start_like_fly_seconds(tmp_path):
+    from emulator.testbed.flight.scenarios import get
+
+    s = _spec(tmp_path, '[sweep]\nscenarios = ["hover", "dist-x"]\ntrial_seconds = 4.0\n')
+    assert [r.seconds for r in s.runs()] == [
+        get("hover").trial_start_s + 4.0,
+        get("dist-x").trial_start_s + 4.0,
+    ]
+    both = '[sweep]\nscenario = "hover"\nseconds = 20.0\ntrial_seconds = 4.0\n'
+    assert "not both" in _error(tmp_path, both)

@@ -5,7 +5,9 @@ Information: a sweep file has three tables (``docs/sweeps.md`` has examples)::
     [sweep]
     scenarios = ["hover", "dist-x"]  # or scenario = "hover"
     seed = 1                          # the sweep seed (default 0)
-    seconds = 16.0                    # emulated s per run (default: each scenario's length)
+    seconds = 20.0                    # emulated s per run from reset, boot included, or
+    # trial_seconds = 4.0             # ... s of the trial, as fcemu fly --seconds counts
+    #                                 # (one or neither; default: each scenario's length)
     sampling = "grid"                 # "grid": every combination; "random": seeded draws
     samples = 4                       # grid: runs per combination; random: runs in all
     timeout_s = 900                   # wall-clock limit of one run, s
@@ -98,7 +100,8 @@ AXES: dict[str, Axis] = {
 
 ADAPTIVE_AXES = tuple(a for a in AXES if a.startswith("adaptive."))
 SWEEP_KEYS = {
-    "scenario", "scenarios", "seed", "seconds", "sampling", "samples", "timeout_s",
+    "scenario", "scenarios", "seed", "seconds", "trial_seconds", "sampling", "samples",
+    "timeout_s",
     "plant_variation", "name",
 }  # fmt: skip
 
@@ -161,6 +164,10 @@ class SweepSpec:
     scenarios: tuple[str, ...]
     seed: int = 0
     seconds: float | None = None
+    """Emulated seconds per run from reset (boot included), or None."""
+    trial_seconds: float | None = None
+    """Emulated seconds per run from each scenario's trial start (``fcemu fly
+    --seconds``), or None; at most one of ``seconds`` and ``trial_seconds`` is set."""
     sampling: str = "grid"
     samples: int = 1
     timeout_s: float = 1800.0
@@ -215,7 +222,10 @@ class SweepSpec:
             params = {a: params[a] for a in names}
         seed = int(params.pop("seed")) if "seed" in params else _derived(self.seed, i, 2)
         pv = _derived(self.seed, i, 3) if self.plant_variation else None
-        return Run(i, scenario, seed, self.seconds, pv, dict(self.uncertainty), params, self.seed)
+        total = self.seconds
+        if self.trial_seconds is not None:  # a run carries seconds from reset
+            total = SCENARIOS[scenario].trial_start_s + self.trial_seconds
+        return Run(i, scenario, seed, total, pv, dict(self.uncertainty), params, self.seed)
 
 
 def _derived(sweep_seed: int, index: int, stream: int) -> int:
@@ -373,6 +383,11 @@ def from_dict(doc: dict[str, Any], path: Path, text: str | None = None) -> Sweep
 
     seed = num("seed", 0, 0, 2**32 - 1, integer=True)
     seconds = num("seconds", None, 0.5, 3600.0)
+    trial_seconds = num("trial_seconds", None, 0.5, 3600.0)
+    if seconds is not None and trial_seconds is not None:
+        raise _err(
+            path, "sweep.trial_seconds", "give seconds (from reset) or trial_seconds, not both"
+        )
     samples = num("samples", 1, 1, 1_000_000, integer=True)
     timeout_s = float(num("timeout_s", 1800.0, 1.0, 86400.0))
     sampling = sw.get("sampling", "grid")
@@ -413,7 +428,8 @@ def from_dict(doc: dict[str, Any], path: Path, text: str | None = None) -> Sweep
             uncertainty[a.split(".", 1)[1]] = 0.0
     spec = SweepSpec(
         path=path, text=text, name=name, scenarios=tuple(names), seed=int(seed),
-        seconds=None if seconds is None else float(seconds), sampling=sampling,
+        seconds=None if seconds is None else float(seconds),
+        trial_seconds=None if trial_seconds is None else float(trial_seconds), sampling=sampling,
         samples=int(samples), timeout_s=timeout_s, plant_variation=pv,
         uncertainty=uncertainty, axes=axes,
     )  # fmt: skip
