@@ -26,9 +26,10 @@ kept, the adaptive fields take the build's factory values, a log line says so
 Any other version is refused with its number in the warning (factory defaults).
 
 The adaptive law's gains, eps, clamps and abandonment threshold are compiled into
-``firmware/law/adaptive.py`` (``firmware/adaptive_constants.py``); a block is
-accepted only with exactly those values (:data:`ADAPTIVE_COMPILED`), so no setting
-claims a behaviour the unit does not have (docs/control.md, "Settings").
+``firmware/law/adaptive.py`` (``firmware/adaptive_constants.py``), and the LQG law's
+stick scaling into ``firmware/law_constants.py``; a block is accepted only with exactly
+those values (:data:`ADAPTIVE_COMPILED`, :data:`LAW_COMPILED`), so no setting claims a
+behaviour the firmware does not have (docs/control.md, "Settings").
 
 A byte write takes 3.4 ms of EEPROM time. Writing a whole block at once
 would stall the 128 Hz loop for ~90 ms, so writes are queued and the main
@@ -78,6 +79,25 @@ ADAPTIVE_COMPILED: dict[str, int] = {
     "ada_abandon_q14": A.ABANDON_Q14,
 }
 """The values the adaptive unit is compiled with; the only ones a block may carry today."""
+
+
+def _full_stick_cdeg(factor_q12: int, shift: int) -> int:
+    """The law's command at full stick (Q12 rad or rad/s, ``mulsr`` as the law computes
+    it) in 0.01 deg (or deg/s), rounded; pi as 355/113 (integer only, 3e-7 relative)."""
+    q12 = (LC.STICK_FULL * factor_q12 + (1 << (shift - 1))) >> shift
+    return (q12 * 18000 * 113 + 4096 * 355 // 2) // (4096 * 355)
+
+
+LAW_COMPILED: dict[str, int] = {
+    "stick_angle_cdeg": _full_stick_cdeg(LC.STICK_TO_ANGLE_Q12, LC.STICK_TO_ANGLE_Q12_SHIFT),
+    "stick_yaw_rate_cdeg_s": _full_stick_cdeg(
+        LC.STICK_TO_YAW_RATE_Q12, LC.STICK_TO_YAW_RATE_Q12_SHIFT
+    ),
+}
+"""The stick scaling the law is compiled with (``firmware/law_constants.py``: full stick
+commands ``ANGLE_CMD_MAX_RAD`` and ``YAW_RATE_CMD_MAX_RAD_S`` of ``firmware/design/gains.py``);
+the only values a block may carry, like :data:`ADAPTIVE_COMPILED`. (Before, the block
+carried 25 deg and 90 deg/s that the law never read: it flew 22.91 deg and 85.94 deg/s.)"""
 CONTROLLER_BASELINE = 0
 CONTROLLER_ADAPTIVE = 1
 CONTROLLER_ADAPTIVE_FROZEN = 2
@@ -143,7 +163,7 @@ def validate(values: dict[str, int]) -> tuple[int, str]:
         return SETTINGS_FIELDS.index("ch_adaptive"), "channel 0..15 or 255"
     if ch != CH_NONE and ch in used:
         return SETTINGS_FIELDS.index("ch_adaptive"), "channel used twice"
-    for name, v in ADAPTIVE_COMPILED.items():
+    for name, v in (*LAW_COMPILED.items(), *ADAPTIVE_COMPILED.items()):
         if values[name] != v:
             return SETTINGS_FIELDS.index(name), f"fixed by build: {v}"
     return FIELD_NONE, ""
@@ -227,14 +247,16 @@ class Eeprom:
             return defaults(factory), "settings (version 1) do not parse", "", cycles
         values = defaults(factory).as_dict()
         for name in V1_FIELDS:
-            if name != "version":
+            # version 1 carried the stick scaling without the law reading it: the
+            # migrated block gets the law's values (LAW_COMPILED), not the unread ones
+            if name != "version" and name not in LAW_COMPILED:
                 values[name] = int(c[name])
         field, reason = validate(values)
         if field != FIELD_NONE:
             return defaults(factory), f"settings (version 1) invalid: {reason}", "", cycles
         s = Settings(values)
         line = (
-            "settings v1 migrated to v2 (adaptive fields: factory values, "
+            "settings v1 migrated to v2 (adaptive fields and stick scaling: the build's values, "
             f"controller {s.ada_controller} enable {s.ada_enable}); writing EEPROM"
         )
         return s, "", line, cycles

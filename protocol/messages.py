@@ -240,7 +240,7 @@ motor_idle_setpoint / motor_max_setpoint: BL-Ctrl setpoint while running (0..255
 failsafe_timeout_ms: R/C silence before the failsafe; failsafe_throttle: throttle
 (0..1000) the failsafe descends with; low_battery_mv_per_cell: warning threshold;
 stick_angle_cdeg: tilt at full roll/pitch stick (0.01 deg); stick_yaw_rate_cdeg_s:
-yaw rate at full yaw stick; debug_checksum 0 mk, 1 crc16 (reserved for later); reserved 0.
+yaw rate at full yaw stick (both compiled into the law: only its values are accepted); debug_checksum 0 mk, 1 crc16 (reserved for later); reserved 0.
 Adaptive law (chapter 3, docs/control.md): ada_controller 0 baseline mixer, 1 the adaptive
 law's mixer 3.42 flies; ada_enable 1 adaptation on at power-up, 0 frozen (estimates held);
 ch_adaptive: receiver channel of the adaptation switch (255 none); ada_gamma_q8: gamma,
@@ -295,8 +295,8 @@ SETTINGS_DEFAULTS: dict[str, int] = {
     "failsafe_timeout_ms": 500,
     "failsafe_throttle": 350,
     "low_battery_mv_per_cell": 3400,
-    "stick_angle_cdeg": 2500,
-    "stick_yaw_rate_cdeg_s": 9000,
+    "stick_angle_cdeg": 2291,  # the law's full-stick tilt, 0.3999 rad (firmware.eeprom)
+    "stick_yaw_rate_cdeg_s": 8594,  # ... and yaw rate, 1.5 rad/s
     "debug_checksum": 0,
     "reserved": 0,
     "ada_controller": 0,

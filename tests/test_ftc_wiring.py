@@ -105,8 +105,9 @@ def test_rc_switch_follows_its_channel_and_holds_while_rc_is_lost():
 
 
 def test_compiled_adaptive_values_are_the_factory_settings():
-    for name, v in eeprom.ADAPTIVE_COMPILED.items():
+    for name, v in (*eeprom.ADAPTIVE_COMPILED.items(), *eeprom.LAW_COMPILED.items()):
         assert SETTINGS_DEFAULTS[name] == v, name
+    assert eeprom.validate(eeprom.defaults().as_dict()) == (eeprom.FIELD_NONE, "")
     assert eeprom.ADAPTIVE_COMPILED["ada_gamma_q8"] == 2 * 256  # thesis 7.2.1: gamma = 2
 
 
@@ -116,6 +117,10 @@ def test_a_setting_the_build_does_not_honour_is_refused_with_a_reason():
     field, reason = eeprom.validate(values)
     assert eeprom.SETTINGS_FIELDS[field] == "ada_gamma_q8"
     assert reason == "fixed by build: 512"
+    values = eeprom.defaults().as_dict()
+    values["stick_angle_cdeg"] = 3000  # the law flies its compiled 22.91 deg whatever this says
+    field, reason = eeprom.validate(values)
+    assert (eeprom.SETTINGS_FIELDS[field], reason) == ("stick_angle_cdeg", "fixed by build: 2291")
     values = eeprom.defaults().as_dict()
     values["ch_adaptive"] = values["ch_throttle"]
     assert eeprom.validate(values)[1] == "channel used twice"
@@ -130,13 +135,14 @@ def _v1_image(**changes: int) -> bytes:
 
 
 def test_a_version_1_eeprom_block_is_migrated_and_written_back(tmp_path):
-    rig = _rig(tmp_path, _v1_image(stick_angle_cdeg=3000, ch_pos_hold=7), factory=0)
+    rig = _rig(tmp_path, _v1_image(stick_angle_cdeg=2500, ch_pos_hold=7), factory=0)
     rig.run_for(BOOT_S)
     log = [s for _, s in rig.log_lines()]
     assert any(s.startswith("settings v1 migrated to v2") for s in log), log
     assert not rig.fw.eeprom_defaults
     st = rig.fw.settings
-    assert (st.version, st.stick_angle_cdeg, st.ch_pos_hold, st.ada_controller) == (2, 3000, 7, 0)
+    # the v1 block's unread stick scaling (the old default 25 deg) becomes the law's own
+    assert (st.version, st.stick_angle_cdeg, st.ch_pos_hold, st.ada_controller) == (2, 2291, 7, 0)
     image = (tmp_path / "eeprom.bin").read_bytes()[: eeprom.IMAGE_SIZE]
     assert image == eeprom.make_image(st)
 
@@ -259,3 +265,14 @@ def test_controller_choice_reaches_the_flown_mixer_and_the_gate():
     assert any(o.flags & AFLAG_ADAPTED for o in out_a)
     assert any(m != tuple(LC.MIXERS[:24]) for m in mix_a)  # 3.42 from the estimates flies
     assert not ada["crashed"]
+
+
+def test_the_stick_scaling_settings_are_what_the_law_flies():
+    import math
+
+    from firmware import law_constants as LC
+
+    full_q12 = (LC.STICK_FULL * LC.STICK_TO_ANGLE_Q12) >> LC.STICK_TO_ANGLE_Q12_SHIFT
+    assert eeprom.LAW_COMPILED["stick_angle_cdeg"] == round(math.degrees(full_q12 / 4096) * 100)
+    yaw_q12 = (LC.STICK_FULL * LC.STICK_TO_YAW_RATE_Q12) >> LC.STICK_TO_YAW_RATE_Q12_SHIFT
+    assert eeprom.LAW_COMPILED["stick_yaw_rate_cdeg_s"] == round(math.degrees(yaw_q12 / 4096) * 100)
