@@ -83,6 +83,9 @@ class Rig:
         params: physical parameters of the plant.
         plant_rate_hz: plant integration rate (steps per emulated second).
         eeprom_path: EEPROM image file (created on the first write); None = in memory.
+        eeprom_image: bytes programmed at EEPROM address 0 before power-on, as an ISP
+            programmer writes a ``.eep`` (``fcemu run --params``: the settings image of
+            ``firmware.eeprom.make_image``); with ``eeprom_path`` also written to the file.
         rc_receiver: "sbus" or "ppm": which receiver model transmits.
         options: firmware build options (``firmware.main.BuildOptions``).
         blctrl_present: which of the six BL-Ctrls are connected.
@@ -104,6 +107,7 @@ class Rig:
         log_sink: Callable[[int, str], None] | None = None,
         sensor_noise: bool = True,
         strict: bool = True,
+        eeprom_image: bytes | None = None,
     ) -> None:
         if not strict:
             raise ValueError("only strict mode exists (no bit-identical fast mode yet)")
@@ -122,6 +126,10 @@ class Rig:
                 pressure_sensor_noise_v_rms=0.0,
             )
         self.mcu = Mcu(eeprom_path=eeprom_path)
+        if eeprom_image is not None:
+            ee = self.mcu.eeprom
+            ee.data[: len(eeprom_image)] = eeprom_image
+            ee.persist()
         if log_sink is not None:
             self.mcu.log_observers.append(log_sink)
         self.plant = Hexacopter(params, seed=seed, rate_hz=float(plant_rate_hz))

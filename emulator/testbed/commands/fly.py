@@ -91,8 +91,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="MS",
         help="with --vision model: capture to pose, ms (default one frame + 23 ms)",
     )
-    from emulator.testbed.commands.run import add_camera_arguments
+    from emulator.testbed.commands.run import add_camera_arguments, add_params_argument
 
+    add_params_argument(parser, "flight")
     add_camera_arguments(parser)
 
 
@@ -149,6 +150,19 @@ def run(args: argparse.Namespace) -> int:
         raise CliError(f"the rig is not available: {exc}") from None
 
     rig_kwargs: dict[str, object] = {}
+    params = None
+    if args.params is not None:
+        from emulator.testbed.commands.run import load_params
+
+        params = load_params(args.params, controller)
+        if args.controller is not None and params.controller != args.controller:
+            raise CliError(
+                f"--params {args.params}: ada_controller {params.values['ada_controller']} and"
+                f" ada_enable {params.values['ada_enable']} fly {params.controller}, not"
+                f" --controller {args.controller}; drop one"
+            )
+        controller = params.controller  # the EEPROM's settings choose the law flown
+        rig_kwargs["eeprom_image"] = params.image()
     variation: dict[str, float] | None = None
     if args.plant_variation is not None:
         if not 0 <= args.plant_variation < 2**32:
@@ -211,6 +225,9 @@ def run(args: argparse.Namespace) -> int:
     if variation is not None:
         result.summary["plant_variation_seed"] = args.plant_variation
         result.summary["plant_params"] = variation
+    if params is not None:
+        result.summary["params_file"] = str(args.params)
+        result.summary["params"] = dict(params.changed)
     try:
         compared = [runner.load_compared(d, result) for d in args.compare or []]
     except ValueError as exc:
@@ -220,5 +237,9 @@ def run(args: argparse.Namespace) -> int:
     except OSError as exc:  # a full disk: whole files only, no temporaries left
         raise CliError(f"cannot write to {out_dir}: {exc.strerror or exc}") from None
     print(format_summary(result.summary))
+    if params is not None:
+        from emulator.testbed.commands.run import describe_params
+
+        print(f"  settings {describe_params(params)}")
     print(f"  wrote {', '.join(p.name for p in files.values())} to {out_dir}")
     return 0

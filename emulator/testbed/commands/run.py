@@ -41,6 +41,7 @@ socket:// URL) with your tool, e.g. pyserial or `fcgs log`.
 examples:
   fcemu run --pty                       # real time, until Ctrl-C
   fcemu run --pty --link /tmp/fc --eeprom fc.eep
+  fcemu run --pty --params fc.toml      # boot from these settings (fcgs params save)
   fcemu run --tcp 127.0.0.1:5760 --seconds 60 --speed 4
   fcemu run --pty --rc pty              # sticks from outside: fcgs rc <the rc: path>"""
 
@@ -80,6 +81,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--eeprom", metavar="FILE", help="EEPROM image file (4096 bytes; created if missing)"
     )
+    add_params_argument(parser, "run")
     parser.add_argument(
         "--vcd",
         metavar="FILE",
@@ -106,6 +108,36 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--log", action="store_true", help="print the emulator log (init steps, warnings) on stderr"
     )
     add_camera_arguments(parser)
+
+
+def add_params_argument(parser: argparse.ArgumentParser, what: str) -> None:
+    """``--params FILE`` (shared with ``fcemu fly``)."""
+    parser.add_argument(
+        "--params",
+        type=Path,
+        metavar="FILE",
+        help="settings file (TOML, as 'fcgs params save' writes; all fields or some): the "
+        f"EEPROM the firmware boots from holds the factory settings with these fields; a "
+        f"block the firmware would refuse is refused before the {what} with its reason "
+        "(docs/ground_station.md, 'fcgs params')",
+    )
+
+
+def load_params(path: Path, controller: str = "baseline") -> Any:
+    """The ``--params`` file put into ``controller``'s factory settings and checked
+    (``emulator.testbed.params.load``); :class:`CliError` with the reason."""
+    from emulator.testbed import params as params_mod
+
+    try:
+        return params_mod.load(path, controller)
+    except params_mod.ParamsError as exc:
+        raise CliError(f"--params {exc}") from None
+
+
+def describe_params(params: Any) -> str:
+    """``FILE: a = 1, b = 2`` (or ``FILE: the factory settings``) for a note."""
+    changed = ", ".join(f"{k} = {v}" for k, v in params.changed.items())
+    return f"{params.path}: {changed or 'the factory settings'}"
 
 
 def add_camera_arguments(parser: argparse.ArgumentParser) -> None:
@@ -194,6 +226,7 @@ def run(args: argparse.Namespace) -> int:
         _args.check_output_file("--vcd", cpu_path(args.vcd))
     eeprom_existed = eeprom is not None and eeprom.exists()
     camera_port, camera_rate = camera_options(args)
+    params = load_params(args.params) if args.params is not None else None
 
     log_sink = None
     if args.log:
@@ -202,7 +235,13 @@ def run(args: argparse.Namespace) -> int:
             print(f"[{cycle / 20_000_000:10.4f}] {msg}", file=sys.stderr, flush=True)
 
     try:
-        rig = Rig(seed=seed, eeprom_path=eeprom, rc_receiver=args.receiver, log_sink=log_sink)
+        rig = Rig(
+            seed=seed,
+            eeprom_path=eeprom,
+            rc_receiver=args.receiver,
+            log_sink=log_sink,
+            eeprom_image=params.image() if params is not None else None,
+        )
     except Exception as exc:  # EEPROM image of the wrong size, unreadable file...
         raise CliError(f"cannot start the rig: {exc}") from None
     tracer = None
@@ -269,6 +308,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"camera: {camera.address}", flush=True)
     if rc_port is not None:
         print(f"rc: {rc_port.name}", flush=True)
+    if params is not None:
+        print(f"fcemu run: settings {describe_params(params)}", file=sys.stderr, flush=True)
     if isinstance(bridge, PtyBridge) and bridge.took_over:
         _warn(f"--link {bridge.link} pointed to {bridge.took_over}, a live pty; it now points here")
 

@@ -94,8 +94,10 @@ Q7_MM = float(1 << 7) * 1000.0
 DEFAULT_GAIN_SET = "hexamac"
 """Name of the law's generated gains (``firmware/law_constants.py``) in the titles, when
 the summary names no other gain set."""
-GAIN_SET_KEYS = ("gain_set", "params_file", "params")
-"""Summary fields that may name the gain set flown (the first one present and a string)."""
+GAIN_SET_KEYS = ("gain_set",)
+"""Summary fields that may name the gain set flown (the first one present and a string).
+(``params_file`` is not one: the settings a ``--params`` file changes hold no gains, the
+law's are generated constants; the title lists it with the overrides.)"""
 
 
 def style_of(controller: str) -> str:
@@ -214,7 +216,7 @@ def crash_marker(
 def figure_title(sc: Scenario, summary: Mapping[str, Any] | None, extra: str = "") -> str:
     """Two lines: scenario, thesis figure and description; controller, gain set, seed,
     plant configuration and the overrides of the scenario's defaults that the summary
-    records (``--controller``, ``--plant-variation``, ``--vision``, ``--seconds``)."""
+    records (``--controller``, ``--plant-variation``, ``--vision``, ``--params``, ``--seconds``)."""
     s = summary or {}
     head = f"{sc.name}" + (f" (cf. thesis figure {sc.figure})" if sc.figure else "")
     head += f": {sc.description}"
@@ -234,6 +236,10 @@ def figure_title(sc: Scenario, summary: Mapping[str, Any] | None, extra: str = "
     if s.get("vision") not in (None, "truth"):
         lat = s.get("vision_latency_ms")
         over.append(f"--vision {s['vision']}" + (f" ({lat:g} ms latency)" if lat else ""))
+    if isinstance(s.get("params_file"), str):
+        changed = s.get("params") or {}
+        fields = ", ".join(f"{k} {v}" for k, v in changed.items()) if changed else "factory"
+        over.append(f"--params {Path(s['params_file']).name} ({fields})")
     sim = s.get("sim_seconds")  # since reset; --seconds counts the trial
     if isinstance(sim, int | float) and not math.isclose(sim, sc.default_seconds, abs_tol=1e-6):
         over.append(f"--seconds {sim - sc.trial_start_s:g} (trial of {sc.trial_s:g} s)")
