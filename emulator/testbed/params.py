@@ -7,7 +7,7 @@ firmware boots from is the factory settings of the controller flown
 firmware's own ``firmware.eeprom.validate`` before the run (a block the firmware
 would refuse at boot is refused here, with its reason), and programmed into the
 EEPROM before power-on (``Rig(eeprom_image=...)``), so the firmware boots from a
-valid image (no "factory defaults" warning, hardware-error bit 1.0 clear) and flies
+valid image (no "factory defaults" warning, hardware-error byte 1 bit 0 clear) and flies
 these settings.
 
 Controller: ``ada_controller`` and ``ada_enable`` say which law the firmware flies
