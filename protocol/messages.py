@@ -236,7 +236,9 @@ Settings = Struct(
 Settings.__doc__ = """'Q' (from the FlightCtrl) and 's' (to it): one settings block (version 2), kept in EEPROM with a CRC.
 
 rc_receiver 0 PPM, 1 S.Bus; ch_*: receiver channel (0-based) of each function;
-motor_idle_setpoint / motor_max_setpoint: BL-Ctrl setpoint while running (0..255);
+motor_idle_setpoint / motor_max_setpoint: BL-Ctrl setpoint while running (0..255; checked
+but not read by today's law, whose idle and top are rotor speeds, WSQ_IDLE_Q4 and
+WSQ_MAX_Q4, and whose setpoints span SP_MIN_RUNNING..SP_MAX of firmware/law_constants.py);
 failsafe_timeout_ms: R/C silence before the failsafe; failsafe_throttle: throttle
 (0..1000) the failsafe descends with; low_battery_mv_per_cell: warning threshold;
 stick_angle_cdeg: tilt at full roll/pitch stick (0.01 deg); stick_yaw_rate_cdeg_s:
