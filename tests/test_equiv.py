@@ -202,11 +202,14 @@ def test_flown_hover_trace_replays_equivalently(avr, law, tmp_path):
 
 def scenario_names() -> list[str]:
     res = subprocess.run(
-        [sys.executable, "-m", "emulator", "scenarios"], capture_output=True, text=True, cwd=REPO
+        [sys.executable, "-m", "emulator", "scenarios", "--names"],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
     )
     if res.returncode != 0:
         return []
-    return [line.split()[0] for line in res.stdout.splitlines() if line.strip()]
+    return [line.strip() for line in res.stdout.splitlines() if line.strip()]
 
 
 @pytest.mark.slow
