@@ -31,39 +31,39 @@ law flies (``ada_controller`` 1). One frame:
 4. ``adaptive_step`` and the copy of its mixer 3.42 into ``LawState.mix_*`` for
    the next frame (the same format).
 
-Integer only, C semantics (``firmware.cint``).
+The integer computation is the pure ``firmware.law.ftc`` (``ftc_frame`` for items 1-3
+and the switches, ``ftc_publish`` for item 4), whose C twin ``firmware/avr/ftc.c`` is
+proved bit for bit on simavr (docs/flash_equivalence.md); this class only holds the
+state between frames and hands the records over. Integer only, C semantics
+(``firmware.cint``).
 """
 
 from __future__ import annotations
 
 from typing import Any
 
-from firmware import law_constants as C
-from firmware.cint import mulsr, sat16
 from firmware.law.adaptive import adaptive_reset, adaptive_step
-from firmware.law.adaptive_structs import AdaptiveInputs, AdaptiveOutputs
-from firmware.law.step import MIX_FIELDS
+from firmware.law.adaptive_structs import AdaptiveInputs, AdaptiveOutputs, FtcInputs
+from firmware.law.ftc import (
+    CH_NONE,
+    SATURATED_FLAGS,
+    STATE_ARMED,
+    STATE_ENABLED,
+    STATE_FLYING,
+    STATE_IN_AIR,
+    STATE_RC_ON,
+    STATE_SATURATED,
+    STATE_SERIAL_ON,
+    SWITCH_THRESHOLD,
+    ftc_frame,
+    ftc_publish,
+    ftc_reset,
+    gyro_rate_q12,
+    rc_switch_on,
+)
 
-SWITCH_THRESHOLD = 500
-"""R/C switch on above this stick value (the same threshold as the hold switches)."""
-CH_NONE = 255
-"""``ch_adaptive`` when no receiver channel switches adaptation."""
-SATURATED_FLAGS = 7
-"""``LawOutputs.flags`` bits 0-2: range clipped, a rotor at the top, a rotor at idle."""
-
-STATE_FLYING = 1
-STATE_ENABLED = 2
-STATE_SERIAL_ON = 4
-STATE_RC_ON = 8
-STATE_ARMED = 16
-STATE_IN_AIR = 32
-STATE_SATURATED = 64
-"""Bits of the 'F' ``state`` byte (protocol.messages.FtcStatus)."""
-
-
-def gyro_rate_q12(gyro_sum: int) -> int:
-    """Gyro ring sum (neutral removed) -> rate, rad/s Q12, exactly as ``law_step`` scales it."""
-    return sat16(mulsr(gyro_sum, C.GYRO_TO_RATE_Q12, C.GYRO_TO_RATE_Q12_SHIFT))
+_RC_HOLD = (0, False, 0)
+"""``Ftc.step``'s R/C inputs when the caller gives none: signal lost, the switch holds."""
 
 
 class Ftc:
@@ -75,25 +75,44 @@ class Ftc:
         """The last frame's outputs (None before the first frame)."""
         self.inputs: AdaptiveInputs | None = None
         """The last frame's inputs (for the debugger hook and tests)."""
-        self.rate_prev_q12: list[int] = [0, 0, 0]
-        """Last frame's gyro rates p, q, r, rad/s Q12."""
-        self.serial_on = True
+        self.fs = ftc_reset()
+        """The glue's carried state (``FtcState``: last rates, switches, status)."""
+
+    @property
+    def serial_on(self) -> bool:
         """The serial switch ('f' adapt); set from ``ada_enable`` at power-up and on 's'."""
-        self.rc_on = True
+        return self.fs.serial_on != 0
+
+    @serial_on.setter
+    def serial_on(self, on: bool) -> None:
+        self.fs.serial_on = 1 if on else 0
+
+    @property
+    def rc_on(self) -> bool:
         """The R/C switch's last state while the signal was good (True: no channel set)."""
-        self.status = 0
+        return self.fs.rc_on != 0
+
+    @property
+    def status(self) -> int:
         """``STATE_*`` bits of the last frame."""
+        return self.fs.status
+
+    @property
+    def rate_prev_q12(self) -> list[int]:
+        """Last frame's gyro rates p, q, r, rad/s Q12."""
+        fs = self.fs
+        return [fs.rate_p_q12, fs.rate_q_q12, fs.rate_r_q12]
 
     def apply_settings(self, st: Any) -> None:
         """Power-up and accepted 's': the serial switch takes the setting ``ada_enable``."""
         self.serial_on = st.ada_enable != 0
 
     def rc_switch(self, st: Any, rc_ok: bool, stick: int) -> None:
-        """Follow the R/C switch (``stick`` of channel ``ch_adaptive``); held while R/C is lost."""
-        if st.ch_adaptive == CH_NONE:
-            self.rc_on = True
-        elif rc_ok:
-            self.rc_on = stick > SWITCH_THRESHOLD
+        """Follow the R/C switch (``stick`` of channel ``ch_adaptive``); held while R/C is lost.
+
+        (``step`` does the same with its ``rc`` inputs; this is the switch alone.)
+        """
+        self.fs.rc_on = rc_switch_on(self.fs.rc_on, st.ch_adaptive, 1 if rc_ok else 0, stick)
 
     def step(
         self,
@@ -103,52 +122,42 @@ class Ftc:
         law_state: Any,
         armed: bool,
         in_air: bool,
+        rc: tuple[int, bool, int] = _RC_HOLD,
     ) -> Any:
         """One frame after ``law_step``: returns the law state with the adaptive mixer.
 
         ``gyro``: the roll, pitch, yaw ring sums minus neutral (``LawInputs``'s);
         ``acc_z``: the z accelerometer sum minus neutral; ``law_out`` / ``law_state``:
         this frame's ``law_step`` outputs and new state (not modified: a copy with
-        the mixer fields replaced is returned).
+        the mixer fields replaced is returned); ``rc``: ``(ch_adaptive, rc_ok, stick)``
+        for the R/C switch (default: signal lost, the switch holds).
         """
-        rates = [gyro_rate_q12(g) for g in gyro]
-        d = [sat16((rates[a] - self.rate_prev_q12[a]) << 3) for a in range(3)]
-        self.rate_prev_q12 = rates
-        wdot = sat16(-C.G_Q8 + mulsr(acc_z, C.ACC_Z_TO_Q8, C.ACC_Z_TO_Q8_SHIFT))
-        enabled = self.serial_on and self.rc_on
-        saturated = (law_out.flags & SATURATED_FLAGS) != 0
-        inp = AdaptiveInputs(
-            wdot,
-            d[0],
-            d[1],
-            d[2],
-            law_out.w2_q4_1,
-            law_out.w2_q4_2,
-            law_out.w2_q4_3,
-            law_out.w2_q4_4,
-            law_out.w2_q4_5,
-            law_out.w2_q4_6,
-            1 if armed else 0,
-            1 if in_air else 0,
-            1 if enabled else 0,
-            1 if saturated else 0,
+        ch, rc_ok, stick = rc
+        inp, self.fs = ftc_frame(
+            FtcInputs(
+                gyro[0],
+                gyro[1],
+                gyro[2],
+                acc_z,
+                law_out.flags,
+                law_out.w2_q4_1,
+                law_out.w2_q4_2,
+                law_out.w2_q4_3,
+                law_out.w2_q4_4,
+                law_out.w2_q4_5,
+                law_out.w2_q4_6,
+                1 if armed else 0,
+                1 if in_air else 0,
+                1 if rc_ok else 0,
+                ch,
+                stick,
+            ),
+            self.fs,
         )
         out, self.state = adaptive_step(inp, self.state)
         self.inputs = inp
         self.out = out
-        self.status = (
-            STATE_FLYING
-            | (STATE_ENABLED if enabled else 0)
-            | (STATE_SERIAL_ON if self.serial_on else 0)
-            | (STATE_RC_ON if self.rc_on else 0)
-            | (STATE_ARMED if armed else 0)
-            | (STATE_IN_AIR if in_air else 0)
-            | (STATE_SATURATED if saturated else 0)
-        )
-        ls = law_state.copy()
-        for name in MIX_FIELDS:
-            setattr(ls, name, getattr(out, name))
-        return ls
+        return ftc_publish(out, law_state)
 
     def telemetry(self) -> dict[str, Any]:
         """The fields of the 'F' message (protocol.messages.FtcStatus)."""
@@ -181,4 +190,17 @@ class Ftc:
         }
 
 
-__all__ = ["CH_NONE", "Ftc", "SWITCH_THRESHOLD", "gyro_rate_q12"]
+__all__ = [
+    "CH_NONE",
+    "Ftc",
+    "SATURATED_FLAGS",
+    "STATE_ARMED",
+    "STATE_ENABLED",
+    "STATE_FLYING",
+    "STATE_IN_AIR",
+    "STATE_RC_ON",
+    "STATE_SATURATED",
+    "STATE_SERIAL_ON",
+    "SWITCH_THRESHOLD",
+    "gyro_rate_q12",
+]

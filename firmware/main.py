@@ -752,7 +752,7 @@ class Firmware:
             ftc = self.ftc
             rc_ok = not self.modes.rc_lost
             ch = st.ch_adaptive
-            ftc.rc_switch(st, rc_ok, self.rc.stick(ch) if rc_ok and ch <= 15 else 0)
+            stick = self.rc.stick(ch) if rc_ok and ch <= 15 else 0
             self.law_state = ftc.step(
                 (inputs.gyro_roll, inputs.gyro_pitch, inputs.gyro_yaw),
                 inputs.acc_z,
@@ -760,6 +760,7 @@ class Firmware:
                 self.law_state,
                 running,
                 inputs.in_air != 0,
+                (ch, rc_ok, stick),
             )
             self.adaptive_out = ftc.out
             ada_cost = costs.COST_STEP6_ADAPTIVE if running else costs.COST_STEP6_ADAPTIVE_DISARMED

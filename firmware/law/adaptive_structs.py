@@ -1,4 +1,5 @@
-"""Layouts of the adaptive law's inputs, outputs and state (chapter 3, issue 16).
+"""Layouts of the adaptive law's inputs, outputs and state (chapter 3, issue 16), and of
+its FlightCtrl glue (``FtcInputs``, ``FtcState``: ``firmware/law/ftc.py``).
 
 Information: a separate unit from the LQG law (``firmware/law/structs.py``), declared
 with the same ``law_struct`` machinery, so each record has ``FIELDS`` (from which
@@ -253,4 +254,66 @@ class AdaptiveOutputs(_Codec):
     flags: U8 = 0
 
 
-__all__ = ["AdaptiveInputs", "AdaptiveOutputs", "AdaptiveState"]
+@law_struct
+class FtcInputs(_Codec):
+    """What the FlightCtrl's glue (``firmware.law.ftc.ftc_frame``) reads each frame.
+
+    Sensor sums, exactly ``LawInputs``'s (ring sum minus neutral, ``firmware/law/structs.py``):
+
+    * ``gyro_roll``, ``gyro_pitch``, ``gyro_yaw``: 12-sample gyro sums minus neutral,
+      ADC counts x 12 (scaled to rad/s Q12 as ``law_step`` scales them);
+    * ``acc_z``: the z accelerometer sum minus neutral (12-sample scale), 0 = -1 g.
+
+    This frame's ``law_step`` outputs:
+
+    * ``law_flags``: ``LawOutputs.flags`` (bits 0-2: the mixer saturated);
+    * ``w2_q4_1`` .. ``w2_q4_6``: ``LawOutputs.w2_q4_*``, the commanded rotor speed
+      squared, (rad/s)^2 Q4.
+
+    Gates and the R/C switch (0 false, any other value true, as C's ``!= 0``):
+
+    * ``armed``: motors starting or running; ``in_air``: ``Modes.in_air``;
+    * ``rc_ok``: the R/C signal is good; ``ch_adaptive``: the settings' switch
+      channel (``CH_NONE`` = 255: none); ``stick``: that channel's stick value as the
+      main loop read it, -1000..1000 (0 when R/C is lost or no channel is set).
+    """
+
+    gyro_roll: I16 = 0
+    gyro_pitch: I16 = 0
+    gyro_yaw: I16 = 0
+    acc_z: I16 = 0
+    law_flags: U8 = 0
+    w2_q4_1: I32 = 0
+    w2_q4_2: I32 = 0
+    w2_q4_3: I32 = 0
+    w2_q4_4: I32 = 0
+    w2_q4_5: I32 = 0
+    w2_q4_6: I32 = 0
+    armed: U8 = 0
+    in_air: U8 = 0
+    rc_ok: U8 = 0
+    ch_adaptive: U8 = 0
+    stick: I16 = 0
+
+
+@law_struct
+class FtcState(_Codec):
+    """What the FlightCtrl's glue carries between frames.
+
+    * ``rate_p_q12``, ``rate_q_q12``, ``rate_r_q12``: last frame's gyro rates, rad/s
+      Q12 (the backward difference's previous value; 0 at power-up);
+    * ``serial_on``: the serial switch ('f' adapt, power-up and 's': ``ada_enable``),
+      0 off, else on (the glue writes 0/1);
+    * ``rc_on``: the R/C switch's last state while the signal was good (1 at power-up);
+    * ``status``: ``STATE_*`` bits of the last frame (the 'F' message's ``state``).
+    """
+
+    rate_p_q12: I16 = 0
+    rate_q_q12: I16 = 0
+    rate_r_q12: I16 = 0
+    serial_on: U8 = 1
+    rc_on: U8 = 1
+    status: U8 = 0
+
+
+__all__ = ["AdaptiveInputs", "AdaptiveOutputs", "AdaptiveState", "FtcInputs", "FtcState"]
