@@ -40,10 +40,17 @@ state between frames and hands the records over. Integer only, C semantics
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 from firmware.law.adaptive import adaptive_reset, adaptive_step
-from firmware.law.adaptive_structs import AdaptiveInputs, AdaptiveOutputs, FtcInputs
+from firmware.law.adaptive_structs import (
+    AdaptiveInputs,
+    AdaptiveOutputs,
+    AdaptiveState,
+    FtcInputs,
+    FtcState,
+)
 from firmware.law.ftc import (
     CH_NONE,
     SATURATED_FLAGS,
@@ -77,6 +84,10 @@ class Ftc:
         """The last frame's inputs (for the debugger hook and tests)."""
         self.fs = ftc_reset()
         """The glue's carried state (``FtcState``: last rates, switches, status)."""
+        self.hook: Callable[[FtcInputs, FtcState, AdaptiveState, Any], None] | None = None
+        """Called each frame before the glue runs, with its inputs, the glue's and the unit's
+        states and the law state it will publish into (records replayed on simavr by
+        ``emulator.testbed.avr.ftc_equiv --flight``); None: no call."""
 
     @property
     def serial_on(self) -> bool:
@@ -133,27 +144,27 @@ class Ftc:
         for the R/C switch (default: signal lost, the switch holds).
         """
         ch, rc_ok, stick = rc
-        inp, self.fs = ftc_frame(
-            FtcInputs(
-                gyro[0],
-                gyro[1],
-                gyro[2],
-                acc_z,
-                law_out.flags,
-                law_out.w2_q4_1,
-                law_out.w2_q4_2,
-                law_out.w2_q4_3,
-                law_out.w2_q4_4,
-                law_out.w2_q4_5,
-                law_out.w2_q4_6,
-                1 if armed else 0,
-                1 if in_air else 0,
-                1 if rc_ok else 0,
-                ch,
-                stick,
-            ),
-            self.fs,
+        fin = FtcInputs(
+            gyro[0],
+            gyro[1],
+            gyro[2],
+            acc_z,
+            law_out.flags,
+            law_out.w2_q4_1,
+            law_out.w2_q4_2,
+            law_out.w2_q4_3,
+            law_out.w2_q4_4,
+            law_out.w2_q4_5,
+            law_out.w2_q4_6,
+            1 if armed else 0,
+            1 if in_air else 0,
+            1 if rc_ok else 0,
+            ch,
+            stick,
         )
+        if self.hook is not None:
+            self.hook(fin, self.fs, self.state, law_state)
+        inp, self.fs = ftc_frame(fin, self.fs)
         out, self.state = adaptive_step(inp, self.state)
         self.inputs = inp
         self.out = out

@@ -14,7 +14,8 @@ from emulator.testbed.rig import Rig
 from firmware import eeprom
 from firmware import law_constants as LC
 from firmware.ftc import STATE_ENABLED, STATE_RC_ON, STATE_SERIAL_ON, Ftc
-from firmware.law.adaptive import AFLAG_ADAPTED
+from firmware.law.adaptive import AFLAG_ADAPTED, adaptive_reset, adaptive_step
+from firmware.law.ftc import ftc_frame, ftc_publish, ftc_reset
 from firmware.law.step import MIX_FIELDS, law_reset
 from firmware.law.structs import LawOutputs
 from firmware.main import BuildOptions
@@ -99,6 +100,31 @@ def test_rc_switch_follows_its_channel_and_holds_while_rc_is_lost():
     assert not ftc.rc_on  # held while the signal is lost
     ftc.rc_switch(st, True, 1000)
     assert ftc.rc_on
+
+
+def test_ftc_step_is_the_pure_glue_around_the_unit():
+    """``Ftc.step`` is ``ftc_frame``, ``adaptive_step``, ``ftc_publish`` on the records it
+    hands its hook (the functions ``firmware/avr/ftc.c`` is proved against on simavr,
+    tests/test_ftc_equiv.py), the R/C switch inside the frame."""
+    ftc = Ftc()
+    seen = []
+    ftc.hook = lambda *recs: seen.append(tuple(r.copy() for r in recs))
+    fs, ada_st, st = ftc_reset(), adaptive_reset(), law_reset()
+    for n in range(48):
+        rc = (5, n % 7 != 0, 480 + n)  # crosses 500 at n = 21; the signal drops now and then
+        flags = 2 if n % 5 == 0 else 0
+        new = ftc.step(
+            (40 * (n & 1), -20 * n, 3), 300 - n, _hover_out(flags), st, n > 2, n > 10, rc
+        )
+        inp, fs0, ada0, ls0 = seen[-1]
+        assert (fs0, ada0, ls0) == (fs, ada_st, st)
+        assert (inp.ch_adaptive, inp.rc_ok, inp.stick) == (5, int(n % 7 != 0), 480 + n)
+        ada_in, fs = ftc_frame(inp, fs)
+        out, ada_st = adaptive_step(ada_in, ada_st)
+        assert (ftc.inputs, ftc.out, ftc.fs, ftc.state) == (ada_in, out, fs, ada_st)
+        assert new == ftc_publish(out, st)
+        st = new
+    assert ftc.rc_on and ftc.status & STATE_RC_ON
 
 
 # --- settings v2 -----------------------------------------------------------------------

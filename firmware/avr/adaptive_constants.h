@@ -108,4 +108,40 @@ typedef struct {
     uint8_t clip;
 } __attribute__((packed)) adaptive_state_t;
 
+/* The FlightCtrl glue (firmware/law/ftc.py, C twin ftc.c): FTC_<NAME> is its <NAME>. */
+#define FTC_SWITCH_THRESHOLD (500)
+#define FTC_CH_NONE (255)
+#define FTC_SATURATED_FLAGS (7)
+#define FTC_RATE_DIFF_SHIFT (3)
+#define FTC_STATE_FLYING (1)
+#define FTC_STATE_ENABLED (2)
+#define FTC_STATE_SERIAL_ON (4)
+#define FTC_STATE_RC_ON (8)
+#define FTC_STATE_ARMED (16)
+#define FTC_STATE_IN_AIR (32)
+#define FTC_STATE_SATURATED (64)
+
+typedef struct {
+    int16_t gyro_roll;
+    int16_t gyro_pitch;
+    int16_t gyro_yaw;
+    int16_t acc_z;
+    uint8_t law_flags;
+    int32_t w2_q4[6];
+    uint8_t armed;
+    uint8_t in_air;
+    uint8_t rc_ok;
+    uint8_t ch_adaptive;
+    int16_t stick;
+} __attribute__((packed)) ftc_inputs_t;
+
+typedef struct {
+    int16_t rate_p_q12;
+    int16_t rate_q_q12;
+    int16_t rate_r_q12;
+    uint8_t serial_on;
+    uint8_t rc_on;
+    uint8_t status;
+} __attribute__((packed)) ftc_state_t;
+
 #endif /* ADAPTIVE_CONSTANTS_H */

@@ -42,6 +42,7 @@
 
 #if HARNESS_HAVE_LAW
 #include "adaptive.h"
+#include "ftc.h"
 #include "law.h"
 #endif
 
@@ -248,6 +249,54 @@ static uint8_t adaptive_run(void)
 	put_u32(cycles);
 	return HS_OK;
 }
+
+/* the FlightCtrl glue (ftc.c) and the whole adaptive part of step 6 */
+static ftc_inputs_t ftc_in;
+static ftc_state_t ftc_st;
+
+static uint8_t ftc_frame_run(void)
+{
+	timer_start();
+	ftc_frame(&ftc_in, &ftc_st, &ada_in);
+	uint32_t cycles = timer_stop();
+	put_bytes(&ada_in, (uint16_t)sizeof(ada_in));
+	put_bytes(&ftc_st, (uint16_t)sizeof(ftc_st));
+	put_u32(cycles);
+	return HS_OK;
+}
+
+static uint8_t ftc_publish_run(void)
+{
+	timer_start();
+	ftc_publish(&ada_out, &law_state);
+	uint32_t cycles = timer_stop();
+	put_bytes(&law_state, (uint16_t)sizeof(law_state));
+	put_u32(cycles);
+	return HS_OK;
+}
+
+/* step 6's adaptive part as the firmware runs it, on the kept glue and unit states */
+static uint8_t ftc_pipeline_run(void)
+{
+	timer_start();
+	ftc_frame(&ftc_in, &ftc_st, &ada_in);
+	uint32_t c_frame = timer_stop();
+	timer_start();
+	adaptive_step(&ada_in, &ada_state, &ada_out);
+	uint32_t c_unit = timer_stop();
+	timer_start();
+	ftc_publish(&ada_out, &law_state);
+	uint32_t c_publish = timer_stop();
+	put_bytes(&ada_in, (uint16_t)sizeof(ada_in));
+	put_bytes(&ada_out, (uint16_t)sizeof(ada_out));
+	put_bytes(&law_state, (uint16_t)sizeof(law_state));
+	put_bytes(&ftc_st, (uint16_t)sizeof(ftc_st));
+	put_bytes(&ada_state, (uint16_t)sizeof(ada_state));
+	put_u32(c_frame);
+	put_u32(c_unit);
+	put_u32(c_publish);
+	return HS_OK;
+}
 #endif
 
 /* ---- MK codec ---------------------------------------------------------- */
@@ -282,6 +331,16 @@ static void put_counters(const mk_counters_t *c)
  * 'A'  inputs, state   -> adaptive outputs, new state, u32 cycles (kept)
  * 'B'  inputs          -> adaptive outputs, new state, u32 cycles (kept state)
  * 'Q'  u32 v           -> u16 r, u8 e, u32 cycles of adaptive_recip_norm(v)
+ * 'g'  glue info       -> u16 sizeof ftc_inputs_t, ftc_state_t, adaptive_inputs_t,
+ *                         adaptive_outputs_t, adaptive_state_t, law_state_t
+ * 'G'  ftc inputs, ftc state -> adaptive inputs, new ftc state, u32 cycles of
+ *                         ftc_frame (the ftc state is kept)
+ * 'K'  ftc inputs      -> the same from the kept ftc state
+ * 'P'  adaptive outputs, law state -> law state, u32 cycles of ftc_publish
+ * 'w'  ftc state, adaptive state -> nothing (both kept for 'W')
+ * 'W'  ftc inputs, law state -> adaptive inputs, adaptive outputs, law state,
+ *                         ftc state, adaptive state, u32 cycles of ftc_frame,
+ *                         adaptive_step, ftc_publish (the states are kept)
  * 'E'  u8 addr, u8 cmd, u8 checksum, payload
  *                      -> u32 cycles, frame bytes (HS_BAD_ARGUMENT if rejected)
  * 'R'  u8 checksum, u16 max_frame_bytes -> nothing (decoder reset, counters 0)
@@ -381,6 +440,43 @@ static uint8_t handle_request(uint8_t kind, uint16_t len)
 		put_u32(cycles);
 		return HS_OK;
 	}
+	case 'g':
+		put_u16((uint16_t)sizeof(ftc_inputs_t));
+		put_u16((uint16_t)sizeof(ftc_state_t));
+		put_u16((uint16_t)sizeof(adaptive_inputs_t));
+		put_u16((uint16_t)sizeof(adaptive_outputs_t));
+		put_u16((uint16_t)sizeof(adaptive_state_t));
+		put_u16((uint16_t)sizeof(law_state_t));
+		return HS_OK;
+	case 'G':
+		if (len != sizeof(ftc_inputs_t) + sizeof(ftc_state_t))
+			return HS_BAD_LENGTH;
+		memcpy(&ftc_in, req, sizeof(ftc_inputs_t));
+		memcpy(&ftc_st, req + sizeof(ftc_inputs_t), sizeof(ftc_state_t));
+		return ftc_frame_run();
+	case 'K':
+		if (len != sizeof(ftc_inputs_t))
+			return HS_BAD_LENGTH;
+		memcpy(&ftc_in, req, sizeof(ftc_inputs_t));
+		return ftc_frame_run();
+	case 'P':
+		if (len != sizeof(adaptive_outputs_t) + sizeof(law_state_t))
+			return HS_BAD_LENGTH;
+		memcpy(&ada_out, req, sizeof(adaptive_outputs_t));
+		memcpy(&law_state, req + sizeof(adaptive_outputs_t), sizeof(law_state_t));
+		return ftc_publish_run();
+	case 'w':
+		if (len != sizeof(ftc_state_t) + sizeof(adaptive_state_t))
+			return HS_BAD_LENGTH;
+		memcpy(&ftc_st, req, sizeof(ftc_state_t));
+		memcpy(&ada_state, req + sizeof(ftc_state_t), sizeof(adaptive_state_t));
+		return HS_OK;
+	case 'W':
+		if (len != sizeof(ftc_inputs_t) + sizeof(law_state_t))
+			return HS_BAD_LENGTH;
+		memcpy(&ftc_in, req, sizeof(ftc_inputs_t));
+		memcpy(&law_state, req + sizeof(ftc_inputs_t), sizeof(law_state_t));
+		return ftc_pipeline_run();
 #else
 	case 'L':
 	case 'C':
@@ -388,6 +484,12 @@ static uint8_t handle_request(uint8_t kind, uint16_t len)
 	case 'A':
 	case 'B':
 	case 'Q':
+	case 'g':
+	case 'G':
+	case 'K':
+	case 'P':
+	case 'w':
+	case 'W':
 		return HS_NO_LAW;
 #endif
 	case 'E': {

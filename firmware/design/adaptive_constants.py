@@ -8,7 +8,9 @@ One source of truth: every number comes from ``AdaptiveParams``
 generated ``firmware/law_constants.py``, whose mixer the adaptive one replaces).
 This writes ``firmware/adaptive_constants.py`` (the Python firmware's) and
 ``firmware/avr/adaptive_constants.h`` (the C twin's: the same values as ``#define``,
-the tables as ``<NAME>_INIT`` and the three records as packed structs)::
+the tables as ``<NAME>_INIT`` and the three records as packed structs, plus the
+records and constants of the FlightCtrl glue ``firmware/law/ftc.py``, whose C twin is
+``firmware/avr/ftc.c``: ``FTC_<NAME>`` = ``firmware.law.ftc.<NAME>``)::
 
     python3 -m firmware.design.adaptive_constants          # write both files
     python3 -m firmware.design.adaptive_constants --check  # exit 1 if either is stale
@@ -39,7 +41,14 @@ from firmware import law_constants as LC
 from firmware.design.adaptive import DEFAULT, AdaptiveParams
 from firmware.design.physical import FRAME_HZ, Physical, gather
 from firmware.design.quantise import Constant
-from firmware.law.adaptive_structs import AdaptiveInputs, AdaptiveOutputs, AdaptiveState
+from firmware.law import ftc as ftc_glue
+from firmware.law.adaptive_structs import (
+    AdaptiveInputs,
+    AdaptiveOutputs,
+    AdaptiveState,
+    FtcInputs,
+    FtcState,
+)
 
 FIRMWARE_DIR = Path(__file__).resolve().parent.parent
 DEFAULT_PY = FIRMWARE_DIR / "adaptive_constants.py"
@@ -303,6 +312,22 @@ def _struct_c(name: str, fields: Sequence[tuple[str, str]]) -> list[str]:
     return out
 
 
+FTC_CONSTANTS = (
+    "SWITCH_THRESHOLD",
+    "CH_NONE",
+    "SATURATED_FLAGS",
+    "RATE_DIFF_SHIFT",
+    "STATE_FLYING",
+    "STATE_ENABLED",
+    "STATE_SERIAL_ON",
+    "STATE_RC_ON",
+    "STATE_ARMED",
+    "STATE_IN_AIR",
+    "STATE_SATURATED",
+)
+"""Constants of ``firmware.law.ftc`` the header carries as ``FTC_<NAME>`` (defined there once)."""
+
+
 def c_header(consts: Sequence[Constant]) -> str:
     """The text of ``firmware/avr/adaptive_constants.h``."""
     out = [
@@ -328,6 +353,14 @@ def c_header(consts: Sequence[Constant]) -> str:
     out += _struct_c("adaptive_inputs", AdaptiveInputs.FIELDS)
     out += _struct_c("adaptive_outputs", AdaptiveOutputs.FIELDS)
     out += _struct_c("adaptive_state", AdaptiveState.FIELDS)
+    out.append(
+        "/* The FlightCtrl glue (firmware/law/ftc.py, C twin ftc.c): FTC_<NAME> is its <NAME>. */"
+    )
+    for name in FTC_CONSTANTS:
+        out.append(f"#define FTC_{name} ({getattr(ftc_glue, name)})")
+    out.append("")
+    out += _struct_c("ftc_inputs", FtcInputs.FIELDS)
+    out += _struct_c("ftc_state", FtcState.FIELDS)
     out.append("#endif /* ADAPTIVE_CONSTANTS_H */")
     return "\n".join(out) + "\n"
 

@@ -43,9 +43,10 @@ CODEC_SOURCES = ("harness.c", "mk_codec.c", "handlers.c")
 """Always linked: the harness, the MK codec and the handlers' C twins (handlers.c)."""
 LAW_SOURCES = ("law.c",)
 LAW_CONSTANTS_HEADER = "law_constants.h"
-ADAPTIVE_SOURCES = ("adaptive.c",)
-"""The adaptive law of chapter 3 (firmware/law/adaptive.py's twin), linked with the law."""
-ADAPTIVE_HEADERS = ("adaptive.h", "adaptive_constants.h")
+ADAPTIVE_SOURCES = ("adaptive.c", "ftc.c")
+"""The adaptive law of chapter 3 (firmware/law/adaptive.py's twin) and its FlightCtrl glue
+(firmware/law/ftc.py's twin), linked with the law."""
+ADAPTIVE_HEADERS = ("adaptive.h", "adaptive_constants.h", "ftc.h")
 
 
 def avr_source_dir() -> Path:
@@ -159,7 +160,8 @@ def build_harness(
 
     ``with_law`` links the C law in (``law.c``, with the record layouts and
     constants of the generated ``law_constants.h``) and the adaptive law
-    (``adaptive.c``, ``adaptive_constants.h``; harness requests 'a', 'A', 'B', 'Q'). ``constant_overrides``
+    (``adaptive.c``, ``adaptive_constants.h``; harness requests 'a', 'A', 'B', 'Q') with
+    its FlightCtrl glue (``ftc.c``; requests 'g', 'G', 'P'). ``constant_overrides``
     builds a variant with those ``law_constants.h`` values replaced (for the
     test that an altered constant is caught). Sources are staged into the
     build directory, so a patched header never touches the tree.

@@ -1,0 +1,114 @@
+"""The FlightCtrl glue's C twin on simavr computes the Python's bits, and what it costs.
+
+``firmware/law/ftc.py`` (what ``firmware/ftc.py`` runs in the emulated firmware) against
+``firmware/avr/ftc.c``: 3,000 random frames over the full C ranges, the edge set (the R/C
+switch at 499/500/501, channel none 255, every flags byte under every gate, each gate
+alone, extreme ring sums and rate differences, the commands at their limits), 300
+mixer copies, and two synthetic flights through glue, unit and copy with the states
+carried on the AVR. Needs avr-gcc and simavr; without them the tests FAIL (not skip),
+as every flash-equivalence test here (docs/flash_equivalence.md). A flown scenario is
+replayed by ``python3 -m emulator.testbed.avr.ftc_equiv --flight NAME`` and by the slow
+test below (``HEXAMAC_FTC_FLIGHT=1``).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator
+
+import pytest
+
+from emulator.testbed.avr import ftc_equiv as fe
+from emulator.testbed.avr.build import build_harness
+from emulator.testbed.avr.runner import AvrHarness
+from emulator.testbed.avr.toolchain import ToolchainError
+from firmware.law import ftc as glue
+
+pytestmark = pytest.mark.avr
+
+GLUE_CEILING_CYCLES = 1_030
+"""Ratchet on ``ftc_frame`` + ``ftc_publish``, worst of each: measured 813 + 210 = 1,023
+over 104,590 frames (docs/control.md, "The glue's C twin"); a change that makes the glue
+dearer fails here."""
+
+
+def _elf(**kw):
+    try:
+        return build_harness(with_law=True, **kw)
+    except ToolchainError as exc:
+        pytest.fail(f"flash-equivalence toolchain unavailable: {exc}", pytrace=False)
+
+
+@pytest.fixture(scope="module")
+def avr() -> Iterator[AvrHarness]:
+    with AvrHarness(_elf()) as h:
+        yield h
+
+
+@pytest.fixture(scope="module")
+def ci_report(avr) -> fe.Report:
+    return fe.run_all(avr, 3_000, seed=1, n_publish=300)
+
+
+def test_random_edge_publish_and_scripted_vectors_match_bit_for_bit(ci_report):
+    assert ci_report.vectors["frame"] > 7_000
+    assert ci_report.vectors["publish"] == 301
+    assert ci_report.vectors["pipeline"] == 1_024
+    assert ci_report.mismatches == [], ci_report.first_detail
+
+
+def test_the_vectors_set_and_clear_every_status_bit(ci_report):
+    bits = (
+        glue.STATE_ENABLED,
+        glue.STATE_SERIAL_ON,
+        glue.STATE_RC_ON,
+        glue.STATE_ARMED,
+        glue.STATE_IN_AIR,
+        glue.STATE_SATURATED,
+    )
+    for bit in bits:
+        assert any(s & bit for s in ci_report.status_seen), bit
+        assert any(not s & bit for s in ci_report.status_seen), bit
+
+
+def test_the_edge_set_puts_the_switch_at_its_threshold():
+    """499 and 500 are off, 501 on, on a live channel with the signal good; 255 is always on."""
+    on = {}
+    for c in fe.edge_frame_cases():
+        i = c.inp
+        if not c.source.startswith("switch") or i.rc_ok != 1:
+            continue
+        if i.stick in (499, 500, 501) and c.st.serial_on == 1:
+            _, st = glue.ftc_frame(i, c.st)
+            on.setdefault((i.ch_adaptive, i.stick), set()).add(st.rc_on)
+    assert on[(0, 499)] == on[(0, 500)] == {0} and on[(0, 501)] == {1}
+    assert on[(glue.CH_NONE, 499)] == {1}
+
+
+def test_glue_worst_cycles_stay_below_their_measured_ceiling(ci_report):
+    worst = ci_report.worst["frame"] + ci_report.worst["publish"]
+    assert worst <= GLUE_CEILING_CYCLES, fe.format_report(ci_report)
+    assert ci_report.worst["pipeline glue (frame + publish)"] <= GLUE_CEILING_CYCLES
+
+
+def test_an_altered_gyro_scale_in_the_c_glue_is_caught():
+    """The comparison can fail: the glue built with GYRO_TO_RATE_Q12 one LSB off differs."""
+    from firmware import law_constants as LC
+
+    elf = _elf(constant_overrides={"GYRO_TO_RATE_Q12": LC.GYRO_TO_RATE_Q12 + 1})
+    with AvrHarness(elf) as h:
+        rep = fe.compare_frames(h, fe.edge_frame_cases(), fe.Report())
+    assert rep.mismatches and "pdot_q8" in rep.first_detail
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(
+    not os.environ.get("HEXAMAC_FTC_FLIGHT"),
+    reason="about a minute: set HEXAMAC_FTC_FLIGHT=1, or run "
+    "python3 -m emulator.testbed.avr.ftc_equiv --flight fail-prop1-adaptive",
+)
+def test_a_flown_adaptive_trial_replays_bit_for_bit(avr):
+    run = fe.flight_run("fail-prop1-adaptive", 2.0)
+    rep = fe.compare_pipeline(avr, run, fe.Report())
+    assert rep.vectors["pipeline"] > 500
+    assert rep.mismatches == [], rep.first_detail
