@@ -126,14 +126,21 @@ COST_STEP5_ESTIMATE = _measured.COST_STEP5_ESTIMATE
 """Step 5: 0, measured together with step 6 in one law_step call (measured)."""
 COST_STEP6_LAW = _measured.COST_STEP6_LAW
 """Steps 5 and 6: the worst law_step over the fixed vector set (measured)."""
-COST_STEP6_ADAPTIVE = 7845 + 400
+FTC_GLUE_CYCLES = 813 + 210
+"""The FlightCtrl glue around the adaptive unit (``firmware/law/ftc.py``, C twin
+``firmware/avr/ftc.c``): ``ftc_frame``'s worst on simavr (813 cycles: R/C switch,
+measured rates, command, gates, status) plus ``ftc_publish``'s (210: the 24-entry mixer
+copy), over 104,590 frames (2026-12-18, docs/flash_equivalence.md "The FlightCtrl
+glue"); ``tests/test_ftc_equiv.py`` fails if the glue costs more. Until then an
+estimate of 400."""
+COST_STEP6_ADAPTIVE = 7845 + FTC_GLUE_CYCLES
 """Step 6, the adaptive law when it flies (``ada_controller`` 1): ``adaptive_step``'s worst
 frame on simavr (adaptive.c with the 4-slot schedule, docs/control.md "C twin and cost on
-simavr": 7,845 cycles, mixer stage 4) plus an estimate of 400 for the measured-rate
-pipeline, the gates and the 24-entry mixer copy of ``firmware/ftc.py`` (not measured)."""
-COST_STEP6_ADAPTIVE_DISARMED = 2623 + 400
+simavr": 7,845 cycles, mixer stage 4) plus the glue's ``FTC_GLUE_CYCLES``; both measured,
+copied here by hand (they are not in the generated ``cycle_costs_measured``)."""
+COST_STEP6_ADAPTIVE_DISARMED = 2623 + FTC_GLUE_CYCLES
 """Step 6, the adaptive law while disarmed (it resets): the unit's simavr cost of that
-path (2,623 cycles, the same table) plus the same 400 for ``firmware/ftc.py``."""
+path (2,623 cycles, the same table) plus the glue's ``FTC_GLUE_CYCLES`` (it runs the same)."""
 COST_STEP56_INHIBITED = 150
 """Steps 5 and 6 while no control law is linked in (setpoints held at 0)."""
 COST_STEP7_TWI_START = _measured.COST_STEP7_TWI_START
@@ -171,4 +178,5 @@ ESTIMATED_COSTS: tuple[str, ...] = (
     "COST_STEP6_ADAPTIVE",
     "COST_STEP6_ADAPTIVE_DISARMED",
 )
-"""The figures above that are hand estimates, not measurements (docs/firmware.md says why)."""
+"""The figures above that are hand estimates, or (the two adaptive ones) measurements copied
+by hand rather than generated into ``cycle_costs_measured`` (docs/firmware.md says why)."""

@@ -22,14 +22,10 @@ from emulator.testbed.avr import ftc_equiv as fe
 from emulator.testbed.avr.build import build_harness
 from emulator.testbed.avr.runner import AvrHarness
 from emulator.testbed.avr.toolchain import ToolchainError
+from firmware import costs as fw_costs
 from firmware.law import ftc as glue
 
 pytestmark = pytest.mark.avr
-
-GLUE_CEILING_CYCLES = 1_030
-"""Ratchet on ``ftc_frame`` + ``ftc_publish``, worst of each: measured 813 + 210 = 1,023
-over 104,590 frames (docs/control.md, "The glue's C twin"); a change that makes the glue
-dearer fails here."""
 
 
 def _elf(**kw):
@@ -85,10 +81,13 @@ def test_the_edge_set_puts_the_switch_at_its_threshold():
     assert on[(glue.CH_NONE, 499)] == {1}
 
 
-def test_glue_worst_cycles_stay_below_their_measured_ceiling(ci_report):
+def test_the_firmware_charges_at_least_what_the_glue_costs_on_simavr(ci_report):
+    """``firmware.costs.FTC_GLUE_CYCLES`` (measured 813 + 210 over 104,590 frames) covers the
+    CI vectors' worst; a change that makes the glue dearer fails here until it is re-measured."""
+    charged = fw_costs.FTC_GLUE_CYCLES
     worst = ci_report.worst["frame"] + ci_report.worst["publish"]
-    assert worst <= GLUE_CEILING_CYCLES, fe.format_report(ci_report)
-    assert ci_report.worst["pipeline glue (frame + publish)"] <= GLUE_CEILING_CYCLES
+    assert worst <= charged, fe.format_report(ci_report)
+    assert ci_report.worst["pipeline glue (frame + publish)"] <= charged
 
 
 def test_an_altered_gyro_scale_in_the_c_glue_is_caught():
