@@ -144,3 +144,101 @@ def test_sensor_scales_match_the_thesis_resolutions():
     assert tilt == pytest.approx(0.00488, rel=0.01)
     m_per_count = law_constants.BARO_TO_MM / 2**law_constants.BARO_TO_MM_SHIFT * 12 / 1000
     assert m_per_count == pytest.approx(0.18, rel=0.01)
+
+
+# ---------------------------------------------------------------- the thesis law (issue 18)
+
+THESIS_ONLY_DIFFERENT = {
+    # which law and its two switches (the thesis's baseline)
+    "LAW_ID",
+    "BIAS_FEEDFORWARD",
+    "TILT_COMPENSATION",
+    # eq. 2.35 limits from the gains (k_u / k_x, k_zdot / k_z) and the integrator clamps,
+    # which are set as the largest command each integrator may give (divided by k_i)
+    "TRANSIT_XY_TO_ELIM",
+    "TRANSIT_Z_TO_ELIM",
+    "INT_MAX_ROLL_Q19",
+    "INT_MAX_PITCH_Q19",
+    "INT_MAX_YAW_Q19",
+    "INT_MAX_POS_Q7",
+    "INT_MAX_Z_Q7",
+}
+"""Besides the feedback gains, the only constants the thesis law may have its own value of."""
+
+FEEDBACK_GAINS = {
+    # constant prefix: (TABLE_GAINS axis, per-gain unit factor of quantise.py)
+    "ROLL": ("roll", ("ACC", "RATE", "ANGLE", "INT")),
+    "PITCH": ("pitch", ("ACC", "RATE", "ANGLE", "INT")),
+    "YAW": ("yaw", ("ACC", "RATE", "ANGLE", "INT")),
+    "EAST": ("roll_pos", ("ACC", "RATE", "ANGLE", "VEL", "POS", "INT")),
+    "NORTH": ("pitch_pos", ("ACC", "RATE", "ANGLE", "VEL", "POS", "INT")),
+    "ALT": ("alt", ("VEL", "POS", "INT")),
+}
+
+
+def _unit(prefix: str, term: str) -> float:
+    """quantise.py's factor from a gain in SI units to its constant: Q8 command per Q8
+    acceleration, per Q12 rate / angle / attitude integral, or per mm, mm/s, mm s."""
+    if term == "ACC":
+        return 1.0
+    if term in ("RATE", "ANGLE") or prefix in ("ROLL", "PITCH", "YAW"):
+        return 2.0**8 / 2**12
+    return 2.0**8 / 1000.0
+
+
+def test_committed_thesis_constants_equal_a_fresh_generation():
+    fresh = emit.python_source(quantise(gains.design(law="thesis")), "thesis")
+    committed = (ROOT / "firmware" / "law_constants_thesis.py").read_text()
+    assert committed == fresh, "run: python3 -m firmware.design"
+
+
+@pytest.mark.parametrize("law", gains.LAWS)
+def test_committed_c_header_of_each_law_equals_a_fresh_generation(law):
+    fresh = emit.c_header(quantise(gains.design(law=law)), law)
+    assert design_cli.DEFAULT_H[law].read_text() == fresh, (
+        "run: python3 -m firmware.design --c-header"
+    )
+
+
+def test_thesis_gains_are_tables_6_1_and_6_2_as_printed():
+    from firmware import law_constants_thesis as T
+
+    checked = 0
+    for prefix, (axis, terms) in FEEDBACK_GAINS.items():
+        for i, term in enumerate(terms):
+            k = getattr(T, f"K_{prefix}_{term}") / 2 ** getattr(T, f"K_{prefix}_{term}_SHIFT")
+            table = gains.TABLE_GAINS[axis][i]
+            value = k / _unit(prefix, term)
+            # the printed magnitude, within the 14-bit quantiser's resolution
+            assert abs(abs(value) - table) <= table * 2**-13, f"K_{prefix}_{term}"
+            # the sign of the law's convention: negative only for north (udot = -g theta)
+            negative = prefix == "NORTH" and term in ("VEL", "POS", "INT")
+            assert (value < 0) == negative, f"K_{prefix}_{term}"
+            checked += 1
+    assert checked == sum(len(t) for t in gains.TABLE_GAINS.values())
+
+
+def test_thesis_law_differs_from_hexamac_only_in_gains_their_limits_and_the_switches():
+    from firmware import law_constants_thesis as T
+
+    hexamac = {k: v for k, v in vars(law_constants).items() if k.isupper()}
+    thesis = {k: v for k, v in vars(T).items() if k.isupper()}
+    assert set(hexamac) == set(thesis)
+    differ = {k for k in hexamac if hexamac[k] != thesis[k]}
+    gains_ = {k for k in differ if re.match(r"^K_[A-Z]+_[A-Z]+(_SHIFT)?$", k)}
+    assert differ - gains_ <= THESIS_ONLY_DIFFERENT
+    assert (law_constants.LAW_ID, T.LAW_ID) == (0, 1)
+    assert (law_constants.BIAS_FEEDFORWARD, law_constants.TILT_COMPENSATION) == (1, 1)
+    assert (T.BIAS_FEEDFORWARD, T.TILT_COMPENSATION) == (0, 0)
+
+
+def test_design_cli_check_detects_a_stale_thesis_file(tmp_path, capsys):
+    stale = tmp_path / "law_constants_thesis.py"
+    stale.write_text("X = 1\n")
+    assert design_cli.main(["--check", "--quiet", "--law", "thesis", "--out", str(stale)]) == 1
+    assert "stale" in capsys.readouterr().err
+
+
+def test_design_cli_refuses_one_output_path_for_both_laws(tmp_path, capsys):
+    assert design_cli.main(["--quiet", "--law", "all", "--out", str(tmp_path / "x.py")]) == 2
+    assert "--law" in capsys.readouterr().err

@@ -57,6 +57,18 @@ TABLE_GAINS: dict[str, tuple[float, ...]] = {
 }
 """Thesis tables 6.1 and 6.2 (magnitudes as printed)."""
 
+LAWS: tuple[str, ...] = ("hexamac", "thesis")
+"""The laws the design tool generates (``firmware/law_constants.py`` and
+``firmware/law_constants_thesis.py``, docs/control.md "Two laws"):
+
+* ``hexamac``: the discrete LQR at 128 Hz with the weights that reproduce the tables in
+  continuous time (``k_disc``), the yaw axis designed with the rotors' spin-up reaction,
+  plus the acceleration-bias feed-forward and the thrust-tilt compensation;
+* ``thesis``: tables 6.1 / 6.2 as printed (:func:`thesis_gains`), applied unchanged at
+  the 128 Hz frame, and the thesis's baseline: no bias feed-forward, no thrust-tilt
+  compensation (everything else, observers, limits and mixer, is shared).
+"""
+
 GAIN_NAMES: dict[str, tuple[str, ...]] = {
     "roll": ("k_pdot", "k_p", "k_phi", "k_phi_i"),
     "pitch": ("k_qdot", "k_q", "k_theta", "k_theta_i"),
@@ -159,6 +171,8 @@ class FloatDesign:
     """Continuous LQR on the lag-only model of the thesis (reproduces tables 6.1 / 6.2)."""
     k_cont: dict[str, np.ndarray] = field(default_factory=dict)
     k_disc: dict[str, np.ndarray] = field(default_factory=dict)
+    """The gains the law flies: the discrete LQR at 128 Hz (``hexamac``) or tables 6.1 /
+    6.2 as printed (``thesis``, :func:`thesis_gains`)."""
     poles: dict[str, np.ndarray] = field(default_factory=dict)
     att_a: np.ndarray = field(default_factory=lambda: np.zeros((2, 2)))
     att_b: np.ndarray = field(default_factory=lambda: np.zeros(2))
@@ -177,6 +191,13 @@ class FloatDesign:
     propeller i's effectiveness set to zero (eq. 3.42), i = 1..6."""
     omega_idle: float = 0.0
     omega_cmd_max: float = 0.0
+    law: str = "hexamac"
+    """Which of :data:`LAWS` ``k_disc`` and the two switches below are."""
+    bias_feedforward: bool = True
+    """Feed the observers' acceleration biases forward (the tilt that cancels the
+    horizontal bias, the vertical bias in the collective); not in the thesis."""
+    tilt_compensation: bool = True
+    """Divide the collective by cos(phi) cos(theta) (to first order); not in the thesis."""
 
     @property
     def g(self) -> float:
@@ -253,10 +274,32 @@ def _zoh(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return ad, bd
 
 
-def design(phys: Physical | None = None) -> FloatDesign:
-    """Run the whole float design on the plant parameters."""
+def thesis_gains(k_table_model: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Tables 6.1 / 6.2 as printed (``TABLE_GAINS``), each with the sign of the law's
+    feedback convention ``u = -K x``.
+
+    The tables print magnitudes. The sign of each gain is the sign of the continuous
+    LQR on the thesis's own lag-only model (``k_table_model``, which reproduces the
+    tables to 1 %): positive everywhere except k_u, k_x, k_x_i (north acceleration is
+    -g theta). No value is changed: the thesis law applies these gains unchanged at the
+    128 Hz frame. Yaw: k_rdot multiplies the yaw observer's acceleration state, the
+    rotor-torque part Y of rdot (docs/control.md), which is rdot on the thesis's model.
+    """
+    out: dict[str, np.ndarray] = {}
+    for axis, table in TABLE_GAINS.items():
+        sign = np.sign(k_table_model[axis])
+        if np.any(sign == 0):
+            raise ValueError(f"{axis}: a gain of the table model is zero; its sign is unknown")
+        out[axis] = sign * np.asarray(table, dtype=float)
+    return out
+
+
+def design(phys: Physical | None = None, law: str = "hexamac") -> FloatDesign:
+    """Run the whole float design on the plant parameters for one of :data:`LAWS`."""
+    if law not in LAWS:
+        raise ValueError(f"law must be one of {', '.join(LAWS)}, got {law!r}")
     phys = gather() if phys is None else phys
-    d = FloatDesign(phys=phys)
+    d = FloatDesign(phys=phys, law=law)
     for name, w in LQR_WEIGHTS.items():
         a, b = axis_model(name, phys)
         q = np.diag(w)
@@ -264,6 +307,12 @@ def design(phys: Physical | None = None) -> FloatDesign:
         d.k_cont[name] = _lqr_c(a, b, q)
         ad, bd = _zoh(a, b)
         d.k_disc[name] = _lqr_d(ad, bd, q * T_S, T_S)
+    if law == "thesis":
+        d.k_disc = thesis_gains(d.k_table_model)
+        d.bias_feedforward = False
+        d.tilt_compensation = False
+    for name in LQR_WEIGHTS:
+        ad, bd = _zoh(*axis_model(name, phys))
         d.poles[name] = np.log(np.linalg.eigvals(ad - bd @ d.k_disc[name][None, :])) / T_S
 
     # attitude observer: x = (pdot, p), u = pdot_cmd, y = gyro rate

@@ -99,6 +99,30 @@ def quantise(d: FloatDesign) -> list[Constant]:
     t = d.t_s
     b = _Builder()
     acc_scale = 2.0**Q_ACC
+    # ---------------------------------------------------------------- which law
+    b.int_(
+        "LAW_ID",
+        G.LAWS.index(d.law),
+        f"Which law these constants are: {d.law} ("
+        + ", ".join(f"{i} {n}" for i, n in enumerate(G.LAWS))
+        + "; the EEPROM setting 'law' selects by this number).",
+        "uint8_t",
+    )
+    b.int_(
+        "BIAS_FEEDFORWARD",
+        1 if d.bias_feedforward else 0,
+        "1: feed the observers' acceleration biases forward (the tilt that cancels the "
+        "horizontal bias in position mode, the vertical bias in the collective); "
+        "0: not (the thesis's baseline).",
+        "uint8_t",
+    )
+    b.int_(
+        "TILT_COMPENSATION",
+        1 if d.tilt_compensation else 0,
+        "1: collective x (1 + (phi^2 + theta^2) / 2) in altitude / position hold; "
+        "0: not (the thesis's baseline).",
+        "uint8_t",
+    )
     # ---------------------------------------------------------------- frame and sensors
     b.int_("FRAME_HZ", round(1 / t), "Law rate, Hz.", "uint8_t")
     b.factor(
