@@ -126,6 +126,18 @@ COST_STEP5_ESTIMATE = _measured.COST_STEP5_ESTIMATE
 """Step 5: 0, measured together with step 6 in one law_step call (measured)."""
 COST_STEP6_LAW = _measured.COST_STEP6_LAW
 """Steps 5 and 6: the worst law_step over the fixed vector set (measured)."""
+COST_STEP6_LAW_THESIS = _measured.COST_STEP6_LAW_THESIS
+"""Steps 5 and 6 when the thesis law flies (settings field ``law`` 1): its worst law_step
+over the same vector set, on its own build (measured)."""
+COST_STEP6_LAW_THESIS_PRINTED = _measured.COST_STEP6_LAW_THESIS_PRINTED
+"""Steps 5 and 6 when the thesis law as printed flies (settings field ``law`` 2), measured
+the same way."""
+LAW_STEP_COSTS: tuple[int, ...] = (
+    COST_STEP6_LAW,
+    COST_STEP6_LAW_THESIS,
+    COST_STEP6_LAW_THESIS_PRINTED,
+)
+"""Steps 5 and 6 by the law flying (``firmware.law.laws`` id)."""
 COST_STEP6_ADAPTIVE = 7845 + 400
 """Step 6, the adaptive law when it flies (``ada_controller`` 1): ``adaptive_step``'s worst
 frame on simavr (adaptive.c with the 4-slot schedule, docs/control.md "C twin and cost on

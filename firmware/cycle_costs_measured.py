@@ -176,3 +176,15 @@ COST_ISR_TIMER1_CAPT_SYNC_FRAME = (
 """TIMER1_CAPT, a sync gap completing a frame, indexed by channel count - 4 (4..16). CPU cycles."""
 HANDLER_CALL_RETURN_CYCLES = 8
 """icall + reti of the empty handler, removed from each figure. CPU cycles."""
+THESIS_LAW_STEP_CYCLES_MAX = 31219
+"""Worst law_step of the thesis law (law.c with its header) over the fixed set. CPU cycles."""
+THESIS_LAW_STEP_CYCLES_MEAN = 27023
+"""Mean law_step of the thesis law. CPU cycles."""
+COST_STEP6_LAW_THESIS = 31219
+"""Steps 5 and 6 together when the thesis law flies: THESIS_LAW_STEP_CYCLES_MAX. CPU cycles."""
+THESIS_PRINTED_LAW_STEP_CYCLES_MAX = 31422
+"""Worst law_step of the thesis-printed law (law.c with its header) over the fixed set. CPU cycles."""
+THESIS_PRINTED_LAW_STEP_CYCLES_MEAN = 27220
+"""Mean law_step of the thesis-printed law. CPU cycles."""
+COST_STEP6_LAW_THESIS_PRINTED = 31422
+"""Steps 5 and 6 together when the thesis-printed law flies: THESIS_PRINTED_LAW_STEP_CYCLES_MAX. CPU cycles."""

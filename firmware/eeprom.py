@@ -21,7 +21,7 @@ raised (log line, red LED, a hardware-error bit, three beeps).
 Versions: byte 2 of the image is the block's ``version``. A version-1 block
 (``protocol.messages.SettingsV1``, 23 bytes, written before the adaptive-law
 settings existed) with a good CRC and valid fields is migrated: its fields are
-kept, the adaptive fields take the build's factory values, a log line says so
+kept, the adaptive fields and ``law`` take the build's factory values, a log line says so
 (``settings v1 migrated to v2 ...``) and the version-2 image is written back.
 Any other version is refused with its number in the warning (factory defaults).
 
@@ -65,7 +65,9 @@ SETTINGS_FIELDS: tuple[str, ...] = tuple(
 V1_SIZE = SettingsV1.sizeof()
 V1_IMAGE_SIZE = 1 + V1_SIZE + 2
 V1_FIELDS: tuple[str, ...] = tuple(sc.name for sc in SettingsV1.subcons if sc.name is not None)
-ADAPTIVE_FIELDS: tuple[str, ...] = tuple(n for n in SETTINGS_FIELDS if n not in V1_FIELDS)
+ADAPTIVE_FIELDS: tuple[str, ...] = tuple(
+    n for n in SETTINGS_FIELDS if n not in V1_FIELDS and n != "law"
+)
 CH_NONE = 255
 """``ch_adaptive``: no adaptation switch on the receiver."""
 ADAPTIVE_COMPILED: dict[str, int] = {
@@ -83,6 +85,11 @@ CONTROLLER_ADAPTIVE = 1
 CONTROLLER_ADAPTIVE_FROZEN = 2
 """Build option ``BuildOptions.adaptive_factory``: the factory adaptive settings
 (baseline: ada_controller 0; adaptive: 1 with ada_enable 1; adaptive-frozen: 1 with 0)."""
+LAW_HEXAMAC = 0
+LAW_THESIS = 1
+LAW_THESIS_PRINTED = 2
+"""Settings field ``law`` and build option ``BuildOptions.law_factory``: which control law
+flies (``firmware.law.laws``: 0 hexamac, 1 thesis, 2 thesis-printed)."""
 FIELD_NONE = 255
 """``field`` value of an 'S' answer that names no field."""
 CHANNEL_FIELDS = ("ch_roll", "ch_pitch", "ch_yaw", "ch_throttle")
@@ -113,12 +120,14 @@ class Settings:
         return bytes(SETTINGS_LAYOUT.build(self.as_dict()))
 
 
-def defaults(factory: int = CONTROLLER_BASELINE) -> Settings:
+def defaults(factory: int = CONTROLLER_BASELINE, law: int = LAW_HEXAMAC) -> Settings:
     """The factory settings (``protocol.messages.SETTINGS_DEFAULTS``), with the adaptive
-    controller of the build option ``factory`` (``CONTROLLER_*``)."""
+    controller of the build option ``factory`` (``CONTROLLER_*``) and the control law of
+    the build option ``law`` (``LAW_*``)."""
     values = dict(SETTINGS_DEFAULTS)
     values["ada_controller"] = 0 if factory == CONTROLLER_BASELINE else 1
     values["ada_enable"] = 0 if factory == CONTROLLER_ADAPTIVE_FROZEN else 1
+    values["law"] = law
     return Settings(values)
 
 
@@ -188,50 +197,55 @@ class Eeprom:
     def busy(self) -> bool:
         return (self.mcu.EECR & bv(EEPE)) != 0
 
-    def load(self, factory: int = CONTROLLER_BASELINE) -> tuple[Settings, str, str, int]:
+    def load(
+        self, factory: int = CONTROLLER_BASELINE, law: int = LAW_HEXAMAC
+    ) -> tuple[Settings, str, str, int]:
         """Initialisation step 4: ``(settings, problem, migrated, cycles)``.
 
         ``problem`` is "" when the image is good (factory defaults of ``factory`` and
-        the reason otherwise); ``migrated`` is "" or the log line of a version-1 block
+        ``law`` and the reason otherwise); ``migrated`` is "" or the log line of a version-1 block
         migrated to version 2 (the caller logs it and writes the new image back).
         """
         raw = bytes(self.read_byte(a) for a in range(IMAGE_SIZE))
         cycles = IMAGE_SIZE * (costs.COST_EEPROM_READ_BYTE + costs.COST_CRC_BYTE)
         if raw[0] != EEPROM_MAGIC:
-            return defaults(factory), "no settings (blank or foreign EEPROM)", "", cycles
+            return defaults(factory, law), "no settings (blank or foreign EEPROM)", "", cycles
         version = raw[2]
         if version == 1:
-            return self._migrate_v1(raw[:V1_IMAGE_SIZE], factory, cycles)
+            return self._migrate_v1(raw[:V1_IMAGE_SIZE], factory, law, cycles)
         if version != SETTINGS_VERSION:
-            return defaults(factory), f"settings version {version} unknown", "", cycles
+            return defaults(factory, law), f"settings version {version} unknown", "", cycles
         stored = (raw[-2] << 8) | raw[-1]
         if crc16(raw[:-2]) != stored:
-            return defaults(factory), "settings CRC mismatch", "", cycles
+            return defaults(factory, law), "settings CRC mismatch", "", cycles
         try:
             values = parse_block(raw[1:-2])
         except MessageError:
-            return defaults(factory), "settings do not parse", "", cycles
+            return defaults(factory, law), "settings do not parse", "", cycles
         field, reason = validate(values)
         if field != FIELD_NONE:
-            return defaults(factory), f"settings invalid: {reason}", "", cycles
+            return defaults(factory, law), f"settings invalid: {reason}", "", cycles
         return Settings(values), "", "", cycles
 
-    def _migrate_v1(self, raw: bytes, factory: int, cycles: int) -> tuple[Settings, str, str, int]:
-        """A version-1 image: its fields plus the factory adaptive fields, or refused."""
+    def _migrate_v1(
+        self, raw: bytes, factory: int, law: int, cycles: int
+    ) -> tuple[Settings, str, str, int]:
+        """A version-1 image: its fields plus the factory adaptive fields and law (version
+        1's ``reserved`` byte is not kept), or refused."""
         stored = (raw[-2] << 8) | raw[-1]
         if crc16(raw[:-2]) != stored:
-            return defaults(factory), "settings (version 1) CRC mismatch", "", cycles
+            return defaults(factory, law), "settings (version 1) CRC mismatch", "", cycles
         try:
             c = SettingsV1.parse(bytes(raw[1:-2]))
         except Exception:  # construct raises several kinds
-            return defaults(factory), "settings (version 1) do not parse", "", cycles
-        values = defaults(factory).as_dict()
+            return defaults(factory, law), "settings (version 1) do not parse", "", cycles
+        values = defaults(factory, law).as_dict()
         for name in V1_FIELDS:
-            if name != "version":
+            if name not in ("version", "reserved"):
                 values[name] = int(c[name])
         field, reason = validate(values)
         if field != FIELD_NONE:
-            return defaults(factory), f"settings (version 1) invalid: {reason}", "", cycles
+            return defaults(factory, law), f"settings (version 1) invalid: {reason}", "", cycles
         s = Settings(values)
         line = (
             "settings v1 migrated to v2 (adaptive fields: factory values, "

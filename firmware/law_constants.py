@@ -11,7 +11,7 @@ what each constant means. Regenerate with ``python3 -m firmware.design``.
 from typing import Final
 
 LAW_ID: Final = 0
-"""Which law these constants are: hexamac (0 hexamac, 1 thesis; the EEPROM setting 'law' selects by this number)."""
+"""Which law these constants are: hexamac (0 hexamac, 1 thesis, 2 thesis-printed; the EEPROM setting 'law' selects by this number)."""
 BIAS_FEEDFORWARD: Final = 1
 """1: feed the observers' acceleration biases forward (the tilt that cancels the horizontal bias in position mode, the vertical bias in the collective); 0: not (the thesis's baseline)."""
 TILT_COMPENSATION: Final = 1

@@ -25,7 +25,10 @@ start, serial output; then CPU accounting: loop time (from ``TCNT3``), worst
 case, overruns (a tick that arrives while the loop still runs) and handler
 load (handler cycles in the last frame). Steps 5 and 6 call the control law
 ``firmware.law.law_step`` when it is linked in; without it the setpoints
-stay 0 (motors inhibited). When the settings say so (``ada_controller``),
+stay 0 (motors inhibited). Three laws are linked (``firmware.law.laws``): the
+settings field ``law`` picks the hexamac law (0), the thesis's (1) or the thesis's
+exactly as printed (2), at initialisation step 4 and on an accepted 's' (refused
+while the motors run). When the settings say so (``ada_controller``),
 step 6 then runs the chapter-3 adaptive law (``firmware.ftc``), whose mixer
 3.42 the next ``law_step`` flies; ``Firmware.adaptive_out`` holds its outputs.
 
@@ -71,6 +74,7 @@ from firmware.iom1284p import (
     bv,
 )
 from firmware.law import law_reset, law_step
+from firmware.law.laws import LAW_HEXAMAC, law_functions, law_name
 from firmware.law.structs import LawInputs
 from firmware.mk_serial import MkSerial, Request, VisionPose
 from firmware.modes import Modes
@@ -129,11 +133,15 @@ class BuildOptions:
     ``adaptive_factory``: the factory adaptive settings a blank or untrusted EEPROM
     gets (``firmware.eeprom.CONTROLLER_*``: 0 baseline, 1 adaptive, 2 adaptive with
     adaptation off); settings in EEPROM take precedence.
+    ``law_factory``: the factory setting ``law`` (``firmware.eeprom.LAW_*``: 0 hexamac,
+    1 thesis, 2 thesis-printed) of a blank or untrusted EEPROM; settings in EEPROM take
+    precedence.
     """
 
     extra_main_cycles: int = 0
     link_law: bool = True
     adaptive_factory: int = eeprom.CONTROLLER_BASELINE
+    law_factory: int = eeprom.LAW_HEXAMAC
 
 
 class Firmware:
@@ -151,7 +159,9 @@ class Firmware:
         self.modes = Modes(self.timing)
         self.indicators = Indicators(mcu)
         self.serial = MkSerial(self.uart, self.timing, self.modes, mcu.log)
-        self.settings: Settings = eeprom.defaults(self.options.adaptive_factory)
+        self.settings: Settings = eeprom.defaults(
+            self.options.adaptive_factory, self.options.law_factory
+        )
         self.ftc = Ftc()
         """The adaptive law (chapter 3) on the FlightCtrl: signals, gates, switches."""
         self.adaptive_out: Any = None
@@ -164,6 +174,10 @@ class Firmware:
         self.reset_cause = ""
         self.law_linked = bool(self.options.link_law)
         self.law_state: Any = law_reset() if self.law_linked else None
+        self.law_id: int = LAW_HEXAMAC
+        """The law flying (settings field ``law``, ``firmware.law.laws``)."""
+        self.other_law_step: Any = None
+        """``law_step`` of the law ``law_id`` selects when it is not hexamac (else None)."""
         self.law_out: Any = None
         self.law_hook: Any = None
         """Debugger hook (not firmware): ``fn(inputs, state, outputs, state_next)`` per law step."""
@@ -319,6 +333,15 @@ class Firmware:
     def apply_settings(self, s: Settings) -> None:
         self.settings = s
         self.ftc.apply_settings(s)
+        if s.law != self.law_id:
+            self.select_law(s.law)
+
+    def select_law(self, law_id: int) -> None:
+        """Fly law ``law_id`` from the next frame (both laws share the state's layout and
+        meaning, so the state carries over; only reached with the motors off)."""
+        self.law_id = law_id
+        self.other_law_step = None if law_id == LAW_HEXAMAC else law_functions(law_id)[0]
+        self.mcu.log(f"control law: {law_name(law_id)}")
 
     def ftc_payload(self) -> bytes:
         """FtcStatus ('F'): the adaptive law's estimates (``firmware.ftc.Ftc.telemetry``)."""
@@ -459,7 +482,9 @@ class Firmware:
         yield costs.COST_INIT_STEP
         # 4: settings
         self._step(4)
-        settings, problem, migrated, cycles = self.eeprom.load(self.options.adaptive_factory)
+        settings, problem, migrated, cycles = self.eeprom.load(
+            self.options.adaptive_factory, self.options.law_factory
+        )
         yield cycles
         self.apply_settings(settings)
         if problem:
@@ -742,7 +767,10 @@ class Firmware:
             transit_z_mm_s=self.transit_z_mm_s,
         )
         state = self.law_state
-        out, self.law_state = law_step(inputs, state)
+        if self.law_id == LAW_HEXAMAC:
+            out, self.law_state = law_step(inputs, state)
+        else:
+            out, self.law_state = self.other_law_step(inputs, state)
         self.law_out = out
         if self.law_hook is not None:
             self.law_hook(inputs, state, out, self.law_state)
@@ -778,7 +806,11 @@ class Firmware:
             self.setpoints = list(self.motor_test)
         else:
             self.setpoints = [0] * 6
-        return costs.COST_STEP5_ESTIMATE + costs.COST_STEP6_LAW + ada_cost
+        if self.law_id == LAW_HEXAMAC:
+            law_cost = costs.COST_STEP6_LAW
+        else:
+            law_cost = costs.LAW_STEP_COSTS[self.law_id]
+        return costs.COST_STEP5_ESTIMATE + law_cost + ada_cost
 
     def _twi_step(self, busy: bool) -> None:
         """Step 7: report the last round, then start the next (setpoints or a parameter write).

@@ -223,7 +223,8 @@ EEPROM written before the adaptive settings holds. The FlightCtrl migrates it to
 at boot (``firmware.eeprom``)."""
 
 Settings = Struct(
-    *_SETTINGS_V1_FIELDS,
+    *_SETTINGS_V1_FIELDS[:-1],
+    "law" / Int8ul,  # version 1's "reserved" byte (always 0 there: hexamac)
     "ada_controller" / Int8ul,
     "ada_enable" / Int8ul,
     "ch_adaptive" / Int8ul,
@@ -240,7 +241,10 @@ motor_idle_setpoint / motor_max_setpoint: BL-Ctrl setpoint while running (0..255
 failsafe_timeout_ms: R/C silence before the failsafe; failsafe_throttle: throttle
 (0..1000) the failsafe descends with; low_battery_mv_per_cell: warning threshold;
 stick_angle_cdeg: tilt at full roll/pitch stick (0.01 deg); stick_yaw_rate_cdeg_s:
-yaw rate at full yaw stick; debug_checksum 0 mk, 1 crc16 (reserved for later); reserved 0.
+yaw rate at full yaw stick; debug_checksum 0 mk, 1 crc16 (reserved for later); law: the
+control law flown, 0 hexamac (128 Hz LQR redesign, bias feed-forward, tilt compensation), 1
+thesis (tables 6.1 / 6.2 with k_rdot 0, the thesis's baseline), 2 thesis-printed (the tables
+exactly as printed; its yaw loop limit-cycles on this plant); docs/control.md "Two laws".
 Adaptive law (chapter 3, docs/control.md): ada_controller 0 baseline mixer, 1 the adaptive
 law's mixer 3.42 flies; ada_enable 1 adaptation on at power-up, 0 frozen (estimates held);
 ch_adaptive: receiver channel of the adaptation switch (255 none); ada_gamma_q8: gamma,
@@ -268,7 +272,7 @@ SETTINGS_LIMITS: dict[str, tuple[int, int]] = {
     "stick_angle_cdeg": (500, 4500),
     "stick_yaw_rate_cdeg_s": (1000, 36000),
     "debug_checksum": (0, 0),
-    "reserved": (0, 0),
+    "law": (0, 2),
     "ada_controller": (0, 1),
     "ada_enable": (0, 1),
     "ch_adaptive": (0, 255),
@@ -298,7 +302,7 @@ SETTINGS_DEFAULTS: dict[str, int] = {
     "stick_angle_cdeg": 2500,
     "stick_yaw_rate_cdeg_s": 9000,
     "debug_checksum": 0,
-    "reserved": 0,
+    "law": 0,
     "ada_controller": 0,
     "ada_enable": 1,
     "ch_adaptive": 255,

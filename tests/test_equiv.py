@@ -261,8 +261,9 @@ def test_an_altered_c_constant_is_caught(law):
 
 
 def test_fcemu_equiv_json_reports_vectors_mismatches_and_cycles(capsys):
-    assert fcemu_main(["equiv", "--vectors", "200", "--no-edge", "--json"]) == 0
+    assert fcemu_main(["equiv", "--vectors", "200", "--no-edge", "--json", "--law", "hexamac"]) == 0
     rep = json.loads(capsys.readouterr().out)
+    assert rep["law"] == "hexamac"
     assert rep["vectors"] == 200 and rep["mismatches"] == 0
     assert 0 < rep["cycles_per_step"]["mean"] <= rep["cycles_per_step"]["max"]
     assert rep["frame_cycles"] == FRAME_CYCLES
@@ -294,3 +295,79 @@ def test_c_header_constants_equal_the_python_constants():
     assert not stale, (
         f"law_constants.h is stale for {stale[:5]}: run python3 -m firmware.design --c-header"
     )
+
+
+# ---------------------------------------------------------------- the thesis law (issue 18)
+
+
+@pytest.fixture(scope="module", params=["thesis", "thesis-printed"])
+def thesis_pair(request) -> Iterator[tuple[equiv.Law, AvrHarness]]:
+    """(the law, its AVR build) of each thesis law (firmware.law.laws)."""
+    from firmware.law.laws import LAW_NAMES, law_module_for
+
+    law = equiv.Law(law_module_for(LAW_NAMES.index(request.param)))
+    with _harness(law=request.param) as h:
+        yield law, h
+
+
+@pytest.fixture(scope="module")
+def thesis_law() -> equiv.Law:
+    from firmware.law.laws import LAW_THESIS, law_module_for
+
+    return equiv.Law(law_module_for(LAW_THESIS))
+
+
+@pytest.fixture(scope="module")
+def thesis_avr() -> Iterator[AvrHarness]:
+    with _harness(law="thesis") as h:
+        yield h
+
+
+def test_thesis_law_random_and_edge_vectors_are_equivalent_on_its_own_build(thesis_pair):
+    law, avr = thesis_pair
+    cases = equiv.random_cases(law, 1500, seed=1) + equiv.edge_cases(law)
+    assert all(c.py_error is None for c in cases)
+    report = check(law, avr, cases)
+    assert report.cycles_max * BUDGET_FRACTION_DEN <= FRAME_CYCLES * BUDGET_FRACTION_NUM
+
+
+def test_thesis_law_scripted_flight_through_every_mode_is_equivalent(thesis_avr, thesis_law):
+    rows = scripted_flight(thesis_law)
+    state = thesis_law.reset()
+    cases = []
+    for i, r in enumerate(rows):
+        case = equiv.Case("scripted", i, thesis_law.Inputs(**r), state, carried=i > 0)
+        thesis_law.run(case)
+        cases.append(case)
+        state = case.py_state
+    assert {c.py_out.mode for c in cases} == {0, 1, 2, 3, 4}
+    check(thesis_law, thesis_avr, cases)
+
+
+def test_the_hexamac_build_is_not_equivalent_to_the_thesis_law(avr, thesis_law):
+    # the two builds really differ: the check of one law against the other's C fails
+    report = equiv.EquivReport(frame_cycles=FRAME_CYCLES)
+    equiv.compare(thesis_law, avr, equiv.random_cases(thesis_law, 300, seed=4), report)
+    assert report.mismatches > 0
+
+
+def test_fcemu_equiv_checks_every_law_by_default(capsys):
+    assert fcemu_main(["equiv", "--vectors", "100", "--no-edge", "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert set(rep["laws"]) == {"hexamac", "thesis", "thesis-printed"}
+    assert rep["vectors"] == 300 and rep["mismatches"] == 0
+    assert all(r["vectors"] == 100 and r["mismatches"] == 0 for r in rep["laws"].values())
+
+
+@pytest.mark.parametrize("law", ["thesis", "thesis-printed"])
+def test_thesis_c_header_constants_equal_the_thesis_python_constants(law):
+    import importlib
+
+    from emulator.testbed.avr.build import LAW_HEADERS
+    from firmware.law.laws import CONSTANTS_MODULES, LAW_NAMES
+
+    consts = importlib.import_module(CONSTANTS_MODULES[LAW_NAMES.index(law)])
+    text = (avr_source_dir() / LAW_HEADERS[law]).read_text()
+    scalars = {k: int(v) for k, v in re.findall(r"^#define (\w+) \((-?\d+)L?\)", text, re.M)}
+    py = {k: v for k, v in vars(consts).items() if k.isupper() and isinstance(v, int)}
+    assert py and {k: scalars.get(k) for k in py} == py

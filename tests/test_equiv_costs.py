@@ -32,6 +32,34 @@ def test_cycle_cost_table_equals_a_fresh_measurement():
     assert recorded == fresh, "stale table: run python3 -m emulator.testbed.avr.costs"
 
 
+@pytest.mark.parametrize("name", costs.OTHER_LAWS)
+def test_each_other_laws_cost_entries_equal_a_fresh_measurement_on_its_own_build(name):
+    from firmware.law.laws import LAW_NAMES, law_module_for
+
+    try:
+        elf = build_harness(with_law=True, law=name)
+    except ToolchainError as exc:
+        pytest.fail(f"flash-equivalence toolchain unavailable: {exc}", pytrace=False)
+    with AvrHarness(elf) as h:
+        fresh = costs.measure_law(equiv.Law(law_module_for(LAW_NAMES.index(name))), h, name)
+    table = importlib.import_module("firmware.cycle_costs_measured")
+    recorded = {k: getattr(table, k, None) for k in fresh}
+    assert recorded == fresh, "stale table: run python3 -m emulator.testbed.avr.costs"
+    # the firmware charges it while that law flies
+    from firmware import costs as fw_costs
+
+    charged = fw_costs.LAW_STEP_COSTS[LAW_NAMES.index(name)]
+    assert fresh[f"{costs.law_prefix(name)}_LAW_STEP_CYCLES_MAX"] == charged
+
+
+def test_the_firmware_charges_the_hexamac_law_step_while_hexamac_flies():
+    from firmware import costs as fw_costs
+    from firmware.law.laws import LAW_HEXAMAC, LAW_NAMES
+
+    assert len(fw_costs.LAW_STEP_COSTS) == len(LAW_NAMES)
+    assert fw_costs.LAW_STEP_COSTS[LAW_HEXAMAC] == fw_costs.COST_STEP6_LAW
+
+
 def test_firmware_cost_table_charges_the_measured_law_step():
     from firmware import costs as fw_costs
     from firmware import cycle_costs_measured as measured

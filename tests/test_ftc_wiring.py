@@ -122,7 +122,8 @@ def test_a_setting_the_build_does_not_honour_is_refused_with_a_reason():
 
 
 def _v1_image(**changes: int) -> bytes:
-    v1 = {k: SETTINGS_DEFAULTS[k] for k in (sc.name for sc in SettingsV1.subcons)}
+    # version 1's last byte, "reserved" (0), is version 2's "law"
+    v1 = {k: SETTINGS_DEFAULTS.get(k, 0) for k in (sc.name for sc in SettingsV1.subcons)}
     v1.update(version=1, **changes)
     body = bytes([eeprom.EEPROM_MAGIC]) + SettingsV1.build(v1)
     c = eeprom.crc16(body)

@@ -186,10 +186,10 @@ def _unit(prefix: str, term: str) -> float:
     return 2.0**8 / 1000.0
 
 
-def test_committed_thesis_constants_equal_a_fresh_generation():
-    fresh = emit.python_source(quantise(gains.design(law="thesis")), "thesis")
-    committed = (ROOT / "firmware" / "law_constants_thesis.py").read_text()
-    assert committed == fresh, "run: python3 -m firmware.design"
+@pytest.mark.parametrize("law", gains.LAWS[1:])
+def test_committed_thesis_constants_equal_a_fresh_generation(law):
+    fresh = emit.python_source(quantise(gains.design(law=law)), law)
+    assert design_cli.DEFAULT_PY[law].read_text() == fresh, "run: python3 -m firmware.design"
 
 
 @pytest.mark.parametrize("law", gains.LAWS)
@@ -200,36 +200,60 @@ def test_committed_c_header_of_each_law_equals_a_fresh_generation(law):
     )
 
 
-def test_thesis_gains_are_tables_6_1_and_6_2_as_printed():
-    from firmware import law_constants_thesis as T
+@pytest.mark.parametrize("law", ["thesis", "thesis-printed"])
+def test_thesis_gains_are_tables_6_1_and_6_2_as_printed(law):
+    import importlib
 
+    T = importlib.import_module(f"firmware.law_constants_{law.replace('-', '_')}")
+    left_out = {("YAW", "ACC")} if law == "thesis" else set()
     checked = 0
     for prefix, (axis, terms) in FEEDBACK_GAINS.items():
         for i, term in enumerate(terms):
-            k = getattr(T, f"K_{prefix}_{term}") / 2 ** getattr(T, f"K_{prefix}_{term}_SHIFT")
+            name = f"K_{prefix}_{term}"
+            k = getattr(T, name) / 2 ** getattr(T, name + "_SHIFT")
+            checked += 1
+            if (prefix, term) in left_out:
+                assert k == 0.0, f"{name}: the thesis law leaves it out (gains.THESIS_LEFT_OUT)"
+                continue
             table = gains.TABLE_GAINS[axis][i]
             value = k / _unit(prefix, term)
             # the printed magnitude, within the 14-bit quantiser's resolution
-            assert abs(abs(value) - table) <= table * 2**-13, f"K_{prefix}_{term}"
+            assert abs(abs(value) - table) <= table * 2**-13, name
             # the sign of the law's convention: negative only for north (udot = -g theta)
             negative = prefix == "NORTH" and term in ("VEL", "POS", "INT")
-            assert (value < 0) == negative, f"K_{prefix}_{term}"
-            checked += 1
+            assert (value < 0) == negative, name
     assert checked == sum(len(t) for t in gains.TABLE_GAINS.values())
 
 
-def test_thesis_law_differs_from_hexamac_only_in_gains_their_limits_and_the_switches():
-    from firmware import law_constants_thesis as T
+def test_the_thesis_law_leaves_out_only_k_rdot():
+    assert gains.THESIS_LEFT_OUT == {"yaw": (0,)}
+    assert gains.GAIN_NAMES["yaw"][0] == "k_rdot"
 
+
+@pytest.mark.parametrize("law", gains.LAWS[1:])
+def test_thesis_law_differs_from_hexamac_only_in_gains_their_limits_and_the_switches(law):
+    import importlib
+
+    T = importlib.import_module(f"firmware.law_constants_{law.replace('-', '_')}")
     hexamac = {k: v for k, v in vars(law_constants).items() if k.isupper()}
     thesis = {k: v for k, v in vars(T).items() if k.isupper()}
     assert set(hexamac) == set(thesis)
     differ = {k for k in hexamac if hexamac[k] != thesis[k]}
     gains_ = {k for k in differ if re.match(r"^K_[A-Z]+_[A-Z]+(_SHIFT)?$", k)}
     assert differ - gains_ <= THESIS_ONLY_DIFFERENT
-    assert (law_constants.LAW_ID, T.LAW_ID) == (0, 1)
+    assert law_constants.LAW_ID == 0
+    assert gains.LAWS.index(law) == T.LAW_ID
     assert (law_constants.BIAS_FEEDFORWARD, law_constants.TILT_COMPENSATION) == (1, 1)
     assert (T.BIAS_FEEDFORWARD, T.TILT_COMPENSATION) == (0, 0)
+
+
+def test_the_two_thesis_laws_differ_only_in_k_rdot():
+    from firmware import law_constants_thesis as T
+    from firmware import law_constants_thesis_printed as P
+
+    t = {k: v for k, v in vars(T).items() if k.isupper()}
+    p = {k: v for k, v in vars(P).items() if k.isupper()}
+    assert {k for k in t if t[k] != p[k]} == {"LAW_ID", "K_YAW_ACC", "K_YAW_ACC_SHIFT"}
 
 
 def test_design_cli_check_detects_a_stale_thesis_file(tmp_path, capsys):

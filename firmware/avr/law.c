@@ -456,13 +456,18 @@ void law_step(const law_inputs_t *in, law_state_t *s, law_outputs_t *out)
 		int32_t v_r = mulsr(ve_mm_s, cos_psi, 14) - mulsr(vn_mm_s, sin_psi, 14);
 		int32_t i_f = mulsr(i_n, cos_psi, 14) + mulsr(i_e, sin_psi, 14);
 		int32_t i_r = mulsr(i_e, cos_psi, 14) - mulsr(i_n, sin_psi, 14);
-		/* disturbance feedforward: the tilt that cancels the observers' acceleration bias */
-		int32_t b_n = (s->bn_q16 + 128) >> 8;
-		int32_t b_e = (s->be_q16 + 128) >> 8;
-		int32_t b_f = mulsr(b_n, cos_psi, 14) + mulsr(b_e, sin_psi, 14);
-		int32_t b_r = mulsr(b_e, cos_psi, 14) - mulsr(b_n, sin_psi, 14);
-		int32_t theta_ff = mulsr(b_f, ACC_TO_TILT_Q12, ACC_TO_TILT_Q12_SHIFT);
-		int32_t phi_ff = -mulsr(b_r, ACC_TO_TILT_Q12, ACC_TO_TILT_Q12_SHIFT);
+		/* disturbance feedforward: the tilt that cancels the observers' acceleration bias
+		 * (BIAS_FEEDFORWARD is a compile-time constant: the other branch is not built) */
+		int32_t theta_ff = 0;
+		int32_t phi_ff = 0;
+		if (BIAS_FEEDFORWARD) {
+			int32_t b_n = (s->bn_q16 + 128) >> 8;
+			int32_t b_e = (s->be_q16 + 128) >> 8;
+			int32_t b_f = mulsr(b_n, cos_psi, 14) + mulsr(b_e, sin_psi, 14);
+			int32_t b_r = mulsr(b_e, cos_psi, 14) - mulsr(b_n, sin_psi, 14);
+			theta_ff = mulsr(b_f, ACC_TO_TILT_Q12, ACC_TO_TILT_Q12_SHIFT);
+			phi_ff = -mulsr(b_r, ACC_TO_TILT_Q12, ACC_TO_TILT_Q12_SHIFT);
+		}
 		u_q = mulsr(s->qdot_q8, K_NORTH_ACC, K_NORTH_ACC_SHIFT) +
 		      mulsr(s->q_q12, K_NORTH_RATE, K_NORTH_RATE_SHIFT) +
 		      mulsr(theta12 - theta_ff, K_NORTH_ANGLE, K_NORTH_ANGLE_SHIFT) +
@@ -537,9 +542,14 @@ void law_step(const law_inputs_t *in, law_state_t *s, law_outputs_t *out)
 		int32_t u_z = mulsr(w_mm_s, K_ALT_VEL, K_ALT_VEL_SHIFT) +
 			      mulsr(e_z, K_ALT_POS, K_ALT_POS_SHIFT) +
 			      mulsr(s->int_z_q7 >> 7, K_ALT_INT, K_ALT_INT_SHIFT);
-		az = -(int32_t)G_Q8 - u_z - ((s->abias_q16 + 128) >> 8); /* bias feedforward */
-		int32_t tilt2 = min32((phi12 * phi12 + theta12 * theta12) >> 12, TILT2_MAX_Q12);
-		az += mulsr(az, tilt2 >> 1, 12);
+		az = -(int32_t)G_Q8 - u_z;
+		if (BIAS_FEEDFORWARD)
+			az -= (s->abias_q16 + 128) >> 8; /* bias feedforward */
+		if (TILT_COMPENSATION) {
+			int32_t tilt2 =
+			    min32((phi12 * phi12 + theta12 * theta12) >> 12, TILT2_MAX_Q12);
+			az += mulsr(az, tilt2 >> 1, 12);
+		}
 	} else {
 		s->int_z_q7 = 0;
 		s->z_ref_q7 = s->z_q7;

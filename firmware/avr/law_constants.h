@@ -5,7 +5,7 @@
 
 #include <stdint.h>
 
-#define LAW_ID (0) /* uint8_t: Which law these constants are: hexamac (0 hexamac, 1 thesis; the EEPROM setting 'law' selects by this number). */
+#define LAW_ID (0) /* uint8_t: Which law these constants are: hexamac (0 hexamac, 1 thesis, 2 thesis-printed; the EEPROM setting 'law' selects by this number). */
 #define BIAS_FEEDFORWARD (1) /* uint8_t: 1: feed the observers' acceleration biases forward (the tilt that cancels the horizontal bias in position mode, the vertical bias in the collective); 0: not (the thesis's baseline). */
 #define TILT_COMPENSATION (1) /* uint8_t: 1: collective x (1 + (phi^2 + theta^2) / 2) in altitude / position hold; 0: not (the thesis's baseline). */
 #define FRAME_HZ (128) /* uint8_t: Law rate, Hz. */

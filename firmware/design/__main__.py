@@ -12,21 +12,22 @@ from firmware.design import emit, gains
 from firmware.design.quantise import quantise
 
 FIRMWARE_DIR = Path(__file__).resolve().parent.parent
-DEFAULT_PY: dict[str, Path] = {
-    "hexamac": FIRMWARE_DIR / "law_constants.py",
-    "thesis": FIRMWARE_DIR / "law_constants_thesis.py",
-}
-"""The generated Python constants of each law (``gains.LAWS``)."""
-DEFAULT_H: dict[str, Path] = {
-    "hexamac": FIRMWARE_DIR / "avr" / "law_constants.h",
-    "thesis": FIRMWARE_DIR / "avr" / "law_constants_thesis.h",
-}
-"""The generated C headers of each law."""
+
+
+def _stem(law: str) -> str:
+    return "law_constants" + ("" if law == "hexamac" else "_" + law.replace("-", "_"))
+
+
+DEFAULT_PY: dict[str, Path] = {law: FIRMWARE_DIR / f"{_stem(law)}.py" for law in gains.LAWS}
+"""The generated Python constants of each law (``gains.LAWS``): ``firmware/law_constants.py``,
+``law_constants_thesis.py``, ``law_constants_thesis_printed.py``."""
+DEFAULT_H: dict[str, Path] = {law: FIRMWARE_DIR / "avr" / f"{_stem(law)}.h" for law in gains.LAWS}
+"""The generated C headers of each law (``firmware/avr/law_constants*.h``)."""
 
 
 def report(d: gains.FloatDesign) -> str:
     """Thesis tables 6.1 / 6.2 beside the continuous LQR gains and the gains ``d`` flies."""
-    flown = "128 Hz LQR" if d.law == "hexamac" else "tables"
+    flown = {"hexamac": "128 Hz LQR", "thesis": "tables, k_rdot 0"}.get(d.law, "tables")
     lines = [
         f"law {d.law}: {emit.LAW_TITLES[d.law]}",
         f"plant: tau = {d.phys.motor_tau_s} s, m = {d.phys.mass_kg} kg, "

@@ -57,18 +57,6 @@ TABLE_GAINS: dict[str, tuple[float, ...]] = {
 }
 """Thesis tables 6.1 and 6.2 (magnitudes as printed)."""
 
-LAWS: tuple[str, ...] = ("hexamac", "thesis")
-"""The laws the design tool generates (``firmware/law_constants.py`` and
-``firmware/law_constants_thesis.py``, docs/control.md "Two laws"):
-
-* ``hexamac``: the discrete LQR at 128 Hz with the weights that reproduce the tables in
-  continuous time (``k_disc``), the yaw axis designed with the rotors' spin-up reaction,
-  plus the acceleration-bias feed-forward and the thrust-tilt compensation;
-* ``thesis``: tables 6.1 / 6.2 as printed (:func:`thesis_gains`), applied unchanged at
-  the 128 Hz frame, and the thesis's baseline: no bias feed-forward, no thrust-tilt
-  compensation (everything else, observers, limits and mixer, is shared).
-"""
-
 GAIN_NAMES: dict[str, tuple[str, ...]] = {
     "roll": ("k_pdot", "k_p", "k_phi", "k_phi_i"),
     "pitch": ("k_qdot", "k_q", "k_theta", "k_theta_i"),
@@ -77,6 +65,30 @@ GAIN_NAMES: dict[str, tuple[str, ...]] = {
     "pitch_pos": ("k_qdot", "k_q", "k_theta", "k_u", "k_x", "k_x_i"),
     "alt": ("k_zdot", "k_z", "k_z_i"),
 }
+
+LAWS: tuple[str, ...] = ("hexamac", "thesis", "thesis-printed")
+"""The laws the design tool generates (``firmware/law_constants.py``,
+``law_constants_thesis.py``, ``law_constants_thesis_printed.py``; docs/control.md
+"Two laws"):
+
+* ``hexamac``: the discrete LQR at 128 Hz with the weights that reproduce the tables in
+  continuous time (``k_disc``), the yaw axis designed with the rotors' spin-up reaction,
+  plus the acceleration-bias feed-forward and the thrust-tilt compensation;
+* ``thesis-printed``: tables 6.1 / 6.2 exactly as printed (:func:`thesis_gains`),
+  applied unchanged at the 128 Hz frame, and the thesis's baseline: no bias
+  feed-forward, no thrust-tilt compensation (observers, limits and mixer are shared).
+  Its yaw loop limit-cycles at motor start on this plant (k_rdot, docs/control.md);
+* ``thesis``: the same with the one table gain that cannot fly on this plant left out,
+  k_rdot = 0 (:data:`THESIS_LEFT_OUT`); every other gain as printed.
+"""
+
+THESIS_LEFT_OUT: dict[str, tuple[int, ...]] = {"yaw": (0,)}
+"""Gains of the tables the ``thesis`` law sets to 0 (axis: indices into ``TABLE_GAINS``):
+yaw k_rdot. As printed (+0.775 on the yaw acceleration state) the yaw loop oscillates at
+the frame's Nyquist rate from motor start, growing to the command clamp within a second,
+and the vehicle never takes off (``thesis-printed``; tests/test_thesis_law.py flies it).
+Zero leaves the angular-acceleration feedback out rather than inventing a value; the
+other three yaw gains stay as printed."""
 
 # Kalman design: noise levels (rms) the observers are tuned for.
 ATT_PROCESS_RAD_S2 = 3.0
@@ -172,7 +184,7 @@ class FloatDesign:
     k_cont: dict[str, np.ndarray] = field(default_factory=dict)
     k_disc: dict[str, np.ndarray] = field(default_factory=dict)
     """The gains the law flies: the discrete LQR at 128 Hz (``hexamac``) or tables 6.1 /
-    6.2 as printed (``thesis``, :func:`thesis_gains`)."""
+    6.2 (``thesis``, ``thesis-printed``: :func:`thesis_gains`)."""
     poles: dict[str, np.ndarray] = field(default_factory=dict)
     att_a: np.ndarray = field(default_factory=lambda: np.zeros((2, 2)))
     att_b: np.ndarray = field(default_factory=lambda: np.zeros(2))
@@ -274,15 +286,18 @@ def _zoh(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return ad, bd
 
 
-def thesis_gains(k_table_model: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+def thesis_gains(
+    k_table_model: dict[str, np.ndarray], printed: bool = True
+) -> dict[str, np.ndarray]:
     """Tables 6.1 / 6.2 as printed (``TABLE_GAINS``), each with the sign of the law's
-    feedback convention ``u = -K x``.
+    feedback convention ``u = -K x``; with ``printed`` False the gains of
+    :data:`THESIS_LEFT_OUT` are 0.
 
     The tables print magnitudes. The sign of each gain is the sign of the continuous
     LQR on the thesis's own lag-only model (``k_table_model``, which reproduces the
     tables to 1 %): positive everywhere except k_u, k_x, k_x_i (north acceleration is
-    -g theta). No value is changed: the thesis law applies these gains unchanged at the
-    128 Hz frame. Yaw: k_rdot multiplies the yaw observer's acceleration state, the
+    -g theta). No other value is changed: the thesis laws apply these gains unchanged at
+    the 128 Hz frame. Yaw: k_rdot multiplies the yaw observer's acceleration state, the
     rotor-torque part Y of rdot (docs/control.md), which is rdot on the thesis's model.
     """
     out: dict[str, np.ndarray] = {}
@@ -291,6 +306,9 @@ def thesis_gains(k_table_model: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         if np.any(sign == 0):
             raise ValueError(f"{axis}: a gain of the table model is zero; its sign is unknown")
         out[axis] = sign * np.asarray(table, dtype=float)
+        if not printed:
+            for i in THESIS_LEFT_OUT.get(axis, ()):
+                out[axis][i] = 0.0
     return out
 
 
@@ -307,8 +325,8 @@ def design(phys: Physical | None = None, law: str = "hexamac") -> FloatDesign:
         d.k_cont[name] = _lqr_c(a, b, q)
         ad, bd = _zoh(a, b)
         d.k_disc[name] = _lqr_d(ad, bd, q * T_S, T_S)
-    if law == "thesis":
-        d.k_disc = thesis_gains(d.k_table_model)
+    if law in ("thesis", "thesis-printed"):
+        d.k_disc = thesis_gains(d.k_table_model, printed=law == "thesis-printed")
         d.bias_feedforward = False
         d.tilt_compensation = False
     for name in LQR_WEIGHTS:

@@ -299,9 +299,11 @@ class Reference:
             v_r = st.ve * cos_psi - st.vn * sin_psi
             i_f = st.int_n * cos_psi + st.int_e * sin_psi
             i_r = st.int_e * cos_psi - st.int_n * sin_psi
-            b_f = st.bn * cos_psi + st.be * sin_psi
-            b_r = st.be * cos_psi - st.bn * sin_psi
-            theta_ff, phi_ff = b_f / g, -b_r / g
+            theta_ff = phi_ff = 0.0
+            if d.bias_feedforward:
+                b_f = st.bn * cos_psi + st.be * sin_psi
+                b_r = st.be * cos_psi - st.bn * sin_psi
+                theta_ff, phi_ff = b_f / g, -b_r / g
             k = kn
             u_q = k[0] * st.acc[1] + k[1] * st.rate[1] + k[2] * (theta - theta_ff)
             u_q += k[3] * v_f + k[4] * e_f + k[5] * i_f
@@ -349,9 +351,10 @@ class Reference:
             if _may_integrate(e_z, st.w, G.INT_REGION_Z_M, speed):
                 st.int_z = _clip(st.int_z + e_z * t, G.INT_MAX_Z_M_S2 / ka[2])
             u_z = ka[0] * st.w + ka[1] * e_z + ka[2] * st.int_z
-            az = -g - u_z - st.abias
-            tilt2 = min(phi * phi + theta * theta, G.TILT2_MAX_RAD2)
-            az += az * tilt2 / 2
+            az = -g - u_z - (st.abias if d.bias_feedforward else 0.0)
+            if d.tilt_compensation:
+                tilt2 = min(phi * phi + theta * theta, G.TILT2_MAX_RAD2)
+                az += az * tilt2 / 2
         else:
             st.int_z = 0.0
             st.z_ref = st.z

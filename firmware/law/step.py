@@ -334,12 +334,15 @@ def law_step(inp: LawInputs, st: LawState) -> tuple[LawOutputs, LawState]:
         i_f = mulsr(i_n, cos_psi, 14) + mulsr(i_e, sin_psi, 14)
         i_r = mulsr(i_e, cos_psi, 14) - mulsr(i_n, sin_psi, 14)
         # disturbance feedforward: the tilt that cancels the observers' acceleration bias
-        b_n = (s.bn_q16 + 128) >> 8
-        b_e = (s.be_q16 + 128) >> 8
-        b_f = mulsr(b_n, cos_psi, 14) + mulsr(b_e, sin_psi, 14)
-        b_r = mulsr(b_e, cos_psi, 14) - mulsr(b_n, sin_psi, 14)
-        theta_ff = mulsr(b_f, C.ACC_TO_TILT_Q12, C.ACC_TO_TILT_Q12_SHIFT)
-        phi_ff = -mulsr(b_r, C.ACC_TO_TILT_Q12, C.ACC_TO_TILT_Q12_SHIFT)
+        # (not in the thesis's baseline: BIAS_FEEDFORWARD 0)
+        theta_ff = phi_ff = 0
+        if C.BIAS_FEEDFORWARD:
+            b_n = (s.bn_q16 + 128) >> 8
+            b_e = (s.be_q16 + 128) >> 8
+            b_f = mulsr(b_n, cos_psi, 14) + mulsr(b_e, sin_psi, 14)
+            b_r = mulsr(b_e, cos_psi, 14) - mulsr(b_n, sin_psi, 14)
+            theta_ff = mulsr(b_f, C.ACC_TO_TILT_Q12, C.ACC_TO_TILT_Q12_SHIFT)
+            phi_ff = -mulsr(b_r, C.ACC_TO_TILT_Q12, C.ACC_TO_TILT_Q12_SHIFT)
         u_q = (
             mulsr(s.qdot_q8, C.K_NORTH_ACC, C.K_NORTH_ACC_SHIFT)
             + mulsr(s.q_q12, C.K_NORTH_RATE, C.K_NORTH_RATE_SHIFT)
@@ -427,9 +430,12 @@ def law_step(inp: LawInputs, st: LawState) -> tuple[LawOutputs, LawState]:
             + mulsr(e_z, C.K_ALT_POS, C.K_ALT_POS_SHIFT)
             + mulsr(s.int_z_q7 >> 7, C.K_ALT_INT, C.K_ALT_INT_SHIFT)
         )
-        az = -C.G_Q8 - u_z - ((s.abias_q16 + 128) >> 8)  # feedforward of the observed bias
-        tilt2 = min((phi12 * phi12 + theta12 * theta12) >> 12, C.TILT2_MAX_Q12)
-        az += mulsr(az, tilt2 >> 1, 12)
+        az = -C.G_Q8 - u_z
+        if C.BIAS_FEEDFORWARD:
+            az -= (s.abias_q16 + 128) >> 8  # feedforward of the observed bias
+        if C.TILT_COMPENSATION:
+            tilt2 = min((phi12 * phi12 + theta12 * theta12) >> 12, C.TILT2_MAX_Q12)
+            az += mulsr(az, tilt2 >> 1, 12)
     else:
         s.int_z_q7 = 0
         s.z_ref_q7 = s.z_q7

@@ -43,6 +43,13 @@ CODEC_SOURCES = ("harness.c", "mk_codec.c", "handlers.c")
 """Always linked: the harness, the MK codec and the handlers' C twins (handlers.c)."""
 LAW_SOURCES = ("law.c",)
 LAW_CONSTANTS_HEADER = "law_constants.h"
+LAW_HEADERS: dict[str, str] = {
+    "hexamac": LAW_CONSTANTS_HEADER,
+    "thesis": "law_constants_thesis.h",
+    "thesis-printed": "law_constants_thesis_printed.h",
+}
+"""The generated header of each law (``firmware.design.gains.LAWS``); the chosen one is
+staged as ``law_constants.h``, the name ``law.c`` includes."""
 ADAPTIVE_SOURCES = ("adaptive.c",)
 """The adaptive law of chapter 3 (firmware/law/adaptive.py's twin), linked with the law."""
 ADAPTIVE_HEADERS = ("adaptive.h", "adaptive_constants.h")
@@ -140,44 +147,53 @@ def patch_constants(header: str, overrides: Mapping[str, int]) -> str:
     return out
 
 
-def law_sources_present() -> bool:
-    """Whether the C law and its generated constants header exist."""
+def law_sources_present(law: str = "hexamac") -> bool:
+    """Whether the C law and the generated constants header of ``law`` exist."""
     d = avr_source_dir()
     return all(
         (d / s).exists()
-        for s in (*LAW_SOURCES, LAW_CONSTANTS_HEADER, *ADAPTIVE_SOURCES, *ADAPTIVE_HEADERS)
+        for s in (*LAW_SOURCES, LAW_HEADERS[law], *ADAPTIVE_SOURCES, *ADAPTIVE_HEADERS)
     )
 
 
 def build_harness(
     with_law: bool = False,
     *,
+    law: str = "hexamac",
     constant_overrides: Mapping[str, int] | None = None,
     tc: Toolchain | None = None,
 ) -> Path:
     """Compile the AVR harness; return its ELF.
 
     ``with_law`` links the C law in (``law.c``, with the record layouts and
-    constants of the generated ``law_constants.h``) and the adaptive law
-    (``adaptive.c``, ``adaptive_constants.h``; harness requests 'a', 'A', 'B', 'Q'). ``constant_overrides``
-    builds a variant with those ``law_constants.h`` values replaced (for the
-    test that an altered constant is caught). Sources are staged into the
-    build directory, so a patched header never touches the tree.
+    constants of the generated header of ``law`` (``LAW_HEADERS``: ``law_constants.h``
+    for hexamac, ``law_constants_thesis.h`` ...), staged as ``law_constants.h``) and
+    the adaptive law (``adaptive.c``, ``adaptive_constants.h``; harness requests 'a',
+    'A', 'B', 'Q'). ``constant_overrides`` builds a variant with those header values
+    replaced (for the test that an altered constant is caught). Sources are staged
+    into the build directory, so a patched header never touches the tree.
     """
     tc = tc or find_toolchain()
     src_dir = avr_source_dir()
+    if law not in LAW_HEADERS:
+        raise ValueError(f"law must be one of {', '.join(LAW_HEADERS)}, got {law!r}")
     if constant_overrides and not with_law:
         raise ValueError("constant overrides need the law (with_law=True)")
+    if law != "hexamac" and not with_law:
+        raise ValueError("a law's constants need the law (with_law=True)")
     names = list(CODEC_SOURCES) + ["mk_codec.h", "handlers.h"]
     if with_law:
-        if not law_sources_present():
+        if not law_sources_present(law):
             raise ToolchainError(
                 f"the C law is not there: need {', '.join(LAW_SOURCES)} and "
-                f"{LAW_CONSTANTS_HEADER} in {src_dir}"
+                f"{LAW_HEADERS[law]} in {src_dir}"
             )
         names += [*LAW_SOURCES, "law.h", LAW_CONSTANTS_HEADER]
         names += [*ADAPTIVE_SOURCES, *ADAPTIVE_HEADERS]
-    files: dict[str, bytes] = {n: (src_dir / n).read_bytes() for n in names}
+    files: dict[str, bytes] = {
+        n: (src_dir / (LAW_HEADERS[law] if n == LAW_CONSTANTS_HEADER else n)).read_bytes()
+        for n in names
+    }
     if constant_overrides:
         text = files[LAW_CONSTANTS_HEADER].decode()
         files[LAW_CONSTANTS_HEADER] = patch_constants(text, constant_overrides).encode()

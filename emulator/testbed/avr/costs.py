@@ -8,6 +8,9 @@ count depends on the data but is deterministic, so the maximum and mean over
 the fixed set are reproducible; ``tests/test_equiv_costs.py`` fails when the
 table and a fresh measurement disagree.
 
+The other laws (``OTHER_LAWS``: the thesis laws, ``firmware/law_constants_thesis*.py``
+and their headers) are measured the same way, each on its own build (:func:`measure_law`).
+
 Regenerate after changing the law or the codec::
 
     python3 -m emulator.testbed.avr.costs
@@ -74,6 +77,35 @@ def measure(law: equiv.Law, harness: AvrHarness) -> dict[str, int | tuple[int, .
     return out
 
 
+def law_prefix(law: str) -> str:
+    """Table-name prefix of a law other than hexamac: ``thesis-printed`` -> ``THESIS_PRINTED``."""
+    return law.upper().replace("-", "_")
+
+
+def measure_law(law: equiv.Law, harness: AvrHarness, name: str) -> dict[str, int | tuple[int, ...]]:
+    """The entries of law ``name`` (not hexamac, whose entries :func:`measure` gives),
+    measured on ``harness`` (built with ``law=name``) over the same fixed vector set as the
+    hexamac law's (CPU cycles)."""
+    cases = equiv.random_cases(law, COST_RANDOM_VECTORS, seed=COST_SEED) + equiv.edge_cases(law)
+    report = equiv.EquivReport()
+    equiv.compare(law, harness, cases, report)
+    if report.mismatches:
+        raise equiv.HarnessError(
+            f"law {name}: {report.mismatches} mismatches: fix the equivalence before measuring"
+        )
+    p = law_prefix(name)
+    return {
+        f"{p}_LAW_STEP_CYCLES_MAX": report.cycles_max,
+        f"{p}_LAW_STEP_CYCLES_MEAN": round(report.cycles_mean),
+        f"COST_STEP6_LAW_{p}": report.cycles_max,
+    }
+
+
+OTHER_LAWS: tuple[str, ...] = ("thesis", "thesis-printed")
+"""The laws besides hexamac (``firmware.law.laws.LAW_NAMES[1:]``) whose law step the table
+holds."""
+
+
 _DOCS: dict[str, str] = {
     "LAW_STEP_CYCLES_MAX": "Worst law_step (estimation + control, steps 5 and 6) over the fixed set.",
     "LAW_STEP_CYCLES_MEAN": "Mean law_step over the fixed set.",
@@ -82,6 +114,20 @@ _DOCS: dict[str, str] = {
         "measured together and charged to step 6 (firmware/main.py adds the two)."
     ),
     "COST_STEP6_LAW": "Steps 5 and 6 together: LAW_STEP_CYCLES_MAX (the worst case is charged).",
+    **{
+        k: v
+        for law in OTHER_LAWS
+        for k, v in {
+            f"{law_prefix(law)}_LAW_STEP_CYCLES_MAX": (
+                f"Worst law_step of the {law} law (law.c with its header) over the fixed set."
+            ),
+            f"{law_prefix(law)}_LAW_STEP_CYCLES_MEAN": f"Mean law_step of the {law} law.",
+            f"COST_STEP6_LAW_{law_prefix(law)}": (
+                f"Steps 5 and 6 together when the {law} law flies: "
+                f"{law_prefix(law)}_LAW_STEP_CYCLES_MAX."
+            ),
+        }.items()
+    },
     "MK_ENCODE_EMPTY_CYCLES": "mk_encode of a frame without payload (checksum mk).",
     "MK_ENCODE_DEBUG_OUT_CYCLES": "mk_encode of a 66-byte DebugOut frame (checksum mk).",
     "MK_ENCODE_DEBUG_OUT_CRC16_CYCLES": "mk_encode of a 66-byte DebugOut frame (checksum crc16).",
@@ -124,10 +170,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--check", action="store_true", help="write nothing; exit 1 if stale")
     args = ap.parse_args(argv)
     import firmware.law as law_module  # a tool run by hand, like firmware.design
+    from firmware.law.laws import LAW_NAMES, law_module_for
 
     law = equiv.Law(law_module)
     with AvrHarness(build_harness(with_law=True)) as h:
-        text = table_source(measure(law, h))
+        table = measure(law, h)
+    for name in OTHER_LAWS:
+        with AvrHarness(build_harness(with_law=True, law=name)) as h:
+            table.update(measure_law(equiv.Law(law_module_for(LAW_NAMES.index(name))), h, name))
+    text = table_source(table)
     out = args.out or table_path()
     if args.check:
         current = out.read_text() if out.exists() else ""

@@ -9,7 +9,12 @@ the per-frame law traces that ``fcemu fly`` writes (``--trace DIR``: every
 the carried state after every step are compared. Prints vectors run,
 mismatches (the first in full: inputs, state, both results, which fields)
 and the AVR cycles per law step (mean, max) against the 128 Hz frame.
-Exit status 0 when equivalent, 1 otherwise. See docs/flash_equivalence.md.
+Every law (``--law``, default ``all``): the hexamac law (``law.c`` with
+``law_constants.h``), the thesis law (``law.c`` with ``law_constants_thesis.h``, against
+``firmware.law.laws``' thesis ``law_step``) and the thesis law as printed
+(``law_constants_thesis_printed.h``), each over the same vectors.
+Exit status 0 when every law checked is equivalent, 1 otherwise. See
+docs/flash_equivalence.md.
 """
 
 from __future__ import annotations
@@ -18,6 +23,7 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import Any
 
 from protocol.cli_support import CliError
 
@@ -47,6 +53,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--seed", type=int, default=0, metavar="N", help="random seed (default 0)")
     parser.add_argument("--no-edge", action="store_true", help="skip the edge-value vectors")
+    parser.add_argument(
+        "--law",
+        choices=("hexamac", "thesis", "thesis-printed", "all"),
+        default="all",
+        help="which law's C twin to check (default all: each, one after the other)",
+    )
     parser.add_argument("--json", action="store_true", help="print the report as JSON")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -54,17 +66,46 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     if args.vectors < 0:
         raise CliError("--vectors must be 0 or more")
-    import firmware.law as law_module
     from emulator.testbed.avr import equiv
+    from firmware.law.laws import LAW_NAMES, law_module_for
+
+    laws = LAW_NAMES if args.law == "all" else (args.law,)
+    try:
+        traces = equiv.find_traces(args.trace)
+    except equiv.TraceError as exc:
+        raise CliError(str(exc)) from None
+    if not args.vectors and args.no_edge and not traces:
+        raise CliError("nothing to check: give --vectors N, --trace DIR or drop --no-edge")
+    reports = {
+        name: _check(equiv, equiv.Law(law_module_for(LAW_NAMES.index(name))), name, traces, args)
+        for name in laws
+    }
+    if args.json:
+        if len(reports) == 1:
+            ((name, rep),) = reports.items()
+            print(json.dumps({"law": name, **rep.as_dict()}, indent=2))
+        else:
+            doc = {
+                "vectors": sum(r.vectors for r in reports.values()),
+                "mismatches": sum(r.mismatches for r in reports.values()),
+                "laws": {name: rep.as_dict() for name, rep in reports.items()},
+            }
+            print(json.dumps(doc, indent=2))
+    else:
+        parts = [f"law {name}\n{equiv.format_report(rep)}" for name, rep in reports.items()]
+        print("\n\n".join(parts))
+    return 0 if all(r.mismatches == 0 for r in reports.values()) else 1
+
+
+def _check(equiv: Any, law: Any, name: str, traces: list[Path], args: argparse.Namespace) -> Any:
+    """One law: its vectors through the Python law and its AVR build; the report."""
     from emulator.testbed.avr.build import F_CPU_HZ, build_harness
     from emulator.testbed.avr.runner import AvrHarness, HarnessError
     from emulator.testbed.avr.toolchain import ToolchainError
     from firmware import law_constants
 
-    law = equiv.Law(law_module)
     try:
-        traces = equiv.find_traces(args.trace)
-        batches: list[list[equiv.Case]] = []
+        batches: list[list[Any]] = []
         if args.vectors:
             batches.append(equiv.random_cases(law, args.vectors, seed=args.seed))
         if not args.no_edge:
@@ -73,8 +114,6 @@ def run(args: argparse.Namespace) -> int:
             batches.append(equiv.trace_cases(law, t))
     except equiv.TraceError as exc:
         raise CliError(str(exc)) from None
-    if not any(batches):
-        raise CliError("nothing to check: give --vectors N, --trace DIR or drop --no-edge")
 
     report = equiv.EquivReport(frame_cycles=F_CPU_HZ // law_constants.FRAME_HZ)
     total = sum(len(b) for b in batches)
@@ -82,9 +121,9 @@ def run(args: argparse.Namespace) -> int:
     if not args.quiet and not args.json and sys.stderr.isatty():
         from tqdm import tqdm
 
-        bar = tqdm(total=total, unit="step", file=sys.stderr)
+        bar = tqdm(total=total, unit="step", desc=name, file=sys.stderr)
     try:
-        elf = build_harness(with_law=True)
+        elf = build_harness(with_law=True, law=name)
         with AvrHarness(elf) as harness:
             for b in batches:
                 equiv.compare(law, harness, b, report, progress=bar.update if bar else None)
@@ -93,8 +132,4 @@ def run(args: argparse.Namespace) -> int:
     finally:
         if bar is not None:
             bar.close()
-    if args.json:
-        print(json.dumps(report.as_dict(), indent=2))
-    else:
-        print(equiv.format_report(report))
-    return 0 if report.mismatches == 0 else 1
+    return report

@@ -59,6 +59,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "is built with the matching factory settings (docs/control.md)",
     )
     parser.add_argument(
+        "--law",
+        choices=("hexamac", "thesis", "thesis-printed"),
+        default="hexamac",
+        help="control law: hexamac (128 Hz LQR redesign, bias feed-forward, tilt "
+        "compensation; default), thesis (tables 6.1 / 6.2 with k_rdot left out, the "
+        "thesis's baseline) or thesis-printed (the tables exactly as printed: its yaw loop "
+        "limit-cycles); the firmware is built with it as its factory setting 'law' "
+        '(docs/control.md "Two laws"; the thesis laws run interpreted, so slower)',
+    )
+    parser.add_argument(
         "--pty",
         action="store_true",
         help="expose USART0 on a pseudo-terminal and pace to real time (prints 'serial: <path>')",
@@ -172,6 +182,7 @@ def run(args: argparse.Namespace) -> int:
             camera_port=camera_port,
             camera_rate=camera_rate,
             controller=controller,
+            law=args.law,
             **rig_kwargs,
         )
     except (OSError, ValueError) as exc:

@@ -30,6 +30,7 @@ from emulator.testbed.flight.pilot import PilotSticks
 from emulator.testbed.flight.scenarios import PlantEventSpec, Scenario
 from firmware import eeprom as fw_eeprom
 from firmware import main as fw_main
+from firmware.law.laws import LAW_NAMES
 from plant import events as pev
 from plant.params import HEXA_XL, HexacopterParams
 
@@ -87,6 +88,7 @@ class RigBackend:
         camera_port: int | None = None,
         camera_rate: int = 60,
         controller: str = "baseline",
+        law: str = "hexamac",
         **rig_kwargs: Any,
     ) -> None:
         if strict is not None:  # None: the rig's default (its fastest exact mode)
@@ -95,13 +97,16 @@ class RigBackend:
             raise ValueError(
                 f"controller must be one of {', '.join(CONTROLLER_FACTORY)}, got {controller!r}"
             )
+        if law not in LAW_NAMES:
+            raise ValueError(f"law must be one of {', '.join(LAW_NAMES)}, got {law!r}")
         self.controller = controller
         """The controller the firmware was built for (its factory adaptive settings)."""
-        if controller != "baseline":
+        if controller != "baseline" or law != "hexamac":
             if rig_kwargs.get("options") is not None:
-                raise ValueError("give either controller or options, not both")
+                raise ValueError("give either controller / law or options, not both")
             rig_kwargs["options"] = fw_main.BuildOptions(
-                adaptive_factory=CONTROLLER_FACTORY[controller]
+                adaptive_factory=CONTROLLER_FACTORY[controller],
+                law_factory=LAW_NAMES.index(law),
             )
         self.rig = rig_mod.Rig(seed=seed, sensor_noise=sensor_noise, **rig_kwargs)
         self.strict = bool(self.rig.strict)
@@ -134,6 +139,11 @@ class RigBackend:
                     self.bridge.close()
                 raise ValueError(str(exc)) from None
             self.camera.start()
+
+    @property
+    def law(self) -> str:
+        """The control law the firmware flies now (its settings field ``law``)."""
+        return LAW_NAMES[self.rig.fw.law_id]
 
     @property
     def pty_path(self) -> str:

@@ -212,9 +212,9 @@ def crash_marker(
 
 
 def figure_title(sc: Scenario, summary: Mapping[str, Any] | None, extra: str = "") -> str:
-    """Two lines: scenario, thesis figure and description; controller, gain set, seed,
+    """Two lines: scenario, thesis figure and description; controller, law, gain set, seed,
     plant configuration and the overrides of the scenario's defaults that the summary
-    records (``--controller``, ``--plant-variation``, ``--vision``, ``--seconds``)."""
+    records (``--controller``, ``--law``, ``--plant-variation``, ``--vision``, ``--seconds``)."""
     s = summary or {}
     head = f"{sc.name}" + (f" (cf. thesis figure {sc.figure})" if sc.figure else "")
     head += f": {sc.description}"
@@ -223,12 +223,18 @@ def figure_title(sc: Scenario, summary: Mapping[str, Any] | None, extra: str = "
         (str(s[k]) for k in GAIN_SET_KEYS if isinstance(s.get(k), str) and s.get(k)),
         DEFAULT_GAIN_SET,
     )
-    parts = [f"controller {controller}", f"gains {gains}", f"seed {s.get('seed', '?')}"]
+    law = s.get("law")
+    parts = [f"controller {controller}"]
+    if isinstance(law, str) and law:
+        parts.append(f"law {law}")
+    parts += [f"gains {gains}", f"seed {s.get('seed', '?')}"]
     plant = str(s.get("plant_config") or sc.plant_config)
     parts.append(f"plant {plant}" + (" (NOT THE HARDWARE)" if plant == "reversible" else ""))
     over = []
     if controller != sc.controller:
         over.append(f"--controller {controller}")
+    if isinstance(law, str) and law and law != "hexamac":
+        over.append(f"--law {law}")
     if s.get("plant_variation_seed") is not None:
         over.append(f"--plant-variation {s['plant_variation_seed']}")
     if s.get("vision") not in (None, "truth"):

@@ -47,6 +47,7 @@ from emulator.testbed.flight.recording import (
 from emulator.testbed.flight.scenarios import PlantEventSpec, Scenario
 from emulator.testbed.flight.summary import RunCounters, summarize
 from emulator.testbed.flight.vision import VisionComputer
+from firmware.law.laws import GAIN_SETS, LAW_NAMES
 from protocol.framing import ADDR_FC
 from protocol.messages import DEBUG_CHANNELS, build_frame
 from vision import computer as vcomp
@@ -437,6 +438,10 @@ def fly(
     flown = getattr(backend, "controller", None)  # the rig's; a stand-in may not say
     if flown is not None:
         summary["controller"] = flown
+    law = getattr(backend, "law", None)  # what the firmware flew (its settings field law)
+    if isinstance(law, str):
+        summary["law"] = law
+        summary["gain_set"] = GAIN_SETS[LAW_NAMES.index(law)]
     return FlightResult(
         scenario,
         seed,

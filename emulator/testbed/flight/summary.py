@@ -515,7 +515,12 @@ def format_summary(summary: Mapping[str, Any]) -> str:
 
     lines = [
         f"scenario {summary['scenario']}"
-        + (f" (figure {summary['figure']})" if summary.get("figure") else ""),
+        + (f" (figure {summary['figure']})" if summary.get("figure") else "")
+        + (
+            f"; law {summary['law']} (gains {summary.get('gain_set', '?')})"
+            if summary.get("law")
+            else ""
+        ),
         f"  emulated {f('sim_seconds', '.1f', ' s')}"
         + (
             f" ({f('boot_s', '.1f', ' s')} boot, take-off and settle"

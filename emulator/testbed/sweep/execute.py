@@ -228,6 +228,9 @@ def fly_run(run: Run, out_dir: Path | None = None) -> dict[str, Any]:
     finally:
         backend.close()
     result.summary["law_overrides"] = sorted(overrides)
+    if overrides:  # the firmware flew its law with these constants replaced
+        scale = run.params.get("baseline.gain_scale")
+        result.summary["gain_set"] = f"{result.summary.get('gain_set')} x {scale} (law variant)"
     result.summary["trial_height_m"] = trial_height_m(result.trajectory, scenario.trial_start_s)
     result.summary["took_off"] = bool(result.summary["trial_height_m"] > TOOK_OFF_M)
     if out_dir is not None:

@@ -10,7 +10,9 @@ with no overrides the variant is the same source and so gives the same integers.
 
 Where the overrides come from:
 
-* ``--law-variant NAME`` (:func:`named_overrides`): ``nominal`` (none) or
+* ``--law-variant NAME`` (:func:`named_overrides`): ``nominal`` (none), ``thesis`` or
+  ``thesis-printed`` (that law of ``firmware.law.laws``, e.g.
+  ``firmware/law_constants_thesis.py``: what differs from the nominal constants) or
   ``gain-scale=S``: every LQR gain (``K_<axis>_<term>``, tables 6.1 / 6.2) times
   ``S``, re-quantised with the design tool's own ``qk`` (the shift may change);
 * ``--constants FILE`` (:func:`overrides_from_file`): a ``.toml`` or ``.json``
@@ -29,8 +31,7 @@ compiled ``firmware.main`` rather than silently flying the nominal law.
 
 from __future__ import annotations
 
-import importlib.util
-import itertools
+import importlib
 import json
 import re
 import tomllib
@@ -39,19 +40,15 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
-import firmware
 from firmware import law_constants
 from firmware.design.quantise import qk
+from firmware.law.laws import CONSTANTS_MODULES, LAW_NAMES, load_law
 
 Overrides = dict[str, int | tuple[int, ...]]
 LawStep = Callable[[Any, Any], tuple[Any, Any]]
 
 GAIN_RE = re.compile(r"^K_[A-Z]+_[A-Z]+$")
 """Names of the LQR gains (not their ``_SHIFT``)."""
-LAW_SOURCE = Path(firmware.__file__).resolve().parent / "law" / "step.py"
-"""The law's source text (the package ``__init__`` is never compiled, so this is the .py)."""
-
-_counter = itertools.count()
 
 
 class LawVariantError(ValueError):
@@ -83,17 +80,31 @@ def scaled_gains(scale: float) -> Overrides:
     return out
 
 
+def law_overrides(law: str) -> Overrides:
+    """Law ``law`` of ``firmware.law.laws`` (its generated constants module) as overrides of
+    the nominal (hexamac) constants."""
+    nominal = nominal_constants()
+    mod = importlib.import_module(CONSTANTS_MODULES[LAW_NAMES.index(law)])
+    other = {k: v for k, v in vars(mod).items() if k.isupper()}
+    return {k: v for k, v in other.items() if nominal.get(k) != v}
+
+
 def named_overrides(name: str) -> Overrides:
-    """The overrides of a named variant: ``nominal`` or ``gain-scale=S``."""
+    """The overrides of a named variant: ``nominal``, ``thesis``, ``thesis-printed`` or
+    ``gain-scale=S``."""
     if name == "nominal":
         return {}
+    if name in LAW_NAMES[1:]:
+        return law_overrides(name)
     if name.startswith("gain-scale="):
         try:
             scale = float(name.split("=", 1)[1])
         except ValueError:
             raise LawVariantError(f"law variant {name!r}: the scale is not a number") from None
         return scaled_gains(scale)
-    raise LawVariantError(f"unknown law variant {name!r}; known: nominal, gain-scale=S")
+    raise LawVariantError(
+        f"unknown law variant {name!r}; known: nominal, thesis, thesis-printed, gain-scale=S"
+    )
 
 
 def check_overrides(raw: Mapping[str, Any], where: str = "constants") -> Overrides:
@@ -156,14 +167,7 @@ def load_variant_law(
         setattr(consts, k, v)
     for k, v in checked.items():
         setattr(consts, k, v)
-    name = f"_hexamac_law_variant_{next(_counter)}"
-    spec = importlib.util.spec_from_file_location(name, LAW_SOURCE)
-    if spec is None or spec.loader is None:
-        raise LawVariantError(f"cannot load the law source {LAW_SOURCE}")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    mod.C = consts  # type: ignore[attr-defined]
-    return mod.law_step, mod.law_reset
+    return load_law(consts)
 
 
 def install_in_firmware(law_step: LawStep, law_reset: Callable[..., Any] | None = None) -> None:
