@@ -234,3 +234,16 @@ def test_the_printed_yaw_gain_limit_cycles_at_the_frame_rate_from_motor_start():
 def test_without_the_printed_k_rdot_the_yaw_command_stays_far_from_its_clamp(law):
     cmd = _motor_start_yaw_commands(law)
     assert np.max(np.abs(cmd)) < law_constants.CMD_MAX_YAW_Q8 // 10
+
+
+def test_the_thesis_laws_are_the_named_law_variants_of_replay_law_and_sweeps():
+    from emulator.testbed.sweep.law_variant import load_variant_law, named_overrides
+
+    law = equiv.Law(law_module_for(LAW_THESIS))
+    over = named_overrides("thesis")
+    assert over["LAW_ID"] == LAW_THESIS and over["BIAS_FEEDFORWARD"] == 0
+    assert named_overrides("thesis-printed")["LAW_ID"] == LAW_THESIS_PRINTED
+    step, _ = load_variant_law(over)
+    for case in equiv.random_cases(law, 200, seed=5):
+        if case.py_error is None:
+            assert step(case.inputs, case.state)[0].values() == case.py_out.values()
