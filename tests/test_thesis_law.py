@@ -247,3 +247,15 @@ def test_the_thesis_laws_are_the_named_law_variants_of_replay_law_and_sweeps():
     for case in equiv.random_cases(law, 200, seed=5):
         if case.py_error is None:
             assert step(case.inputs, case.state)[0].values() == case.py_out.values()
+
+
+def test_figure_titles_and_the_printed_summary_name_the_law_and_gain_set_flown():
+    from emulator.testbed.flight.plots import figure_title
+    from emulator.testbed.flight.summary import format_summary
+
+    s = {"scenario": "dist-x", "law": "thesis", "gain_set": GAIN_SETS[LAW_THESIS], "seed": 0}
+    title = figure_title(get("dist-x"), s)
+    assert "law thesis" in title and f"gains {GAIN_SETS[LAW_THESIS]}" in title
+    assert "--law thesis" in title  # an override of the default law
+    assert "--law" not in figure_title(get("dist-x"), dict(s, law="hexamac"))
+    assert f"law thesis (gains {GAIN_SETS[LAW_THESIS]})" in format_summary(s)
