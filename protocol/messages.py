@@ -237,14 +237,17 @@ Settings = Struct(
 Settings.__doc__ = """'Q' (from the FlightCtrl) and 's' (to it): one settings block (version 2), kept in EEPROM with a CRC.
 
 rc_receiver 0 PPM, 1 S.Bus; ch_*: receiver channel (0-based) of each function;
-motor_idle_setpoint / motor_max_setpoint: BL-Ctrl setpoint while running (0..255);
+motor_idle_setpoint / motor_max_setpoint: BL-Ctrl setpoint while running (0..255; checked
+but not read by today's law, whose idle and top are rotor speeds, WSQ_IDLE_Q4 and
+WSQ_MAX_Q4, and whose setpoints span SP_MIN_RUNNING..SP_MAX of firmware/law_constants.py);
 failsafe_timeout_ms: R/C silence before the failsafe; failsafe_throttle: throttle
 (0..1000) the failsafe descends with; low_battery_mv_per_cell: warning threshold;
 stick_angle_cdeg: tilt at full roll/pitch stick (0.01 deg); stick_yaw_rate_cdeg_s:
-yaw rate at full yaw stick; debug_checksum 0 mk, 1 crc16 (reserved for later); law: the
-control law flown, 0 hexamac (128 Hz LQR redesign, bias feed-forward, tilt compensation), 1
-thesis (tables 6.1 / 6.2 with k_rdot 0, the thesis's baseline), 2 thesis-printed (the tables
-exactly as printed; its yaw loop limit-cycles on this plant); docs/control.md "Two laws".
+yaw rate at full yaw stick (both compiled into the law: only its values are accepted);
+debug_checksum 0 mk, 1 crc16 (reserved for later); law: the control law flown, 0 hexamac
+(128 Hz LQR redesign, bias feed-forward, tilt compensation), 1 thesis (tables 6.1 / 6.2 with
+k_rdot 0, the thesis's baseline), 2 thesis-printed (the tables exactly as printed; its yaw
+loop limit-cycles on this plant); docs/control.md "Two laws".
 Adaptive law (chapter 3, docs/control.md): ada_controller 0 baseline mixer, 1 the adaptive
 law's mixer 3.42 flies; ada_enable 1 adaptation on at power-up, 0 frozen (estimates held);
 ch_adaptive: receiver channel of the adaptation switch (255 none); ada_gamma_q8: gamma,
@@ -299,8 +302,8 @@ SETTINGS_DEFAULTS: dict[str, int] = {
     "failsafe_timeout_ms": 500,
     "failsafe_throttle": 350,
     "low_battery_mv_per_cell": 3400,
-    "stick_angle_cdeg": 2500,
-    "stick_yaw_rate_cdeg_s": 9000,
+    "stick_angle_cdeg": 2291,  # the law's full-stick tilt, 0.3999 rad (firmware.eeprom)
+    "stick_yaw_rate_cdeg_s": 8594,  # ... and yaw rate, 1.5 rad/s
     "debug_checksum": 0,
     "law": 0,
     "ada_controller": 0,

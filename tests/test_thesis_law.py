@@ -259,3 +259,18 @@ def test_figure_titles_and_the_printed_summary_name_the_law_and_gain_set_flown()
     assert "--law thesis" in title  # an override of the default law
     assert "--law" not in figure_title(get("dist-x"), dict(s, law="hexamac"))
     assert f"law thesis (gains {GAIN_SETS[LAW_THESIS]})" in format_summary(s)
+
+
+def test_a_params_file_keeps_the_law_of_fly_unless_it_names_another(tmp_path, capsys):
+    from emulator.testbed import params as params_mod
+    from emulator.testbed.cli import main as fcemu_main
+
+    empty = tmp_path / "empty.toml"
+    empty.write_text("failsafe_throttle = 300\n")
+    assert params_mod.load(empty, "baseline", "thesis").values["law"] == LAW_THESIS
+    printed = tmp_path / "printed.toml"
+    printed.write_text("law = 2\n")
+    argv = ["fly", "--scenario", "hover", "--law", "thesis", "--params", str(printed)]
+    assert fcemu_main([*argv, "--out", str(tmp_path / "run")]) == 1
+    err = capsys.readouterr().err.strip()
+    assert "law 2 flies thesis-printed, not --law thesis" in err and "\n" not in err

@@ -50,9 +50,10 @@ LAW_HEADERS: dict[str, str] = {
 }
 """The generated header of each law (``firmware.design.gains.LAWS``); the chosen one is
 staged as ``law_constants.h``, the name ``law.c`` includes."""
-ADAPTIVE_SOURCES = ("adaptive.c",)
-"""The adaptive law of chapter 3 (firmware/law/adaptive.py's twin), linked with the law."""
-ADAPTIVE_HEADERS = ("adaptive.h", "adaptive_constants.h")
+ADAPTIVE_SOURCES = ("adaptive.c", "ftc.c")
+"""The adaptive law of chapter 3 (firmware/law/adaptive.py's twin) and its FlightCtrl glue
+(firmware/law/ftc.py's twin), linked with the law."""
+ADAPTIVE_HEADERS = ("adaptive.h", "adaptive_constants.h", "ftc.h")
 
 
 def avr_source_dir() -> Path:
@@ -169,9 +170,10 @@ def build_harness(
     constants of the generated header of ``law`` (``LAW_HEADERS``: ``law_constants.h``
     for hexamac, ``law_constants_thesis.h`` ...), staged as ``law_constants.h``) and
     the adaptive law (``adaptive.c``, ``adaptive_constants.h``; harness requests 'a',
-    'A', 'B', 'Q'). ``constant_overrides`` builds a variant with those header values
-    replaced (for the test that an altered constant is caught). Sources are staged
-    into the build directory, so a patched header never touches the tree.
+    'A', 'B', 'Q') with its FlightCtrl glue (``ftc.c``; requests 'g', 'G', 'P').
+    ``constant_overrides`` builds a variant with those header values replaced (for the
+    test that an altered constant is caught). Sources are staged into the build
+    directory, so a patched header never touches the tree.
     """
     tc = tc or find_toolchain()
     src_dir = avr_source_dir()

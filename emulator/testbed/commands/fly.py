@@ -61,12 +61,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--law",
         choices=("hexamac", "thesis", "thesis-printed"),
-        default="hexamac",
+        default=None,
         help="control law: hexamac (128 Hz LQR redesign, bias feed-forward, tilt "
         "compensation; default), thesis (tables 6.1 / 6.2 with k_rdot left out, the "
         "thesis's baseline) or thesis-printed (the tables exactly as printed: its yaw loop "
         "limit-cycles); the firmware is built with it as its factory setting 'law' "
-        '(docs/control.md "Two laws"; the thesis laws run interpreted, so slower)',
+        '(docs/control.md "Two laws"; the thesis laws run interpreted, so slower); with '
+        "--params, the file's field 'law' decides (default hexamac)",
     )
     parser.add_argument(
         "--pty",
@@ -101,8 +102,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="MS",
         help="with --vision model: capture to pose, ms (default one frame + 23 ms)",
     )
-    from emulator.testbed.commands.run import add_camera_arguments
+    from emulator.testbed.commands.run import add_camera_arguments, add_params_argument
 
+    add_params_argument(parser, "flight")
     add_camera_arguments(parser)
 
 
@@ -159,6 +161,28 @@ def run(args: argparse.Namespace) -> int:
         raise CliError(f"the rig is not available: {exc}") from None
 
     rig_kwargs: dict[str, object] = {}
+    law = "hexamac" if args.law is None else args.law
+    params = None
+    if args.params is not None:
+        from emulator.testbed.commands.run import load_params
+
+        params = load_params(args.params, controller, law)
+        if args.controller is not None and params.controller != args.controller:
+            raise CliError(
+                f"--params {args.params}: ada_controller {params.values['ada_controller']} and"
+                f" ada_enable {params.values['ada_enable']} fly {params.controller}, not"
+                f" --controller {args.controller}; drop one"
+            )
+        controller = params.controller  # the EEPROM's settings choose the law flown
+        from firmware.law.laws import LAW_NAMES
+
+        if args.law is not None and LAW_NAMES[params.values["law"]] != args.law:
+            raise CliError(
+                f"--params {args.params}: law {params.values['law']} flies"
+                f" {LAW_NAMES[params.values['law']]}, not --law {args.law}; drop one"
+            )
+        law = LAW_NAMES[params.values["law"]]
+        rig_kwargs["eeprom_image"] = params.image()
     variation: dict[str, float] | None = None
     if args.plant_variation is not None:
         if not 0 <= args.plant_variation < 2**32:
@@ -182,7 +206,7 @@ def run(args: argparse.Namespace) -> int:
             camera_port=camera_port,
             camera_rate=camera_rate,
             controller=controller,
-            law=args.law,
+            law=law,
             **rig_kwargs,
         )
     except (OSError, ValueError) as exc:
@@ -222,6 +246,9 @@ def run(args: argparse.Namespace) -> int:
     if variation is not None:
         result.summary["plant_variation_seed"] = args.plant_variation
         result.summary["plant_params"] = variation
+    if params is not None:
+        result.summary["params_file"] = str(args.params)
+        result.summary["params"] = dict(params.changed)
     try:
         compared = [runner.load_compared(d, result) for d in args.compare or []]
     except ValueError as exc:
@@ -231,5 +258,9 @@ def run(args: argparse.Namespace) -> int:
     except OSError as exc:  # a full disk: whole files only, no temporaries left
         raise CliError(f"cannot write to {out_dir}: {exc.strerror or exc}") from None
     print(format_summary(result.summary))
+    if params is not None:
+        from emulator.testbed.commands.run import describe_params
+
+        print(f"  settings {describe_params(params)}")
     print(f"  wrote {', '.join(p.name for p in files.values())} to {out_dir}")
     return 0
