@@ -126,6 +126,18 @@ COST_STEP5_ESTIMATE = _measured.COST_STEP5_ESTIMATE
 """Step 5: 0, measured together with step 6 in one law_step call (measured)."""
 COST_STEP6_LAW = _measured.COST_STEP6_LAW
 """Steps 5 and 6: the worst law_step over the fixed vector set (measured)."""
+COST_STEP6_LAW_THESIS = _measured.COST_STEP6_LAW_THESIS
+"""Steps 5 and 6 when the thesis law flies (settings field ``law`` 1): its worst law_step
+over the same vector set, on its own build (measured)."""
+COST_STEP6_LAW_THESIS_PRINTED = _measured.COST_STEP6_LAW_THESIS_PRINTED
+"""Steps 5 and 6 when the thesis law as printed flies (settings field ``law`` 2), measured
+the same way."""
+LAW_STEP_COSTS: tuple[int, ...] = (
+    COST_STEP6_LAW,
+    COST_STEP6_LAW_THESIS,
+    COST_STEP6_LAW_THESIS_PRINTED,
+)
+"""Steps 5 and 6 by the law flying (``firmware.law.laws`` id)."""
 FTC_GLUE_CYCLES = 813 + 210
 """The FlightCtrl glue around the adaptive unit (``firmware/law/ftc.py``, C twin
 ``firmware/avr/ftc.c``): ``ftc_frame``'s worst on simavr (813 cycles: R/C switch,

@@ -72,7 +72,7 @@ FIELD_MEANINGS: dict[str, str] = {
     "stick_angle_cdeg": f"tilt at full roll/pitch stick, 0.01 deg ({_COMPILED})",
     "stick_yaw_rate_cdeg_s": f"yaw rate at full yaw stick, 0.01 deg/s ({_COMPILED})",
     "debug_checksum": "debug frame checksum: 0 mk (1 crc16 reserved for later)",
-    "reserved": "reserved, 0",
+    "law": "control law: 0 hexamac, 1 thesis (tables 6.1/6.2, k_rdot 0), 2 thesis-printed",
     "ada_controller": "0 baseline mixer, 1 the adaptive law's mixer (3.42) flies",
     "ada_enable": "adaptation at power-up: 1 on, 0 frozen (estimates held)",
     "ch_adaptive": "receiver channel of the adaptation switch (255 none)",

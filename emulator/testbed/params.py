@@ -12,7 +12,7 @@ these settings.
 
 Controller: ``ada_controller`` and ``ada_enable`` say which law the firmware flies
 (:func:`controller_of`); a file that sets them chooses the controller, and one that
-contradicts an explicit ``--controller`` is refused.
+contradicts an explicit ``--controller`` is refused. Likewise ``law`` (``--law``).
 """
 
 from __future__ import annotations
@@ -22,6 +22,7 @@ from pathlib import Path
 
 from emulator.testbed.flight.backend import CONTROLLER_FACTORY
 from firmware import eeprom as fw_eeprom
+from firmware.law.laws import LAW_NAMES
 from protocol.settings_file import FIELDS, SettingsFileError, read_settings_file
 
 
@@ -57,14 +58,15 @@ def controller_of(values: dict[str, int]) -> str:
     return "adaptive" if values["ada_enable"] else "adaptive-frozen"
 
 
-def load(path: Path, controller: str = "baseline") -> Params:
-    """The settings of ``path`` put into the factory settings of ``controller``, checked
-    with ``firmware.eeprom.validate``; :class:`ParamsError` with the firmware's reason."""
+def load(path: Path, controller: str = "baseline", law: str = "hexamac") -> Params:
+    """The settings of ``path`` put into the factory settings of ``controller`` and
+    ``law`` (``firmware.law.laws.LAW_NAMES``), checked with ``firmware.eeprom.validate``;
+    :class:`ParamsError` with the firmware's reason."""
     try:
         given = read_settings_file(path, limits=False)
     except SettingsFileError as exc:
         raise ParamsError(str(exc)) from None
-    base = fw_eeprom.defaults(CONTROLLER_FACTORY[controller]).as_dict()
+    base = fw_eeprom.defaults(CONTROLLER_FACTORY[controller], LAW_NAMES.index(law)).as_dict()
     values = {**base, **given}
     field, reason = fw_eeprom.validate(values)
     if field != fw_eeprom.FIELD_NONE:

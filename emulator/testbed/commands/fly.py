@@ -59,6 +59,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "is built with the matching factory settings (docs/control.md)",
     )
     parser.add_argument(
+        "--law",
+        choices=("hexamac", "thesis", "thesis-printed"),
+        default=None,
+        help="control law: hexamac (128 Hz LQR redesign, bias feed-forward, tilt "
+        "compensation; default), thesis (tables 6.1 / 6.2 with k_rdot left out, the "
+        "thesis's baseline) or thesis-printed (the tables exactly as printed: its yaw loop "
+        "limit-cycles); the firmware is built with it as its factory setting 'law' "
+        '(docs/control.md "Two laws"; the thesis laws run interpreted, so slower); with '
+        "--params, the file's field 'law' decides (default hexamac)",
+    )
+    parser.add_argument(
         "--pty",
         action="store_true",
         help="expose USART0 on a pseudo-terminal and pace to real time (prints 'serial: <path>')",
@@ -150,11 +161,12 @@ def run(args: argparse.Namespace) -> int:
         raise CliError(f"the rig is not available: {exc}") from None
 
     rig_kwargs: dict[str, object] = {}
+    law = "hexamac" if args.law is None else args.law
     params = None
     if args.params is not None:
         from emulator.testbed.commands.run import load_params
 
-        params = load_params(args.params, controller)
+        params = load_params(args.params, controller, law)
         if args.controller is not None and params.controller != args.controller:
             raise CliError(
                 f"--params {args.params}: ada_controller {params.values['ada_controller']} and"
@@ -162,6 +174,14 @@ def run(args: argparse.Namespace) -> int:
                 f" --controller {args.controller}; drop one"
             )
         controller = params.controller  # the EEPROM's settings choose the law flown
+        from firmware.law.laws import LAW_NAMES
+
+        if args.law is not None and LAW_NAMES[params.values["law"]] != args.law:
+            raise CliError(
+                f"--params {args.params}: law {params.values['law']} flies"
+                f" {LAW_NAMES[params.values['law']]}, not --law {args.law}; drop one"
+            )
+        law = LAW_NAMES[params.values["law"]]
         rig_kwargs["eeprom_image"] = params.image()
     variation: dict[str, float] | None = None
     if args.plant_variation is not None:
@@ -186,6 +206,7 @@ def run(args: argparse.Namespace) -> int:
             camera_port=camera_port,
             camera_rate=camera_rate,
             controller=controller,
+            law=law,
             **rig_kwargs,
         )
     except (OSError, ValueError) as exc:

@@ -123,13 +123,13 @@ def add_params_argument(parser: argparse.ArgumentParser, what: str) -> None:
     )
 
 
-def load_params(path: Path, controller: str = "baseline") -> Any:
-    """The ``--params`` file put into ``controller``'s factory settings and checked
-    (``emulator.testbed.params.load``); :class:`CliError` with the reason."""
+def load_params(path: Path, controller: str = "baseline", law: str = "hexamac") -> Any:
+    """The ``--params`` file put into ``controller``'s and ``law``'s factory settings and
+    checked (``emulator.testbed.params.load``); :class:`CliError` with the reason."""
     from emulator.testbed import params as params_mod
 
     try:
-        return params_mod.load(path, controller)
+        return params_mod.load(path, controller, law)
     except params_mod.ParamsError as exc:
         raise CliError(f"--params {exc}") from None
 
