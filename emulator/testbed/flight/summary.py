@@ -405,14 +405,6 @@ def summarize(
         min((w.t_s for w in scenario.vision.waypoints), default=None) if scenario.vision else None
     )
     hold_win = win & (t < t0 + first_wp) if first_wp is not None else win
-    height = (pos[0, 2] - pos[:, 2]) if len(pos) else np.zeros(0)  # above the rest height
-    impact = (
-        bool(np.any((height < GROUND_CONTACT_M) & (traj["vel_ned_m_s"][:, 2] > CRASH_IMPACT_M_S)))
-        if len(pos)
-        else False
-    )
-    crashed = bool(plant_crashed or impact or (len(tilt) and np.nanmax(tilt) > CRASH_TILT_DEG))
-    crashed = crashed or bool(len(pos) and not np.all(np.isfinite(pos)))
     landings = touchdowns(traj, t0)
     crash = crash_of(
         traj,
@@ -423,7 +415,7 @@ def summarize(
         str(counters.extra.get("crash_reason") or ""),
         landings,
     )
-    crashed = crashed or crash is not None
+    crashed = crash is not None  # crash_of checks every cause the docstring lists
 
     settling: dict[str, float | None] = {}
     detail: dict[str, dict[str, Any]] = {}
