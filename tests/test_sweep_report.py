@@ -50,3 +50,29 @@ def test_report_tables_and_stability_maps(tmp_path):
 def test_report_command_refuses_a_directory_without_results(tmp_path, capsys):
     assert fcemu(["sweep-report", str(tmp_path)]) != 0
     assert "no results" in capsys.readouterr().err
+
+
+def test_report_with_two_laws_gives_each_its_own_survival_row_and_map_curve(tmp_path):
+    st = Store(tmp_path, "d", 8, "")
+    i = 0
+    for law in ("hexamac", "thesis"):
+        for g in (0.5, 1.0):
+            for seed in (1, 2):
+                crashed = law == "thesis" and g == 1.0
+                st.add(
+                    {
+                        "run_index": i, "scenario": "dist-x", "controller": "baseline",
+                        "law": law, "seed": seed, "disturbance_g": g, "status": "ok",
+                        "error": None, "crashed": crashed, "max_tilt_deg": 20.0 * g,
+                    },
+                    max_age_s=0.0,
+                )  # fmt: skip
+                i += 1
+    rep = build_report(tmp_path, plot=True)
+    rates = rep.survival.set_index("law")["survival_rate"].to_dict()
+    assert rates == {"hexamac": 1.0, "thesis": 0.5}
+    m = rep.maps["disturbance_g"]
+    thesis = m[m["flown"] == "baseline / thesis"].set_index("value")["survival_rate"]
+    assert thesis.to_dict() == {0.5: 1.0, 1.0: 0.0}
+    assert "baseline / hexamac" in rep.text and "distribution_law.png" not in rep.text
+    assert "stability_disturbance_g_vs_law.png" in {p.name for p in rep.files}

@@ -117,3 +117,15 @@ def test_the_controller_axis_flies_the_law_it_names():
     assert row["status"] == "ok", row.get("error")
     assert row["controller"] == "adaptive"
     assert json.loads(row["summary_json"])["controller"] == "adaptive"  # the firmware's, flown
+
+
+def test_the_law_axis_flies_the_law_it_names():
+    import json
+
+    run = sp.Run(4, "hover", 1, 2.0, None, {}, {"law": "thesis"})
+    row = run_task(run.to_dict(), 120.0)
+    assert row["status"] == "ok", row.get("error")
+    assert row["law"] == "thesis"
+    flown = json.loads(row["summary_json"])
+    assert flown["law"] == "thesis"  # the firmware's settings field, read back after the flight
+    assert "6.1/6.2" in flown["gain_set"]

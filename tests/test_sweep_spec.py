@@ -83,6 +83,12 @@ def test_explicit_seed_axis_gives_the_noise_seed(tmp_path):
             ["not one of", "adaptive"],
         ),
         ('[sweep]\nscenario = "hover"\n[axes]\n"adaptive.gamma" = [0.5, 2]\n', ["build constants"]),
+        ('[sweep]\nscenario = "hover"\n[axes]\nlaw = ["lqr"]\n', ["not one of", "thesis"]),
+        (
+            '[sweep]\nscenario = "hover"\n[axes]\nlaw = ["hexamac", "thesis"]\n'
+            '"baseline.gain_scale" = [1.2]\n',
+            ["axes.baseline.gain_scale", "hexamac law's gains only"],
+        ),
         ('[sweep]\nscenario = "hover"\n[axes]\n"fault.t_s" = [1]\n', ["needs axes.fault.rotor"]),
         ('[sweep]\nscenario = "hover"\n[uncertainty]\nmass = 2\n', ["uncertainty", "[0, 1)"]),
         (

@@ -156,9 +156,10 @@ def base_row(run: Run, sweep_id: str = "") -> dict[str, Any]:
         "seconds_requested": run.seconds,
         "plant_variation_seed": run.plant_variation_seed,
         "controller": run.params.get("controller", SCENARIOS[run.scenario].controller),
+        "law": run.params.get("law", "hexamac"),
     }
     for a in AXES:
-        if a in ("seed", "controller"):
+        if a in ("seed", "controller", "law"):
             continue
         row[axis_column(a)] = run.params.get(a)
     p = plant_params(run)
@@ -222,6 +223,7 @@ def fly_run(run: Run, out_dir: Path | None = None) -> dict[str, Any]:
         sensor_noise=scenario.sensor_noise,
         params=configured(scenario, plant_params(run)),  # + the scenario's reversible rotor
         controller=str(run.params.get("controller", scenario.controller)),
+        law=str(run.params.get("law", "hexamac")),
     )
     try:
         result = runner.fly(backend, scenario, seconds=run.seconds, seed=run.seed)

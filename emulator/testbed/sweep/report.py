@@ -5,7 +5,7 @@ pandas and asks DuckDB the grouped questions in SQL over that DataFrame (the
 same SQL works on ``read_parquet('DIR/rows/*.parquet', union_by_name = true)``,
 ``docs/sweeps.md``). It reports
 
-* the survival table: per scenario and controller, runs, runs that failed
+* the survival table: per scenario, controller and law (``axes.law``), runs, runs that failed
   (error or timeout: not flights, not counted in the rate), survivors
   (``status = 'ok'`` and not ``crashed``), the survival rate, and the flown runs
   that were not airborne at the trial start (``took_off`` false: a drawn plant
@@ -17,7 +17,7 @@ same SQL works on ``read_parquet('DIR/rows/*.parquet', union_by_name = true)``,
 * stability maps (thesis 7.2.1, "stability bounds"): survival against the
   disturbance magnitude or the transit speed, one curve per controller
   (baseline beside adaptive; adaptive rows appear when the sweep has
-  ``axes.controller``), with ``--plot`` a PNG per map axis (and a heat map when a second
+  ``axes.controller``; with more than one law swept, per controller / law), with ``--plot`` a PNG per map axis (and a heat map when a second
   axis was swept);
 * for the adaptive law, survival and identification time against gamma (empty
   while gamma is a build constant: the sweep refuses the adaptive.* axes).
@@ -34,6 +34,12 @@ from pathlib import Path
 from typing import Any
 
 from emulator.testbed.sweep.store import read_pandas
+
+
+def _label(v: Any) -> str:
+    """An axis value as a tick label (numbers compact, names as they are)."""
+    return f"{v:g}" if isinstance(v, int | float) else str(v)
+
 
 MAP_AXES = (
     "disturbance_g",
@@ -74,7 +80,7 @@ def swept_axes(df: Any) -> list[str]:
 def _survival_sql(con: Any) -> Any:
     return con.execute(
         """
-        SELECT scenario, controller,
+        SELECT scenario, controller, law,
                count(*) AS runs,
                count(*) FILTER (WHERE status <> 'ok') AS failed,
                count(*) FILTER (WHERE status = 'ok' AND NOT crashed) AS survived,
@@ -82,7 +88,7 @@ def _survival_sql(con: Any) -> Any:
                      / nullif(count(*) FILTER (WHERE status = 'ok'), 0), 3) AS survival_rate,
                count(*) FILTER (WHERE status = 'ok' AND took_off IS NOT NULL AND NOT took_off)
                    AS not_airborne
-        FROM runs GROUP BY scenario, controller ORDER BY scenario, controller
+        FROM runs GROUP BY scenario, controller, law ORDER BY scenario, controller, law
         """
     ).df()
 
@@ -104,14 +110,14 @@ def _by_axis(con: Any, df: Any, axis: str) -> Any:
     extra = (", " + ", ".join(parts)) if parts else ""
     return con.execute(
         f"""
-        SELECT '{axis}' AS axis, {axis} AS value, scenario, controller,
+        SELECT '{axis}' AS axis, {axis} AS value, scenario, controller, law, flown,
                count(*) AS runs,
                count(*) FILTER (WHERE status = 'ok' AND NOT crashed) AS survived,
                round(count(*) FILTER (WHERE status = 'ok' AND NOT crashed)::DOUBLE
                      / nullif(count(*) FILTER (WHERE status = 'ok'), 0), 3) AS survival_rate
                {extra}
         FROM runs WHERE {axis} IS NOT NULL
-        GROUP BY {axis}, scenario, controller ORDER BY scenario, controller, {axis}
+        GROUP BY {axis}, scenario, controller, law, flown ORDER BY scenario, controller, law, {axis}
         """
     ).df()
 
@@ -144,6 +150,11 @@ def build_report(root: Path, plot: bool = False) -> Report:
         df["crashed"] = pd.NA
     if "controller" not in df.columns:
         df["controller"] = "baseline"
+    if "law" not in df.columns:  # datasets written before the law axis: the hexamac law flew
+        df["law"] = "hexamac"
+    df["law"] = df["law"].fillna("hexamac")
+    one_law = df["law"].nunique() <= 1
+    df["flown"] = df["controller"] if one_law else df["controller"] + " / " + df["law"]
     if "took_off" not in df.columns:
         df["took_off"] = pd.NA
     out = Path(root) / "report"
@@ -174,7 +185,7 @@ def build_report(root: Path, plot: bool = False) -> Report:
         by_axis.to_csv(files[-1], index=False)
         for a in axes:
             sub = by_axis[by_axis["axis"] == a]
-            cols = ["value", "scenario", "controller", "runs", "survived", "survival_rate"]
+            cols = ["value", "scenario", "controller", "law", "runs", "survived", "survival_rate"]
             cols += [
                 c for c in sub.columns if c.endswith(("_median", "_p90", "_max", "_not_settled"))
             ]
@@ -184,19 +195,21 @@ def build_report(root: Path, plot: bool = False) -> Report:
     for a in MAP_AXES:
         if a in axes:
             m = by_axis[by_axis["axis"] == a][
-                ["value", "scenario", "controller", "runs", "survival_rate"]
+                ["value", "scenario", "controller", "law", "flown", "runs", "survival_rate"]
             ]
             maps[a] = m
     lines += ["## Stability maps", ""]
     if maps:
         for a, m in maps.items():
             piv = m.pivot_table(
-                index="value", columns="controller", values="survival_rate", aggfunc="mean"
+                index="value", columns="flown", values="survival_rate", aggfunc="mean"
             )
-            if "adaptive" not in piv.columns:
+            if one_law and "adaptive" not in piv.columns:
                 piv["adaptive"] = float("nan")
             lines += [
-                f"Survival against {a} (baseline beside adaptive):",
+                f"Survival against {a} (one column per controller"
+                + ("" if one_law else " / law")
+                + "):",
                 "",
                 _fmt_table(piv.reset_index()),
                 "",
@@ -239,17 +252,17 @@ def _plots(df: Any, by_axis: Any, maps: dict[str, Any], axes: list[str], out: Pa
     files: list[Path] = []
     for a, m in maps.items():
         fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.2))
-        for (sc, ctrl), g in m.groupby(["scenario", "controller"]):
+        for (sc, ctrl), g in m.groupby(["scenario", "flown"]):
             g = g.sort_values("value")
             ax1.plot(g["value"], g["survival_rate"], "o-", label=f"{sc} {ctrl}")
         ax1.set_xlabel(a)
         ax1.set_ylabel("survival rate")
         ax1.set_ylim(-0.05, 1.05)
         ax1.grid(True, alpha=0.3)
-        ax1.set_title("stability map: survival (adaptive: not in the firmware yet)", fontsize=9)
+        ax1.set_title(f"stability map: survival against {a}", fontsize=9)
         ax1.legend(fontsize=8)
         ok = df[df["status"] == "ok"]
-        for ctrl, g in ok.groupby("controller"):
+        for ctrl, g in ok.groupby("flown"):
             colors = ["tab:red" if c else "tab:blue" for c in g["crashed"]]
             ax2.scatter(g[a], g["max_tilt_deg"], c=colors, s=14, label=f"{ctrl} (red: crashed)")
         ax2.set_xlabel(a)
@@ -271,8 +284,8 @@ def _plots(df: Any, by_axis: Any, maps: dict[str, Any], axes: list[str], out: Pa
             )
             fig, ax = plt.subplots(figsize=(6.5, 4.2))
             im = ax.imshow(piv.values, origin="lower", aspect="auto", vmin=0, vmax=1, cmap="RdYlGn")
-            ax.set_xticks(range(len(piv.columns)), [f"{v:g}" for v in piv.columns])
-            ax.set_yticks(range(len(piv.index)), [f"{v:g}" for v in piv.index])
+            ax.set_xticks(range(len(piv.columns)), [_label(v) for v in piv.columns])
+            ax.set_yticks(range(len(piv.index)), [_label(v) for v in piv.index])
             ax.set_xlabel(a)
             ax.set_ylabel(o)
             fig.colorbar(im, label="survival rate")
@@ -292,7 +305,7 @@ def _plots(df: Any, by_axis: Any, maps: dict[str, Any], axes: list[str], out: Pa
         for ax, m in zip(axs[0], metrics, strict=True):
             vals = sorted(ok[a].dropna().unique())
             ax.boxplot([ok[ok[a] == v][m].dropna() for v in vals])
-            ax.set_xticks(range(1, len(vals) + 1), [f"{v:g}" for v in vals])
+            ax.set_xticks(range(1, len(vals) + 1), [_label(v) for v in vals])
             ax.set_xlabel(a)
             ax.set_ylabel(m)
             ax.grid(True, alpha=0.3)

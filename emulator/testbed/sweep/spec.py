@@ -51,6 +51,7 @@ from emulator.testbed.sweep.variation import (
     VariationError,
     check_uncertainty,
 )
+from firmware.law.laws import LAW_NAMES
 
 ADAPTIVE_FIXED = (
     "the adaptive law's gamma, eps and abandonment threshold are build constants of its "
@@ -78,7 +79,15 @@ AXES: dict[str, Axis] = {
         choices=("baseline", "adaptive", "adaptive-frozen"),
         doc="'baseline' (the LQR law), 'adaptive' (chapter 3) or 'adaptive-frozen'",
     ),
-    "baseline.gain_scale": Axis("float", 0.05, 4.0, doc="every LQR gain times this"),
+    "law": Axis(
+        "str",
+        choices=LAW_NAMES,
+        doc="the LQR law flown: 'hexamac' (default), 'thesis' (tables 6.1/6.2, the thesis's "
+        "baseline) or 'thesis-printed' (fcemu fly --law)",
+    ),
+    "baseline.gain_scale": Axis(
+        "float", 0.05, 4.0, doc="every LQR gain of the hexamac law times this"
+    ),
     "adaptive.gamma": Axis("float", 0.0, 100.0, doc="adaptive gain (needs the adaptive law)"),
     "adaptive.eps": Axis("float", 0.0, 100.0, doc="dead zone eps (needs the adaptive law)"),
     "adaptive.threshold": Axis("float", 0.0, 1.0, doc="abandonment threshold (adaptive law)"),
@@ -423,6 +432,12 @@ def from_dict(doc: dict[str, Any], path: Path, text: str | None = None) -> Sweep
     fault_axes = [a for a in axes if a.startswith("fault.")]
     if fault_axes and "fault.rotor" not in axes:
         raise _err(path, f"axes.{fault_axes[0]}", "a fault needs axes.fault.rotor (1..6)")
+    if "baseline.gain_scale" in axes and any(v != "hexamac" for v in axes.get("law", ())):
+        raise _err(
+            path,
+            "axes.baseline.gain_scale",
+            "scales the hexamac law's gains only; sweep it without a thesis law in axes.law",
+        )
     for a in axes:  # a plant axis fixes its group: do not also draw it
         if a.startswith("plant."):
             uncertainty[a.split(".", 1)[1]] = 0.0
