@@ -24,7 +24,8 @@ from firmware.design.error_budget import (
     step_bounds,
 )
 from firmware.design.reference import Reference
-from firmware.law import LawInputs, law_reset, law_step
+from firmware.law import LawInputs, law_reset
+from firmware.law.laws import LAW_NAMES, law_functions
 from firmware.law.step import MIX_FIELDS
 
 CHAIN_KEYS = {"_w_m_s": "w", "_z_m": "z", "_abias_m_s2": "abias", "_int_z_m_s": "int_z"}
@@ -38,12 +39,25 @@ def reference() -> Reference:
     return Reference()
 
 
+FLOWN_LAWS = ("hexamac", "thesis")
+"""The laws whose integer port is compared with its float reference. ``thesis-printed`` is
+left out: its yaw loop oscillates at the frame rate on the check model too (docs/control.md,
+"Why k_rdot is left out"), so both sides saturate and a tracking bound means nothing."""
+
+
+@pytest.fixture(scope="module", params=FLOWN_LAWS)
+def law_reference(request: pytest.FixtureRequest) -> Reference:
+    """The float reference of each flown law (its own design: gains, switches)."""
+    return Reference(G.design(law=request.param))
+
+
 class Tracker:
     """Both comparisons at once: free running (``rs``) and state-synchronised."""
 
     def __init__(self, reference: Reference) -> None:
         self.ref = reference
-        self.st, self.rs = law_reset(), reference.reset()
+        self.law_step, self.law_reset = law_functions(LAW_NAMES.index(reference.d.law))
+        self.st, self.rs = self.law_reset(), reference.reset()
         self.free: dict[str, float] = dict.fromkeys(TRACKING_BOUNDS, 0.0)
         self.sync: dict[str, float] = dict.fromkeys(TRACKING_BOUNDS, 0.0)
         self.sync_chain: dict[str, float] = dict.fromkeys(CHAIN_KEYS, 0.0)
@@ -54,7 +68,7 @@ class Tracker:
 
     def step(self, inp: LawInputs):
         st0 = self.st
-        out, self.st = law_step(inp, st0)
+        out, self.st = self.law_step(inp, st0)
         ro, self.rs = self.ref.step(inp, self.rs)
         rs0 = self.ref.state_from_law(st0)
         ro1, rs1 = self.ref.step(inp, rs0)
@@ -88,12 +102,12 @@ class Tracker:
         return Envelope.of_trace(self.states, self.inputs)
 
     def step_bounds(self) -> dict[str, float]:
-        return step_bounds(env=self.envelope())
+        return step_bounds(self.ref.d, env=self.envelope())
 
     def assert_chain_within_budget(self) -> None:
         """The carried altitude-chain states, one frame from the same state, within the
         per-frame budget that the free-running bounds accumulate."""
-        budget = _budget(env=self.envelope())
+        budget = _budget(self.ref.d, env=self.envelope())
         over = {k: v for k, v in self.sync_chain.items() if v > budget[k]}
         assert not over, f"carried states beyond their per-frame budget: {over}"
         assert all(v <= budget["_z_switch_m"] for v in self.switches), self.switches
@@ -142,8 +156,8 @@ def assert_within_bounds(worst: dict[str, float], bounds: dict[str, float] | Non
     assert not over, f"beyond the bounds: {over} (bounds {bounds})"
 
 
-def test_integer_law_tracks_reference_through_takeoff_hold_and_stick_steps(reference):
-    tracker, sim = worst_closed_loop(reference, takeoff_then(hover_pilot), 11.0)
+def test_integer_law_tracks_reference_through_takeoff_hold_and_stick_steps(law_reference):
+    tracker, sim = worst_closed_loop(law_reference, takeoff_then(hover_pilot), 11.0)
     assert_within_bounds(tracker.free)
     assert_within_bounds(tracker.sync, tracker.step_bounds())
     tracker.assert_chain_within_budget()
@@ -151,8 +165,8 @@ def test_integer_law_tracks_reference_through_takeoff_hold_and_stick_steps(refer
     assert sim.pos[2] < -0.5  # it flew
 
 
-def test_integer_law_tracks_reference_through_a_fast_transit(reference):
-    tracker, sim = worst_closed_loop(reference, takeoff_then(transit_pilot), 12.0)
+def test_integer_law_tracks_reference_through_a_fast_transit(law_reference):
+    tracker, sim = worst_closed_loop(law_reference, takeoff_then(transit_pilot), 12.0)
     assert_within_bounds(tracker.free)
     assert_within_bounds(tracker.sync, tracker.step_bounds())
     tracker.assert_chain_within_budget()
@@ -160,10 +174,10 @@ def test_integer_law_tracks_reference_through_a_fast_transit(reference):
     assert np.hypot(sim.pos[0] - 4.0, sim.pos[1] - 2.0) < 1.0
 
 
-def test_integer_law_tracks_reference_over_scripted_open_loop_inputs(reference):
+def test_integer_law_tracks_reference_over_scripted_open_loop_inputs(law_reference):
     """Arbitrary (not physically consistent) inputs through every mode and the mixer hook."""
     rng = np.random.default_rng(7)
-    tracker = Tracker(reference)
+    tracker = Tracker(law_reference)
     gyro = np.zeros(3)
     for k in range(10 * FRAME_HZ):
         t = k / FRAME_HZ

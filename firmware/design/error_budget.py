@@ -17,8 +17,10 @@ BL-Ctrl counts). Two comparisons (docs/control.md, "Quantisation"):
 
 from __future__ import annotations
 
+import importlib
 import math
 from dataclasses import dataclass
+from types import ModuleType
 from typing import Any
 
 import numpy as np
@@ -36,6 +38,7 @@ from firmware.design.reference import (
     RefState,
     wrap_angle,
 )
+from firmware.law.laws import CONSTANTS_MODULES, LAW_NAMES
 from firmware.law.structs import LawInputs, LawState
 
 TRACKING_BOUNDS: dict[str, float] = {
@@ -222,6 +225,16 @@ def _yaw_cmd_budget_q12(env: Envelope) -> float:
     return HALF + _factor_rel_error() * env.yaw_cmd_q12
 
 
+def law_constants_of(design: FloatDesign | None) -> ModuleType:
+    """The generated constants module of the law ``design`` describes (``design.law``:
+    ``firmware.law_constants`` for hexamac, ``law_constants_thesis`` ...). The laws differ
+    only in gains, the limits derived from them and the two baseline switches, so the
+    budget's other operands are the same in every module."""
+    if design is None:
+        return C
+    return importlib.import_module(CONSTANTS_MODULES[LAW_NAMES.index(design.law)])
+
+
 def step_bounds(design: FloatDesign | None = None, env: Envelope | None = None) -> dict[str, float]:
     """Per-frame bound on |integer law - float reference| from the same state (``_budget``)."""
     return {k: v for k, v in _budget(design, env).items() if not k.startswith("_")}
@@ -241,6 +254,7 @@ def _budget(  # noqa: PLR0915
     SI units, setpoints in counts.
     """
     d = G.design() if design is None else design
+    C = law_constants_of(d)  # noqa: N806 - the law's own gains and limits (its module, as step.py)
     ph = d.phys
     g = ph.gravity_m_s2
     # random_only: only the roundings of round-to-nearest operations (zero mean when the
