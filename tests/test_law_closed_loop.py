@@ -99,7 +99,7 @@ def test_faster_transit_of_figure_6_18_arrives_sooner():
     assert arrival_time(fast) < arrival_time(slow)
 
 
-def test_sustained_half_g_along_x_is_rejected_by_position_hold():
+def test_sustained_half_g_along_x_is_rejected_by_position_hold_excursion_pinned():
     def push(t: float, sim: CheckSim) -> None:
         if t >= 5.0:
             sim.dist_acc_body[0] = 0.5 * G
