@@ -20,12 +20,14 @@ from emulator.testbed.avr import adaptive_equiv as ae
 from emulator.testbed.avr.build import build_harness
 from emulator.testbed.avr.runner import AvrHarness
 from emulator.testbed.avr.toolchain import ToolchainError
+from firmware import cycle_costs_searched as searched
 from firmware.law import adaptive as law_adaptive
 
 pytestmark = pytest.mark.avr
 
-LQG_WORST_CYCLES = 32_620
-"""The LQG law's worst case on simavr (README, firmware/cycle_costs_measured.py)."""
+LQG_WORST_CYCLES = searched.WORST_LAW_STEP_CYCLES["hexamac"]
+"""The LQG law's worst case on simavr: the searched worst, not the fixed set's maximum
+(firmware/cycle_costs_searched.py, docs/flash_equivalence.md "The worst case, searched")."""
 FRAME_BUDGET_CYCLES = 39_062
 """25 % of the 156,250-cycle frame (QUALITY.md)."""
 
@@ -84,7 +86,8 @@ def test_adaptive_worst_frame_stays_below_its_measured_ceiling(ci_report):
 @pytest.mark.xfail(
     strict=True,
     reason="cycle budget NOT met yet: the adaptive unit's worst frame is ~7,800 cycles "
-    "on simavr against ~6,440 left by the LQG law (docs/control.md, C twin and cost)",
+    "on simavr against ~5,950 left by the LQG law's searched worst (docs/control.md, "
+    "C twin and cost)",
 )
 def test_lqg_plus_adaptive_worst_frame_fits_a_quarter_of_the_frame(ci_report):
     assert LQG_WORST_CYCLES + ci_report.worst <= FRAME_BUDGET_CYCLES
