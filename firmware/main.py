@@ -183,7 +183,8 @@ class Firmware:
         """Debugger hook (not firmware): ``fn(inputs, state, outputs, state_next)`` per law step."""
         self.transit_xy_mm_s = 0
         self.transit_z_mm_s = 0
-        """Transit speeds for the law's error saturation (eq. 2.35), mm/s; 0 = law default."""
+        """Transit speeds for the law's error saturation (eq. 2.35), mm/s; 0 = law default;
+        set over the serial link by 'n' (``REQ_NAV``), kept until changed or reset."""
         # step 3 results
         self.neutral: list[int] = [0] * board.N_ADC_CHANNELS
         """Neutral ring sums (ADC counts x 12), index = channel."""
@@ -300,6 +301,13 @@ class Firmware:
         elif kind == mk_serial.REQ_ADAPT:
             self.ftc.serial_on = req.adapt != 0
             self.mcu.log(f"adaptation {'on' if req.adapt else 'off'} (serial 'f')")
+        elif kind == mk_serial.REQ_NAV:
+            if req.nav:
+                self.transit_xy_mm_s, self.transit_z_mm_s = req.nav[0], req.nav[1]
+                self.mcu.log(
+                    f"transit speeds {self.transit_xy_mm_s} / {self.transit_z_mm_s} mm/s ('n')"
+                )
+            ser.answer_nav(self.transit_xy_mm_s, self.transit_z_mm_s)
         elif kind == mk_serial.REQ_VISION:
             self.vision = req.vision
             self.vision_ms = self.timing.stopwatch_start()
@@ -322,6 +330,36 @@ class Firmware:
             mulsr(sat16(s[board.ADC_ACC_Z]), a, as_),
         ]
         return self.serial.imu_sample(self.frames, values)
+
+    def _vision_modes(self, pilot_throttle: int) -> None:
+        """Step 4, vision part: take-off, touchdown and fallback (``Modes.vision_step``)."""
+        v = self.vision
+        mo = self.modes
+        valid = v is not None and not self.vision_stale() and (v.flags & 1) != 0
+        before = (mo.vision_air, mo.vision_landed, mo.vision_fallback, mo.fallback_sinking)
+        mo.vision_step(
+            valid,
+            v.flags if v is not None and valid else 0,
+            v.position_mm[2] if v is not None and valid else 0,
+            v.target_mm[2] if v is not None and valid else 0,
+            v.velocity_mm_s[2] if v is not None and valid and v.flags & 2 else 0,
+            pilot_throttle,
+            self.law_out.climb_mm_s if self.law_out is not None else 0,
+        )
+        after = (mo.vision_air, mo.vision_landed, mo.vision_fallback, mo.fallback_sinking)
+        if after != before:
+            if after[0] and not before[0]:
+                self.mcu.log("vision take-off")
+            if after[1] and not before[1]:
+                self.mcu.log(f"touchdown detected (vision flight), motors idle ({mo.touchdowns})")
+            if after[2] != before[2]:
+                self.mcu.log(
+                    "vision lost in flight: attitude controller, altitude hold (fallback)"
+                    if after[2]
+                    else "vision back: position control"
+                )
+            if after[3] and not before[3]:
+                self.mcu.log("vision lost for 5 s: descending to land")
 
     def vision_stale(self) -> bool:
         """No vision estimate yet, or none for ``mk_serial.VISION_STALE_MS``."""
@@ -692,6 +730,7 @@ class Firmware:
                 self.cells,
                 st,
             )
+            self._vision_modes(self.rc.throttle(st.ch_throttle) if rc_ok else 0)
             hold = rc_ok and self.rc.stick(st.ch_pos_hold) > POS_HOLD_THRESHOLD
             if hold != self.position_hold:
                 self.position_hold = hold
@@ -750,9 +789,10 @@ class Firmware:
             stick_roll=self.rc.stick(st.ch_roll) if not self.modes.rc_lost else 0,
             stick_pitch=self.rc.stick(st.ch_pitch) if not self.modes.rc_lost else 0,
             stick_yaw=self.rc.stick(st.ch_yaw) if not self.modes.rc_lost else 0,
-            stick_throttle=self.modes.throttle,
+            stick_throttle=self._law_throttle(),
             alt_hold=1
-            if not self.modes.rc_lost and self.rc.stick(st.ch_alt_hold) > POS_HOLD_THRESHOLD
+            if self.modes.vision_fallback
+            or (not self.modes.rc_lost and self.rc.stick(st.ch_alt_hold) > POS_HOLD_THRESHOLD)
             else 0,
             motors_running=1 if running else 0,
             in_air=1 if self.modes.in_air else 0,
@@ -812,6 +852,16 @@ class Firmware:
         else:
             law_cost = costs.LAW_STEP_COSTS[self.law_id]
         return costs.COST_STEP5_ESTIMATE + law_cost + ada_cost
+
+    def _law_throttle(self) -> int:
+        """The throttle the law gets: 0 after a vision touchdown (motors idle), the
+        altitude hold's mid stick (or its sink) in the vision fallback, else the modes'."""
+        mo = self.modes
+        if mo.vision_landed:
+            return 0
+        if mo.vision_fallback:
+            return modes.FALLBACK_SINK_THROTTLE if mo.fallback_sinking else LC.THROTTLE_MID
+        return mo.throttle
 
     def _twi_step(self, busy: bool) -> None:
         """Step 7: report the last round, then start the next (setpoints or a parameter write).

@@ -43,6 +43,9 @@ Rules:
 * ``R``: reset through the watchdog (``REQ_RESET``), honoured only while the
   motors are off.
 * ``b``: vision estimate (``REQ_VISION``), answered with ``E`` (status).
+* ``n``: transit speeds of the position controller (``REQ_NAV``), 0 or
+  ``NAV_SPEED_MIN_MM_S`` .. ``NAV_SPEED_MAX_MM_S`` each; answered with ``N`` (the
+  speeds in effect, also after a refused request).
 * ``i``: ImuData ``I`` every ``interval`` main-loop frames (0 stops), the mean of the
   gyro rates and accelerations over those frames (:meth:`MkSerial.imu_sample`); lapses
   like ``d``. A due ``I`` goes out after the answers and before a DebugOut; while it
@@ -89,6 +92,12 @@ COST_IMU_MEAN = 160
 """Step 8 sending an 'I': six int32 divisions by the count (avr-gcc's __divmodsi4) [estimate]."""
 IMU_MAX_COUNT = 255
 """Most frames one 'I' averages (its u8 ``count``, 2 s)."""
+NAV_SPEED_MIN_MM_S = 50
+NAV_SPEED_MAX_MM_S = 10000
+"""Transit speeds an 'n' may set, mm/s (0 = the law's default): below 5 cm/s a transit
+would take minutes (and the law's anti-windup rule, a quarter of the speed, would hold
+the integrators almost always); 10 m/s is 3.5 x the thesis's fastest transit (2.85 m/s,
+figure 6.18) and far inside the law's own cap of 32,767 mm/s."""
 
 # --- the frame layout (docs/protocol.md; checksum "mk") ----------------------
 OFFSET: Final = 0x3D
@@ -118,6 +127,9 @@ REQ_VISION: Final = 7
 """'b': adopt ``vision``, then answer with :meth:`MkSerial.answer_status`."""
 REQ_ADAPT: Final = 8
 """'f' with adapt 0 or 1: the serial adaptation switch (``Request.adapt``)."""
+REQ_NAV: Final = 9
+"""'n' accepted: adopt ``Request.nav`` (transit speeds), then answer with
+:meth:`MkSerial.answer_nav`."""
 ADAPT_UNCHANGED: Final = 255
 """'f' adapt value that leaves the switch as it is."""
 
@@ -130,15 +142,24 @@ BLCTRL_INVALID: Final[int] = BlCtrlResult["invalid"]
 
 
 class VisionPose:
-    """The fields of a vision estimate ('b') the control law uses."""
+    """The fields of a vision estimate ('b') the FlightCtrl uses."""
 
-    def __init__(self, flags: int, position_mm: list[int], target_mm: list[int]) -> None:
+    def __init__(
+        self,
+        flags: int,
+        position_mm: list[int],
+        target_mm: list[int],
+        velocity_mm_s: list[int] | None = None,
+    ) -> None:
         self.flags: int = flags
-        """Bit 0: position valid."""
+        """Bit 0 position valid, bit 1 velocity valid, bit 3 target valid, bit 4 take off,
+        bit 5 land (``protocol.messages.VisionEstimate``)."""
         self.position_mm: list[int] = position_mm
         """North, east, down, mm (int32 each)."""
         self.target_mm: list[int] = target_mm
         """Position target north, east, down, mm (int32 each)."""
+        self.velocity_mm_s: list[int] = velocity_mm_s if velocity_mm_s is not None else [0, 0, 0]
+        """Velocity north, east, down, mm/s (int16 each; meaningful with flags bit 1)."""
 
 
 class Request:
@@ -163,6 +184,8 @@ class Request:
         """``REQ_VISION``: the estimate."""
         self.adapt: int = 0
         """``REQ_ADAPT``: 0 adaptation off, 1 on."""
+        self.nav: list[int] = []
+        """``REQ_NAV``: transit speeds horizontal, vertical, mm/s (0 = the law's default)."""
 
 
 class MkSerial:
@@ -368,8 +391,21 @@ class MkSerial:
         if cmd == "b":
             req = Request(REQ_VISION)
             req.vision = VisionPose(
-                int(f.flags), [int(v) for v in f.position_mm], [int(v) for v in f.target_mm]
+                int(f.flags),
+                [int(v) for v in f.position_mm],
+                [int(v) for v in f.target_mm],
+                [int(v) for v in f.velocity_mm_s],
             )
+            return req
+        if cmd == "n":
+            req = Request(REQ_NAV)
+            speeds = [int(f.transit_xy_mm_s), int(f.transit_z_mm_s)]
+            for v in speeds:
+                if v != 0 and not NAV_SPEED_MIN_MM_S <= v <= NAV_SPEED_MAX_MM_S:
+                    self.refuse()
+                    speeds = []  # refused: answered with the speeds in effect
+                    break
+            req.nav = speeds
             return req
         # a letter the FlightCtrl does not take (layouts exist for it)
         self.refuse()
@@ -479,6 +515,9 @@ class MkSerial:
             | (2 if vision_stale else 0)
             | (4 if m.in_air else 0)
             | (8 if m.rc_lost else 0)
+            | (16 if m.vision_air else 0)
+            | (32 if m.vision_fallback else 0)
+            | (64 if m.vision_landed else 0)
         )
         self.status_sequence = wrapu16(self.status_sequence + 1)
         self._answer(
@@ -490,6 +529,12 @@ class MkSerial:
                 altitude_setpoint_mm=altitude_mm,
                 sequence=self.status_sequence,
             ),
+        )
+
+    def answer_nav(self, transit_xy_mm_s: int, transit_z_mm_s: int) -> None:
+        """``N``: the transit speeds in effect, mm/s."""
+        self._answer(
+            "N", build_payload("N", transit_xy_mm_s=transit_xy_mm_s, transit_z_mm_s=transit_z_mm_s)
         )
 
     def queue_position_hold(self, hold: bool) -> None:

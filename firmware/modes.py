@@ -26,6 +26,21 @@ the throttle is replaced by the settings' ``failsafe_throttle`` (a slow
 descent) for at most ``FAILSAFE_DESCENT_MS``, then the motors stop. When the
 signal returns the pilot has control again.
 
+Vision-commanded flight (:meth:`Modes.vision_step`, docs/vision.md): a fresh 'b'
+with a valid position and the take-off bit makes a RUNNING vehicle on the ground
+airborne at once (``vision_air``), without the throttle stick; while ``vision_air``
+the throttle cannot declare it landed. Touchdown under a 'b' land request is a
+*stalled descent*: the target at least ``TOUCHDOWN_DEPTH_MM`` below the position and
+the vertical speed within +-``TOUCHDOWN_SPEED_MM_S`` for ``TOUCHDOWN_MS``; then the
+vehicle is on the ground (``vision_landed``: the law gets throttle 0, motors at idle,
+its integrators held at 0) until the next take-off bit, the motors stopping, or the
+pilot taking over (throttle below ``ON_GROUND_THROTTLE``, then above
+``IN_AIR_THROTTLE``). Without a valid estimate in vision flight
+(``vision_fallback``) the main loop flies the attitude controller with altitude hold
+on the barometer; after ``FALLBACK_LAND_MS`` without vision it descends
+(``FALLBACK_SINK_THROTTLE``) and detects the touchdown from the law's climb estimate
+(``FALLBACK_TOUCHDOWN_MS``).
+
 Low battery: battery voltage below ``cells * low_battery_mv_per_cell`` for
 ``LOW_BATTERY_MS`` sets the warning (buzzer, red LED, debug and status flags);
 it clears only above the threshold plus ``LOW_BATTERY_HYST_MV_PER_CELL``.
@@ -57,6 +72,31 @@ ON_GROUND_MS = 2000
 FAILSAFE_DESCENT_MS = 20000
 LOW_BATTERY_MS = 1000
 LOW_BATTERY_HYST_MV_PER_CELL = 100
+B_TAKEOFF = 0x10
+B_LAND = 0x20
+"""'b' flag bits: take off, land (``protocol.messages.VisionEstimate``)."""
+TOUCHDOWN_DEPTH_MM = 100
+"""Touchdown: the land target is this far below the estimated position, mm, or more
+[P]. The mission puts the land target 0.3 m under the ground
+(``vision.mission.LAND_BELOW_M``), so a vehicle on the ground sees 0.3 m; a vehicle
+still descending towards it passes 0.1 m at about 0.1 x the altitude gain's speed."""
+TOUCHDOWN_SPEED_MM_S = 150
+"""Touchdown: vertical speed (the 'b' velocity, down) within +-150 mm/s [P]: a descent
+towards a target 0.1 m or more below is faster (the altitude loop, k_z 8.6 / k_zdot
+6.1 of table 6.2, commands about 0.14 m/s per 0.1 m of error), the EKF's velocity
+noise is about 2 cm/s (docs/vision.md)."""
+TOUCHDOWN_MS = 300
+"""Touchdown: the stalled descent held this long, ms [P]: the start of a descent passes
+150 mm/s within about 50 ms, a bounce lasts less than 0.2 s."""
+FALLBACK_LAND_MS = 5000
+"""Vision flight without vision for this long, ms: descend (documented rule) [P]."""
+FALLBACK_SINK_THROTTLE = 300
+"""The throttle the law's altitude hold gets while descending without vision: 200
+below mid, 100 beyond the dead band, a sink of 0.25 m/s [P]."""
+FALLBACK_TOUCHDOWN_MS = 1500
+"""Touchdown without vision: the law's climb estimate (barometer) within
++-``TOUCHDOWN_SPEED_MM_S`` this long while sinking, ms [P] (the barometer's noise
+needs a longer window than the vision's velocity)."""
 
 CMD_NONE = 0
 CMD_START = 1
@@ -87,6 +127,19 @@ class Modes:
         self._batt_low_pending: bool = False
         self.transitions: int = 0
         """Mode changes since boot, uint16_t (debug)."""
+        self.vision_air: bool = False
+        """In the air by a 'b' take-off (not by the throttle heuristic)."""
+        self.vision_landed: bool = False
+        """Touched down after a 'b' land request: the law gets throttle 0 (idle)."""
+        self.vision_fallback: bool = False
+        """Vision flight without a valid estimate: attitude controller, altitude hold."""
+        self.fallback_sinking: bool = False
+        """Vision lost for ``FALLBACK_LAND_MS`` in vision flight: descending to land."""
+        self.touchdowns: int = 0
+        """Touchdowns detected in vision flight, uint16_t."""
+        self._td_since: int = 0
+        self._lost_since: int = 0
+        self._pilot_low: bool = False
 
     def _enter(self, mode: int) -> None:
         self.mode = mode
@@ -168,13 +221,17 @@ class Modes:
             self._air_since = t.stopwatch_start()
             self._ground_since = t.stopwatch_start()
         else:
-            if throttle <= IN_AIR_THROTTLE or not rc_ok:
+            if throttle <= IN_AIR_THROTTLE or not rc_ok or self.vision_landed:
                 self._air_since = t.stopwatch_start()
             if throttle >= ON_GROUND_THROTTLE or not rc_ok:
                 self._ground_since = t.stopwatch_start()
             if not self.in_air and t.stopwatch_ms(self._air_since) >= IN_AIR_MS:
                 self.in_air = True
-            elif self.in_air and t.stopwatch_ms(self._ground_since) >= ON_GROUND_MS:
+            elif (
+                self.in_air
+                and not self.vision_air
+                and t.stopwatch_ms(self._ground_since) >= ON_GROUND_MS
+            ):
                 self.in_air = False
         # --- failsafe --------------------------------------------------------------
         self.throttle = throttle if rc_ok else 0
@@ -202,3 +259,71 @@ class Modes:
             if battery_mv >= threshold + cells * LOW_BATTERY_HYST_MV_PER_CELL:
                 self.low_battery = False
         return costs.COST_STEP4_MODES
+
+    def vision_step(
+        self,
+        valid: bool,
+        flags: int,
+        pos_d_mm: int,
+        target_d_mm: int,
+        vel_d_mm_s: int,
+        pilot_throttle: int,
+        climb_mm_s: int,
+    ) -> None:
+        """Step 4, after :meth:`step`: vision-commanded take-off, touchdown and fallback.
+
+        ``valid``: a fresh 'b' with a valid position; ``flags`` its flags; ``pos_d_mm`` /
+        ``target_d_mm`` its position and target down, mm; ``vel_d_mm_s`` its velocity
+        down, mm/s (0 without bit 1); ``pilot_throttle`` the pilot's stick 0..1000;
+        ``climb_mm_s`` the law's climb estimate of the last frame (up positive, mm/s).
+        Its cycles are not in the measured table yet (docs/vision.md).
+        """
+        t = self.timing
+        if self.mode != MODE_RUNNING:
+            self.vision_air = self.vision_landed = self.vision_fallback = False
+            self.fallback_sinking = self._pilot_low = False
+            self._td_since = t.stopwatch_start()
+            self._lost_since = t.stopwatch_start()
+            return
+        if self.vision_air and not self.in_air:  # the failsafe ended the flight
+            self.vision_air = False
+        if valid and flags & B_TAKEOFF and not flags & B_LAND and not self.in_air:
+            self.in_air = True  # aggressive take-off: airborne from this frame
+            self.vision_air = True
+            self.vision_landed = False
+            self._td_since = t.stopwatch_start()
+        if self.vision_landed:  # the pilot takes over: throttle down, then up
+            if pilot_throttle < ON_GROUND_THROTTLE:
+                self._pilot_low = True
+            elif self._pilot_low and pilot_throttle > IN_AIR_THROTTLE:
+                self.vision_landed = False
+        fallback = self.vision_air and not valid
+        if not fallback:
+            self._lost_since = t.stopwatch_start()
+            self.fallback_sinking = False
+        elif t.stopwatch_ms(self._lost_since) >= FALLBACK_LAND_MS:
+            self.fallback_sinking = True
+        self.vision_fallback = fallback
+        if valid:
+            stalled = (
+                self.vision_air
+                and flags & B_LAND != 0
+                and target_d_mm - pos_d_mm >= TOUCHDOWN_DEPTH_MM
+                and -TOUCHDOWN_SPEED_MM_S < vel_d_mm_s < TOUCHDOWN_SPEED_MM_S
+            )
+            hold_ms = TOUCHDOWN_MS
+        else:
+            stalled = (
+                self.fallback_sinking and -TOUCHDOWN_SPEED_MM_S < climb_mm_s < TOUCHDOWN_SPEED_MM_S
+            )
+            hold_ms = FALLBACK_TOUCHDOWN_MS
+        if not stalled:
+            self._td_since = t.stopwatch_start()
+        elif t.stopwatch_ms(self._td_since) >= hold_ms:
+            self.in_air = False
+            self.vision_air = self.vision_fallback = self.fallback_sinking = False
+            self.vision_landed = True
+            self._pilot_low = False
+            self.touchdowns = (self.touchdowns + 1) & 0xFFFF
+            self._air_since = t.stopwatch_start()
+            self._ground_since = t.stopwatch_start()

@@ -132,7 +132,10 @@ VisionEstimate = Struct(
 )
 VisionEstimate.__doc__ = """'b': estimate from the vision computer (to the FlightCtrl).
 
-flags: bit0 position valid, bit1 velocity valid, bit2 attitude valid, bit3 target valid.
+flags: bit0 position valid, bit1 velocity valid, bit2 attitude valid, bit3 target valid,
+bit4 take off (leave the ground and fly to the target without the throttle stick),
+bit5 land (descend to the target, touchdown detected by the FlightCtrl, motors to
+idle); bits 6-7 reserved (0). docs/vision.md, "Vision-commanded flight".
 position_mm / target_mm: earth frame (north, east, down), millimetres, +-32.767 m.
 velocity_mm_s: earth frame, mm/s. attitude_cdeg: roll, pitch, yaw in 0.01 deg.
 age_ms: how old the estimate is when the frame's first byte is sent, ms (the time it
@@ -150,7 +153,10 @@ VisionStatus.__doc__ = """'E': FlightCtrl status for the vision computer.
 
 mode: 0 motors inhibited, 1 starting, 2 running, 3 stopping, 4 calibrating.
 requests: bit0 position hold requested, bit1 vision estimate stale, bit2 in air,
-bit3 R/C lost. altitude_setpoint_mm: pilot's altitude setpoint above take-off (up
+bit3 R/C lost, bit4 vision flight (in the air by a 'b' take-off, not by the throttle),
+bit5 fallback (vision flight without a valid estimate: attitude controller, altitude
+held on the barometer), bit6 landed by vision (touchdown detected after a 'b' land:
+motors idle, integrators held). altitude_setpoint_mm: pilot's altitude setpoint above take-off (up
 positive). sequence: frames sent, wrapping."""
 
 ImuRequest = Struct("interval" / Int8ul)
@@ -172,6 +178,19 @@ gyro_q12: mean body rates p, q, r, rad/s Q12 (4096 = 1 rad/s), bias as calibrate
 rest. acc_q12: mean specific force, g Q12 (4096 = 1 g), body x and y; z is the
 deviation from the reading at rest (positive = accelerating down), so the specific
 force along z is acc_q12[2] / 4096 g - 1 g."""
+
+NavRequest = Struct("transit_xy_mm_s" / Int16ul, "transit_z_mm_s" / Int16ul)
+NavRequest.__doc__ = """'n': transit speeds for the position controller (eq. 2.35), from the vision
+computer or the mission runner.
+
+transit_xy_mm_s: horizontal, transit_z_mm_s: vertical transit speed, mm/s; 0 = the
+law's default. Each is 0 or 50..10,000 mm/s, else the request is refused (counted) and
+the speeds stay. Kept until changed or reset; answered with 'N'. The targets are the
+'b' field target_mm."""
+
+NavStatus = Struct("transit_xy_mm_s" / Int16ul, "transit_z_mm_s" / Int16ul)
+NavStatus.__doc__ = """'N': answer to 'n': the transit speeds now in effect, mm/s (0 = the law's
+default); a refused 'n' is answered with the unchanged speeds."""
 
 PositionHold = Struct("hold" / Int8ul, "sequence" / Int8ul)
 PositionHold.__doc__ = "'H': the pilot's position-hold switch changed: hold 1 = hold, 0 = release."
@@ -391,6 +410,8 @@ _SPECS = [
     MessageSpec("b", TO_FC, "VisionEstimate", VisionEstimate),
     MessageSpec("E", FROM_FC, "VisionStatus", VisionStatus),
     MessageSpec("H", FROM_FC, "PositionHold", PositionHold),
+    MessageSpec("n", TO_FC, "NavRequest", NavRequest),
+    MessageSpec("N", FROM_FC, "NavStatus", NavStatus),
     MessageSpec("i", TO_FC, "ImuRequest", ImuRequest),
     MessageSpec("I", FROM_FC, "ImuData", ImuData),
     MessageSpec("w", TO_FC, "BlCtrlParams", BlCtrlParams),

@@ -159,3 +159,15 @@ def test_decoded_frame_is_the_protocol_frame():
     ser, _ = make_serial()
     raw = encode_frame(1, "b", bytes(range(26)))
     assert ser._decode(raw) == Frame(1, "b", bytes(range(26)) + b"\x00")
+
+
+def test_nav_request_carries_transit_speeds_and_refuses_out_of_range_ones():
+    ser, _ = make_serial()
+    ok = request(ser, "n", transit_xy_mm_s=1500, transit_z_mm_s=0)
+    assert ok.kind == mk_serial.REQ_NAV and ok.nav == [1500, 0]
+    for xy, z in ((49, 500), (1000, mk_serial.NAV_SPEED_MAX_MM_S + 1)):
+        bad = request(ser, "n", transit_xy_mm_s=xy, transit_z_mm_s=z)
+        assert bad.kind == mk_serial.REQ_NAV and bad.nav == []  # answered, not adopted
+    assert ser.invalid == 2
+    ser.answer_nav(1500, 0)
+    assert ser.answers[-1] == ("N", build_payload("N", transit_xy_mm_s=1500, transit_z_mm_s=0))

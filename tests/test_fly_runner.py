@@ -38,7 +38,6 @@ class FakeBackend:
         self.law_hooks: list[Callable[..., None]] = []
         self.rc: list[tuple[int, Any]] = []
         self.events: list[tuple[PlantEventSpec, float]] = []
-        self.transit: tuple[int, int] | None = None
         self._tx_free = 0
         self.schedule(F_CPU // 128, self._law)
 
@@ -81,9 +80,6 @@ class FakeBackend:
 
     def schedule_plant_event(self, spec: PlantEventSpec, t_abs_s: float) -> None:
         self.events.append((spec, t_abs_s))
-
-    def set_transit(self, xy_mm_s: int, z_mm_s: int) -> None:
-        self.transit = (xy_mm_s, z_mm_s)
 
     def truth(self) -> dict[str, Any]:
         t = self._now / F_CPU
@@ -137,9 +133,25 @@ def test_debug_stream_is_subscribed_and_renewed_within_its_lapse(flown):
     assert not any(m.command == "a" for m in frames[: frames.index(cancel)])
 
 
-def test_transit_speed_events_and_pilot_are_handed_to_the_rig(flown):
+def test_transit_speeds_go_over_the_link_after_engaging_and_are_resent_until_confirmed(
+    flown,
+):
+    b, _ = flown  # the fake echoes what it receives, so no 'N' ever confirms the speeds
+    frames = [parse_frame(f) for f in FrameDecoder().feed(bytes(b.rx))]
+    first_engaged = next(i for i, m in enumerate(frames) if m.command == "b" and m.flags & 1)
+    nav = [i for i, m in enumerate(frames) if m.command == "n"]
+    assert nav and nav[0] == first_engaged + 1  # right behind the first engaged 'b'
+    assert all((frames[i].transit_xy_mm_s, frames[i].transit_z_mm_s) == (2850, 1000) for i in nav)
+    plan = get("transit-fast").vision
+    between = [
+        sum(1 for m in frames[a:c] if m.command == "b")
+        for a, c in zip(nav[:-1], nav[1:], strict=True)
+    ]
+    assert between and all(n == round(0.5 * plan.rate_hz) for n in between)  # every 0.5 s
+
+
+def test_pilot_is_handed_to_the_rig(flown):
     b, _ = flown
-    assert b.transit == (2850, 1000)
     assert len(b.rc) == 1
     src = b.rc[0][1]
     arm = get("transit-fast").pilot.label_times()["arm"]

@@ -40,6 +40,7 @@ from protocol.messages import FROM_FC, Message, MessageError, build_frame, parse
 from vision import params as P
 from vision.camera import CameraFrame, quaternion_to_euler
 from vision.ekf import Ekf, G, qrot
+from vision.nav import NavSpeeds
 from vision.ptam import POOR, PtamModel, PtamPose
 
 FLAG_POSITION = 0x01
@@ -111,6 +112,8 @@ class PlanTargets:
     send_velocity: bool = True
     send_attitude: bool = False
     hold_m: tuple[float, float, float] | None = None
+    transit_m_s: tuple[float | None, float | None] = (None, None)
+    """Transit speeds horizontal, vertical, m/s (None = the law's default), sent as 'n'."""
 
     def target_at(self, t_s: float) -> tuple[float, float, float] | None:
         if self.hold_m is None:
@@ -210,6 +213,9 @@ class VisionComputer:
         self._dec = FrameDecoder()
         self._next_renew_s: float | None = None
         self._last_pose_s: float | None = None
+        self.nav = NavSpeeds()
+        """Transit speeds ('n'), from the targets' ``transit_m_s`` once engaged."""
+        self._engaged = False
         self.sequence = 0
         self.in_air = False
         self.fc_stale = True
@@ -259,6 +265,8 @@ class VisionComputer:
             acc = np.array([a[0] * G, a[1] * G, (a[2] - 1.0) * G])
             self._imu.append(ImuSample(t_end, gyro, acc))
             self.counters["imu_received"] += 1
+        elif msg.command == "N":
+            self.nav.on_status(int(msg.fields.transit_xy_mm_s), int(msg.fields.transit_z_mm_s))
         elif msg.command == "E":
             req = int(msg.fields.requests)
             self.in_air = bool(req & 4)
@@ -283,6 +291,11 @@ class VisionComputer:
             frame = self._process(t_s, seq, t_cap, pose)
             if frame:
                 out += frame
+        if self._engaged:  # the transit speeds, behind the 'b'
+            speeds = getattr(self.targets, "transit_m_s", None)
+            if speeds is not None:
+                self.nav.want_m_s(speeds[0], speeds[1])
+            out += self.nav.due(t_s)
         return bytes(out)
 
     def _process(self, t_send: float, seq: int, t_cap: float, pose: PtamPose) -> bytes:
@@ -361,6 +374,7 @@ class VisionComputer:
             p3 = (float(est.p[0]), float(est.p[1]), float(est.p[2]))
             engaged, target = self.targets.update(t_send, p3, self.in_air)
             if engaged:
+                self._engaged = True
                 flags = FLAG_POSITION
                 pos = tuple(_mm(x) for x in p3)
                 if self.targets.send_velocity:

@@ -139,8 +139,6 @@ class Rig:
         self.options = options
         self.on_law_step: Callable[..., None] | None = None
         """``fn(cycle, inputs, state, outputs, state_next)`` after every law step."""
-        self.transit_xy_mm_s = 0
-        self.transit_z_mm_s = 0
         m = self.mcu
         sensors = self.plant.sensors
         self.sticks = PilotSticks()
@@ -172,8 +170,6 @@ class Rig:
     def _entry(self, mcu: Mcu) -> None:
         self.fw = fw_main.entry(mcu, self.options)
         self.fw.law_hook = self._law_hook
-        self.fw.transit_xy_mm_s = self.transit_xy_mm_s
-        self.fw.transit_z_mm_s = self.transit_z_mm_s
 
     def _law_hook(self, *args: Any) -> None:
         if self.on_law_step is not None:
@@ -231,13 +227,6 @@ class Rig:
     def on_usart0_tx(self, fn: Callable[[int], None]) -> None:
         """Call ``fn(byte)`` for every byte the FlightCtrl transmits on USART0."""
         self.mcu.usart0.tx_observers.append(fn)
-
-    def set_transit(self, xy_mm_s: int, z_mm_s: int) -> None:
-        """Transit speeds handed to the law (eq. 2.35), mm/s; 0 = the law's default."""
-        self.transit_xy_mm_s = xy_mm_s
-        self.transit_z_mm_s = z_mm_s
-        self.fw.transit_xy_mm_s = xy_mm_s
-        self.fw.transit_z_mm_s = z_mm_s
 
     def counters(self) -> dict[str, int | float]:
         """Firmware CPU accounting and error counters (the debug stream's, as numbers)."""

@@ -8,8 +8,8 @@ package sees only the ``runner.Backend`` protocol. It maps
   ``plant.events`` (disturbances held to the end of the flight);
 * the pilot timeline onto the rig's receiver (``Rig.set_rc_channels`` every
   :data:`RC_UPDATE_S`);
-* the firmware's law hook, USART0 both ways, the transit speeds, truth and
-  counters onto the rig's methods.
+* the firmware's law hook, USART0 both ways, truth and counters onto the rig's
+  methods (the transit speeds go over USART0 as 'n', docs/protocol.md).
 
 Strict mode: the rig dispatches every interrupt individually (it has no
 batched fast mode yet); ``strict=True`` demands it, ``None`` takes the rig's
@@ -199,9 +199,6 @@ class RigBackend:
         self.rig.plant.schedule(plant_event(spec, t_abs_s))
         if spec.kind == "arm_drop":  # its BL-Ctrl leaves the bus with the arm: NACKs from then
             self.rig.blctrl[spec.propeller - 1].nack_from_cycle = round(t_abs_s * self.f_cpu)
-
-    def set_transit(self, xy_mm_s: int, z_mm_s: int) -> None:
-        self.rig.set_transit(xy_mm_s, z_mm_s)
 
     def truth(self) -> dict[str, tuple[float, ...]]:
         tr = self.rig.plant.truth

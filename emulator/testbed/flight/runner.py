@@ -8,7 +8,9 @@ through a :class:`Backend` (``emulator.testbed.flight.backend.RigBackend`` wraps
 * the pilot's timeline is the R/C receiver model's stick source
   (:class:`~emulator.testbed.flight.pilot.PilotSticks`, read at every receiver frame);
 * the vision computer sends a 'b' frame every ``1 / plan.rate_hz`` s of
-  emulated time into USART0's receive side, and the in-process ground station
+  emulated time into USART0's receive side, and the plan's transit speeds as an 'n'
+  once engaged (confirmed by the FlightCtrl's 'N'; there is no back door into the
+  firmware), and the in-process ground station
   subscribes to the debug stream ('d', interval :data:`DEBUG_INTERVAL_10MS`)
   and renews the subscription every :data:`DEBUG_RENEW_S`;
 * after the last sample it cancels the subscription and asks for the 32 debug
@@ -105,8 +107,6 @@ class Backend(Protocol):
     def on_law_step(self, fn: Callable[[int, Any, Any, Any, Any], None]) -> None: ...
 
     def schedule_plant_event(self, spec: PlantEventSpec, t_abs_s: float) -> None: ...
-
-    def set_transit(self, xy_mm_s: int, z_mm_s: int) -> None: ...
 
     def truth(self) -> dict[str, tuple[float, ...]]: ...
 
@@ -312,6 +312,8 @@ class _Flight:
         self.tx_cycles.append(c)
         if self.computer is not None and not self.closed:
             self.computer.on_fc_bytes(bytes((byte,)), c / self.f_cpu)
+        elif self.vision is not None and self.vision.needs_fc_bytes:
+            self.vision.on_fc_bytes(bytes((byte,)))  # the stand-in's 'N' confirmations
 
 
 def fly(
@@ -355,6 +357,7 @@ def fly(
             [(w.t_s, w.offset_ned_m) for w in plan.waypoints],
             send_velocity=plan.send_velocity,
             send_attitude=plan.send_attitude,
+            transit_m_s=(plan.transit_xy_m_s, plan.transit_z_m_s),
         )
         computer = vcomp.VisionComputer(
             camera_rate,
@@ -373,10 +376,7 @@ def fly(
     for ev in scenario.events:
         backend.schedule_plant_event(ev, t0 + ev.t_s)
     if scenario.vision is not None and vision != "external":
-        v = scenario.vision
-        xy = round(v.transit_xy_m_s * 1000) if v.transit_xy_m_s is not None else 0
-        z = round(v.transit_z_m_s * 1000) if v.transit_z_m_s is not None else 0
-        backend.set_transit(xy, z)
+        v = scenario.vision  # its transit speeds go over the link ('n', vision.nav)
         if computer is not None:
             fl._every(1.0 / camera_rate, fl.camera_tick)
         else:

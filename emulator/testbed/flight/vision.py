@@ -19,8 +19,10 @@ position is valid and the target is the position captured at that instant
 moves the target by an offset from that hold point. The firmware's law flies
 to the target whenever the position is valid (``firmware/law/step.py``,
 mode 4), so engaging the vision is engaging position hold.
-Transit speeds are the scenario's; how they reach the law is the rig's
-concern (``docs/flight.md``).
+Transit speeds are the scenario's and go over the link as a ground station sends
+them: an 'n' (``vision.nav.NavSpeeds``) right after the first engaged 'b', repeated
+every 0.5 s until the FlightCtrl's 'N' confirms them (:meth:`VisionComputer.on_fc_bytes`);
+a plan without transit speeds sends none (the law's defaults are the power-up values).
 
 Units: positions NED metres in the plan, millimetres on the wire
 (``position_mm``, ``target_mm``, +-32.767 m), velocity mm/s, attitude 0.01 deg.
@@ -32,8 +34,9 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
-from protocol.framing import ADDR_FC
-from protocol.messages import build_frame
+from protocol.framing import ADDR_FC, FrameDecoder
+from protocol.messages import FROM_FC, MessageError, build_frame, parse_frame
+from vision.nav import NavSpeeds
 
 FLAG_POSITION = 0x01
 FLAG_VELOCITY = 0x02
@@ -106,6 +109,28 @@ class VisionComputer:
     hold_point_ned_m: tuple[float, float, float] | None = None
     sent_log: list[tuple[float, tuple[int, ...]]] = field(default_factory=list)
     log_frames: bool = False
+    nav: NavSpeeds = field(default_factory=NavSpeeds)
+    """The transit speeds of the plan, sent as 'n' once engaged (module docstring)."""
+    _dec: FrameDecoder = field(default_factory=FrameDecoder)
+
+    def __post_init__(self) -> None:
+        self.nav.want_m_s(self.plan.transit_xy_m_s, self.plan.transit_z_m_s)
+
+    @property
+    def needs_fc_bytes(self) -> bool:
+        """Whether :meth:`on_fc_bytes` has anything to listen for ('N' confirmations)."""
+        return self.nav.wanted != self.nav.confirmed
+
+    def on_fc_bytes(self, data: bytes) -> None:
+        """Bytes from the FlightCtrl: an 'N' confirms the transit speeds."""
+        for fr in self._dec.feed(data):
+            if fr.command != "N":
+                continue
+            try:
+                msg = parse_frame(fr, FROM_FC)
+            except MessageError:
+                continue
+            self.nav.on_status(int(msg.fields.transit_xy_mm_s), int(msg.fields.transit_z_mm_s))
 
     @property
     def period_s(self) -> float:
@@ -169,4 +194,6 @@ class VisionComputer:
             self.sent_log.append((t_s, (self.sequence, flags, *pos, *vel, *att, *tgt)))
         self.sequence = (self.sequence + 1) & 0xFF
         self.frames_sent += 1
+        if engaged:  # the transit speeds, behind the 'b' (so the 'b' keeps its timing)
+            data += self.nav.due(t_s)
         return data
