@@ -344,7 +344,7 @@ class Firmware:
             v.target_mm[2] if v is not None and valid else 0,
             v.velocity_mm_s[2] if v is not None and valid and v.flags & 2 else 0,
             pilot_throttle,
-            self.law_out.climb_mm_s if self.law_out is not None else 0,
+            self.law_out.alt_mm if self.law_out is not None else 0,
         )
         after = (mo.vision_air, mo.vision_landed, mo.vision_fallback, mo.fallback_sinking)
         if after != before:

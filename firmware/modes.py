@@ -30,16 +30,18 @@ Vision-commanded flight (:meth:`Modes.vision_step`, docs/vision.md): a fresh 'b'
 with a valid position and the take-off bit makes a RUNNING vehicle on the ground
 airborne at once (``vision_air``), without the throttle stick; while ``vision_air``
 the throttle cannot declare it landed. Touchdown under a 'b' land request is a
-*stalled descent*: the target at least ``TOUCHDOWN_DEPTH_MM`` below the position and
-the vertical speed within +-``TOUCHDOWN_SPEED_MM_S`` for ``TOUCHDOWN_MS``; then the
+*stalled descent*: the target at least ``TOUCHDOWN_DEPTH_MM`` below the position (the
+lander puts the target ``LAND_BELOW_MM`` under the ground, so the vehicle is within
+0.15 m of it) and the vertical speed within +-``TOUCHDOWN_SPEED_MM_S``, both for
+``TOUCHDOWN_MS``; then the
 vehicle is on the ground (``vision_landed``: the law gets throttle 0, motors at idle,
 its integrators held at 0) until the next take-off bit, the motors stopping, or the
 pilot taking over (throttle below ``ON_GROUND_THROTTLE``, then above
 ``IN_AIR_THROTTLE``). Without a valid estimate in vision flight
 (``vision_fallback``) the main loop flies the attitude controller with altitude hold
 on the barometer; after ``FALLBACK_LAND_MS`` without vision it descends
-(``FALLBACK_SINK_THROTTLE``) and detects the touchdown from the law's climb estimate
-(``FALLBACK_TOUCHDOWN_MS``).
+(``FALLBACK_SINK_THROTTLE``) and detects the touchdown when the law's altitude estimate
+falls less than ``FALLBACK_STALL_MM`` in ``FALLBACK_TOUCHDOWN_MS``.
 
 Low battery: battery voltage below ``cells * low_battery_mv_per_cell`` for
 ``LOW_BATTERY_MS`` sets the warning (buzzer, red LED, debug and status flags);
@@ -75,28 +77,37 @@ LOW_BATTERY_HYST_MV_PER_CELL = 100
 B_TAKEOFF = 0x10
 B_LAND = 0x20
 """'b' flag bits: take off, land (``protocol.messages.VisionEstimate``)."""
-TOUCHDOWN_DEPTH_MM = 100
-"""Touchdown: the land target is this far below the estimated position, mm, or more
-[P]. The mission puts the land target 0.3 m under the ground
-(``vision.mission.LAND_BELOW_M``), so a vehicle on the ground sees 0.3 m; a vehicle
-still descending towards it passes 0.1 m at about 0.1 x the altitude gain's speed."""
-TOUCHDOWN_SPEED_MM_S = 150
-"""Touchdown: vertical speed (the 'b' velocity, down) within +-150 mm/s [P]: a descent
-towards a target 0.1 m or more below is faster (the altitude loop, k_z 8.6 / k_zdot
-6.1 of table 6.2, commands about 0.14 m/s per 0.1 m of error), the EKF's velocity
-noise is about 2 cm/s (docs/vision.md)."""
+LAND_BELOW_MM = 300
+"""Protocol convention of a 'b' land request: the target is this far under the ground,
+mm (``vision.mission.LAND_BELOW_M``): the altitude loop still descends at about
+k_z / k_zdot x 0.3 m = 0.42 m/s when the feet touch (measured 0.42 m/s, under the
+plant's 2.5 m/s hard-impact limit), and the error never vanishes on the ground."""
+TOUCHDOWN_DEPTH_MM = 150
+"""Touchdown: the land target at least this far below the estimated position, mm [P]:
+within 0.15 m of the ground (``LAND_BELOW_MM`` - 150 mm). The estimated ground differs
+from site to site by several cm (the map's drift away from its origin, the EKF), and
+0.08 m was measured to be too tight on the circuit (a touchdown found 2 s late); a
+descent passes the last 0.15 m at 0.42 m/s, so the speed rule still holds it off."""
+TOUCHDOWN_SPEED_MM_S = 250
+"""Touchdown: vertical speed (the 'b' velocity, down) within +-250 mm/s [P]: the
+descent arrives at 0.42 m/s; the EKF's velocity on the ground scatters by up to about
+0.2 m/s (measured on the mission of tests/test_fly_mission.py). The law's own climb
+estimate is no use here: its observer takes the ground's reaction for an acceleration
+bias and reports a descent of about 0.2 m/s for seconds after the touchdown
+(measured), and its bias feed-forward holds the collective near hover, so neither the
+climb estimate nor a low collective marks the touchdown quickly."""
 TOUCHDOWN_MS = 300
-"""Touchdown: the stalled descent held this long, ms [P]: the start of a descent passes
-150 mm/s within about 50 ms, a bounce lasts less than 0.2 s."""
+"""Touchdown: the stalled descent held this long, ms [P] (longer than the EKF's speed
+noise stays inside the window while descending at 0.42 m/s)."""
 FALLBACK_LAND_MS = 5000
 """Vision flight without vision for this long, ms: descend (documented rule) [P]."""
 FALLBACK_SINK_THROTTLE = 300
 """The throttle the law's altitude hold gets while descending without vision: 200
 below mid, 100 beyond the dead band, a sink of 0.25 m/s [P]."""
 FALLBACK_TOUCHDOWN_MS = 1500
-"""Touchdown without vision: the law's climb estimate (barometer) within
-+-``TOUCHDOWN_SPEED_MM_S`` this long while sinking, ms [P] (the barometer's noise
-needs a longer window than the vision's velocity)."""
+FALLBACK_STALL_MM = 100
+"""Touchdown without vision: the law's altitude estimate (barometer) fell less than
+100 mm in a window of 1.5 s while the hold sinks at 0.25 m/s (375 mm per window) [P]."""
 
 CMD_NONE = 0
 CMD_START = 1
@@ -140,6 +151,8 @@ class Modes:
         self._td_since: int = 0
         self._lost_since: int = 0
         self._pilot_low: bool = False
+        self._fb_since: int = 0
+        self._fb_alt: int = 0
 
     def _enter(self, mode: int) -> None:
         self.mode = mode
@@ -268,14 +281,14 @@ class Modes:
         target_d_mm: int,
         vel_d_mm_s: int,
         pilot_throttle: int,
-        climb_mm_s: int,
+        alt_mm: int,
     ) -> None:
         """Step 4, after :meth:`step`: vision-commanded take-off, touchdown and fallback.
 
         ``valid``: a fresh 'b' with a valid position; ``flags`` its flags; ``pos_d_mm`` /
         ``target_d_mm`` its position and target down, mm; ``vel_d_mm_s`` its velocity
         down, mm/s (0 without bit 1); ``pilot_throttle`` the pilot's stick 0..1000;
-        ``climb_mm_s`` the law's climb estimate of the last frame (up positive, mm/s).
+        ``alt_mm`` the law's altitude estimate of the last frame (up positive, mm).
         Its cycles are not in the measured table yet (docs/vision.md).
         """
         t = self.timing
@@ -301,9 +314,12 @@ class Modes:
         if not fallback:
             self._lost_since = t.stopwatch_start()
             self.fallback_sinking = False
-        elif t.stopwatch_ms(self._lost_since) >= FALLBACK_LAND_MS:
+        elif not self.fallback_sinking and t.stopwatch_ms(self._lost_since) >= FALLBACK_LAND_MS:
             self.fallback_sinking = True
+            self._fb_since = t.stopwatch_start()
+            self._fb_alt = alt_mm
         self.vision_fallback = fallback
+        touchdown = False
         if valid:
             stalled = (
                 self.vision_air
@@ -311,15 +327,17 @@ class Modes:
                 and target_d_mm - pos_d_mm >= TOUCHDOWN_DEPTH_MM
                 and -TOUCHDOWN_SPEED_MM_S < vel_d_mm_s < TOUCHDOWN_SPEED_MM_S
             )
-            hold_ms = TOUCHDOWN_MS
+            if not stalled:
+                self._td_since = t.stopwatch_start()
+            elif t.stopwatch_ms(self._td_since) >= TOUCHDOWN_MS:
+                touchdown = True
         else:
-            stalled = (
-                self.fallback_sinking and -TOUCHDOWN_SPEED_MM_S < climb_mm_s < TOUCHDOWN_SPEED_MM_S
-            )
-            hold_ms = FALLBACK_TOUCHDOWN_MS
-        if not stalled:
             self._td_since = t.stopwatch_start()
-        elif t.stopwatch_ms(self._td_since) >= hold_ms:
+            if self.fallback_sinking and t.stopwatch_ms(self._fb_since) >= FALLBACK_TOUCHDOWN_MS:
+                touchdown = self._fb_alt - alt_mm < FALLBACK_STALL_MM
+                self._fb_since = t.stopwatch_start()
+                self._fb_alt = alt_mm
+        if touchdown:
             self.in_air = False
             self.vision_air = self.vision_fallback = self.fallback_sinking = False
             self.vision_landed = True

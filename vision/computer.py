@@ -18,8 +18,11 @@ emulator's cycle clock). It knows nothing of the plant or the firmware. Per came
    every :data:`RENEW_S`.
 
 What the estimate flies to comes from a :class:`Targets` object: the scripted flight's
-plan (:class:`PlanTargets`) or "hold where you are once in the air" (:class:`InAirHold`,
-``fcgs vision``: the pilot's position-hold switch, reported in 'E'). Before it engages, and whenever the pose is stale, the 'b' carries no
+plan (:class:`PlanTargets`), "hold where you are once in the air" (:class:`InAirHold`,
+``fcgs vision``: the pilot's position-hold switch, reported in 'E') or a mission
+(``vision.mission.MissionTargets``, ``fcgs mission``: its ``nav_flags`` add the take-off
+and land bits to the 'b', its ``on_status`` follows each 'E', its ``transit_m_s`` go out
+as 'n'). Before it engages, and whenever the pose is stale, the 'b' carries no
 valid field (flags 0), so the FlightCtrl flies on its own sensors.
 
 Clock: ``t_s`` arguments are seconds on one caller clock (emulated time in both uses).
@@ -218,6 +221,8 @@ class VisionComputer:
         self._engaged = False
         self.sequence = 0
         self.in_air = False
+        self.fc_mode = 0
+        """The FlightCtrl's mode as its last 'E' reported it (2 = motors running)."""
         self.fc_stale = True
         self.log_enabled = log
         self.estimates: list[Estimate] = []
@@ -271,8 +276,12 @@ class VisionComputer:
             req = int(msg.fields.requests)
             self.in_air = bool(req & 4)
             self.fc_stale = bool(req & 2)
+            self.fc_mode = int(msg.fields.mode)
             if isinstance(self.targets, InAirHold):
                 self.targets.hold_requested = bool(req & 1)
+            on_status = getattr(self.targets, "on_status", None)
+            if on_status is not None:  # a mission follows the mode and the in-air bit
+                on_status(self.fc_mode, req, t_s)
             self.counters["status_received"] += 1
 
     # --- outputs --------------------------------------------------------------------
@@ -375,7 +384,8 @@ class VisionComputer:
             engaged, target = self.targets.update(t_send, p3, self.in_air)
             if engaged:
                 self._engaged = True
-                flags = FLAG_POSITION
+                # take-off / land requests of a mission (vision.mission), bits 4 and 5
+                flags = FLAG_POSITION | (getattr(self.targets, "nav_flags", 0) & 0x30)
                 pos = tuple(_mm(x) for x in p3)
                 if self.targets.send_velocity:
                     flags |= FLAG_VELOCITY

@@ -27,11 +27,12 @@ import select
 import socket
 import sys
 import time
+from collections.abc import Callable
 
 from ground_station.link import Link, LinkError, Received
 from protocol.cli_support import CliError
 from vision.camera import RATES_HZ, CameraDecoder, CameraFrame, CameraStreamError
-from vision.computer import InAirHold, VisionComputer
+from vision.computer import InAirHold, Targets, VisionComputer
 
 NAME = "vision"
 HELP = "be the vision computer: camera port in, 'b' estimates out on the serial link"
@@ -59,6 +60,11 @@ def _hostport(text: str) -> tuple[str, int]:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("url", help="serial device path or pyserial URL of the FlightCtrl")
+    add_computer_arguments(parser)
+
+
+def add_computer_arguments(parser: argparse.ArgumentParser) -> None:
+    """The vision computer's options (shared with ``fcgs mission``)."""
     parser.add_argument("--camera", required=True, metavar="HOST:PORT", help="the camera port")
     parser.add_argument(
         "--rate",
@@ -92,6 +98,18 @@ def _number(option: str, text: str | None, lo: float, hi: float) -> float | None
 
 
 def run(args: argparse.Namespace) -> int:
+    serve(args, InAirHold(), NAME)
+    return 0
+
+
+def serve(
+    args: argparse.Namespace,
+    targets: Targets,
+    name: str,
+    finished: Callable[[], bool] | None = None,
+) -> tuple[str, VisionComputer]:
+    """Run the vision computer with ``targets`` until Ctrl-C, ``--seconds``, the end of
+    the camera stream or ``finished()``; returns how it ended and the computer."""
     host, port = _hostport(args.camera)
     rate = None
     if args.rate is not None:
@@ -160,7 +178,7 @@ def run(args: argparse.Namespace) -> int:
         raise CliError(str(exc)) from None
     link.on(None, lambda rec: _on_fc(comp, rec, now()))
     print(
-        f"fcgs vision: camera {host}:{port} at {cam_rate} Hz (tracking {rate} Hz), "
+        f"fcgs {name}: camera {host}:{port} at {cam_rate} Hz (tracking {rate} Hz), "
         f"latency {comp.latency_s * 1000:.1f} ms, seed {seed}, link {args.url}",
         file=sys.stderr,
         flush=True,
@@ -191,6 +209,9 @@ def run(args: argparse.Namespace) -> int:
                     link.send_raw(out)
             if seconds is not None and clock.t0 is not None and t - clock.t0 >= seconds:
                 break
+            if finished is not None and finished():
+                how = "finished"
+                break
     except KeyboardInterrupt:
         how = "interrupted"
     except CameraStreamError as exc:
@@ -200,13 +221,13 @@ def run(args: argparse.Namespace) -> int:
         link.close()
     c = comp.counters
     print(
-        f"fcgs vision: {how}; {c['camera_frames']} frames tracked, {c['lost']} lost, "
+        f"fcgs {name}: {how}; {c['camera_frames']} frames tracked, {c['lost']} lost, "
         f"{c['poor']} poor, {c['b_sent']} estimates sent, {c['imu_received']} IMU samples, "
         f"{c['status_received']} status answers, {c['reinitialised']} re-initialisations",
         file=sys.stderr,
         flush=True,
     )
-    return 0
+    return how, comp
 
 
 class _Clock:

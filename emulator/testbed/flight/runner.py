@@ -54,6 +54,7 @@ from protocol.framing import ADDR_FC
 from protocol.messages import DEBUG_CHANNELS, build_frame
 from vision import computer as vcomp
 from vision.camera import CameraFrame, camera_pose
+from vision.mission import MissionTargets
 from vision.params import CAMERA_OFFSET_BODY_M
 
 SAMPLE_HZ = 128
@@ -349,7 +350,13 @@ def fly(
     f = backend.f_cpu
     end_cycle = round(total_s * f)
     computer = targets = None
-    if vision == "model" and scenario.vision is not None:
+    mission: MissionTargets | None = None
+    if scenario.vision is not None and scenario.vision.mission is not None and vision == "truth":
+        vision = "model"  # a mission runs on the vision computer (its 'E'-driven states)
+    if vision == "model" and scenario.vision is not None and scenario.vision.mission is not None:
+        mission = MissionTargets(scenario.vision.mission)
+        targets = mission
+    elif vision == "model" and scenario.vision is not None:
         plan = scenario.vision
         targets = vcomp.PlanTargets(
             scenario.trial_start_s,
@@ -359,6 +366,7 @@ def fly(
             send_attitude=plan.send_attitude,
             transit_m_s=(plan.transit_xy_m_s, plan.transit_z_m_s),
         )
+    if targets is not None:
         computer = vcomp.VisionComputer(
             camera_rate,
             targets,
@@ -430,6 +438,8 @@ def fly(
     )
     if computer is not None:
         counters.extra.update(_model_summary(computer, traj, camera_rate, t0))
+        if mission is not None:
+            counters.extra.update(mission_summary(mission, traj))
         counters.extra["serial_load"] = _line_load(fl, t0, end_cycle / f)
     adaptive = fl.adaptive.arrays() if len(fl.adaptive) else None
     _ask_labels(fl, end_cycle)  # every figure above is taken: the flight is not changed
@@ -498,6 +508,75 @@ def _line_load(fl: _Flight, t_from_s: float, t_to_s: float) -> dict[str, float]:
     rx = sum(n for c, n in fl.rx_log if c0 <= c < c1)
     tx = sum(1 for c in fl.tx_cycles if c0 <= c < c1)
     return {"to_fc": rx / span / LINE_BYTES_PER_S, "from_fc": tx / span / LINE_BYTES_PER_S}
+
+
+LIFTOFF_M = 0.03
+"""Truth: the cg this far above its height at rest (the first sample) is airborne, m."""
+
+
+def mission_summary(mission: MissionTargets, traj: dict[str, np.ndarray]) -> dict[str, Any]:
+    """What a mission adds to summary.json, from the truth (``traj``) at the landings the
+    vision computer recorded (``mission.landings``):
+
+    * ``touchdown_errors_m``: per landing, the horizontal distance of the true cg from
+      the site (its map coordinates taken as true ones) when the FlightCtrl reported the
+      touchdown, m;
+    * ``touchdown_s``: those instants; ``contact_s``: the first truth sample after the
+      land request with the cg within :data:`LIFTOFF_M` of its height at rest (the feet
+      reached the ground), emulated s;
+    * ``takeoff_delays_s``: per landing followed by a take-off, from that contact to the
+      first truth sample after the next take-off request with the cg more than
+      :data:`LIFTOFF_M` above its height at rest (lift-off), s;
+    * ``landings_planned`` / ``landings``, ``mission_done``, ``mission_states`` (the state
+      log), ``touchdown_error_slope_m_per_circuit`` (least-squares slope of the errors
+      against the circuit number, with two or more circuits).
+    """
+    t = traj["t_s"]
+    pos = traj["pos_ned_m"]
+    out: dict[str, Any] = {
+        "mission": mission.mission.name,
+        "landings_planned": len(mission.mission.legs),
+        "mission_done": mission.done,
+        "mission_states": [(round(ts, 4), st) for ts, st in mission.log],
+    }
+    if not len(t):
+        return out
+    h = -pos[:, 2]
+    airborne = h > h[0] + LIFTOFF_M
+    errors: list[float] = []
+    touch: list[float] = []
+    contact: list[float] = []
+    delays: list[float] = []
+    circuits: list[int] = []
+    n_sites = len(mission.mission.sites)
+    for ld in mission.landings:
+        if ld.touchdown_s is None:
+            continue
+        k = min(int(np.searchsorted(t, ld.touchdown_s)), len(t) - 1)
+        errors.append(float(math.hypot(pos[k, 0] - ld.site.north_m, pos[k, 1] - ld.site.east_m)))
+        touch.append(float(t[k]))
+        j = int(np.searchsorted(t, ld.land_s))
+        down = np.nonzero(~airborne[j : k + 1])[0]
+        c = float(t[j + down[0]]) if len(down) else float(t[k])
+        contact.append(c)
+        circuits.append(ld.leg // n_sites)
+        if ld.takeoff_cmd_s is not None:
+            j = int(np.searchsorted(t, ld.takeoff_cmd_s))
+            up = np.nonzero(airborne[j:])[0]
+            if len(up):
+                delays.append(float(t[j + up[0]]) - c)
+    out.update(
+        landings=len(errors),
+        touchdown_errors_m=errors,
+        touchdown_s=touch,
+        contact_s=contact,
+        takeoff_delays_s=delays,
+        max_touchdown_error_m=max(errors) if errors else None,
+        max_takeoff_delay_s=max(delays) if delays else None,
+    )
+    if len(set(circuits)) >= 2:
+        out["touchdown_error_slope_m_per_circuit"] = float(np.polyfit(circuits, errors, 1)[0])
+    return out
 
 
 def _estimate_arrays(comp: vcomp.VisionComputer) -> dict[str, np.ndarray]:
@@ -652,6 +731,21 @@ def _write_figures(
     if fig is not None:
         files["track"] = out_dir / f"{sc.name}-track.png"
         _atomic(files["track"], lambda p: plots.save_figure(fig, p))
+    mission = sc.vision.mission if sc.vision is not None else None
+    if mission is not None:
+        from emulator.testbed.flight.mission_plots import mission_figures
+
+        files["mission"] = out_dir / f"{sc.name}-mission.png"
+        files["estimates"] = out_dir / f"{sc.name}-estimates.png"
+        mission_figures(
+            result.trajectory,
+            result.vision_estimates,
+            summ,
+            mission.sites,
+            title,
+            files["mission"],
+            files["estimates"],
+        )
     own = [m for m in [crashes[label]] if m is not None]
     files["overview"] = out_dir / "overview.png"
     _atomic(

@@ -28,6 +28,7 @@ from typing import Literal
 
 from emulator.testbed.flight.pilot import PilotBuilder, PilotTimeline
 from emulator.testbed.flight.vision import VisionPlan, Waypoint
+from vision.mission import CIRCUIT, Mission
 
 G_M_S2 = 9.80665
 """Standard gravity, m/s^2 (the disturbances of figures 6.10-6.12 are in g)."""
@@ -220,6 +221,34 @@ settle within 0.1 m of the hold point (measured, docs/flight.md)."""
 HORIZONTAL_BAND_M = 0.10
 ALTITUDE_BAND_M = 0.10
 ANGLE_BAND_DEG = 1.0
+
+
+MISSION_LEG_S = 15.0
+"""Emulated time allowed per landing of a mission, s: take-off and climb to 1 m (2 s),
+a 2 m transit at 1 m/s with its overshoot and the settling within 0.1 m (4-7 s), the
+descent at 0.42 m/s (2.5 s), the touchdown rule (0.45 s) and 0.5 s on the ground
+(the circuit's 15 landings took 12.6 s each on average, measured; docs/vision.md)."""
+
+
+def mission_scenario(mission: Mission, name: str, description: str) -> Scenario:
+    """A scenario that flies ``mission`` through the vision computer: the pilot arms
+    and leaves the sticks (throttle closed); the mission takes off, flies, lands."""
+    b = PilotBuilder()
+    # "takeoff" marks the hand-over: the vision computer takes off once the motors have
+    # run for vision.mission.START_DELAY_S (the end of arm()'s spin-up wait, about now)
+    b.hold(PROFILE.boot_s).arm().mark("takeoff").hold(0.5).mark("trial")
+    trial_s = MISSION_LEG_S * len(mission.legs) + 5.0
+    pilot = b.hold(trial_s).build()
+    return Scenario(
+        name=name,
+        description=description,
+        figure="6.5/6.6" if mission is CIRCUIT else "",
+        pilot=pilot,
+        trial_s=trial_s,
+        vision=VisionPlan(rate_hz=60.0, hold_s=-1e9, send_velocity=True, mission=mission),
+        holds_altitude=False,
+        notes="flown with --vision model (the mission runs on the vision computer)",
+    )
 
 
 def _build() -> dict[str, Scenario]:
@@ -456,6 +485,15 @@ def _build() -> dict[str, Scenario]:
     for sc in base:
         out.append(with_controller(sc, "adaptive"))
     out.append(with_controller(get_from(out, "transit-fast"), "adaptive-frozen"))
+
+    # --- the autonomous circuit of 6.3.2 (figures 6.5, 6.6) -------------------------------
+    out.append(
+        mission_scenario(
+            CIRCUIT,
+            "circuit",
+            "vision-commanded take-off, flight and landing at three sites, five circuits",
+        )
+    )
     return {s.name: s for s in out}
 
 

@@ -36,6 +36,7 @@ from dataclasses import dataclass, field
 
 from protocol.framing import ADDR_FC, FrameDecoder
 from protocol.messages import FROM_FC, MessageError, build_frame, parse_frame
+from vision.mission import Mission
 from vision.nav import NavSpeeds
 
 FLAG_POSITION = 0x01
@@ -77,6 +78,10 @@ class VisionPlan:
     send_attitude: bool = False
     transit_xy_m_s: float | None = None
     transit_z_m_s: float | None = None
+    mission: Mission | None = None
+    """A mission (``vision.mission``) flown by the vision computer instead of the hold
+    point and waypoints: the flight uses ``--vision model`` (a mission needs the
+    computer's state machine and the FlightCtrl's 'E')."""
 
     def __post_init__(self) -> None:
         if not 1.0 <= self.rate_hz <= 200.0:
