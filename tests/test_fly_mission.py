@@ -16,6 +16,7 @@ import pytest
 
 from emulator.testbed.flight import runner
 from emulator.testbed.flight.scenarios import mission_scenario
+from emulator.testbed.rig import F_CPU
 from firmware import mk_serial
 from firmware import modes as fw_modes
 from protocol.framing import FrameDecoder
@@ -59,10 +60,19 @@ def flown():
         write(data)
 
     be.usart0_write = link  # type: ignore[method-assign]
+    boot_errors: list[int] = []
+
+    def progress(t: float) -> None:  # the serial errors once the main loop runs (1 s)
+        if t >= 1.0 and not boot_errors:
+            boot_errors.append(be.rig.fw.serial.errors())
+
     try:
-        res = runner.fly(be, sc, seconds=SECONDS, seed=0, vision_outages=(TRACK_LOSS_S,))
+        res = runner.fly(
+            be, sc, seconds=SECONDS, seed=0, vision_outages=(TRACK_LOSS_S,), progress=progress
+        )
         log = be.rig.log_lines()
         serial = dict(be.serial_counters())
+        serial["boot_errors"] = boot_errors[0]
     finally:
         be.close()
     tr = res.law_trace.arrays()
@@ -152,6 +162,9 @@ def test_tracking_loss_is_reported_as_fallback_and_the_mission_resumes(flown):
 def test_no_serial_errors_after_boot(flown):
     res, _, _, _, serial, _ = flown
     assert serial["answers_dropped"] == 0 and serial["rx_overruns"] == 0
+    # the 'b' frames of the first 0.7 s meet a FlightCtrl that is still initialising;
+    # from the main loop on nothing is dropped
+    assert serial["serial_errors"] == serial["boot_errors"]
     assert res.summary["serial_load"]["to_fc"] < 0.8 and res.summary["serial_load"]["from_fc"] < 0.8
 
 
@@ -160,3 +173,34 @@ def test_touchdown_rule_constants_fit_the_landing_convention():
     from vision.mission import LAND_BELOW_M
 
     assert round(LAND_BELOW_M * 1000) == fw_modes.LAND_BELOW_MM
+
+
+@pytest.mark.slow
+def test_long_vision_loss_in_a_hover_lands_by_the_rule_and_the_mission_climbs_again():
+    """Tracking lost for 14 s in the hover over the site: altitude hold, then after
+    ``FALLBACK_LAND_MS`` the descent, a touchdown found on the barometer, motors idle;
+    when the tracker is back the mission climbs where the vehicle stands. About 28 s."""
+    mission = Mission(sites=(SITE,), repeats=1, name="long-loss", settle_s=3.0)
+    sc = mission_scenario(mission, "long-loss", "vision lost in the hover")
+    loss = (3.8, 17.8)  # s after the trial start (6.0 s): from the hover over the site
+    be = backend.RigBackend(seed=0)
+    try:
+        res = runner.fly(be, sc, seconds=28.0, seed=0, vision_outages=(loss,))
+        log = be.rig.log_lines()
+    finally:
+        be.close()
+    t0 = sc.trial_start_s
+    lost = next(t for t, m in log if m.startswith("vision lost in flight"))
+    sink = next(t for t, m in log if m.startswith("vision lost for 5 s"))
+    touch = next(t for t, m in log if m.startswith("touchdown detected"))
+    again = [t for t, m in log if m == "vision take-off"][1]
+    assert t0 + loss[0] < lost < t0 + loss[0] + 0.5  # 0.3 s without a pose, + latency
+    assert sink - lost == pytest.approx(fw_modes.FALLBACK_LAND_MS / 1000, abs=0.02)
+    assert sink < touch < t0 + loss[1]  # landed on the barometer alone
+    assert touch > again - 10 and again > t0 + loss[1]  # climbs once the tracker is back
+    assert not res.summary["crashed"]
+    tr = res.law_trace.arrays()
+    t = tr["cycle"] / F_CPU
+    idle = (t > touch + 0.01) & (t < again)
+    assert idle.sum() > 100 and np.all(tr["LawOutputs.cmd_az_q8"][idle] == 0)
+    assert any(st == "takeoff" and ts > t0 + loss[1] for ts, st in res.summary["mission_states"])

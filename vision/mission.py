@@ -33,6 +33,10 @@ States of :class:`MissionTargets`, in order, for every leg (site) of every repea
 ``ground``  no request, ``ground_s`` (the thesis: a take-off again within two seconds),
             then ``takeoff`` for the next site, or ``done`` after the last landing.
 
+A vehicle that reports "not in air" during ``transit`` or ``settle`` has landed by the
+FlightCtrl's rule for a long vision loss (docs/vision.md); the mission then goes back
+to ``takeoff`` where it stands (the climb first, then the same site).
+
 Units: metres, seconds (the caller's clock), NED (down positive).
 """
 
@@ -321,6 +325,14 @@ class MissionTargets:
             if self.fc_in_air and g - d >= CLIMB_FRACTION * m.height_m:
                 self._enter("transit", t_s)
                 st = self.state
+        if st in ("transit", "settle") and not self.fc_in_air:
+            # landed without being asked (the FlightCtrl's rule after a long vision loss):
+            # climb again where it stands before flying on, as after a planned landing
+            self._hold_xy = (n, e)
+            self._enter("takeoff", t_s)
+            self.nav_flags = B_TAKEOFF
+            self.target_m = (n, e, up)
+            return True, self.target_m
         if st in ("transit", "settle"):
             site = legs[self.leg]
             self.nav_flags = B_TAKEOFF

@@ -60,7 +60,7 @@ def mission_figures(
         ax.annotate(
             f"{k}: {e * 100:.0f} cm",
             (p[i, 1], p[i, 0]),
-            xytext=(6, -12 - 9 * (k % 3)),
+            xytext=(8, -10 - 8 * ((k - 1) // max(1, len(sites)))),  # one row per circuit
             textcoords="offset points",
             fontsize=7,
             color="tab:red",
@@ -72,7 +72,7 @@ def mission_figures(
     ax.set_ylabel("north (m)")
     ax.grid(True, lw=0.3)
     ax.legend(loc="best", fontsize=8)
-    ax.set_title(title, fontsize=9)
+    ax.set_title(title, fontsize=7)
     fig.tight_layout()
     fig.savefig(top_path, dpi=110)
     plt.close(fig)
