@@ -13,36 +13,11 @@ from vision.mission import CIRCUIT, MissionError, load_mission
 
 ROOT = Path(__file__).resolve().parents[1]
 
-CIRCUIT_TOML = """\
-name = "circuit"
-height_m = 1.0
-transit_xy_m_s = 1.0
-transit_z_m_s = 0.5
-repeats = 5
-ground_s = 0.5
-settle_s = 1.0
-
-[[sites]]
-name = "A"
-north_m = 2.0
-east_m = 0.0
-
-[[sites]]
-name = "B"
-north_m = 1.0
-east_m = 1.7
-
-[[sites]]
-name = "C"
-north_m = 0.0
-east_m = 0.0
-"""
+CIRCUIT_FILE = ROOT / "docs" / "missions" / "circuit.toml"
 
 
-def test_the_circuit_file_of_the_docs_is_the_built_in_circuit(tmp_path: Path):
-    p = tmp_path / "circuit.toml"
-    p.write_text(CIRCUIT_TOML)
-    assert load_mission(p) == CIRCUIT
+def test_the_circuit_file_of_the_docs_is_the_built_in_circuit():
+    assert load_mission(CIRCUIT_FILE) == CIRCUIT
     assert len(CIRCUIT.legs) == 15
 
 

@@ -153,7 +153,7 @@ def serve(
 
     comp = VisionComputer(
         rate,
-        InAirHold(),
+        targets,
         latency_s=None if latency_ms is None else latency_ms / 1000.0,
         seed=seed,
         offset_body_m=dec.header.offset_body_m,

@@ -227,7 +227,8 @@ MISSION_LEG_S = 15.0
 """Emulated time allowed per landing of a mission, s: take-off and climb to 1 m (2 s),
 a 2 m transit at 1 m/s with its overshoot and the settling within 0.1 m (4-7 s), the
 descent at 0.42 m/s (2.5 s), the touchdown rule (0.45 s) and 0.5 s on the ground
-(the circuit's 15 landings took 12.6 s each on average, measured; docs/vision.md)."""
+(a circuit leg, take-off to take-off, took 10.3-16.8 s, mean 13.6 s, measured;
+docs/vision.md)."""
 
 
 def mission_scenario(mission: Mission, name: str, description: str) -> Scenario:
