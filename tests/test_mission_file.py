@@ -77,3 +77,19 @@ def test_fcgs_mission_with_a_bad_file_exits_1_with_one_line_before_opening_anyth
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and "sites[0]: missing east_m" in lines[0]
     assert "Traceback" not in r.stderr
+
+
+def test_mission_figures_draw_the_top_view_and_the_estimates(tmp_path: Path):
+    import numpy as np
+
+    from emulator.testbed.flight.mission_plots import mission_figures
+
+    t = np.linspace(0.0, 10.0, 1281)
+    pos = np.stack([2.0 * t / 10.0, 0.1 * np.sin(t), -0.2 - np.minimum(t, 1.0)], axis=1)
+    traj = {"t_s": t, "pos_ned_m": pos}
+    est = {"t_s": t[::2], "pos_ned_m": pos[::2] + 0.01, "flags": np.ones(len(t[::2]), int)}
+    summary = {"touchdown_s": [5.0, 9.0], "touchdown_errors_m": [0.05, 0.07]}
+    top, time_ = tmp_path / "m.png", tmp_path / "e.png"
+    mission_figures(traj, est, summary, CIRCUIT.sites, "title", top, time_)
+    for p in (top, time_):
+        assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and p.stat().st_size > 10_000
