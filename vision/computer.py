@@ -18,8 +18,11 @@ emulator's cycle clock). It knows nothing of the plant or the firmware. Per came
    every :data:`RENEW_S`.
 
 What the estimate flies to comes from a :class:`Targets` object: the scripted flight's
-plan (:class:`PlanTargets`) or "hold where you are once in the air" (:class:`InAirHold`,
-``fcgs vision``: the pilot's position-hold switch, reported in 'E'). Before it engages, and whenever the pose is stale, the 'b' carries no
+plan (:class:`PlanTargets`), "hold where you are once in the air" (:class:`InAirHold`,
+``fcgs vision``: the pilot's position-hold switch, reported in 'E') or a mission
+(``vision.mission.MissionTargets``, ``fcgs mission``: its ``nav_flags`` add the take-off
+and land bits to the 'b', its ``on_status`` follows each 'E', its ``transit_m_s`` go out
+as 'n'). Before it engages, and whenever the pose is stale, the 'b' carries no
 valid field (flags 0), so the FlightCtrl flies on its own sensors.
 
 Clock: ``t_s`` arguments are seconds on one caller clock (emulated time in both uses).
@@ -40,6 +43,7 @@ from protocol.messages import FROM_FC, Message, MessageError, build_frame, parse
 from vision import params as P
 from vision.camera import CameraFrame, quaternion_to_euler
 from vision.ekf import Ekf, G, qrot
+from vision.nav import NavSpeeds
 from vision.ptam import POOR, PtamModel, PtamPose
 
 FLAG_POSITION = 0x01
@@ -111,6 +115,8 @@ class PlanTargets:
     send_velocity: bool = True
     send_attitude: bool = False
     hold_m: tuple[float, float, float] | None = None
+    transit_m_s: tuple[float | None, float | None] = (None, None)
+    """Transit speeds horizontal, vertical, m/s (None = the law's default), sent as 'n'."""
 
     def target_at(self, t_s: float) -> tuple[float, float, float] | None:
         if self.hold_m is None:
@@ -210,8 +216,13 @@ class VisionComputer:
         self._dec = FrameDecoder()
         self._next_renew_s: float | None = None
         self._last_pose_s: float | None = None
+        self.nav = NavSpeeds()
+        """Transit speeds ('n'), from the targets' ``transit_m_s`` once engaged."""
+        self._engaged = False
         self.sequence = 0
         self.in_air = False
+        self.fc_mode = 0
+        """The FlightCtrl's mode as its last 'E' reported it (2 = motors running)."""
         self.fc_stale = True
         self.log_enabled = log
         self.estimates: list[Estimate] = []
@@ -259,12 +270,18 @@ class VisionComputer:
             acc = np.array([a[0] * G, a[1] * G, (a[2] - 1.0) * G])
             self._imu.append(ImuSample(t_end, gyro, acc))
             self.counters["imu_received"] += 1
+        elif msg.command == "N":
+            self.nav.on_status(int(msg.fields.transit_xy_mm_s), int(msg.fields.transit_z_mm_s))
         elif msg.command == "E":
             req = int(msg.fields.requests)
             self.in_air = bool(req & 4)
             self.fc_stale = bool(req & 2)
+            self.fc_mode = int(msg.fields.mode)
             if isinstance(self.targets, InAirHold):
                 self.targets.hold_requested = bool(req & 1)
+            on_status = getattr(self.targets, "on_status", None)
+            if on_status is not None:  # a mission follows the mode and the in-air bit
+                on_status(self.fc_mode, req, t_s)
             self.counters["status_received"] += 1
 
     # --- outputs --------------------------------------------------------------------
@@ -283,6 +300,11 @@ class VisionComputer:
             frame = self._process(t_s, seq, t_cap, pose)
             if frame:
                 out += frame
+        if self._engaged:  # the transit speeds, behind the 'b'
+            speeds = getattr(self.targets, "transit_m_s", None)
+            if speeds is not None:
+                self.nav.want_m_s(speeds[0], speeds[1])
+            out += self.nav.due(t_s)
         return bytes(out)
 
     def _process(self, t_send: float, seq: int, t_cap: float, pose: PtamPose) -> bytes:
@@ -361,7 +383,9 @@ class VisionComputer:
             p3 = (float(est.p[0]), float(est.p[1]), float(est.p[2]))
             engaged, target = self.targets.update(t_send, p3, self.in_air)
             if engaged:
-                flags = FLAG_POSITION
+                self._engaged = True
+                # take-off / land requests of a mission (vision.mission), bits 4 and 5
+                flags = FLAG_POSITION | (getattr(self.targets, "nav_flags", 0) & 0x30)
                 pos = tuple(_mm(x) for x in p3)
                 if self.targets.send_velocity:
                     flags |= FLAG_VELOCITY
