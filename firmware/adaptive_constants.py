@@ -21,6 +21,8 @@ LAMBDA_MAX_Q16: Final = 98304
 """Upper clamp of lambda_hat, Q16."""
 ABANDON_Q14: Final = 1638
 """lambda_hat (Q14) below this: rotor abandoned in 3.42."""
+REVERSE_BELOW_Q14: Final = 14746
+"""lambda_hat (Q14) of the rotor opposite a reversible one below this: that one is mixed signed (NOT THE HARDWARE)."""
 EPS_RU: Final = 659
 """eps of 3.10 (21079.4 (rad/s)^2), RU."""
 INV_EPS_Q14: Final = 12729

@@ -138,26 +138,47 @@ LAW_STEP_COSTS: tuple[int, ...] = (
     COST_STEP6_LAW_THESIS_PRINTED,
 )
 """Steps 5 and 6 by the law flying (``firmware.law.laws`` id)."""
-FTC_GLUE_CYCLES = 813 + 210
+FTC_GLUE_CYCLES = 852 + 271
 """The FlightCtrl glue around the adaptive unit (``firmware/law/ftc.py``, C twin
-``firmware/avr/ftc.c``): ``ftc_frame``'s worst on simavr (813 cycles: R/C switch,
-measured rates, command, gates, status) plus ``ftc_publish``'s (210: the 24-entry mixer
-copy), over 104,590 frames (2026-12-18, docs/flash_equivalence.md "The FlightCtrl
-glue"); ``tests/test_ftc_equiv.py`` fails if the glue costs more. Until then an
-estimate of 400."""
-COST_STEP6_ADAPTIVE = 7845 + FTC_GLUE_CYCLES
-"""Step 6, the adaptive law when it flies (``ada_controller`` 1): ``adaptive_step``'s worst
-frame on simavr (adaptive.c with the 4-slot schedule, docs/control.md "C twin and cost on
-simavr": 7,845 cycles, mixer stage 4) plus the glue's ``FTC_GLUE_CYCLES``; both measured,
-copied here by hand (they are not in the generated ``cycle_costs_measured``)."""
+``firmware/avr/ftc.c``) on a board without a reversible rotor (the hardware):
+``ftc_frame``'s worst on simavr (852 cycles: R/C switch, measured rates, command, gates,
+status) plus ``ftc_publish``'s (271: the 24-entry mixer copy and the reversible-rotor
+check), over 104,870 frames and 549 copies (2026-12-18, branch ``reverse16``,
+``python3 -m emulator.testbed.avr.ftc_equiv -n 100000``; docs/flash_equivalence.md "The
+FlightCtrl glue"); ``tests/test_ftc_equiv.py`` fails if the glue costs more. Before the
+reversible rotor (branch ``ftc16``): 813 + 210."""
+FTC_GLUE_REVERSIBLE_CYCLES = 2741 + 358
+"""The same glue on a board built with a reversible rotor (NOT THE HARDWARE,
+``BuildOptions.reversible_rotor``) in a frame that mixes it signed: ``ftc_frame`` 2,741
+(the rotor's mixing, the setpoint map with its integer square root) plus ``ftc_publish``
+358, the same run."""
+ADAPTIVE_UNIT_CYCLES = 8091
+"""``adaptive_step``'s worst frame on simavr (adaptive.c with the 4-slot schedule and
+signed commands; ``python3 -m emulator.testbed.avr.adaptive_equiv``, 102,656 vectors,
+2026-12-18, branch ``reverse16``; mixer stage 3). Before signed commands: 7,845."""
+COST_STEP6_ADAPTIVE = ADAPTIVE_UNIT_CYCLES + FTC_GLUE_CYCLES
+"""Step 6, the adaptive law when it flies (``ada_controller`` 1): the unit's worst frame
+plus the glue's ``FTC_GLUE_CYCLES``; both measured, copied here by hand (they are not in
+the generated ``cycle_costs_measured``)."""
+COST_STEP6_ADAPTIVE_REVERSIBLE = ADAPTIVE_UNIT_CYCLES + FTC_GLUE_REVERSIBLE_CYCLES
+"""Step 6, the adaptive law on a board with a reversible rotor (NOT THE HARDWARE),
+armed: the worst case is charged in every frame, whether the rotor is signed or not."""
 COST_STEP6_ADAPTIVE_DISARMED = 2623 + FTC_GLUE_CYCLES
 """Step 6, the adaptive law while disarmed (it resets): the unit's simavr cost of that
-path (2,623 cycles, the same table) plus the glue's ``FTC_GLUE_CYCLES`` (it runs the same)."""
+path (2,623 cycles, the same table) plus the glue's ``FTC_GLUE_CYCLES`` (it runs the same;
+disarmed, no rotor is signed)."""
 COST_STEP56_INHIBITED = 150
 """Steps 5 and 6 while no control law is linked in (setpoints held at 0)."""
 COST_STEP7_TWI_START = _measured.COST_STEP7_TWI_START
 """Step 7: missing BL-Ctrls, copy six setpoints, write TWCR with TWSTA (measured)."""
 COST_STEP7_TWI_BUSY = _measured.COST_STEP7_TWI_BUSY
+REVERSIBLE_TWI_NEXT_EXTRA = 6
+"""NOT THE HARDWARE: what the direction marker's code (``-DHX_REVERSIBLE_ROTOR``,
+firmware/avr/handlers.c) adds to each TWI handler path that loads the next motor (the
+five ``*_NEXT`` paths and ``ARB_LOST``), measured on simavr against the hardware build
+(2026-12-18, branch ``reverse16``); the hardware build's paths are unchanged."""
+REVERSIBLE_STEP7_EXTRA = 14
+"""NOT THE HARDWARE: the same for step 7's round start (latching the marker), measured so."""
 """Step 7 while the previous round still runs (measured)."""
 COST_STEP8_IDLE = _measured.COST_STEP8_IDLE
 """Step 8 with nothing to send or the next-frame buffer still full (measured)."""
@@ -189,6 +210,9 @@ ESTIMATED_COSTS: tuple[str, ...] = (
     "COST_CHECK",
     "COST_STEP6_ADAPTIVE",
     "COST_STEP6_ADAPTIVE_DISARMED",
+    "COST_STEP6_ADAPTIVE_REVERSIBLE",
+    "REVERSIBLE_STEP7_EXTRA",
+    "REVERSIBLE_TWI_NEXT_EXTRA",
 )
 """The figures above that are hand estimates, or (the two adaptive ones) measurements copied
 by hand rather than generated into ``cycle_costs_measured`` (docs/firmware.md says why)."""

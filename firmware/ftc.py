@@ -76,7 +76,10 @@ _RC_HOLD = (0, False, 0)
 class Ftc:
     """The adaptive law's state on the FlightCtrl, its switches and its last outputs."""
 
-    def __init__(self) -> None:
+    def __init__(self, reversible_rotor: int = 0) -> None:
+        self.reversible_rotor = reversible_rotor
+        """The build option ``BuildOptions.reversible_rotor`` (NOT THE HARDWARE): the rotor
+        1..6 whose BL-Ctrl takes the direction marker, 0 none (``firmware.law.ftc``)."""
         self.state = adaptive_reset()
         self.out: AdaptiveOutputs | None = None
         """The last frame's outputs (None before the first frame)."""
@@ -84,6 +87,10 @@ class Ftc:
         """The last frame's inputs (for the debugger hook and tests)."""
         self.fs = ftc_reset()
         """The glue's carried state (``FtcState``: last rates, switches, status)."""
+        self.reverse: tuple[int, int, int] | None = None
+        """``(rotor 1..6, setpoint 1..255, direction 1 reverse / 0 forward)`` of the
+        reversible rotor when the glue mixed it signed this frame (NOT THE HARDWARE),
+        else None: the main loop sends that setpoint with the direction marker."""
         self.hook: Callable[[FtcInputs, FtcState, AdaptiveState, Any], None] | None = None
         """Called each frame before the glue runs, with its inputs, the glue's and the unit's
         states and the law state it will publish into (records replayed on simavr by
@@ -134,6 +141,7 @@ class Ftc:
         armed: bool,
         in_air: bool,
         rc: tuple[int, bool, int] = _RC_HOLD,
+        battery_mv: int = 0,
     ) -> Any:
         """One frame after ``law_step``: returns the law state with the adaptive mixer.
 
@@ -141,7 +149,11 @@ class Ftc:
         ``acc_z``: the z accelerometer sum minus neutral; ``law_out`` / ``law_state``:
         this frame's ``law_step`` outputs and new state (not modified: a copy with
         the mixer fields replaced is returned); ``rc``: ``(ch_adaptive, rc_ok, stick)``
-        for the R/C switch (default: signal lost, the switch holds).
+        for the R/C switch (default: signal lost, the switch holds); ``battery_mv``: the
+        law's ``LawInputs.battery_mv`` (the reversible rotor's setpoint map).
+        With a reversible rotor mixed signed this frame (:attr:`reverse`), the caller
+        flies :attr:`reverse`'s setpoint and direction for that rotor instead of the
+        law's (``firmware.law.ftc``).
         """
         ch, rc_ok, stick = rc
         fin = FtcInputs(
@@ -161,14 +173,24 @@ class Ftc:
             1 if rc_ok else 0,
             ch,
             stick,
+            self.reversible_rotor,
+            law_out.cmd_az_q8,
+            law_out.cmd_pdot_q8,
+            law_out.cmd_qdot_q8,
+            law_out.cmd_rdot_q8,
+            battery_mv,
         )
         if self.hook is not None:
             self.hook(fin, self.fs, self.state, law_state)
         inp, self.fs = ftc_frame(fin, self.fs)
+        fs = self.fs
+        # this frame's signed command of the reversible rotor, decided by the last publish
+        self.reverse = (fs.rev_rotor, fs.rev_sp, fs.rev_dir) if fs.rev_sp else None
         out, self.state = adaptive_step(inp, self.state)
         self.inputs = inp
         self.out = out
-        return ftc_publish(out, law_state)
+        new_ls, self.fs = ftc_publish(out, law_state, fs)
+        return new_ls
 
     def telemetry(self) -> dict[str, Any]:
         """The fields of the 'F' message (protocol.messages.FtcStatus)."""

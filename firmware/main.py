@@ -78,7 +78,7 @@ from firmware.law.laws import LAW_HEXAMAC, law_functions, law_name
 from firmware.law.structs import LawInputs
 from firmware.mk_serial import MkSerial, Request, VisionPose
 from firmware.modes import Modes
-from firmware.motors import Motors, param_block
+from firmware.motors import DIRECTION_FORWARD, DIRECTION_REVERSE, NO_MARKER, Motors, param_block
 from firmware.rc import Rc
 from firmware.timing import Timing
 from firmware.uart import Uart
@@ -136,12 +136,17 @@ class BuildOptions:
     ``law_factory``: the factory setting ``law`` (``firmware.eeprom.LAW_*``: 0 hexamac,
     1 thesis, 2 thesis-printed) of a blank or untrusted EEPROM; settings in EEPROM take
     precedence.
+    ``reversible_rotor``: **NOT THE HARDWARE** (docs/plant.md, configuration (b)): the
+    rotor 1..6 whose BL-Ctrl can run in reverse; the adaptive law may then mix it
+    signed and step 7 sends it the direction marker (``firmware.law.ftc``,
+    ``firmware.motors``). 0: none, the MK hardware.
     """
 
     extra_main_cycles: int = 0
     link_law: bool = True
     adaptive_factory: int = eeprom.CONTROLLER_BASELINE
     law_factory: int = eeprom.LAW_HEXAMAC
+    reversible_rotor: int = 0
 
 
 class Firmware:
@@ -162,7 +167,13 @@ class Firmware:
         self.settings: Settings = eeprom.defaults(
             self.options.adaptive_factory, self.options.law_factory
         )
-        self.ftc = Ftc()
+        if not 0 <= self.options.reversible_rotor <= 6:
+            raise ValueError(f"reversible_rotor must be 0..6, got {self.options.reversible_rotor}")
+        self.ftc = Ftc(self.options.reversible_rotor)
+        self._step7_cost = costs.COST_STEP7_TWI_START
+        if self.options.reversible_rotor:  # NOT THE HARDWARE: the marker's code, measured
+            self._step7_cost += costs.REVERSIBLE_STEP7_EXTRA
+            self.motors.next_extra = costs.REVERSIBLE_TWI_NEXT_EXTRA
         """The adaptive law (chapter 3) on the FlightCtrl: signals, gates, switches."""
         self.adaptive_out: Any = None
         """The adaptive law's ``AdaptiveOutputs`` of the last frame; None while the
@@ -192,6 +203,12 @@ class Firmware:
         self.pressure_ground = 0
         self.battery_mv = 0
         self.setpoints: list[int] = [0] * 6
+        self.marker_motor = NO_MARKER
+        """Motor index given the direction marker in step 7 (NOT THE HARDWARE): from the
+        first frame the adaptive law mixes the reversible rotor signed on, for the rest
+        of the power-up (forward whenever it is not signed: a reversible BL-Ctrl holds
+        the last marker), else ``NO_MARKER``."""
+        self.marker = DIRECTION_FORWARD
         self.position_hold = False
         self.altitude_setpoint_mm = 0
         # acted on for the serial unit's requests (firmware.mk_serial.REQ_*)
@@ -704,7 +721,7 @@ class Firmware:
             yield self._law() + self.options.extra_main_cycles
             # 7: TWI (busy is read first, as the C step does; its TWCR write ends the step)
             twi_busy = self.motors.busy
-            yield costs.COST_STEP7_TWI_BUSY if twi_busy else costs.COST_STEP7_TWI_START
+            yield costs.COST_STEP7_TWI_BUSY if twi_busy else self._step7_cost
             self._twi_step(twi_busy)
             # 8: serial output
             cost, frame = self.serial.output(self.debug_payload, self.ftc_payload)
@@ -789,9 +806,15 @@ class Firmware:
                 running,
                 inputs.in_air != 0,
                 (ch, rc_ok, stick),
+                inputs.battery_mv,
             )
             self.adaptive_out = ftc.out
-            ada_cost = costs.COST_STEP6_ADAPTIVE if running else costs.COST_STEP6_ADAPTIVE_DISARMED
+            if not running:
+                ada_cost = costs.COST_STEP6_ADAPTIVE_DISARMED
+            elif ftc.reversible_rotor:
+                ada_cost = costs.COST_STEP6_ADAPTIVE_REVERSIBLE
+            else:
+                ada_cost = costs.COST_STEP6_ADAPTIVE
         else:
             self.adaptive_out = None
         if running:
@@ -803,10 +826,20 @@ class Firmware:
                 out.motor5,
                 out.motor6,
             ]
+            rev = self.ftc.reverse if st.ada_controller else None
+            if rev is not None:  # the reversible rotor, signed (NOT THE HARDWARE)
+                self.setpoints[rev[0] - 1] = rev[1]
+                self.marker_motor = rev[0] - 1
+                self.marker = DIRECTION_REVERSE if rev[2] else DIRECTION_FORWARD
+            elif self.marker_motor != NO_MARKER:
+                self.marker = DIRECTION_FORWARD
         elif mode == modes.MODE_INHIBITED and self.motor_test_active:
             self.setpoints = list(self.motor_test)
         else:
             self.setpoints = [0] * 6
+        if not running and self.marker_motor != NO_MARKER:
+            # stopped: forward again (the controller holds a marker until the next one)
+            self.marker = DIRECTION_FORWARD
         if self.law_id == LAW_HEXAMAC:
             law_cost = costs.COST_STEP6_LAW
         else:
@@ -839,7 +872,7 @@ class Firmware:
             if mo.start_params(req.motor, blk):
                 self.param_in_flight = True
             return
-        mo.start_setpoints(self.setpoints)
+        mo.start_setpoints(self.setpoints, self.marker_motor, self.marker)
 
     def _update_indicators(self) -> None:
         ind = self.indicators

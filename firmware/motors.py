@@ -26,6 +26,12 @@ block ``0xC5, current limit A, temperature limit C, max setpoint, bitconfig,
 checksum`` (checksum = sum of the four parameters & 0xFF) and then reads the
 telemetry back. The leading 0 keeps the transfer harmless to a BL-Ctrl that
 takes only the first byte of a write (the setpoint) and ignores the rest.
+
+Direction marker (NOT THE HARDWARE; docs/plant.md "Reversible rotor"): a setpoint
+round may name one motor whose write carries a second byte, ``DIRECTION_FORWARD``
+(0xE0) or ``DIRECTION_REVERSE`` (0xE1), after its setpoint (the magnitude). Only a
+build with a reversible rotor sends it (``BuildOptions.reversible_rotor``, while the
+adaptive law mixes that rotor signed); every other round is byte for byte as before.
 """
 
 from __future__ import annotations
@@ -93,6 +99,11 @@ path costs too (one per status code; NEXT: on to the next motor, STOP: the round
 
 ROUND_SETPOINTS: Final = 0
 ROUND_PARAMS: Final = 1
+DIRECTION_FORWARD: Final = 0xE0
+"""Second byte of a write to a reversible BL-Ctrl: run forward (NOT THE HARDWARE)."""
+DIRECTION_REVERSE: Final = 0xE1
+"""Second byte of a write to a reversible BL-Ctrl: run in reverse (NOT THE HARDWARE)."""
+NO_MARKER: Final = -1
 
 
 def param_block(
@@ -116,6 +127,14 @@ class Motors:
         self.timing = timing
         self.setpoints: list[int] = [0] * N_MOTORS
         """Setpoints of the round in progress, 0..255."""
+        self.marker_motor: int = NO_MARKER
+        """Motor index 0..5 whose write in the round in progress carries ``marker``
+        (NOT THE HARDWARE), or ``NO_MARKER``."""
+        self.marker: int = DIRECTION_FORWARD
+        self.next_extra: int = 0
+        """Cycles the marker's code adds to each handler path that loads the next motor:
+        ``costs.REVERSIBLE_TWI_NEXT_EXTRA`` in a build with a reversible rotor (NOT THE
+        HARDWARE, set by the main program), else 0."""
         self.current_da: list[int] = [0] * N_MOTORS
         """Motor current reported by each BL-Ctrl, 0.1 A."""
         self.max_setpoint: list[int] = [0] * N_MOTORS
@@ -157,12 +176,20 @@ class Motors:
         m.TWBR = TWBR_VALUE
 
     # --- starting rounds (main program) -------------------------------------------
-    def start_setpoints(self, setpoints: list[int]) -> bool:
-        """Main-loop step 7: start a round sending ``setpoints`` (six 0..255); False if busy."""
+    def start_setpoints(
+        self, setpoints: list[int], marker_motor: int = NO_MARKER, marker: int = DIRECTION_FORWARD
+    ) -> bool:
+        """Main-loop step 7: start a round sending ``setpoints`` (six 0..255); False if busy.
+
+        ``marker_motor`` 0..5: that motor's write also carries the direction ``marker``
+        (NOT THE HARDWARE, module docstring); ``NO_MARKER``: none (the hardware).
+        """
         if self.busy:
             self.skipped = wrapu16(self.skipped + 1)
             return False
         self.setpoints = [s & 0xFF for s in setpoints]
+        self.marker_motor = marker_motor
+        self.marker = marker & 0xFF
         self._begin(ROUND_SETPOINTS, 0, N_MOTORS - 1)
         return True
 
@@ -187,7 +214,12 @@ class Motors:
     def _load_motor(self) -> None:
         i = self._motor
         self._reading = False
-        self._tx = self._param_block if self._kind == ROUND_PARAMS else [self.setpoints[i]]
+        if self._kind == ROUND_PARAMS:
+            self._tx = self._param_block
+        elif i == self.marker_motor:
+            self._tx = [self.setpoints[i], self.marker]
+        else:
+            self._tx = [self.setpoints[i]]
         self._tx_pos = 0
         self._rx_pos = 0
 
@@ -242,6 +274,8 @@ class Motors:
                 cost = _COST_MT_DATA_NACK_NEXT if more else _COST_MT_DATA_NACK_STOP
             else:
                 cost = _COST_MR_SLA_NACK_NEXT if more else _COST_MR_SLA_NACK_STOP
+            if more:
+                cost += self.next_extra
         elif status == TW_MR_SLA_ACK:
             m.TWCR = _GO_ACK
             cost = _COST_MR_SLA_ACK
@@ -257,12 +291,12 @@ class Motors:
             self.temperature_c[i] = self._rx[2]
             self._round_answered |= 1 << i
             more = self._next_motor()
-            cost = _COST_MR_DATA_NACK_NEXT if more else _COST_MR_DATA_NACK_STOP
+            cost = _COST_MR_DATA_NACK_NEXT + self.next_extra if more else _COST_MR_DATA_NACK_STOP
         elif status == TW_MT_ARB_LOST:
             self.bus_errors = wrapu16(self.bus_errors + 1)
             self._load_motor()
             m.TWCR = _START
-            cost = _COST_ARB_LOST
+            cost = _COST_ARB_LOST + self.next_extra
         else:  # TW_BUS_ERROR (0x00) or a status a master never expects
             self.bus_errors = wrapu16(self.bus_errors + 1)
             m.TWCR = _STOP

@@ -71,10 +71,12 @@ def test_reciprocal_matches_for_every_normalised_divisor(avr):
     assert worst < 400
 
 
-ADAPTIVE_CEILING_CYCLES = 8_000
+ADAPTIVE_CEILING_CYCLES = 8_200
 """Ratchet on the adaptive unit's worst frame over the CI vectors: measured 7,835 after
-the issue-16 item-3 work (docs/control.md, "C twin and cost on simavr"); a change that
-makes the unit dearer again fails here before it reaches the budget test below."""
+the issue-16 item-3 work (docs/control.md, "C twin and cost on simavr"), raised to 8,200
+for signed commands (a reversible rotor, branch ``reverse16``: 8,091 over the 100,000
+vectors, whose full-range inputs now take the signed lag); a change that makes the
+unit dearer again fails here before it reaches the budget test below."""
 
 
 def test_adaptive_worst_frame_stays_below_its_measured_ceiling(ci_report):

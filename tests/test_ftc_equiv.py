@@ -47,9 +47,11 @@ def ci_report(avr) -> fe.Report:
 
 
 def test_random_edge_publish_and_scripted_vectors_match_bit_for_bit(ci_report):
-    assert ci_report.vectors["frame"] > 7_000
-    assert ci_report.vectors["publish"] == 301
-    assert ci_report.vectors["pipeline"] == 1_024
+    v = ci_report.vectors
+    assert v["frame"] > 7_000 and v["frame reversible"] > 200
+    assert v["publish"] + v["publish reversible"] == 1 + 300 + 48
+    assert v["publish reversible"] > 20
+    assert v["pipeline"] == 1_536  # three scripted flights, one with a reversible rotor
     assert ci_report.mismatches == [], ci_report.first_detail
 
 
@@ -82,12 +84,22 @@ def test_the_edge_set_puts_the_switch_at_its_threshold():
 
 
 def test_the_firmware_charges_at_least_what_the_glue_costs_on_simavr(ci_report):
-    """``firmware.costs.FTC_GLUE_CYCLES`` (measured 813 + 210 over 104,590 frames) covers the
+    """``firmware.costs.FTC_GLUE_CYCLES`` (measured 852 + 271 over 104,870 frames) covers the
     CI vectors' worst; a change that makes the glue dearer fails here until it is re-measured."""
     charged = fw_costs.FTC_GLUE_CYCLES
     worst = ci_report.worst["frame"] + ci_report.worst["publish"]
     assert worst <= charged, fe.format_report(ci_report)
     assert ci_report.worst["pipeline glue (frame + publish)"] <= charged
+
+
+def test_a_reversible_build_is_charged_what_its_signed_rotor_costs_on_simavr(ci_report):
+    """NOT THE HARDWARE: ``FTC_GLUE_REVERSIBLE_CYCLES`` (2,741 + 358) covers the frames that mix
+    the reversible rotor signed and the scripted flight with one."""
+    charged = fw_costs.FTC_GLUE_REVERSIBLE_CYCLES
+    w = ci_report.worst
+    assert w["frame reversible"] + w["publish reversible"] <= charged, fe.format_report(ci_report)
+    assert w["pipeline glue (frame + publish) reversible"] <= charged
+    assert w["frame reversible"] > w["frame"]  # the signed path did run
 
 
 def test_an_altered_gyro_scale_in_the_c_glue_is_caught():

@@ -121,8 +121,9 @@ def test_ftc_step_is_the_pure_glue_around_the_unit():
         assert (inp.ch_adaptive, inp.rc_ok, inp.stick) == (5, int(n % 7 != 0), 480 + n)
         ada_in, fs = ftc_frame(inp, fs)
         out, ada_st = adaptive_step(ada_in, ada_st)
+        want, fs = ftc_publish(out, st, fs)
         assert (ftc.inputs, ftc.out, ftc.fs, ftc.state) == (ada_in, out, fs, ada_st)
-        assert new == ftc_publish(out, st)
+        assert new == want
         st = new
     assert ftc.rc_on and ftc.status & STATE_RC_ON
 

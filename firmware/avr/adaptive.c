@@ -481,8 +481,8 @@ static __attribute__((noinline)) uint8_t project_q10(const int16_t eh[4], int16_
 	return best;
 }
 
-/* e_u g(r, eps) of 3.10, Q14 (adaptive.py _ratio_q14); 0 <= r <= ADA_R_MAX */
-static int16_t ratio_q14(int16_t eu, int16_t r)
+/* e_u g(r, eps) of 3.10, Q14 (adaptive.py _ratio_q14) for -EPS_RU <= r <= ADA_R_MAX */
+static int16_t ratio_pos(int16_t eu, int16_t r)
 {
 	if (r > EPS_RU) {
 		/*
@@ -510,8 +510,22 @@ static int16_t ratio_q14(int16_t eu, int16_t r)
 		return sr16(p);
 	}
 	int16_t a = sat16(mulsr16(eu, INV_EPS_Q14, INV_EPS_Q14_SHIFT));
-	int32_t b = mulsr16(r, INV_EPS_Q14, INV_EPS_Q14_SHIFT); /* 0 <= r <= EPS_RU */
-	return sat16(mulsr16(a, (int16_t)b, 14));               /* b <= 2**14 */
+	int32_t b = mulsr16(r, INV_EPS_Q14, INV_EPS_Q14_SHIFT); /* |r| <= EPS_RU */
+	return sat16(mulsr16(a, (int16_t)b, 14));               /* |b| <= 2**14 */
+}
+
+/*
+ * The same for |r| <= ADA_R_MAX: a reversing rotor (NOT THE HARDWARE) below -EPS_RU
+ * gives sat16(-(e_u g(-r))), g being odd; -r fits int16_t (r >= -ADA_R_MAX), and the
+ * negation of -32768 saturates to 32767 as the Python's sat16.
+ */
+static int16_t ratio_q14(int16_t eu, int16_t r)
+{
+	if (r < -EPS_RU) {
+		int16_t t = ratio_pos(eu, (int16_t)-r);
+		return t == -32768 ? 32767 : (int16_t)-t;
+	}
+	return ratio_pos(eu, r);
 }
 
 /*
@@ -730,26 +744,42 @@ static __attribute__((noinline)) void frame_lag(const adaptive_inputs_t *in, ada
 {
 	for (uint8_t i = 0; i < N_ROTORS; i++) {
 		int16_t l14 = (int16_t)(s->lam_q16[i] >> 2); /* 0 .. 24576 */
-		int16_t ul = s->ulag[i]; /* RU, 0 .. ADA_R_MAX */
-		/* r = clamp((ul l14 + 2**13) >> 14, 0, ADA_R_MAX); l14 <= 0 gives <= 0 */
+		int16_t ul = s->ulag[i]; /* RU, -ADA_R_MAX .. ADA_R_MAX (< 0: a reversing rotor) */
+		/* r = clamp((ul l14 + 2**13) >> 14, +-ADA_R_MAX); l14 <= 0 gives 0 */
 		if (l14 <= 0) {
 			r[i] = 0;
-		} else {
+		} else if (ul >= 0) {
 			uint32_t p = umul16((uint16_t)ul, (uint16_t)l14) + 8192u; /* < 2**30 */
 			uint16_t q = (uint16_t)asr32_16((int32_t)p, 14);           /* < 2**16 */
 			r[i] = q > (uint16_t)ADA_R_MAX ? (int16_t)ADA_R_MAX : (int16_t)q;
+		} else {
+			/* NOT THE HARDWARE: -2**30 < ul l14 < 0, an arithmetic shift of the sum */
+			int32_t q = asr32((int32_t)ul * l14 + 8192L, 14);
+			r[i] = q < -(int32_t)ADA_R_MAX ? (int16_t)-ADA_R_MAX : (int16_t)q;
 		}
-		/* u = clamp(u_q4 >> 9, 0, ADA_R_MAX): below 2**24, u_q4 >> 8 fits 16 bits */
+		/* u = clamp(u_q4 >> 9, +-ADA_R_MAX): for 0 <= u_q4 < 2**24, u_q4 >> 8 fits 16 bits */
 		int32_t uq = in->u_q4[i];
 		int16_t u;
-		if (uq < 0)
-			u = 0;
-		else if (uq >= ((ADA_R_MAX + 1) << ADA_U_SHIFT))
+		if (uq < 0) {
+			/* a signed command (NOT THE HARDWARE); >> is arithmetic (floor) in gcc */
+			if (uq < -((int32_t)ADA_R_MAX << ADA_U_SHIFT))
+				u = (int16_t)-ADA_R_MAX;
+			else
+				u = (int16_t)asr32(uq, ADA_U_SHIFT);
+		} else if (uq >= ((ADA_R_MAX + 1) << ADA_U_SHIFT)) {
 			u = ADA_R_MAX;
-		else
+		} else {
 			u = (int16_t)((uint16_t)sr8(uq) >> (ADA_U_SHIFT - 8u));
-		/* ul moves toward u and stays in 0 .. ADA_R_MAX: the difference fits int16 */
-		ul = (int16_t)(ul + sr16((int32_t)(int16_t)(u - ul) * LAG + 32768L));
+		}
+		/*
+		 * ul moves toward u without overshoot and stays within +-ADA_R_MAX.  Both
+		 * >= 0 (every rotor but a reversing one): the difference fits int16 and the
+		 * product is 16x16; else it needs 17 bits, |u - ul| LAG < 2**30 in int32.
+		 */
+		if ((u | ul) >= 0)
+			ul = (int16_t)(ul + sr16((int32_t)(int16_t)(u - ul) * LAG + 32768L));
+		else
+			ul = (int16_t)(ul + sr16(((int32_t)u - ul) * LAG + 32768L));
 		s->ulag[i] = ul;
 	}
 

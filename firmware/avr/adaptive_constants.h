@@ -10,6 +10,7 @@
 #define LAMBDA_MIN_Q16 (0L) /* int32_t: Lower clamp of lambda_hat, Q16. */
 #define LAMBDA_MAX_Q16 (98304L) /* int32_t: Upper clamp of lambda_hat, Q16. */
 #define ABANDON_Q14 (1638L) /* int32_t: lambda_hat (Q14) below this: rotor abandoned in 3.42. */
+#define REVERSE_BELOW_Q14 (14746L) /* int32_t: lambda_hat (Q14) of the rotor opposite a reversible one below this: that one is mixed signed (NOT THE HARDWARE). */
 #define EPS_RU (659L) /* int32_t: eps of 3.10 (21079.4 (rad/s)^2), RU. */
 #define INV_EPS_Q14 (12729L) /* int32_t: RU -> Q14 fraction of eps (real factor 24.861912) */
 #define INV_EPS_Q14_SHIFT (9) /* uint8_t: shift of INV_EPS_Q14 */
@@ -133,6 +134,12 @@ typedef struct {
     uint8_t rc_ok;
     uint8_t ch_adaptive;
     int16_t stick;
+    uint8_t rev_rotor;
+    int16_t cmd_az_q8;
+    int16_t cmd_pdot_q8;
+    int16_t cmd_qdot_q8;
+    int16_t cmd_rdot_q8;
+    uint16_t battery_mv;
 } __attribute__((packed)) ftc_inputs_t;
 
 typedef struct {
@@ -142,6 +149,15 @@ typedef struct {
     uint8_t serial_on;
     uint8_t rc_on;
     uint8_t status;
+    uint8_t rev_on;
+    uint8_t rev_rotor;
+    int16_t rev_m0;
+    int16_t rev_m1;
+    int16_t rev_m2;
+    int16_t rev_m3;
+    uint8_t rev_sp;
+    uint8_t rev_dir;
+    uint8_t rev_sat;
 } __attribute__((packed)) ftc_state_t;
 
 #endif /* ADAPTIVE_CONSTANTS_H */

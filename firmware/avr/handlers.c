@@ -311,6 +311,18 @@ static uint8_t twi_kind, twi_motor, twi_last, twi_reading;
 static const uint8_t *twi_tx;
 static uint8_t twi_tx_len, twi_tx_pos, twi_rx[TELEMETRY_BYTES], twi_rx_pos, twi_round_answered;
 
+#if HX_REVERSIBLE_ROTOR
+/*
+ * NOT THE HARDWARE (BuildOptions.reversible_rotor, firmware/motors.py): a build with a
+ * reversible rotor may give one motor's write a second byte, the direction marker
+ * 0xE0 / 0xE1.  marker_motor_law / marker_law are the main program's (0xFF: none),
+ * latched for the round by step 7.  Compiled only into that build: the hardware
+ * build is byte for byte (and cycle for cycle) the code without it.
+ */
+static volatile uint8_t marker_motor_law = 0xFFu, marker_law = 0xE0u;
+static uint8_t marker_motor = 0xFFu, sp_marker[2];
+#endif
+
 static void twi_load_motor(void)
 {
 	twi_reading = 0;
@@ -318,8 +330,17 @@ static void twi_load_motor(void)
 		twi_tx = param_blk;
 		twi_tx_len = sizeof(param_blk);
 	} else {
-		twi_tx = &setpoints[twi_motor];
-		twi_tx_len = 1;
+#if HX_REVERSIBLE_ROTOR
+		if (twi_motor == marker_motor) {
+			sp_marker[0] = setpoints[twi_motor];
+			twi_tx = sp_marker;
+			twi_tx_len = 2;
+		} else
+#endif
+		{
+			twi_tx = &setpoints[twi_motor];
+			twi_tx_len = 1;
+		}
 	}
 	twi_tx_pos = 0;
 	twi_rx_pos = 0;
@@ -578,6 +599,10 @@ void hx_step7(void)
 	missing = now_missing;
 	for (uint8_t k = 0; k < N_MOTORS; k++)
 		setpoints[k] = setpoints_law[k];
+#if HX_REVERSIBLE_ROTOR
+	marker_motor = marker_motor_law;
+	sp_marker[1] = marker_law;
+#endif
 	twi_kind = ROUND_SETPOINTS;
 	twi_motor = 0;
 	twi_last = N_MOTORS - 1u;

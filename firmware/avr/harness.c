@@ -268,9 +268,10 @@ static uint8_t ftc_frame_run(void)
 static uint8_t ftc_publish_run(void)
 {
 	timer_start();
-	ftc_publish(&ada_out, &law_state);
+	ftc_publish(&ada_out, &law_state, &ftc_st);
 	uint32_t cycles = timer_stop();
 	put_bytes(&law_state, (uint16_t)sizeof(law_state));
+	put_bytes(&ftc_st, (uint16_t)sizeof(ftc_st));
 	put_u32(cycles);
 	return HS_OK;
 }
@@ -285,7 +286,7 @@ static uint8_t ftc_pipeline_run(void)
 	adaptive_step(&ada_in, &ada_state, &ada_out);
 	uint32_t c_unit = timer_stop();
 	timer_start();
-	ftc_publish(&ada_out, &law_state);
+	ftc_publish(&ada_out, &law_state, &ftc_st);
 	uint32_t c_publish = timer_stop();
 	put_bytes(&ada_in, (uint16_t)sizeof(ada_in));
 	put_bytes(&ada_out, (uint16_t)sizeof(ada_out));
@@ -336,7 +337,8 @@ static void put_counters(const mk_counters_t *c)
  * 'G'  ftc inputs, ftc state -> adaptive inputs, new ftc state, u32 cycles of
  *                         ftc_frame (the ftc state is kept)
  * 'K'  ftc inputs      -> the same from the kept ftc state
- * 'P'  adaptive outputs, law state -> law state, u32 cycles of ftc_publish
+ * 'P'  adaptive outputs, law state, ftc state -> law state, ftc state, u32 cycles
+ *                         of ftc_publish
  * 'w'  ftc state, adaptive state -> nothing (both kept for 'W')
  * 'W'  ftc inputs, law state -> adaptive inputs, adaptive outputs, law state,
  *                         ftc state, adaptive state, u32 cycles of ftc_frame,
@@ -460,10 +462,12 @@ static uint8_t handle_request(uint8_t kind, uint16_t len)
 		memcpy(&ftc_in, req, sizeof(ftc_inputs_t));
 		return ftc_frame_run();
 	case 'P':
-		if (len != sizeof(adaptive_outputs_t) + sizeof(law_state_t))
+		if (len != sizeof(adaptive_outputs_t) + sizeof(law_state_t) + sizeof(ftc_state_t))
 			return HS_BAD_LENGTH;
 		memcpy(&ada_out, req, sizeof(adaptive_outputs_t));
 		memcpy(&law_state, req + sizeof(adaptive_outputs_t), sizeof(law_state_t));
+		memcpy(&ftc_st, req + sizeof(adaptive_outputs_t) + sizeof(law_state_t),
+		       sizeof(ftc_state_t));
 		return ftc_publish_run();
 	case 'w':
 		if (len != sizeof(ftc_state_t) + sizeof(adaptive_state_t))

@@ -60,6 +60,13 @@ class AdaptiveParams:
     an estimate to 0 or to infinity; 1.5 is above the 120 % of fig. 6.9).
     ``abandon_below``: an estimate below this gets column 0 in the mixer 3.42 (3.4.3
     "must be abandoned"; no threshold is given).
+    ``reverse_below``: with a reversible rotor configured (NOT THE HARDWARE, build option
+    ``reversible_rotor``), that rotor is mixed signed (allowed below idle and in
+    reverse, THESIS_GAPS 1.4.6) while the estimate of the rotor opposite it is below
+    this: that rotor is then being identified as failed. Not from the thesis; 0.9 is
+    the "seen losing effectiveness" bound of the trials' identification
+    (``emulator.testbed.flight.summary.IDENTIFY_LAMBDA_MAX``), twice the 0.05 a 60 s
+    hover stays within, and is crossed in about 0.1 s after a total loss (docs/control.md).
     ``tie_rel``: two candidates' variances closer than this fraction of the largest
     variance are a tie for h(e) (float round-off; opposite rotors tie exactly).
     ``meas_filter_tau_s``: time constant of the first-order low-pass the integer law
@@ -78,6 +85,7 @@ class AdaptiveParams:
     lambda_min: float = 0.0
     lambda_max: float = 1.5
     abandon_below: float = 0.1
+    reverse_below: float = 0.9
     tie_rel: float = 1e-9
     meas_filter_tau_s: float = 0.025
     adapt_period_frames: int = 4

@@ -153,6 +153,12 @@ def constants(params: AdaptiveParams = DEFAULT, phys: Physical | None = None) ->
         round(params.abandon_below * 2**Q_LAM_MUL),
         "lambda_hat (Q14) below this: rotor abandoned in 3.42.",
     )
+    c(
+        "REVERSE_BELOW_Q14",
+        round(params.reverse_below * 2**Q_LAM_MUL),
+        "lambda_hat (Q14) of the rotor opposite a reversible one below this: that one"
+        " is mixed signed (NOT THE HARDWARE).",
+    )
     eps_ru = round(params.eps() / RU)
     c("EPS_RU", eps_ru, f"eps of 3.10 ({params.eps():.1f} (rad/s)^2), RU.")
     k("INV_EPS_Q14", 2.0**Q_LAM_MUL / eps_ru, 16383, "RU -> Q14 fraction of eps")

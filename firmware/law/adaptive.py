@@ -19,7 +19,7 @@ One frame:
 
 1. not armed: everything back to the power-up state (every estimate 1, nominal mixer);
 2. ``r_i = lambda_hat_i ulag_i`` (3.4) in RU = 32 (rad/s)^2, ``ulag`` the command
-   through the motor lag (int16 state in RU);
+   through the motor lag (int16 state in RU; signed, for a reversing rotor);
 3. model prediction ``E r`` (Q12) from the integer ``E2 = 2 E / D``, with ``r`` formed
    from the command *through the motor lag* (2.17: what the rotors deliver; the
    estimate itself does not lag); the measured rate minus that prediction passes the
@@ -160,7 +160,14 @@ def project_q10(eh: list[int]) -> tuple[int, int, int]:
 
 
 def _ratio_q14(eu: int, r: int) -> int:
-    """``e_u g(r, eps)`` of 3.10 in Q14 (``e_u``, ``r`` in RU, ``0 <= r <= ADA_R_MAX``)."""
+    """``e_u g(r, eps)`` of 3.10 in Q14 (``e_u``, ``r`` in RU, ``|r| <= ADA_R_MAX``).
+
+    A negative ``r`` (a reversing rotor, NOT THE HARDWARE) outside the dead zone is
+    ``-(e_u g(-r))``, saturated: g is odd, ``g(-r) = -g(r)``; inside it ``r / eps^2``
+    takes the sign itself.
+    """
+    if r < -A.EPS_RU:
+        return sat16(-_ratio_q14(eu, -r))
     if r > A.EPS_RU:
         rec, e = recip_norm(r)  # r < 2**15: e = 30 - m, m = 1..6, e - 14 in 10..15
         return sat16((eu * rec + (1 << (e - 15))) >> (e - 14))  # |eu rec| < 2**29
@@ -187,12 +194,17 @@ def adaptive_step(inp: AdaptiveInputs, st: AdaptiveState) -> tuple[AdaptiveOutpu
     # state before this frame's command (the one the measured rates respond to)
     r = [0] * N_ROTORS
     lam14 = [0] * N_ROTORS
+    # (signed: a reversing rotor, NOT THE HARDWARE, is commanded omega |omega| < 0;
+    # every other command is >= 0 and takes the same path as before)
     for i in range(N_ROTORS):
         lam14[i] = getattr(s, LAM[i]) >> 2
-        ul = getattr(s, ULAG[i])  # RU, 0 .. ADA_R_MAX
-        r[i] = clamp(mulsr(ul, lam14[i], 14), 0, A.ADA_R_MAX)  # ul lam14 < 2**30
-        u = clamp(getattr(inp, U[i]) >> A.ADA_U_SHIFT, 0, A.ADA_R_MAX)
-        # between ul and u (LAG < 2**15), so within 0 .. ADA_R_MAX; |u - ul| LAG < 2**30
+        ul = getattr(s, ULAG[i])  # RU, -ADA_R_MAX .. ADA_R_MAX
+        if lam14[i] <= 0:
+            r[i] = 0  # an estimate at (or, in a corrupt state, below) 0 delivers nothing
+        else:
+            r[i] = clamp(mulsr(ul, lam14[i], 14), -A.ADA_R_MAX, A.ADA_R_MAX)  # |ul lam14| < 2**30
+        u = clamp(getattr(inp, U[i]) >> A.ADA_U_SHIFT, -A.ADA_R_MAX, A.ADA_R_MAX)
+        # between ul and u (LAG < 2**15), so within +-ADA_R_MAX; |u - ul| LAG < 2**30
         ul = ul + mulsr(u - ul, A.LAG, A.LAG_SHIFT)
         setattr(s, ULAG[i], ul)
 

@@ -12,7 +12,7 @@ docstrings and docs/control.md ("The adaptive law: integer port").
 
 from __future__ import annotations
 
-from firmware.law.structs import I16, I32, U8, _Codec, law_struct
+from firmware.law.structs import I16, I32, U8, U16, _Codec, law_struct
 
 
 @law_struct
@@ -31,7 +31,9 @@ class AdaptiveInputs(_Codec):
 
     * ``u_q4_1`` .. ``u_q4_6``: the rotor speed squared the law commanded this frame
       (``law_step``'s ``w2`` after attitude priority and clamps), (rad/s)^2, Q4,
-      >= 0 (0 = rotor not running). The unit forms ``r_i = lambda_hat_i u_i`` (3.4).
+      >= 0 (0 = rotor not running), except for a reversible rotor mixed signed by the
+      glue (NOT THE HARDWARE, ``firmware.law.ftc``): there ``omega |omega|``, negative
+      in reverse. The unit forms ``r_i = lambda_hat_i u_i`` (3.4).
 
     Gating (0/1 each): ``armed`` (motors running; 0 resets every estimate to 1),
     ``in_air``, ``enabled`` (the adaptive switch), ``saturated`` (the mixer clipped:
@@ -62,7 +64,7 @@ class AdaptiveState(_Codec):
     * ``lam_q16_1`` .. ``lam_q16_6``: effectiveness estimates lambda_hat, Q16
       (65536 = 1), clamped to ``[LAMBDA_MIN_Q16, LAMBDA_MAX_Q16]``.
     * ``ulag_1`` .. ``ulag_6``: the commanded rotor speed squared (clamped to
-      ``0 .. ADA_R_MAX``) through the first-order motor lag (2.17, tau of
+      ``-ADA_R_MAX .. ADA_R_MAX``, negative only for a reversing rotor) through the first-order motor lag (2.17, tau of
       ``plant.params``), i.e. what the rotors deliver: RU = 32 (rad/s)^2 per LSB
       (``u_q4 >> 9``), int16. Rounding leaves the lag within ``0.5 / alpha`` (3 RU,
       0.05 % of the hover value) of a constant command (docs/control.md).
@@ -276,6 +278,16 @@ class FtcInputs(_Codec):
     * ``rc_ok``: the R/C signal is good; ``ch_adaptive``: the settings' switch
       channel (``CH_NONE`` = 255: none); ``stick``: that channel's stick value as the
       main loop read it, -1000..1000 (0 when R/C is lost or no channel is set).
+
+    The reversible rotor (NOT THE HARDWARE; docs/control.md "Signed commands for a
+    reversible rotor"):
+
+    * ``rev_rotor``: the build option ``BuildOptions.reversible_rotor``, the rotor
+      1..6 whose BL-Ctrl takes the direction marker; any other value: none (the
+      hardware);
+    * ``cmd_az_q8`` .. ``cmd_rdot_q8``: this frame's ``LawOutputs.cmd_*`` (the mixer's
+      inputs, Q8), which the glue mixes into that rotor's signed command;
+    * ``battery_mv``: ``LawInputs.battery_mv`` (the setpoint map's compensation).
     """
 
     gyro_roll: I16 = 0
@@ -294,6 +306,12 @@ class FtcInputs(_Codec):
     rc_ok: U8 = 0
     ch_adaptive: U8 = 0
     stick: I16 = 0
+    rev_rotor: U8 = 0
+    cmd_az_q8: I16 = 0
+    cmd_pdot_q8: I16 = 0
+    cmd_qdot_q8: I16 = 0
+    cmd_rdot_q8: I16 = 0
+    battery_mv: U16 = 0
 
 
 @law_struct
@@ -306,6 +324,17 @@ class FtcState(_Codec):
       0 off, else on (the glue writes 0/1);
     * ``rc_on``: the R/C switch's last state while the signal was good (1 at power-up);
     * ``status``: ``STATE_*`` bits of the last frame (the 'F' message's ``state``).
+
+    The reversible rotor (NOT THE HARDWARE), all 0 while it is not mixed signed:
+
+    * ``rev_on``: 1 while the glue mixes rotor ``rev_rotor`` signed (decided by
+      ``ftc_publish`` for the next frame; the law state then has that rotor's row 0);
+    * ``rev_rotor``: the ``FtcInputs.rev_rotor`` of the last frame;
+    * ``rev_m0`` .. ``rev_m3``: that rotor's row of the published mixer 3.42
+      (``LawState.mix_<i>_<j>`` format), which ``law_step`` does not see;
+    * ``rev_sp``: the frame's setpoint magnitude for it, 0..255; ``rev_dir``: 1 reverse,
+      0 forward (the direction marker the firmware sends); ``rev_sat``: 1 when its
+      command was clipped (at +-``WSQ_MAX_Q4`` or setpoint 255).
     """
 
     rate_p_q12: I16 = 0
@@ -314,6 +343,15 @@ class FtcState(_Codec):
     serial_on: U8 = 1
     rc_on: U8 = 1
     status: U8 = 0
+    rev_on: U8 = 0
+    rev_rotor: U8 = 0
+    rev_m0: I16 = 0
+    rev_m1: I16 = 0
+    rev_m2: I16 = 0
+    rev_m3: I16 = 0
+    rev_sp: U8 = 0
+    rev_dir: U8 = 0
+    rev_sat: U8 = 0
 
 
 __all__ = ["AdaptiveInputs", "AdaptiveOutputs", "AdaptiveState", "FtcInputs", "FtcState"]

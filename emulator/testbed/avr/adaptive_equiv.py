@@ -168,6 +168,14 @@ def branch_cases() -> list[Case]:
     variants.append(
         ("r at the clamp", [1.5] * 6, _hover(**{f"u_q4_{i + 1}": 2**31 - 1 for i in range(6)}))
     )
+    # a reversing rotor (NOT THE HARDWARE): signed commands, the lag through zero
+    variants.append(("reversing rotor 4", [0.05, 1, 1, 1, 1, 1], _hover(u_q4_4=-W2_HOVER_Q4 // 3)))
+    variants.append(
+        ("reverse in the dead zone", ones, _hover(**{f"u_q4_{i + 1}": -300000 for i in range(6)}))
+    )
+    variants.append(
+        ("reverse at the clamp", [1.5] * 6, _hover(**{f"u_q4_{i + 1}": -(2**31) for i in range(6)}))
+    )
     variants.append(
         (
             "saturated quotients",

@@ -163,6 +163,7 @@ def build_harness(
     law: str = "hexamac",
     constant_overrides: Mapping[str, int] | None = None,
     tc: Toolchain | None = None,
+    reversible_rotor: int = 0,
 ) -> Path:
     """Compile the AVR harness; return its ELF.
 
@@ -172,9 +173,14 @@ def build_harness(
     the adaptive law (``adaptive.c``, ``adaptive_constants.h``; harness requests 'a',
     'A', 'B', 'Q') with its FlightCtrl glue (``ftc.c``; requests 'g', 'G', 'P').
     ``constant_overrides`` builds a variant with those header values replaced (for the
-    test that an altered constant is caught). Sources are staged into the build
-    directory, so a patched header never touches the tree.
+    test that an altered constant is caught). ``reversible_rotor`` 1..6 builds the
+    firmware option of that name (NOT THE HARDWARE: ``-DHX_REVERSIBLE_ROTOR``, the
+    direction marker in handlers.c's TWI round); 0, the default, is the hardware build.
+    Sources are staged into the build directory, so a patched header never touches the
+    tree.
     """
+    if not 0 <= reversible_rotor <= 6:
+        raise ValueError(f"reversible_rotor must be 0..6, got {reversible_rotor}")
     tc = tc or find_toolchain()
     src_dir = avr_source_dir()
     if law not in LAW_HEADERS:
@@ -200,6 +206,8 @@ def build_harness(
         text = files[LAW_CONSTANTS_HEADER].decode()
         files[LAW_CONSTANTS_HEADER] = patch_constants(text, constant_overrides).encode()
     defines = [f"-DHARNESS_HAVE_LAW={1 if with_law else 0}"]
+    if reversible_rotor:
+        defines.append(f"-DHX_REVERSIBLE_ROTOR={reversible_rotor}")
     parts = [n.encode() + b"\0" + files[n] for n in sorted(files)]
     parts.append(" ".join(AVR_CFLAGS + tuple(defines)).encode())
     key = _digest(parts)

@@ -45,6 +45,8 @@ from typing import Any
 
 from emulator.testbed.avr.build import build_harness
 from emulator.testbed.avr.runner import AvrHarness, HarnessError
+from firmware import adaptive_constants as A
+from firmware import law_constants as LC
 from firmware.law.adaptive import adaptive_reset, adaptive_step
 from firmware.law.adaptive_structs import (
     AdaptiveInputs,
@@ -60,6 +62,7 @@ from firmware.law.ftc import (
     ftc_publish,
     ftc_reset,
     gyro_rate_q12,
+    opposite_rotor,
 )
 from firmware.law.step import law_reset
 from firmware.law.structs import C_TYPES, LawState
@@ -86,6 +89,7 @@ class PublishCase:
     source: str
     out: AdaptiveOutputs
     ls: LawState
+    fs: FtcState = field(default_factory=FtcState)
 
 
 @dataclass
@@ -151,6 +155,10 @@ _DOMAIN: dict[str, tuple[int, ...]] = {
     "rc_ok": (0, 1),
     "serial_on": (0, 1),
     "rc_on": (0, 1),
+    "rev_rotor": (0, 1, 2, 3, 4, 5, 6, 7, 255),
+    "rev_on": (0, 1, 255),
+    "battery_mv": (0, 11999, 12000, 14800, 16000, 17000, 17001),
+    "cmd_az_q8": (-2511, -5000, 0),
 }
 
 
@@ -248,6 +256,30 @@ def edge_frame_cases() -> list[FrameCase]:
             st = FtcState(prev, prev, prev, 1, 1, 0)
             inp = _hover_inputs(gyro_roll=g, gyro_pitch=g, gyro_yaw=g)
             cases.append(FrameCase(f"rate difference {d} at sum {g}", inp, st))
+    # the reversible rotor mixed signed (NOT THE HARDWARE): every rotor, the abandoned
+    # mixers' rows (MIXERS[1 + opposite]) and random ones, commands and battery at edges
+    rng = random.Random(16)
+    for n in range(1, 8):
+        for case in range(40):
+            opp = opposite_rotor(n) if n <= 6 else 1
+            base = opp * 24 if n <= 6 else 0  # MIXERS[i]: propeller i abandoned
+            row = [LC.MIXERS[base + 4 * ((n if n <= 6 else 1) - 1) + j] for j in range(4)]
+            if case >= 20:
+                row = [rng.choice(_edges("int16_t") + [rng.randint(-32768, 32767)]) for _ in row]
+            st = ftc_reset()
+            st.rev_on, st.rev_rotor = (1, n)
+            st.rev_m0, st.rev_m1, st.rev_m2, st.rev_m3 = row
+            cmd = [rng.choice((-2511, -4000, 0, -32768, 32767, rng.randint(-3000, 3000)))
+                   for _ in range(4)]  # fmt: skip
+            inp = _hover_inputs(
+                rev_rotor=n,
+                cmd_az_q8=cmd[0],
+                cmd_pdot_q8=cmd[1],
+                cmd_qdot_q8=cmd[2],
+                cmd_rdot_q8=cmd[3],
+                battery_mv=rng.choice(_DOMAIN["battery_mv"]),
+            )
+            cases.append(FrameCase(f"reversible rotor {n} #{case}", inp, st))
     # the commands at their edges
     for w in _edges("int32_t"):
         inp = _hover_inputs(**{f"w2_q4_{i + 1}": w for i in range(6)})
@@ -261,11 +293,21 @@ def edge_frame_cases() -> list[FrameCase]:
 def random_publish_cases(n: int, seed: int = 0) -> list[PublishCase]:
     """``n`` random unit outputs into random law states (full C ranges)."""
     rng = random.Random(seed)
-    cases = [PublishCase("nominal", AdaptiveOutputs(), law_reset())]
+    cases = [PublishCase("nominal", AdaptiveOutputs(), law_reset(), ftc_reset())]
     for idx in range(n):
         out = _random_record(rng, AdaptiveOutputs)
         ls = _random_record(rng, LawState)
-        cases.append(PublishCase(f"publish #{idx}", out, ls))
+        fs = _random_record(rng, FtcState)
+        cases.append(PublishCase(f"publish #{idx}", out, ls, fs))
+    # the reversible rotor's decision at its threshold, every rotor (NOT THE HARDWARE)
+    for n in range(0, 8):
+        for lam in (0, 1, A.REVERSE_BELOW_Q14 - 1, A.REVERSE_BELOW_Q14, 1 << 14, -32768):
+            out = _random_record(rng, AdaptiveOutputs)
+            for i in range(6):
+                setattr(out, f"lam_q14_{i + 1}", lam)
+            fs = _random_record(rng, FtcState)
+            fs.rev_rotor = n
+            cases.append(PublishCase(f"publish rotor {n} lambda {lam}", out, law_reset(), fs))
     return cases
 
 
@@ -305,12 +347,27 @@ def _script(frames: int, seed: int) -> list[tuple[FtcInputs, LawState]]:
 
 
 def scripted_runs(frames: int = 512) -> list[PipelineRun]:
-    """Two synthetic flights (module docstring), serial switch on and off."""
+    """Synthetic flights (module docstring), serial switch on and off, and one with a
+    reversible rotor 4 (NOT THE HARDWARE) whose opposite, rotor 1, starts abandoned."""
     runs = []
     for name, serial in (("serial on", 1), ("serial off", 0)):
         fs = ftc_reset()
         fs.serial_on = serial
         runs.append(PipelineRun(f"scripted {name}", fs, adaptive_reset(), _script(frames, serial)))
+    ada = adaptive_reset()
+    ada.lam_q16_1 = 3000  # 0.046: abandoned, and below REVERSE_BELOW: rotor 4 goes signed
+    script = _script(frames, 2)
+    rng = random.Random(4)
+    for f, (inp, _) in enumerate(script):
+        if f < 4:  # armed from the start, so the abandoned estimate is not reset at once
+            inp.armed = inp.in_air = 1
+        inp.rev_rotor = 4
+        inp.battery_mv = 15000
+        inp.cmd_az_q8 = -2511 + int(rng.gauss(0, 100))
+        inp.cmd_pdot_q8 = int(rng.gauss(0, 300))
+        inp.cmd_qdot_q8 = int(rng.gauss(0, 600)) + (1500 if (f // 50) & 1 else -1500)
+        inp.cmd_rdot_q8 = int(rng.gauss(0, 200))
+    runs.append(PipelineRun("scripted reversible rotor 4", ftc_reset(), ada, script))
     return runs
 
 
@@ -323,7 +380,10 @@ def flight_run(scenario: str, seconds: float, seed: int = 0) -> PipelineRun:
 
     sc = get(scenario)
     controller = sc.controller if sc.controller != "baseline" else "adaptive"
-    be = backend.RigBackend(seed=seed, controller=controller)
+    kw: dict[str, Any] = {}
+    if sc.reversible_rotor:  # NOT THE HARDWARE: the plant and the board's build option
+        kw["params"] = backend.plant_params(sc)
+    be = backend.RigBackend(seed=seed, controller=controller, **kw)
     frames: list[tuple[FtcInputs, LawState]] = []
     start: list[tuple[FtcState, AdaptiveState]] = []
 
@@ -345,6 +405,12 @@ def flight_run(scenario: str, seconds: float, seed: int = 0) -> PipelineRun:
 
 
 # ------------------------------------------------------------------ comparison
+def _signed(st: FtcState) -> bool:
+    """The glue mixes the reversible rotor signed in a frame from ``st`` (NOT THE HARDWARE):
+    its cycles are counted apart ("reversible"), the hardware build never runs that path."""
+    return bool(st.rev_on) and 1 <= st.rev_rotor <= 6
+
+
 def check_sizes(harness: AvrHarness) -> None:
     """The AVR's record sizes equal the Python's (else :class:`HarnessError`)."""
     got = struct.unpack("<6H", harness.call("g"))
@@ -385,9 +451,10 @@ def compare_frames(harness: AvrHarness, cases: Sequence[FrameCase], rep: Report)
         replies = harness.call_many(("G", c.inp.to_bytes() + c.st.to_bytes()) for c in batch)
         for c, raw in zip(batch, replies, strict=True):
             ada, st = ftc_frame(c.inp, c.st)
-            rep.count("frame")
+            kind = "frame reversible" if _signed(c.st) else "frame"
+            rep.count(kind)
             rep.status_seen.add(st.status)
-            rep.cycles("frame", int.from_bytes(raw[-4:], "little"), c.source)
+            rep.cycles(kind, int.from_bytes(raw[-4:], "little"), c.source)
             got = raw[:-4]
             if got != ada.to_bytes() + st.to_bytes():
                 diffs = _diffs("ada", AdaptiveInputs, ada, got[:n_ada]) + _diffs(
@@ -404,13 +471,19 @@ def compare_frames(harness: AvrHarness, cases: Sequence[FrameCase], rep: Report)
 def compare_publish(harness: AvrHarness, cases: Sequence[PublishCase], rep: Report) -> Report:
     """Each case through ``ftc_publish`` on both sides ('P')."""
     for batch in _batches(cases):
-        replies = harness.call_many(("P", c.out.to_bytes() + c.ls.to_bytes()) for c in batch)
+        replies = harness.call_many(
+            ("P", c.out.to_bytes() + c.ls.to_bytes() + c.fs.to_bytes()) for c in batch
+        )
         for c, raw in zip(batch, replies, strict=True):
-            want = ftc_publish(c.out, c.ls)
-            rep.count("publish")
-            rep.cycles("publish", int.from_bytes(raw[-4:], "little"), c.source)
-            if raw[:-4] != want.to_bytes():
-                diffs = _diffs("law_state", LawState, want, raw[:-4])
+            want, want_fs = ftc_publish(c.out, c.ls, c.fs)
+            kind = "publish reversible" if want_fs.rev_on else "publish"
+            rep.count(kind)
+            rep.cycles(kind, int.from_bytes(raw[-4:], "little"), c.source)
+            if raw[:-4] != want.to_bytes() + want_fs.to_bytes():
+                n_ls = LawState.SIZE
+                diffs = _diffs("law_state", LawState, want, raw[:n_ls]) + _diffs(
+                    "ftc_state", FtcState, want_fs, raw[n_ls:-4]
+                )
                 rep.mismatch(
                     f"{c.source}: " + "; ".join(diffs[:6]), c.source + "\n  " + "\n  ".join(diffs)
                 )
@@ -427,17 +500,18 @@ def compare_pipeline(harness: AvrHarness, run: PipelineRun, rep: Report) -> Repo
         replies = harness.call_many(("W", inp.to_bytes() + ls.to_bytes()) for inp, ls in batch)
         for k, ((inp, ls), raw) in enumerate(zip(batch, replies, strict=True)):
             source = f"{run.name} frame {start + k}"
+            rev = " reversible" if _signed(fs) or inp.rev_rotor else ""
             ada_in, fs = ftc_frame(inp, fs)
             out, ada_st = adaptive_step(ada_in, ada_st)
-            new_ls = ftc_publish(out, ls)
+            new_ls, fs = ftc_publish(out, ls, fs)
             recs = [ada_in, out, new_ls, fs, ada_st]
             rep.count("pipeline")
             rep.status_seen.add(fs.status)
             body, tail = raw[:-12], raw[-12:]
             c_frame, c_unit, c_pub = struct.unpack("<3I", tail)
-            rep.cycles("pipeline glue (frame + publish)", c_frame + c_pub, source)
+            rep.cycles(f"pipeline glue (frame + publish){rev}", c_frame + c_pub, source)
             rep.cycles("pipeline adaptive_step", c_unit, source)
-            rep.cycles("pipeline total", c_frame + c_unit + c_pub, source)
+            rep.cycles(f"pipeline total{rev}", c_frame + c_unit + c_pub, source)
             if body != b"".join(r.to_bytes() for r in recs):
                 diffs: list[str] = []
                 off = 0
@@ -486,6 +560,10 @@ def format_report(rep: Report) -> str:
         )
     glue = rep.worst.get("frame", 0) + rep.worst.get("publish", 0)
     lines.append(f"glue worst (ftc_frame + ftc_publish, separately): {glue:,} cycles")
+    rev = max(rep.worst.get("frame reversible", 0), rep.worst.get("frame", 0)) + max(
+        rep.worst.get("publish reversible", 0), rep.worst.get("publish", 0)
+    )
+    lines.append(f"glue worst with a reversible rotor (NOT THE HARDWARE): {rev:,} cycles")
     return "\n".join(lines)
 
 

@@ -101,12 +101,21 @@ class RigBackend:
             raise ValueError(f"law must be one of {', '.join(LAW_NAMES)}, got {law!r}")
         self.controller = controller
         """The controller the firmware was built for (its factory adaptive settings)."""
-        if controller != "baseline" or law != "hexamac":
+        # a plant with a reversible rotor (NOT THE HARDWARE) gets an adaptive firmware built
+        # for it (BuildOptions.reversible_rotor: the law may mix it signed and send it the
+        # direction marker); the baseline never does, so its build stays the hardware's
+        # and its flight is byte for byte the hardware configuration's
+        params = rig_kwargs.get("params")
+        reversible = int(getattr(params, "reversible_rotor", 0) or 0)
+        if controller == "baseline":
+            reversible = 0
+        if controller != "baseline" or law != "hexamac" or reversible:
             if rig_kwargs.get("options") is not None:
                 raise ValueError("give either controller / law or options, not both")
             rig_kwargs["options"] = fw_main.BuildOptions(
                 adaptive_factory=CONTROLLER_FACTORY[controller],
                 law_factory=LAW_NAMES.index(law),
+                reversible_rotor=reversible,
             )
         self.rig = rig_mod.Rig(seed=seed, sensor_noise=sensor_noise, **rig_kwargs)
         self.strict = bool(self.rig.strict)
