@@ -152,10 +152,11 @@ FTC_GLUE_REVERSIBLE_CYCLES = 2741 + 358
 ``BuildOptions.reversible_rotor``) in a frame that mixes it signed: ``ftc_frame`` 2,741
 (the rotor's mixing, the setpoint map with its integer square root) plus ``ftc_publish``
 358, the same run."""
-ADAPTIVE_UNIT_CYCLES = 8091
-"""``adaptive_step``'s worst frame on simavr (adaptive.c with the 4-slot schedule and
-signed commands; ``python3 -m emulator.testbed.avr.adaptive_equiv``, 102,656 vectors,
-2026-12-18, branch ``reverse16``; mixer stage 3). Before signed commands: 7,845."""
+ADAPTIVE_UNIT_CYCLES = 8401
+"""``adaptive_step``'s worst frame on simavr (adaptive.c with the 4-slot schedule, signed
+commands and the spin-up reaction in the rdot model; ``python3 -m
+emulator.testbed.avr.adaptive_equiv``, 102,656 vectors, 2026-12-18, branch
+``reverse16``; mixer stage 3). Before signed commands and the reaction: 7,845."""
 COST_STEP6_ADAPTIVE = ADAPTIVE_UNIT_CYCLES + FTC_GLUE_CYCLES
 """Step 6, the adaptive law when it flies (``ada_controller`` 1): the unit's worst frame
 plus the glue's ``FTC_GLUE_CYCLES``; both measured, copied here by hand (they are not in
@@ -163,9 +164,9 @@ the generated ``cycle_costs_measured``)."""
 COST_STEP6_ADAPTIVE_REVERSIBLE = ADAPTIVE_UNIT_CYCLES + FTC_GLUE_REVERSIBLE_CYCLES
 """Step 6, the adaptive law on a board with a reversible rotor (NOT THE HARDWARE),
 armed: the worst case is charged in every frame, whether the rotor is signed or not."""
-COST_STEP6_ADAPTIVE_DISARMED = 2623 + FTC_GLUE_CYCLES
+COST_STEP6_ADAPTIVE_DISARMED = 2663 + FTC_GLUE_CYCLES
 """Step 6, the adaptive law while disarmed (it resets): the unit's simavr cost of that
-path (2,623 cycles, the same table) plus the glue's ``FTC_GLUE_CYCLES`` (it runs the same;
+path (2,663 cycles, the same run; 2,623 before) plus the glue's ``FTC_GLUE_CYCLES`` (it runs the same;
 disarmed, no rotor is signed)."""
 COST_STEP56_INHIBITED = 150
 """Steps 5 and 6 while no control law is linked in (setpoints held at 0)."""

@@ -155,6 +155,8 @@ class Firmware:
     def __init__(self, mcu: Any, options: BuildOptions | None = None) -> None:
         self.mcu = mcu
         self.options = options or BuildOptions()
+        if not 0 <= self.options.reversible_rotor <= 6:
+            raise ValueError(f"reversible_rotor must be 0..6, got {self.options.reversible_rotor}")
         self.timing = Timing(mcu)
         self.uart = Uart(mcu, self.timing)
         self.adc = Adc(mcu, self.timing)
@@ -167,8 +169,6 @@ class Firmware:
         self.settings: Settings = eeprom.defaults(
             self.options.adaptive_factory, self.options.law_factory
         )
-        if not 0 <= self.options.reversible_rotor <= 6:
-            raise ValueError(f"reversible_rotor must be 0..6, got {self.options.reversible_rotor}")
         self.ftc = Ftc(self.options.reversible_rotor)
         self._step7_cost = costs.COST_STEP7_TWI_START
         if self.options.reversible_rotor:  # NOT THE HARDWARE: the marker's code, measured

@@ -71,12 +71,13 @@ def test_reciprocal_matches_for_every_normalised_divisor(avr):
     assert worst < 400
 
 
-ADAPTIVE_CEILING_CYCLES = 8_200
+ADAPTIVE_CEILING_CYCLES = 8_500
 """Ratchet on the adaptive unit's worst frame over the CI vectors: measured 7,835 after
-the issue-16 item-3 work (docs/control.md, "C twin and cost on simavr"), raised to 8,200
-for signed commands (a reversible rotor, branch ``reverse16``: 8,091 over the 100,000
-vectors, whose full-range inputs now take the signed lag); a change that makes the
-unit dearer again fails here before it reaches the budget test below."""
+the issue-16 item-3 work (docs/control.md, "C twin and cost on simavr"), raised to 8,500
+for signed commands (a reversible rotor, whose full-range random inputs now take the
+signed lag) and the spin-up reaction in the rdot model (branch ``reverse16``: 8,401 over
+the 100,000 vectors); a change that makes the unit dearer again fails here before it
+reaches the budget test below."""
 
 
 def test_adaptive_worst_frame_stays_below_its_measured_ceiling(ci_report):
@@ -85,7 +86,7 @@ def test_adaptive_worst_frame_stays_below_its_measured_ceiling(ci_report):
 
 @pytest.mark.xfail(
     strict=True,
-    reason="cycle budget NOT met yet: the adaptive unit's worst frame is ~7,800 cycles "
+    reason="cycle budget NOT met yet: the adaptive unit's worst frame is ~8,400 cycles "
     "on simavr against ~6,440 left by the LQG law (docs/control.md, C twin and cost)",
 )
 def test_lqg_plus_adaptive_worst_frame_fits_a_quarter_of_the_frame(ci_report):

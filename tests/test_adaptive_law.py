@@ -26,10 +26,14 @@ from firmware.law.adaptive import (
     adaptive_step,
     project_q10,
 )
-from plant.params import HEXA_XL, hover_rotor_speed_rad_s
+from plant.params import HEXA_XL, hover_rotor_speed_rad_s, static_rotor_coefficients
 
 E = ad.hexa_e()
 W2_HOVER = hover_rotor_speed_rad_s(HEXA_XL) ** 2
+TAU_REACT_S = HEXA_XL.rotor_inertia_kg_m2 / (
+    2 * hover_rotor_speed_rad_s(HEXA_XL) * static_rotor_coefficients(HEXA_XL)[1]
+)
+"""The rotors' spin-up reaction in rdot, linearised at hover: rdot += tau_r d/dt (E_r w)."""
 RU = 32.0
 MIX_SCALE = np.array([2.0 ** (getattr(LC, f"MIX_SHIFT_{j}") - 4) for j in range(4)])
 """Real mixer entry (rad/s)^2 per command unit -> LawState.mix_* LSB, per column."""
@@ -187,15 +191,22 @@ def test_a_rotor_below_the_abandonment_threshold_gets_an_exact_zero_row(k):
 
 # --------------------------------------------------------------------------- 3.41 in time
 def _fly(lam_true, frames: int, u_w2: np.ndarray, *, in_air: int = 1, enabled: int = 1,
-         saturated: int = 0, st: AdaptiveState | None = None):  # fmt: skip
+         saturated: int = 0, st: AdaptiveState | None = None, react: bool = True):  # fmt: skip
     """Close the integer unit over frames against a noise-free plant: the rotors deliver
-    u through the motor lag, scaled by the true effectiveness."""
+    u through the motor lag, scaled by the true effectiveness, and their spin-up reaction
+    (``react``: the last frame's speed change, whatever the effectiveness) acts on rdot."""
     st = st or adaptive_reset()
     a = 1.0 - math.exp(-1.0 / 128 / HEXA_XL.motor_time_constant_s)
     lagged = np.zeros(6)
+    previous = np.zeros(6)
     outs = []
+    u_of = u_w2 if callable(u_w2) else (lambda f: u_w2)
     for f in range(frames):
+        u_w2 = u_of(f)
         meas = E @ (lam_true(f) * lagged)
+        if react:
+            meas[3] += TAU_REACT_S * 128 * (E[3] @ (lagged - previous))
+        previous = lagged
         inp = AdaptiveInputs(
             *[int(round(v * 256)) for v in meas],
             *[int(round(v * 16)) for v in u_w2],
@@ -231,6 +242,36 @@ def test_step_to_half_effectiveness_reaches_95_percent_in_1_5_s(k):
     # fault's frame (otherwise its choice would show up to 3 frames later)
     assert t0 % A.ADAPT_PERIOD == 0
     assert all(o.rotor == k + 1 for o in outs[t0 + 2 : t0 + 128])
+
+
+def test_the_yaw_model_carries_the_rotors_spin_up_reaction():
+    """A yaw-command step with every rotor effective: with the reaction in the unit's rdot
+    model (REACT) no estimate leaves 1 by more than 0.01; a plant without the reaction
+    (the thesis's E alone) reads the unit's predicted reaction as a large yaw error."""
+    assert A.REACT > 0
+    u0 = np.full(6, W2_HOVER)
+    u1 = u0 + np.linalg.pinv(E) @ np.array([0.0, 0.0, 0.0, 0.5])  # 0.5 rad/s^2 of yaw
+
+    def u(f: int) -> np.ndarray:
+        return u1 if 256 <= f < 384 else u0
+
+    def ones(f: int) -> np.ndarray:
+        return np.ones(6)
+
+    with_r, _ = _fly(ones, 512, u)
+    without, _ = _fly(ones, 512, u, react=False)
+
+    def dev(outs) -> float:
+        return max(
+            abs(getattr(o, f"lam_q14_{i + 1}") / 16384 - 1) for o in outs[250:] for i in range(6)
+        )
+
+    def err(outs) -> int:
+        return max(abs(o.e_uk) for o in outs[250:])
+
+    assert dev(with_r) < 0.01
+    assert dev(without) > 5 * dev(with_r)
+    assert err(without) > 20 * err(with_r)
 
 
 @pytest.mark.parametrize("gate", ["in_air", "enabled", "saturated"])

@@ -710,7 +710,8 @@ static __attribute__((noinline)) void stage_rows(adaptive_state_t *s, uint8_t fi
  * constant row a so that the E2 entries and the shifts are constants: the row sum
  * is adds only.  |sum2| <= 12 ADA_R_MAX < 2**19; meas - pred - err below 2**21.
  */
-static AI int16_t model_axis(uint8_t a, const int16_t r[N_ROTORS], int16_t meas8, int32_t *errp)
+static AI int16_t model_axis(uint8_t a, const int16_t r[N_ROTORS], int16_t meas8, int32_t *errp,
+			     int32_t react)
 {
 	const int8_t *row = &e2[N_ROTORS * a];
 	int32_t sum2 = addmul_small(0, row[0], r[0]);
@@ -720,6 +721,8 @@ static AI int16_t model_axis(uint8_t a, const int16_t r[N_ROTORS], int16_t meas8
 	sum2 = addmul_small(sum2, row[4], r[4]);
 	sum2 = addmul_small(sum2, row[5], r[5]);
 	int32_t pred = mulsr(sum2, pred_k[a], pred_s[a]);
+	if (a == 3) /* the spin-up reaction: |react| < 2**17, REACT < 2**15 */
+		pred += mulsr_small(react, REACT, REACT_SHIFT);
 	int32_t meas = (int32_t)meas8 << 4;
 	int32_t err = *errp;
 	int32_t x = meas - pred - err;
@@ -739,9 +742,14 @@ static AI int16_t model_axis(uint8_t a, const int16_t r[N_ROTORS], int16_t meas8
 	return asr32_16lo(err, 2);
 }
 
-/* step 2 (adaptive.py): r_i = lambda_hat_i ulag_i, then the lag takes the command */
-static __attribute__((noinline)) void frame_lag(const adaptive_inputs_t *in, adaptive_state_t *s, int16_t r[N_ROTORS])
+/*
+ * step 2 (adaptive.py): r_i = lambda_hat_i ulag_i, then the lag takes the command;
+ * returns this frame's lag steps weighted by E2's rdot row (the next frame's spin-up
+ * reaction), |sum| <= 6 x 2 x 9,480 < 2**17
+ */
+static __attribute__((noinline)) int32_t frame_lag(const adaptive_inputs_t *in, adaptive_state_t *s, int16_t r[N_ROTORS])
 {
+	int16_t steps[N_ROTORS];
 	for (uint8_t i = 0; i < N_ROTORS; i++) {
 		int16_t l14 = (int16_t)(s->lam_q16[i] >> 2); /* 0 .. 24576 */
 		int16_t ul = s->ulag[i]; /* RU, -ADA_R_MAX .. ADA_R_MAX (< 0: a reversing rotor) */
@@ -776,22 +784,30 @@ static __attribute__((noinline)) void frame_lag(const adaptive_inputs_t *in, ada
 		 * >= 0 (every rotor but a reversing one): the difference fits int16 and the
 		 * product is 16x16; else it needs 17 bits, |u - ul| LAG < 2**30 in int32.
 		 */
+		int16_t step; /* |step| <= LAG |u - ul| / 2**16 + 1 <= 9,480 */
 		if ((u | ul) >= 0)
-			ul = (int16_t)(ul + sr16((int32_t)(int16_t)(u - ul) * LAG + 32768L));
+			step = sr16((int32_t)(int16_t)(u - ul) * LAG + 32768L);
 		else
-			ul = (int16_t)(ul + sr16(((int32_t)u - ul) * LAG + 32768L));
-		s->ulag[i] = ul;
+			step = sr16(((int32_t)u - ul) * LAG + 32768L);
+		s->ulag[i] = (int16_t)(ul + step);
+		steps[i] = step;
 	}
-
+	/* constant indices: the E2 entries fold into adds and shifts (as in model_axis) */
+	int32_t dsum = addmul_small(0, e2[N_ROTORS * 3], steps[0]);
+	dsum = addmul_small(dsum, e2[N_ROTORS * 3 + 1], steps[1]);
+	dsum = addmul_small(dsum, e2[N_ROTORS * 3 + 2], steps[2]);
+	dsum = addmul_small(dsum, e2[N_ROTORS * 3 + 3], steps[3]);
+	dsum = addmul_small(dsum, e2[N_ROTORS * 3 + 4], steps[4]);
+	return addmul_small(dsum, e2[N_ROTORS * 3 + 5], steps[5]);
 }
 
 /* step 3: the four rows of the model and their error filters */
 static __attribute__((noinline)) void frame_model(const adaptive_inputs_t *in, adaptive_state_t *s, const int16_t r[N_ROTORS], int16_t eh[4])
 {
-	eh[0] = model_axis(0, r, in->wdot_q8, &s->err_w_q12);
-	eh[1] = model_axis(1, r, in->pdot_q8, &s->err_p_q12);
-	eh[2] = model_axis(2, r, in->qdot_q8, &s->err_q_q12);
-	eh[3] = model_axis(3, r, in->rdot_q8, &s->err_r_q12);
+	eh[0] = model_axis(0, r, in->wdot_q8, &s->err_w_q12, 0);
+	eh[1] = model_axis(1, r, in->pdot_q8, &s->err_p_q12, 0);
+	eh[2] = model_axis(2, r, in->qdot_q8, &s->err_q_q12, 0);
+	eh[3] = model_axis(3, r, in->rdot_q8, &s->err_r_q12, s->react);
 }
 
 void adaptive_step(const adaptive_inputs_t *in, adaptive_state_t *s, adaptive_outputs_t *out)
@@ -812,11 +828,12 @@ void adaptive_step(const adaptive_inputs_t *in, adaptive_state_t *s, adaptive_ou
 
 	/* 2. r = lambda_hat ulag (RU); the lag then takes this frame's command */
 	int16_t r[N_ROTORS];
-	frame_lag(in, s, r);
+	int32_t dsum = frame_lag(in, s, r);
 
-	/* 3. model, error, filter */
+	/* 3. model, error, filter (the rdot row with the last frame's reaction) */
 	int16_t eh[4];
 	frame_model(in, s, r, eh);
+	s->react = dsum;
 
 	/* 4., 5. the slot of this frame: 0 h(e), 1 3.41, 2 and 3 a mixer stage each */
 	uint8_t slot = (uint8_t)(s->frame & 3u);

@@ -175,6 +175,20 @@ def constants(params: AdaptiveParams = DEFAULT, phys: Physical | None = None) ->
             K_MAX_PRED,
             f"sum_i E2[{a}][i] r_i (RU) -> Q12",
         )
+    # the rotors' spin-up reaction in the rdot row (linearised at hover, as the LQG
+    # design's yaw observer): rdot += tau_r d/dt (E_r w), per frame of lag change
+    # dsum = sum_i E2_ri d(ulag_i): D_r (dsum/2) RU x tau_r x FRAME_HZ -> Q12
+    tau_r = phys.rotor_inertia_kg_m2 / (2.0 * phys.omega_hover_rad_s * phys.c_q)
+    if params.spin_up_reaction:
+        k(
+            "REACT",
+            d[3] * RU / 2.0 * 2**Q_ERR * tau_r * FRAME_HZ,
+            16383,
+            f"last frame's sum_i E2[3][i] d(ulag_i) (RU) -> rdot Q12 (tau_r {tau_r:.4f} s)",
+        )
+    else:
+        c("REACT", 0, "spin-up reaction left out of the rdot model (the thesis's E)")
+        c("REACT_SHIFT", 1, "shift of REACT", "uint8_t")
     # first-order lags (exact discretisation): the motor lag on u (RU x 16 state,
     # increment per RU of difference), the measurement low-pass (Q12 per Q10)
     alpha_lag = 1.0 - math.exp(-t_s / phys.motor_tau_s)

@@ -22,7 +22,9 @@ One frame:
    through the motor lag (int16 state in RU; signed, for a reversing rotor);
 3. model prediction ``E r`` (Q12) from the integer ``E2 = 2 E / D``, with ``r`` formed
    from the command *through the motor lag* (2.17: what the rotors deliver; the
-   estimate itself does not lag); the measured rate minus that prediction passes the
+   estimate itself does not lag), and in the rdot row the rotors' spin-up reaction,
+   ``tau_r d/dt (E_r ulag)`` from the last frame's lag change (``REACT``; not in the
+   thesis's E, see docs/control.md); the measured rate minus that prediction passes the
    measurement low-pass, so model and measurement see the same filters (THESIS_GAPS
    1.6.2) and the lag does not read as lost effectiveness;
 Steps 2 and 3 run every frame; the rest by the slot ``frame & 3`` of a 16-frame
@@ -196,6 +198,7 @@ def adaptive_step(inp: AdaptiveInputs, st: AdaptiveState) -> tuple[AdaptiveOutpu
     lam14 = [0] * N_ROTORS
     # (signed: a reversing rotor, NOT THE HARDWARE, is commanded omega |omega| < 0;
     # every other command is >= 0 and takes the same path as before)
+    dsum = 0  # this frame's lag change weighted by E's rdot row: the next frame's reaction
     for i in range(N_ROTORS):
         lam14[i] = getattr(s, LAM[i]) >> 2
         ul = getattr(s, ULAG[i])  # RU, -ADA_R_MAX .. ADA_R_MAX
@@ -205,8 +208,9 @@ def adaptive_step(inp: AdaptiveInputs, st: AdaptiveState) -> tuple[AdaptiveOutpu
             r[i] = clamp(mulsr(ul, lam14[i], 14), -A.ADA_R_MAX, A.ADA_R_MAX)  # |ul lam14| < 2**30
         u = clamp(getattr(inp, U[i]) >> A.ADA_U_SHIFT, -A.ADA_R_MAX, A.ADA_R_MAX)
         # between ul and u (LAG < 2**15), so within +-ADA_R_MAX; |u - ul| LAG < 2**30
-        ul = ul + mulsr(u - ul, A.LAG, A.LAG_SHIFT)
-        setattr(s, ULAG[i], ul)
+        step = mulsr(u - ul, A.LAG, A.LAG_SHIFT)  # |step| <= 9,480
+        dsum += A.E2[18 + i] * step  # |dsum| <= 6 x 2 x 9,480 < 2**17
+        setattr(s, ULAG[i], ul + step)
 
     # ------------------------------------------------ 3. model, error, filter
     eh = [0] * 4
@@ -215,11 +219,16 @@ def adaptive_step(inp: AdaptiveInputs, st: AdaptiveState) -> tuple[AdaptiveOutpu
         for i in range(N_ROTORS):
             sum2 += A.E2[6 * a + i] * r[i]  # |sum2| <= 12 ADA_R_MAX < 2**19
         pred = mulsr(sum2, PRED[a][0], PRED[a][1])  # K <= 2047: < 2**30
+        if a == 3:
+            # the rotors' spin-up reaction (docs/control.md): the last frame's change of
+            # the lagged commands; |react| < 2**17, REACT < 2**14
+            pred += mulsr(s.react, A.REACT, A.REACT_SHIFT)
         meas = getattr(inp, MEAS[a]) << 4  # Q8 -> Q12
         err = getattr(s, ERR[a])
         err = err + mulsr(sat16((meas - pred - err) >> 2), A.MEAS, A.MEAS_SHIFT)
         setattr(s, ERR[a], err)
         eh[a] = sat16(err >> 2)  # Q10
+    s.react = dsum
 
     # ------------------------------------------------ 4., 5. the slot of this frame
     # frame mod 4: 0 h(e), 1 3.41, 2 and 3 one mixer stage each (the cycle budget)

@@ -91,6 +91,10 @@ class AdaptiveState(_Codec):
       Q8 command, x 2**``MIX_SHIFT_j``.
     * ``abandoned``: the published mixer's abandoned rotors, bit i-1 = rotor i.
     * ``clip``: 1 if an entry of the mixer being assembled was saturated to int16.
+    * ``react``: the last frame's change of the lagged commands weighted by E's rdot
+      row, ``sum_i E2[3][i] (ulag_i(t) - ulag_i(t-1))`` (RU, ``|react| < 2**17``): the
+      rotors' spin-up reaction of the next frame's rdot model (docs/control.md "The
+      rotors' spin-up reaction in the yaw model").
     """
 
     lam_q16_1: I32 = 0
@@ -196,6 +200,7 @@ class AdaptiveState(_Codec):
     mix_6_3: I16 = 0
     abandoned: U8 = 0
     clip: U8 = 0
+    react: I32 = 0
 
 
 @law_struct
