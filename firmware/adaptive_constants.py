@@ -51,9 +51,9 @@ PRED_R: Final = 1668
 """sum_i E2[3][i] r_i (RU) -> Q12 (real factor 0.203588923)"""
 PRED_R_SHIFT: Final = 13
 """shift of PRED_R"""
-REACT: Final = 12255
-"""last frame's sum_i E2[3][i] d(ulag_i) (RU) -> rdot Q12 (tau_r 0.4593 s) (real factor 11.9678572)"""
-REACT_SHIFT: Final = 10
+REACT: Final = 0
+"""spin-up reaction left out of the rdot model (the thesis's E)"""
+REACT_SHIFT: Final = 1
 """shift of REACT"""
 LAG: Final = 9480
 """motor lag tau 0.05 s, alpha Q16 (real 0.144654673)"""

@@ -152,11 +152,12 @@ FTC_GLUE_REVERSIBLE_CYCLES = 2741 + 358
 ``BuildOptions.reversible_rotor``) in a frame that mixes it signed: ``ftc_frame`` 2,741
 (the rotor's mixing, the setpoint map with its integer square root) plus ``ftc_publish``
 358, the same run."""
-ADAPTIVE_UNIT_CYCLES = 8401
-"""``adaptive_step``'s worst frame on simavr (adaptive.c with the 4-slot schedule, signed
-commands and the spin-up reaction in the rdot model; ``python3 -m
-emulator.testbed.avr.adaptive_equiv``, 102,656 vectors, 2026-12-18, branch
-``reverse16``; mixer stage 3). Before signed commands and the reaction: 7,845."""
+ADAPTIVE_UNIT_CYCLES = 8379
+"""``adaptive_step``'s worst frame on simavr (adaptive.c with the 4-slot schedule and
+signed commands, the default build: ``REACT`` 0, the spin-up reaction's sum still
+formed; ``python3 -m emulator.testbed.avr.adaptive_equiv``, 102,656 vectors, 2026-12-18,
+branch ``reverse16``; mixer stage 3). 8,401 with ``AdaptiveParams.spin_up_reaction``
+on; 7,845 before signed commands."""
 COST_STEP6_ADAPTIVE = ADAPTIVE_UNIT_CYCLES + FTC_GLUE_CYCLES
 """Step 6, the adaptive law when it flies (``ada_controller`` 1): the unit's worst frame
 plus the glue's ``FTC_GLUE_CYCLES``; both measured, copied here by hand (they are not in

@@ -75,7 +75,7 @@ ADAPTIVE_CEILING_CYCLES = 8_500
 """Ratchet on the adaptive unit's worst frame over the CI vectors: measured 7,835 after
 the issue-16 item-3 work (docs/control.md, "C twin and cost on simavr"), raised to 8,500
 for signed commands (a reversible rotor, whose full-range random inputs now take the
-signed lag) and the spin-up reaction in the rdot model (branch ``reverse16``: 8,401 over
+signed lag) and the spin-up reaction's sum (branch ``reverse16``: 8,379 over
 the 100,000 vectors); a change that makes the unit dearer again fails here before it
 reaches the budget test below."""
 

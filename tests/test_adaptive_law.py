@@ -191,11 +191,16 @@ def test_a_rotor_below_the_abandonment_threshold_gets_an_exact_zero_row(k):
 
 # --------------------------------------------------------------------------- 3.41 in time
 def _fly(lam_true, frames: int, u_w2: np.ndarray, *, in_air: int = 1, enabled: int = 1,
-         saturated: int = 0, st: AdaptiveState | None = None, react: bool = True):  # fmt: skip
+         saturated: int = 0, st: AdaptiveState | None = None,
+         react: bool | None = None):  # fmt: skip
     """Close the integer unit over frames against a noise-free plant: the rotors deliver
     u through the motor lag, scaled by the true effectiveness, and their spin-up reaction
-    (``react``: the last frame's speed change, whatever the effectiveness) acts on rdot."""
+    (``react``: the last frame's speed change, whatever the effectiveness) acts on rdot;
+    by default exactly when the unit's model has it (``REACT``), so that the plant is the
+    unit's model."""
     st = st or adaptive_reset()
+    if react is None:
+        react = A.REACT != 0
     a = 1.0 - math.exp(-1.0 / 128 / HEXA_XL.motor_time_constant_s)
     lagged = np.zeros(6)
     previous = np.zeros(6)
@@ -244,11 +249,18 @@ def test_step_to_half_effectiveness_reaches_95_percent_in_1_5_s(k):
     assert all(o.rotor == k + 1 for o in outs[t0 + 2 : t0 + 128])
 
 
-def test_the_yaw_model_carries_the_rotors_spin_up_reaction():
-    """A yaw-command step with every rotor effective: with the reaction in the unit's rdot
-    model (REACT) no estimate leaves 1 by more than 0.01; a plant without the reaction
-    (the thesis's E alone) reads the unit's predicted reaction as a large yaw error."""
-    assert A.REACT > 0
+def test_the_yaw_model_can_carry_the_rotors_spin_up_reaction(monkeypatch):
+    """A yaw-command step with every rotor effective, against a plant whose rotors' spin-up
+    reaction acts on rdot: with the reaction in the unit's rdot model (REACT of
+    ``AdaptiveParams(spin_up_reaction=True)``) no estimate leaves 1 by more than 0.01;
+    the thesis's E alone (REACT 0, the default, docs/control.md) reads it as a large yaw
+    error and moves the estimates."""
+    on = {c.name: c.value for c in gen.constants(ad.AdaptiveParams(spin_up_reaction=True))}
+    off = {c.name: c.value for c in gen.constants(ad.AdaptiveParams(spin_up_reaction=False))}
+    assert on["REACT"] > 0 and off["REACT"] == 0
+    assert {True: on, False: off}[ad.DEFAULT.spin_up_reaction]["REACT"] == A.REACT
+    monkeypatch.setattr(A, "REACT", on["REACT"])
+    monkeypatch.setattr(A, "REACT_SHIFT", on["REACT_SHIFT"])
     u0 = np.full(6, W2_HOVER)
     u1 = u0 + np.linalg.pinv(E) @ np.array([0.0, 0.0, 0.0, 0.5])  # 0.5 rad/s^2 of yaw
 
@@ -258,8 +270,9 @@ def test_the_yaw_model_carries_the_rotors_spin_up_reaction():
     def ones(f: int) -> np.ndarray:
         return np.ones(6)
 
-    with_r, _ = _fly(ones, 512, u)
-    without, _ = _fly(ones, 512, u, react=False)
+    with_r, _ = _fly(ones, 512, u, react=True)
+    monkeypatch.setattr(A, "REACT", 0)  # the thesis's E, against the same plant
+    without, _ = _fly(ones, 512, u, react=True)
 
     def dev(outs) -> float:
         return max(

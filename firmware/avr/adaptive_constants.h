@@ -25,8 +25,8 @@
 #define PRED_Q_SHIFT (8) /* uint8_t: shift of PRED_Q */
 #define PRED_R (1668L) /* int32_t: sum_i E2[3][i] r_i (RU) -> Q12 (real factor 0.203588923) */
 #define PRED_R_SHIFT (13) /* uint8_t: shift of PRED_R */
-#define REACT (12255L) /* int32_t: last frame's sum_i E2[3][i] d(ulag_i) (RU) -> rdot Q12 (tau_r 0.4593 s) (real factor 11.9678572) */
-#define REACT_SHIFT (10) /* uint8_t: shift of REACT */
+#define REACT (0L) /* int32_t: spin-up reaction left out of the rdot model (the thesis's E) */
+#define REACT_SHIFT (1) /* uint8_t: shift of REACT */
 #define LAG (9480L) /* int32_t: motor lag tau 0.05 s, alpha Q16 (real 0.144654673) */
 #define LAG_SHIFT (16) /* uint8_t: shift of LAG */
 #define MEAS (8794L) /* int32_t: measurement low-pass tau 0.025 s (real factor 1.07353748) */

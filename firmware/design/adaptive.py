@@ -67,12 +67,15 @@ class AdaptiveParams:
     the "seen losing effectiveness" bound of the trials' identification
     (``emulator.testbed.flight.summary.IDENTIFY_LAMBDA_MAX``), twice the 0.05 a 60 s
     hover stays within, and is crossed in about 0.1 s after a total loss (docs/control.md).
-    ``spin_up_reaction``: the integer law's rdot model includes the rotors' spin-up
-    reaction, ``tau_r d/dt (E_r ulag)`` with ``tau_r = I_p / (2 omega_hover c_Q)``
-    (0.45 s for the Hexa XL; the LQG design's ``gains.yaw_reaction_ratio`` times the
-    motor lag). The thesis's E (2.22) has only the steady drag torque, so without it
-    every change of the rotor speeds reads as a yaw error about nine times the steady
-    effect (docs/control.md); False: the thesis's model as written.
+    ``spin_up_reaction``: True puts the rotors' spin-up reaction into the integer law's
+    rdot model, ``tau_r d/dt (E_r ulag)`` with ``tau_r = I_p / (2 omega_hover c_Q)``
+    (0.459 s for the Hexa XL; the LQG design's ``gains.yaw_reaction_ratio`` times the
+    motor lag), linearised at hover. The thesis's E (2.22) has only the steady drag
+    torque, so every change of the rotor speeds reads as a yaw error. Default False (the
+    thesis's model as written): flown over five seeds (docs/control.md, "The rotors'
+    spin-up reaction in the yaw model"), the hover linearisation lowered the peak tilt
+    but lost the identification of the failed rotor, because after a loss the error
+    sits at rotors far from hover speed (the lost one near 2 x, its opposite near 0).
     ``tie_rel``: two candidates' variances closer than this fraction of the largest
     variance are a tie for h(e) (float round-off; opposite rotors tie exactly).
     ``meas_filter_tau_s``: time constant of the first-order low-pass the integer law
@@ -92,7 +95,7 @@ class AdaptiveParams:
     lambda_max: float = 1.5
     abandon_below: float = 0.1
     reverse_below: float = 0.9
-    spin_up_reaction: bool = True
+    spin_up_reaction: bool = False
     tie_rel: float = 1e-9
     meas_filter_tau_s: float = 0.025
     adapt_period_frames: int = 4
