@@ -216,5 +216,6 @@ ESTIMATED_COSTS: tuple[str, ...] = (
     "REVERSIBLE_STEP7_EXTRA",
     "REVERSIBLE_TWI_NEXT_EXTRA",
 )
-"""The figures above that are hand estimates, or (the two adaptive ones) measurements copied
-by hand rather than generated into ``cycle_costs_measured`` (docs/firmware.md says why)."""
+"""The figures above that are hand estimates, or (the adaptive and the reversible-rotor ones)
+measurements copied by hand rather than generated into ``cycle_costs_measured``
+(docs/firmware.md says why)."""
