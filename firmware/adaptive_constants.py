@@ -21,6 +21,8 @@ LAMBDA_MAX_Q16: Final = 98304
 """Upper clamp of lambda_hat, Q16."""
 ABANDON_Q14: Final = 1638
 """lambda_hat (Q14) below this: rotor abandoned in 3.42."""
+REVERSE_BELOW_Q14: Final = 14746
+"""lambda_hat (Q14) of the rotor opposite a reversible one below this: that one is mixed signed (NOT THE HARDWARE)."""
 EPS_RU: Final = 659
 """eps of 3.10 (21079.4 (rad/s)^2), RU."""
 INV_EPS_Q14: Final = 12729
@@ -49,6 +51,10 @@ PRED_R: Final = 1668
 """sum_i E2[3][i] r_i (RU) -> Q12 (real factor 0.203588923)"""
 PRED_R_SHIFT: Final = 13
 """shift of PRED_R"""
+REACT: Final = 0
+"""spin-up reaction left out of the rdot model (the thesis's E)"""
+REACT_SHIFT: Final = 1
+"""shift of REACT"""
 LAG: Final = 9480
 """motor lag tau 0.05 s, alpha Q16 (real 0.144654673)"""
 LAG_SHIFT: Final = 16

@@ -73,10 +73,13 @@ def test_reciprocal_matches_for_every_normalised_divisor(avr):
     assert worst < 400
 
 
-ADAPTIVE_CEILING_CYCLES = 8_000
+ADAPTIVE_CEILING_CYCLES = 8_500
 """Ratchet on the adaptive unit's worst frame over the CI vectors: measured 7,835 after
-the issue-16 item-3 work (docs/control.md, "C twin and cost on simavr"); a change that
-makes the unit dearer again fails here before it reaches the budget test below."""
+the issue-16 item-3 work (docs/control.md, "C twin and cost on simavr"), raised to 8,500
+for signed commands (a reversible rotor, whose full-range random inputs now take the
+signed lag) and the spin-up reaction's sum (branch ``reverse16``: 8,379 over
+the 100,000 vectors); a change that makes the unit dearer again fails here before it
+reaches the budget test below."""
 
 
 def test_adaptive_worst_frame_stays_below_its_measured_ceiling(ci_report):
@@ -85,7 +88,7 @@ def test_adaptive_worst_frame_stays_below_its_measured_ceiling(ci_report):
 
 @pytest.mark.xfail(
     strict=True,
-    reason="cycle budget NOT met yet: the adaptive unit's worst frame is ~7,800 cycles "
+    reason="cycle budget NOT met yet: the adaptive unit's worst frame is ~8,400 cycles "
     "on simavr against ~5,950 left by the LQG law's searched worst (docs/control.md, "
     "C twin and cost)",
 )

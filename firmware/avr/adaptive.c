@@ -481,8 +481,8 @@ static __attribute__((noinline)) uint8_t project_q10(const int16_t eh[4], int16_
 	return best;
 }
 
-/* e_u g(r, eps) of 3.10, Q14 (adaptive.py _ratio_q14); 0 <= r <= ADA_R_MAX */
-static int16_t ratio_q14(int16_t eu, int16_t r)
+/* e_u g(r, eps) of 3.10, Q14 (adaptive.py _ratio_q14) for -EPS_RU <= r <= ADA_R_MAX */
+static int16_t ratio_pos(int16_t eu, int16_t r)
 {
 	if (r > EPS_RU) {
 		/*
@@ -510,8 +510,22 @@ static int16_t ratio_q14(int16_t eu, int16_t r)
 		return sr16(p);
 	}
 	int16_t a = sat16(mulsr16(eu, INV_EPS_Q14, INV_EPS_Q14_SHIFT));
-	int32_t b = mulsr16(r, INV_EPS_Q14, INV_EPS_Q14_SHIFT); /* 0 <= r <= EPS_RU */
-	return sat16(mulsr16(a, (int16_t)b, 14));               /* b <= 2**14 */
+	int32_t b = mulsr16(r, INV_EPS_Q14, INV_EPS_Q14_SHIFT); /* |r| <= EPS_RU */
+	return sat16(mulsr16(a, (int16_t)b, 14));               /* |b| <= 2**14 */
+}
+
+/*
+ * The same for |r| <= ADA_R_MAX: a reversing rotor (NOT THE HARDWARE) below -EPS_RU
+ * gives sat16(-(e_u g(-r))), g being odd; -r fits int16_t (r >= -ADA_R_MAX), and the
+ * negation of -32768 saturates to 32767 as the Python's sat16.
+ */
+static int16_t ratio_q14(int16_t eu, int16_t r)
+{
+	if (r < -EPS_RU) {
+		int16_t t = ratio_pos(eu, (int16_t)-r);
+		return t == -32768 ? 32767 : (int16_t)-t;
+	}
+	return ratio_pos(eu, r);
 }
 
 /*
@@ -696,7 +710,8 @@ static __attribute__((noinline)) void stage_rows(adaptive_state_t *s, uint8_t fi
  * constant row a so that the E2 entries and the shifts are constants: the row sum
  * is adds only.  |sum2| <= 12 ADA_R_MAX < 2**19; meas - pred - err below 2**21.
  */
-static AI int16_t model_axis(uint8_t a, const int16_t r[N_ROTORS], int16_t meas8, int32_t *errp)
+static AI int16_t model_axis(uint8_t a, const int16_t r[N_ROTORS], int16_t meas8, int32_t *errp,
+			     int32_t react)
 {
 	const int8_t *row = &e2[N_ROTORS * a];
 	int32_t sum2 = addmul_small(0, row[0], r[0]);
@@ -706,6 +721,8 @@ static AI int16_t model_axis(uint8_t a, const int16_t r[N_ROTORS], int16_t meas8
 	sum2 = addmul_small(sum2, row[4], r[4]);
 	sum2 = addmul_small(sum2, row[5], r[5]);
 	int32_t pred = mulsr(sum2, pred_k[a], pred_s[a]);
+	if (a == 3) /* the spin-up reaction: |react| < 2**17, REACT < 2**15 */
+		pred += mulsr_small(react, REACT, REACT_SHIFT);
 	int32_t meas = (int32_t)meas8 << 4;
 	int32_t err = *errp;
 	int32_t x = meas - pred - err;
@@ -725,43 +742,72 @@ static AI int16_t model_axis(uint8_t a, const int16_t r[N_ROTORS], int16_t meas8
 	return asr32_16lo(err, 2);
 }
 
-/* step 2 (adaptive.py): r_i = lambda_hat_i ulag_i, then the lag takes the command */
-static __attribute__((noinline)) void frame_lag(const adaptive_inputs_t *in, adaptive_state_t *s, int16_t r[N_ROTORS])
+/*
+ * step 2 (adaptive.py): r_i = lambda_hat_i ulag_i, then the lag takes the command;
+ * returns this frame's lag steps weighted by E2's rdot row (the next frame's spin-up
+ * reaction), |sum| <= 6 x 2 x 9,480 < 2**17
+ */
+static __attribute__((noinline)) int32_t frame_lag(const adaptive_inputs_t *in, adaptive_state_t *s, int16_t r[N_ROTORS])
 {
+	int16_t steps[N_ROTORS];
 	for (uint8_t i = 0; i < N_ROTORS; i++) {
 		int16_t l14 = (int16_t)(s->lam_q16[i] >> 2); /* 0 .. 24576 */
-		int16_t ul = s->ulag[i]; /* RU, 0 .. ADA_R_MAX */
-		/* r = clamp((ul l14 + 2**13) >> 14, 0, ADA_R_MAX); l14 <= 0 gives <= 0 */
+		int16_t ul = s->ulag[i]; /* RU, -ADA_R_MAX .. ADA_R_MAX (< 0: a reversing rotor) */
+		/* r = clamp((ul l14 + 2**13) >> 14, +-ADA_R_MAX); l14 <= 0 gives 0 */
 		if (l14 <= 0) {
 			r[i] = 0;
-		} else {
+		} else if (ul >= 0) {
 			uint32_t p = umul16((uint16_t)ul, (uint16_t)l14) + 8192u; /* < 2**30 */
 			uint16_t q = (uint16_t)asr32_16((int32_t)p, 14);           /* < 2**16 */
 			r[i] = q > (uint16_t)ADA_R_MAX ? (int16_t)ADA_R_MAX : (int16_t)q;
+		} else {
+			/* NOT THE HARDWARE: -2**30 < ul l14 < 0, an arithmetic shift of the sum */
+			int32_t q = asr32((int32_t)ul * l14 + 8192L, 14);
+			r[i] = q < -(int32_t)ADA_R_MAX ? (int16_t)-ADA_R_MAX : (int16_t)q;
 		}
-		/* u = clamp(u_q4 >> 9, 0, ADA_R_MAX): below 2**24, u_q4 >> 8 fits 16 bits */
+		/* u = clamp(u_q4 >> 9, +-ADA_R_MAX): for 0 <= u_q4 < 2**24, u_q4 >> 8 fits 16 bits */
 		int32_t uq = in->u_q4[i];
 		int16_t u;
-		if (uq < 0)
-			u = 0;
-		else if (uq >= ((ADA_R_MAX + 1) << ADA_U_SHIFT))
+		if (uq < 0) {
+			/* a signed command (NOT THE HARDWARE); >> is arithmetic (floor) in gcc */
+			if (uq < -((int32_t)ADA_R_MAX << ADA_U_SHIFT))
+				u = (int16_t)-ADA_R_MAX;
+			else
+				u = (int16_t)asr32(uq, ADA_U_SHIFT);
+		} else if (uq >= ((ADA_R_MAX + 1) << ADA_U_SHIFT)) {
 			u = ADA_R_MAX;
-		else
+		} else {
 			u = (int16_t)((uint16_t)sr8(uq) >> (ADA_U_SHIFT - 8u));
-		/* ul moves toward u and stays in 0 .. ADA_R_MAX: the difference fits int16 */
-		ul = (int16_t)(ul + sr16((int32_t)(int16_t)(u - ul) * LAG + 32768L));
-		s->ulag[i] = ul;
+		}
+		/*
+		 * ul moves toward u without overshoot and stays within +-ADA_R_MAX.  Both
+		 * >= 0 (every rotor but a reversing one): the difference fits int16 and the
+		 * product is 16x16; else it needs 17 bits, |u - ul| LAG < 2**30 in int32.
+		 */
+		int16_t step; /* |step| <= LAG |u - ul| / 2**16 + 1 <= 9,480 */
+		if ((u | ul) >= 0)
+			step = sr16((int32_t)(int16_t)(u - ul) * LAG + 32768L);
+		else
+			step = sr16(((int32_t)u - ul) * LAG + 32768L);
+		s->ulag[i] = (int16_t)(ul + step);
+		steps[i] = step;
 	}
-
+	/* constant indices: the E2 entries fold into adds and shifts (as in model_axis) */
+	int32_t dsum = addmul_small(0, e2[N_ROTORS * 3], steps[0]);
+	dsum = addmul_small(dsum, e2[N_ROTORS * 3 + 1], steps[1]);
+	dsum = addmul_small(dsum, e2[N_ROTORS * 3 + 2], steps[2]);
+	dsum = addmul_small(dsum, e2[N_ROTORS * 3 + 3], steps[3]);
+	dsum = addmul_small(dsum, e2[N_ROTORS * 3 + 4], steps[4]);
+	return addmul_small(dsum, e2[N_ROTORS * 3 + 5], steps[5]);
 }
 
 /* step 3: the four rows of the model and their error filters */
 static __attribute__((noinline)) void frame_model(const adaptive_inputs_t *in, adaptive_state_t *s, const int16_t r[N_ROTORS], int16_t eh[4])
 {
-	eh[0] = model_axis(0, r, in->wdot_q8, &s->err_w_q12);
-	eh[1] = model_axis(1, r, in->pdot_q8, &s->err_p_q12);
-	eh[2] = model_axis(2, r, in->qdot_q8, &s->err_q_q12);
-	eh[3] = model_axis(3, r, in->rdot_q8, &s->err_r_q12);
+	eh[0] = model_axis(0, r, in->wdot_q8, &s->err_w_q12, 0);
+	eh[1] = model_axis(1, r, in->pdot_q8, &s->err_p_q12, 0);
+	eh[2] = model_axis(2, r, in->qdot_q8, &s->err_q_q12, 0);
+	eh[3] = model_axis(3, r, in->rdot_q8, &s->err_r_q12, s->react);
 }
 
 void adaptive_step(const adaptive_inputs_t *in, adaptive_state_t *s, adaptive_outputs_t *out)
@@ -782,11 +828,12 @@ void adaptive_step(const adaptive_inputs_t *in, adaptive_state_t *s, adaptive_ou
 
 	/* 2. r = lambda_hat ulag (RU); the lag then takes this frame's command */
 	int16_t r[N_ROTORS];
-	frame_lag(in, s, r);
+	int32_t dsum = frame_lag(in, s, r);
 
-	/* 3. model, error, filter */
+	/* 3. model, error, filter (the rdot row with the last frame's reaction) */
 	int16_t eh[4];
 	frame_model(in, s, r, eh);
+	s->react = dsum;
 
 	/* 4., 5. the slot of this frame: 0 h(e), 1 3.41, 2 and 3 a mixer stage each */
 	uint8_t slot = (uint8_t)(s->frame & 3u);

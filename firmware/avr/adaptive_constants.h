@@ -10,6 +10,7 @@
 #define LAMBDA_MIN_Q16 (0L) /* int32_t: Lower clamp of lambda_hat, Q16. */
 #define LAMBDA_MAX_Q16 (98304L) /* int32_t: Upper clamp of lambda_hat, Q16. */
 #define ABANDON_Q14 (1638L) /* int32_t: lambda_hat (Q14) below this: rotor abandoned in 3.42. */
+#define REVERSE_BELOW_Q14 (14746L) /* int32_t: lambda_hat (Q14) of the rotor opposite a reversible one below this: that one is mixed signed (NOT THE HARDWARE). */
 #define EPS_RU (659L) /* int32_t: eps of 3.10 (21079.4 (rad/s)^2), RU. */
 #define INV_EPS_Q14 (12729L) /* int32_t: RU -> Q14 fraction of eps (real factor 24.861912) */
 #define INV_EPS_Q14_SHIFT (9) /* uint8_t: shift of INV_EPS_Q14 */
@@ -24,6 +25,8 @@
 #define PRED_Q_SHIFT (8) /* uint8_t: shift of PRED_Q */
 #define PRED_R (1668L) /* int32_t: sum_i E2[3][i] r_i (RU) -> Q12 (real factor 0.203588923) */
 #define PRED_R_SHIFT (13) /* uint8_t: shift of PRED_R */
+#define REACT (0L) /* int32_t: spin-up reaction left out of the rdot model (the thesis's E) */
+#define REACT_SHIFT (1) /* uint8_t: shift of REACT */
 #define LAG (9480L) /* int32_t: motor lag tau 0.05 s, alpha Q16 (real 0.144654673) */
 #define LAG_SHIFT (16) /* uint8_t: shift of LAG */
 #define MEAS (8794L) /* int32_t: measurement low-pass tau 0.025 s (real factor 1.07353748) */
@@ -106,6 +109,7 @@ typedef struct {
     int16_t mix[6][4];
     uint8_t abandoned;
     uint8_t clip;
+    int32_t react;
 } __attribute__((packed)) adaptive_state_t;
 
 /* The FlightCtrl glue (firmware/law/ftc.py, C twin ftc.c): FTC_<NAME> is its <NAME>. */
@@ -133,6 +137,12 @@ typedef struct {
     uint8_t rc_ok;
     uint8_t ch_adaptive;
     int16_t stick;
+    uint8_t rev_rotor;
+    int16_t cmd_az_q8;
+    int16_t cmd_pdot_q8;
+    int16_t cmd_qdot_q8;
+    int16_t cmd_rdot_q8;
+    uint16_t battery_mv;
 } __attribute__((packed)) ftc_inputs_t;
 
 typedef struct {
@@ -142,6 +152,15 @@ typedef struct {
     uint8_t serial_on;
     uint8_t rc_on;
     uint8_t status;
+    uint8_t rev_on;
+    uint8_t rev_rotor;
+    int16_t rev_m0;
+    int16_t rev_m1;
+    int16_t rev_m2;
+    int16_t rev_m3;
+    uint8_t rev_sp;
+    uint8_t rev_dir;
+    uint8_t rev_sat;
 } __attribute__((packed)) ftc_state_t;
 
 #endif /* ADAPTIVE_CONSTANTS_H */

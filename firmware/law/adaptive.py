@@ -19,10 +19,12 @@ One frame:
 
 1. not armed: everything back to the power-up state (every estimate 1, nominal mixer);
 2. ``r_i = lambda_hat_i ulag_i`` (3.4) in RU = 32 (rad/s)^2, ``ulag`` the command
-   through the motor lag (int16 state in RU);
+   through the motor lag (int16 state in RU; signed, for a reversing rotor);
 3. model prediction ``E r`` (Q12) from the integer ``E2 = 2 E / D``, with ``r`` formed
    from the command *through the motor lag* (2.17: what the rotors deliver; the
-   estimate itself does not lag); the measured rate minus that prediction passes the
+   estimate itself does not lag), and in the rdot row the rotors' spin-up reaction,
+   ``tau_r d/dt (E_r ulag)`` from the last frame's lag change (``REACT``; not in the
+   thesis's E, see docs/control.md); the measured rate minus that prediction passes the
    measurement low-pass, so model and measurement see the same filters (THESIS_GAPS
    1.6.2) and the lag does not read as lost effectiveness;
 Steps 2 and 3 run every frame; the rest by the slot ``frame & 3`` of a 16-frame
@@ -160,7 +162,14 @@ def project_q10(eh: list[int]) -> tuple[int, int, int]:
 
 
 def _ratio_q14(eu: int, r: int) -> int:
-    """``e_u g(r, eps)`` of 3.10 in Q14 (``e_u``, ``r`` in RU, ``0 <= r <= ADA_R_MAX``)."""
+    """``e_u g(r, eps)`` of 3.10 in Q14 (``e_u``, ``r`` in RU, ``|r| <= ADA_R_MAX``).
+
+    A negative ``r`` (a reversing rotor, NOT THE HARDWARE) outside the dead zone is
+    ``-(e_u g(-r))``, saturated: g is odd, ``g(-r) = -g(r)``; inside it ``r / eps^2``
+    takes the sign itself.
+    """
+    if r < -A.EPS_RU:
+        return sat16(-_ratio_q14(eu, -r))
     if r > A.EPS_RU:
         rec, e = recip_norm(r)  # r < 2**15: e = 30 - m, m = 1..6, e - 14 in 10..15
         return sat16((eu * rec + (1 << (e - 15))) >> (e - 14))  # |eu rec| < 2**29
@@ -187,14 +196,21 @@ def adaptive_step(inp: AdaptiveInputs, st: AdaptiveState) -> tuple[AdaptiveOutpu
     # state before this frame's command (the one the measured rates respond to)
     r = [0] * N_ROTORS
     lam14 = [0] * N_ROTORS
+    # (signed: a reversing rotor, NOT THE HARDWARE, is commanded omega |omega| < 0;
+    # every other command is >= 0 and takes the same path as before)
+    dsum = 0  # this frame's lag change weighted by E's rdot row: the next frame's reaction
     for i in range(N_ROTORS):
         lam14[i] = getattr(s, LAM[i]) >> 2
-        ul = getattr(s, ULAG[i])  # RU, 0 .. ADA_R_MAX
-        r[i] = clamp(mulsr(ul, lam14[i], 14), 0, A.ADA_R_MAX)  # ul lam14 < 2**30
-        u = clamp(getattr(inp, U[i]) >> A.ADA_U_SHIFT, 0, A.ADA_R_MAX)
-        # between ul and u (LAG < 2**15), so within 0 .. ADA_R_MAX; |u - ul| LAG < 2**30
-        ul = ul + mulsr(u - ul, A.LAG, A.LAG_SHIFT)
-        setattr(s, ULAG[i], ul)
+        ul = getattr(s, ULAG[i])  # RU, -ADA_R_MAX .. ADA_R_MAX
+        if lam14[i] <= 0:
+            r[i] = 0  # an estimate at (or, in a corrupt state, below) 0 delivers nothing
+        else:
+            r[i] = clamp(mulsr(ul, lam14[i], 14), -A.ADA_R_MAX, A.ADA_R_MAX)  # |ul lam14| < 2**30
+        u = clamp(getattr(inp, U[i]) >> A.ADA_U_SHIFT, -A.ADA_R_MAX, A.ADA_R_MAX)
+        # between ul and u (LAG < 2**15), so within +-ADA_R_MAX; |u - ul| LAG < 2**30
+        step = mulsr(u - ul, A.LAG, A.LAG_SHIFT)  # |step| <= 9,480
+        dsum += A.E2[18 + i] * step  # |dsum| <= 6 x 2 x 9,480 < 2**17
+        setattr(s, ULAG[i], ul + step)
 
     # ------------------------------------------------ 3. model, error, filter
     eh = [0] * 4
@@ -203,11 +219,16 @@ def adaptive_step(inp: AdaptiveInputs, st: AdaptiveState) -> tuple[AdaptiveOutpu
         for i in range(N_ROTORS):
             sum2 += A.E2[6 * a + i] * r[i]  # |sum2| <= 12 ADA_R_MAX < 2**19
         pred = mulsr(sum2, PRED[a][0], PRED[a][1])  # K <= 2047: < 2**30
+        if a == 3:
+            # the rotors' spin-up reaction (docs/control.md): the last frame's change of
+            # the lagged commands; |react| < 2**17, REACT < 2**14
+            pred += mulsr(s.react, A.REACT, A.REACT_SHIFT)
         meas = getattr(inp, MEAS[a]) << 4  # Q8 -> Q12
         err = getattr(s, ERR[a])
         err = err + mulsr(sat16((meas - pred - err) >> 2), A.MEAS, A.MEAS_SHIFT)
         setattr(s, ERR[a], err)
         eh[a] = sat16(err >> 2)  # Q10
+    s.react = dsum
 
     # ------------------------------------------------ 4., 5. the slot of this frame
     # frame mod 4: 0 h(e), 1 3.41, 2 and 3 one mixer stage each (the cycle budget)
