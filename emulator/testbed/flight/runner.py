@@ -186,7 +186,7 @@ class _Flight:
         scenario: Scenario,
         end_cycle: int,
         computer: vcomp.VisionComputer | None = None,
-        targets: vcomp.PlanTargets | None = None,
+        targets: vcomp.PlanTargets | MissionTargets | None = None,
         external: bool = False,
     ) -> None:
         self.b = backend
@@ -349,7 +349,8 @@ def fly(
         raise ValueError(f"flight length must be a positive number of seconds, got {seconds!r}")
     f = backend.f_cpu
     end_cycle = round(total_s * f)
-    computer = targets = None
+    computer: vcomp.VisionComputer | None = None
+    targets: vcomp.PlanTargets | MissionTargets | None = None
     mission: MissionTargets | None = None
     if scenario.vision is not None and scenario.vision.mission is not None and vision == "truth":
         vision = "model"  # a mission runs on the vision computer (its 'E'-driven states)
