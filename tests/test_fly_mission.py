@@ -39,6 +39,19 @@ MODE_GROUND, MODE_ALT_HOLD, MODE_POSITION = 1, 3, 4
 LINE_S_PER_BYTE = 10 / 58140
 
 
+class _Cable:
+    """The backend with its serial input (``usart0_write``) passed through ``write``: the
+    flight writes to this wire, everything else is the backend's own. (The compiled
+    ``RigBackend`` is a native class whose methods cannot be replaced on an instance.)"""
+
+    def __init__(self, be: object, write: object) -> None:
+        self._be = be
+        self.usart0_write = write
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self._be, name)
+
+
 @pytest.fixture(scope="module")
 def flown():
     sc = mission_scenario(MISSION, "two-landings", "one site, two landings")
@@ -59,7 +72,7 @@ def flown():
         writes.append((t, bytes(data)))
         write(data)
 
-    be.usart0_write = link  # type: ignore[method-assign]
+    cable = _Cable(be, link)
     boot_errors: list[int] = []
 
     def progress(t: float) -> None:  # the serial errors once the main loop runs (1 s)
@@ -68,7 +81,7 @@ def flown():
 
     try:
         res = runner.fly(
-            be, sc, seconds=SECONDS, seed=0, vision_outages=(TRACK_LOSS_S,), progress=progress
+            cable, sc, seconds=SECONDS, seed=0, vision_outages=(TRACK_LOSS_S,), progress=progress
         )
         log = be.rig.log_lines()
         serial = dict(be.serial_counters())

@@ -20,6 +20,19 @@ from protocol.messages import parse_frame
 backend = pytest.importorskip("emulator.testbed.flight.backend")
 
 
+class _Cable:
+    """The backend with its serial input (``usart0_write``) passed through ``write``: the
+    flight writes to this wire, everything else is the backend's own. (The compiled
+    ``RigBackend`` is a native class whose methods cannot be replaced on an instance.)"""
+
+    def __init__(self, be: object, write: object) -> None:
+        self._be = be
+        self.usart0_write = write
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self._be, name)
+
+
 def test_rig_has_no_transit_back_door():
     assert not hasattr(rig_mod.Rig, "set_transit")
     assert not hasattr(backend.RigBackend, "set_transit")
@@ -36,9 +49,9 @@ def test_transit_speeds_reach_the_law_over_the_link_and_are_confirmed_once():
         rx.extend(data)
         write(data)
 
-    be.usart0_write = spy  # type: ignore[method-assign]
+    cable = _Cable(be, spy)
     try:
-        res = runner.fly(be, sc, seconds=engage_s + 1.0, seed=0)
+        res = runner.fly(cable, sc, seconds=engage_s + 1.0, seed=0)
     finally:
         be.close()
     sent = [parse_frame(f) for f in FrameDecoder().feed(bytes(rx))]

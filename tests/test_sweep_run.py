@@ -85,7 +85,7 @@ def test_report_writes_the_survival_table(tiny, capsys):
     _, out = tiny
     assert fcemu(["sweep-report", str(out)]) == 0
     text = capsys.readouterr().out
-    assert "| dist-x | baseline | 2 | 0 | 2 | 1 | 2 |" in text  # 1 s: still on the ground
+    assert "| dist-x | baseline | hexamac | 2 | 0 | 2 | 1 | 2 |" in text  # 1 s: still on the ground
     assert (out / "report" / "survival.csv").exists()
     assert "No gamma axis" in text
 
