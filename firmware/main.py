@@ -216,6 +216,9 @@ class Firmware:
         self.vision: VisionPose | None = None
         """The last vision estimate ('b'), None before the first."""
         self.vision_ms: int = 0
+        self._limit_logged: bool = False
+        self._refusals_logged: int = 0
+        """The battery limit of this flight is in the log (``_vision_modes``)."""
         """Stopwatch start (ms counter) of ``vision``."""
         self.motor_test: list[int] = [0] * 6
         """Motor-test setpoints ('t'), BL-Ctrl units 0..255."""
@@ -353,7 +356,14 @@ class Firmware:
         v = self.vision
         mo = self.modes
         valid = v is not None and not self.vision_stale() and (v.flags & 1) != 0
-        before = (mo.vision_air, mo.vision_landed, mo.vision_fallback, mo.fallback_sinking)
+        before = (
+            mo.vision_air,
+            mo.vision_landed,
+            mo.vision_fallback,
+            mo.fallback_sinking,
+            mo.battery_limit,
+            mo.limit_landed,
+        )
         mo.vision_step(
             valid,
             v.flags if v is not None and valid else 0,
@@ -363,7 +373,27 @@ class Firmware:
             pilot_throttle,
             self.law_out.alt_mm if self.law_out is not None else 0,
         )
-        after = (mo.vision_air, mo.vision_landed, mo.vision_fallback, mo.fallback_sinking)
+        if mo.limit_start_refused != self._refusals_logged:
+            self._refusals_logged = mo.limit_start_refused
+            self.mcu.log(
+                f"start refused: battery {self.battery_mv} mV below"
+                f" {self.cells} x {modes.BATTERY_LIMIT_MV_PER_CELL} mV"
+            )
+        if mo.battery_limit != self._limit_logged:  # set in Modes.step, before this
+            self._limit_logged = mo.battery_limit
+            if mo.battery_limit:
+                self.mcu.log(
+                    f"battery limit: {self.battery_mv} mV below"
+                    f" {self.cells} x {modes.BATTERY_LIMIT_MV_PER_CELL} mV, descending to land"
+                )
+        after = (
+            mo.vision_air,
+            mo.vision_landed,
+            mo.vision_fallback,
+            mo.fallback_sinking,
+            mo.battery_limit,
+            mo.limit_landed,
+        )
         if after != before:
             if after[0] and not before[0]:
                 self.mcu.log("vision take-off")
@@ -377,6 +407,8 @@ class Firmware:
                 )
             if after[3] and not before[3]:
                 self.mcu.log("vision lost for 5 s: descending to land")
+            if after[5] and not before[5]:
+                self.mcu.log("touchdown under the battery limit, motors idle")
 
     def vision_stale(self) -> bool:
         """No vision estimate yet, or none for ``mk_serial.VISION_STALE_MS``."""
@@ -411,6 +443,7 @@ class Firmware:
             | (4 if not self.pressure_ok else 0)
             | (8 if self.modes.rc_lost else 0)
             | (16 if self.modes.low_battery else 0)
+            | (32 if self.modes.battery_limit else 0)
         )
         return [missing_at_boot | self.motors.missing, b1, 0, 0, 0]
 
@@ -809,6 +842,7 @@ class Firmware:
             stick_throttle=self._law_throttle(),
             alt_hold=1
             if self.modes.vision_fallback
+            or self.modes.battery_limit
             or (not self.modes.rc_lost and self.rc.stick(st.ch_alt_hold) > POS_HOLD_THRESHOLD)
             else 0,
             motors_running=1 if running else 0,
@@ -819,7 +853,7 @@ class Firmware:
             pos_d_mm=pos[2],
             target_n_mm=target[0],
             target_e_mm=target[1],
-            target_d_mm=target[2],
+            target_d_mm=self.modes.limit_target_d_mm(target[2]),
             transit_xy_mm_s=self.transit_xy_mm_s,
             transit_z_mm_s=self.transit_z_mm_s,
         )
@@ -887,13 +921,16 @@ class Firmware:
         return costs.COST_STEP5_ESTIMATE + law_cost + ada_cost
 
     def _law_throttle(self) -> int:
-        """The throttle the law gets: 0 after a vision touchdown (motors idle), the
-        altitude hold's mid stick (or its sink) in the vision fallback, else the modes'."""
+        """The throttle the law gets: 0 after a vision or battery-limit touchdown (motors
+        idle), the altitude hold's mid stick (or its sink) in the vision fallback, at most
+        the sink under the battery limit, else the modes'."""
         mo = self.modes
-        if mo.vision_landed:
+        if mo.vision_landed or mo.limit_landed:
             return 0
         if mo.vision_fallback:
             return modes.FALLBACK_SINK_THROTTLE if mo.fallback_sinking else LC.THROTTLE_MID
+        if mo.battery_limit:  # altitude hold, sinking (or the pilot's faster descent)
+            return min(mo.throttle, modes.FALLBACK_SINK_THROTTLE)
         return mo.throttle
 
     def _twi_step(self, busy: bool) -> None:

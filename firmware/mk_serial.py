@@ -518,6 +518,7 @@ class MkSerial:
             | (16 if m.vision_air else 0)
             | (32 if m.vision_fallback else 0)
             | (64 if m.vision_landed else 0)
+            | (128 if m.battery_limit else 0)
         )
         self.status_sequence = wrapu16(self.status_sequence + 1)
         self._answer(

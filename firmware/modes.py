@@ -46,6 +46,17 @@ falls less than ``FALLBACK_STALL_MM`` in ``FALLBACK_TOUCHDOWN_MS``.
 Low battery: battery voltage below ``cells * low_battery_mv_per_cell`` for
 ``LOW_BATTERY_MS`` sets the warning (buzzer, red LED, debug and status flags);
 it clears only above the threshold plus ``LOW_BATTERY_HYST_MV_PER_CELL``.
+
+Battery limit (thesis 5.2.2 "warnings and/or limits"; docs/firmware.md "Battery
+limit"): in the air, below ``cells * BATTERY_LIMIT_MV_PER_CELL`` for ``LOW_BATTERY_MS``
+sets ``battery_limit``, latched until the motors stop (the voltage recovers as the
+current falls, which must not lift it). While it is set the vehicle is brought down at
+0.25 m/s: under position control the height target handed to the law moves down
+(``LIMIT_SINK_MM_PER_MS_SHIFT``), otherwise the law flies altitude hold with at most
+``FALLBACK_SINK_THROTTLE`` (the pilot keeps attitude, yaw and a faster descent); no
+take-off is accepted; the touchdown (a stalled descent of the law's altitude estimate,
+as for the vision fallback) idles the motors (``limit_landed``). A start command is
+refused while the pack is below the limit.
 """
 
 from __future__ import annotations
@@ -74,6 +85,18 @@ ON_GROUND_MS = 2000
 FAILSAFE_DESCENT_MS = 20000
 LOW_BATTERY_MS = 1000
 LOW_BATTERY_HYST_MV_PER_CELL = 100
+BATTERY_LIMIT_MV_PER_CELL = 3300
+"""Battery limit, mV per cell of the loaded terminal voltage [P] (docs/firmware.md
+"Battery limit"): at the 14.2 A hover current the plant's pack (``plant/params.py``:
+20 mOhm ohmic, 12 mOhm settled polarisation) sags 0.45 V, 114 mV per cell, so 3300 mV
+under hover load is an open-circuit 3.41 V per cell, 2.9 % charge left (0.19 Ah, some
+47 s of hover): enough to come down from 10 m at 0.25 m/s, and 300 mV above the
+3.0 V per cell below which the LiPo is damaged (5.2.2). It is a property of the cell
+chemistry, not a tuning choice, so it is a firmware constant, not a setting; the
+warning (``low_battery_mv_per_cell``, 3400 by default) comes first."""
+LIMIT_SINK_MM_PER_MS_SHIFT = 2
+"""Vision flight under the battery limit: the height target moves down 1 mm per
+2**2 ms, 250 mm/s, the sink of ``FALLBACK_SINK_THROTTLE`` in altitude hold."""
 B_TAKEOFF = 0x10
 B_LAND = 0x20
 """'b' flag bits: take off, land (``protocol.messages.VisionEstimate``)."""
@@ -136,6 +159,22 @@ class Modes:
         self._failsafe_since: int = 0
         self._batt_since: int = 0
         self._batt_low_pending: bool = False
+        self.battery_limit: bool = False
+        """In the air below the battery limit for ``LOW_BATTERY_MS``: descending to land
+        (latched until the motors stop)."""
+        self.limit_landed: bool = False
+        """Touched down under the battery limit: the law gets throttle 0 (motors idle)."""
+        self.limit_start_refused: int = 0
+        """Start commands refused below the battery limit since boot, uint16_t."""
+        self._blim_since: int = 0
+        self._blim_pending: bool = False
+        self._blim_d_mm: int = 0
+        self._blim_target_since: int = 0
+        self._blim_tracking: bool = False
+        self._blim_d_valid: bool = False
+        self._blim_win_since: int = 0
+        self._blim_win_alt: int = 0
+        self._blim_windows: int = 0
         self.transitions: int = 0
         """Mode changes since boot, uint16_t (debug)."""
         self.vision_air: bool = False
@@ -205,8 +244,14 @@ class Modes:
         held = cmd != CMD_NONE and t.stopwatch_ms(self._cmd_since) >= STICK_HOLD_MS
         in_mode_ms = t.stopwatch_ms(self._mode_since)
         mode = self.mode
+        limit_mv = cells * BATTERY_LIMIT_MV_PER_CELL
         if mode == MODE_INHIBITED:
-            if held and cmd == CMD_START:
+            if held and cmd == CMD_START and cells > 0 and battery_mv < limit_mv:
+                # the pack is below the battery limit: no flight (a new hold is needed)
+                self._cmd_since = t.stopwatch_start()
+                self._cmd = CMD_NONE
+                self.limit_start_refused = (self.limit_start_refused + 1) & 0xFFFF
+            elif held and cmd == CMD_START:
                 self._enter(MODE_STARTING)
                 self._cmd_since = t.stopwatch_start()  # a new hold is needed for the next command
                 self._cmd = CMD_NONE
@@ -234,7 +279,7 @@ class Modes:
             self._air_since = t.stopwatch_start()
             self._ground_since = t.stopwatch_start()
         else:
-            if throttle <= IN_AIR_THROTTLE or not rc_ok or self.vision_landed:
+            if throttle <= IN_AIR_THROTTLE or not rc_ok or self.vision_landed or self.limit_landed:
                 self._air_since = t.stopwatch_start()
             if throttle >= ON_GROUND_THROTTLE or not rc_ok:
                 self._ground_since = t.stopwatch_start()
@@ -271,6 +316,18 @@ class Modes:
             self._batt_low_pending = False
             if battery_mv >= threshold + cells * LOW_BATTERY_HYST_MV_PER_CELL:
                 self.low_battery = False
+        # --- battery limit (latched until the motors stop) ---------------------------
+        if self.mode != MODE_RUNNING:
+            self.battery_limit = self.limit_landed = self._blim_pending = False
+        elif not self.battery_limit:
+            if self.in_air and cells > 0 and battery_mv < limit_mv:
+                if not self._blim_pending:
+                    self._blim_pending = True
+                    self._blim_since = t.stopwatch_start()
+                if t.stopwatch_ms(self._blim_since) >= LOW_BATTERY_MS:
+                    self.battery_limit = True
+            else:
+                self._blim_pending = False
         return costs.COST_STEP4_MODES
 
     def vision_step(
@@ -295,12 +352,21 @@ class Modes:
         if self.mode != MODE_RUNNING:
             self.vision_air = self.vision_landed = self.vision_fallback = False
             self.fallback_sinking = self._pilot_low = False
+            self._blim_tracking = False
             self._td_since = t.stopwatch_start()
             self._lost_since = t.stopwatch_start()
             return
         if self.vision_air and not self.in_air:  # the failsafe ended the flight
             self.vision_air = False
-        if valid and flags & B_TAKEOFF and not flags & B_LAND and not self.in_air:
+        if self.battery_limit and not self.limit_landed:
+            self._limit_descent(valid, pos_d_mm, alt_mm)
+        if (
+            valid
+            and flags & B_TAKEOFF
+            and not flags & B_LAND
+            and not self.in_air
+            and not self.battery_limit
+        ):
             self.in_air = True  # aggressive take-off: airborne from this frame
             self.vision_air = True
             self.vision_landed = False
@@ -308,13 +374,15 @@ class Modes:
         if self.vision_landed:  # the pilot takes over: throttle down, then up
             if pilot_throttle < ON_GROUND_THROTTLE:
                 self._pilot_low = True
-            elif self._pilot_low and pilot_throttle > IN_AIR_THROTTLE:
+            elif self._pilot_low and pilot_throttle > IN_AIR_THROTTLE and not self.battery_limit:
                 self.vision_landed = False
         fallback = self.vision_air and not valid
         if not fallback:
             self._lost_since = t.stopwatch_start()
             self.fallback_sinking = False
-        elif not self.fallback_sinking and t.stopwatch_ms(self._lost_since) >= FALLBACK_LAND_MS:
+        elif not self.fallback_sinking and (
+            t.stopwatch_ms(self._lost_since) >= FALLBACK_LAND_MS or self.battery_limit
+        ):
             self.fallback_sinking = True
             self._fb_since = t.stopwatch_start()
             self._fb_alt = alt_mm
@@ -345,3 +413,52 @@ class Modes:
             self.touchdowns = (self.touchdowns + 1) & 0xFFFF
             self._air_since = t.stopwatch_start()
             self._ground_since = t.stopwatch_start()
+
+    def limit_target_d_mm(self, target_d_mm: int) -> int:
+        """Position control under the battery limit: the height target handed to the law,
+        mm down, the lower of ``target_d_mm`` (the vision computer's) and the limit's
+        descending target (``LIMIT_SINK_MM_PER_MS_SHIFT``); ``target_d_mm`` otherwise."""
+        if not (self.battery_limit and self._blim_d_valid and not self.limit_landed):
+            return target_d_mm
+        return self._blim_d_mm if self._blim_d_mm > target_d_mm else target_d_mm
+
+    def _limit_descent(self, valid: bool, pos_d_mm: int, alt_mm: int) -> None:
+        """Step 4 under the battery limit, before its touchdown.
+
+        With a valid position (position control) the descending height target starts at
+        the position of the first valid estimate after the trip and moves down 1 mm per
+        4 ms, kept as a sum (no stopwatch wrap). Without one the law flies altitude hold
+        sinking (``firmware.main``). Either way the touchdown is the stalled descent: the
+        law's altitude estimate ``alt_mm`` falls less than ``FALLBACK_STALL_MM`` in a
+        window of ``FALLBACK_TOUCHDOWN_MS`` while it is commanded down 375 mm; the first
+        window after the trip is not judged (the sink is still being established). The
+        touchdown idles the motors (``limit_landed``) until they stop."""
+        t = self.timing
+        if not self._blim_tracking:
+            self._blim_tracking = True
+            self._blim_d_valid = False
+            self._blim_win_since = t.stopwatch_start()
+            self._blim_win_alt = alt_mm
+            self._blim_windows = 0
+        if valid and not self._blim_d_valid:
+            self._blim_d_valid = True
+            self._blim_d_mm = pos_d_mm
+            self._blim_target_since = t.stopwatch_start()
+        elif self._blim_d_valid:
+            e = t.stopwatch_ms(self._blim_target_since)
+            steps = e >> LIMIT_SINK_MM_PER_MS_SHIFT
+            self._blim_d_mm += steps
+            self._blim_target_since = (
+                self._blim_target_since + (steps << LIMIT_SINK_MM_PER_MS_SHIFT)
+            ) & 0xFFFF
+        if t.stopwatch_ms(self._blim_win_since) >= FALLBACK_TOUCHDOWN_MS:
+            stalled = self._blim_win_alt - alt_mm < FALLBACK_STALL_MM
+            self._blim_windows = min(self._blim_windows + 1, 2)
+            self._blim_win_since = t.stopwatch_start()
+            self._blim_win_alt = alt_mm
+            if stalled and self._blim_windows >= 2:
+                self.limit_landed = True
+                self.in_air = False
+                self.vision_air = self.vision_fallback = self.fallback_sinking = False
+                self._air_since = t.stopwatch_start()
+                self._ground_since = t.stopwatch_start()

@@ -104,7 +104,8 @@ VersionInfo.__doc__ = """'V': software and protocol version, 5 hardware-error by
 
 hardware_error bits (Hexamac): [0] bit i = BL-Ctrl i+1 missing at boot; [1] bit0 EEPROM
 defaults loaded, bit1 gyro calibration out of range, bit2 pressure range not found,
-bit3 R/C signal lost, bit4 low battery; [2..4] reserved (0)."""
+bit3 R/C signal lost, bit4 low battery, bit5 battery limit (descending to land, latched
+until the motors stop); [2..4] reserved (0)."""
 
 DebugLabelRequest = Struct("index" / Int8ul)
 DebugLabelRequest.__doc__ = "'a': request the label of debug channel ``index`` (0..31)."
@@ -156,7 +157,8 @@ requests: bit0 position hold requested, bit1 vision estimate stale, bit2 in air,
 bit3 R/C lost, bit4 vision flight (in the air by a 'b' take-off, not by the throttle),
 bit5 fallback (vision flight without a valid estimate: attitude controller, altitude
 held on the barometer), bit6 landed by vision (touchdown detected after a 'b' land:
-motors idle, integrators held). altitude_setpoint_mm: pilot's altitude setpoint above take-off (up
+motors idle, integrators held), bit7 battery limit (descending to land; no take-off
+until the motors stop). altitude_setpoint_mm: pilot's altitude setpoint above take-off (up
 positive). sequence: frames sent, wrapping."""
 
 ImuRequest = Struct("interval" / Int8ul)

@@ -45,7 +45,7 @@ def test_the_doc_has_exactly_one_generated_table_with_a_row_per_scenario():
 def test_the_docs_table_is_what_the_code_flies_now(tmp_path):
     # Same scenario and seed -> same bytes on any machine, so the table depends only on
     # the code: a change that moves a result fails here until scripts/flight_table.py is
-    # run again. Flies the 15 scenarios (about a minute with the compiled build).
+    # run again. Flies the 16 scenarios (about a minute with the compiled build).
     pytest.importorskip("emulator.testbed.flight.backend")
     fresh = ft.table(ft.summaries(0, tmp_path, refly=True), 0)
     doc = ft.block_of((ROOT / "docs" / "flight.md").read_text())

@@ -634,6 +634,7 @@ void hx_step7(void)
 #define FAILSAFE_DESCENT_MS 20000u
 #define LOW_BATTERY_MS 1000u
 #define LOW_BATTERY_HYST_MV_PER_CELL 100u
+#define BATTERY_LIMIT_MV_PER_CELL 3300u
 #define CMD_NONE 0u
 #define CMD_START 1u
 #define CMD_STOP 2u
@@ -658,6 +659,8 @@ static int16_t mode_throttle;
 static uint8_t m_cmd;
 static uint16_t cmd_since, mode_since, air_since, ground_since, failsafe_since, batt_since;
 static uint8_t batt_low_pending;
+static uint8_t battery_limit, limit_landed, blim_pending;
+static uint16_t blim_since, limit_start_refused;
 static uint16_t transitions;
 static uint8_t position_hold, position_hold_queued;
 static uint8_t eeprom_defaults, pressure_ok = 1, calibration_fault;
@@ -696,9 +699,15 @@ static void modes_step(uint8_t rc_ok, int16_t throttle, int16_t yaw)
 	}
 	uint8_t held = cmd != CMD_NONE && (uint16_t)(now - cmd_since) >= STICK_HOLD_MS;
 	uint16_t in_mode_ms = (uint16_t)(now - mode_since);
+	uint16_t limit_mv = (uint16_t)(cells * BATTERY_LIMIT_MV_PER_CELL);
 	switch (mode) {
 	case MODE_INHIBITED:
-		if (held && cmd == CMD_START) {
+		if (held && cmd == CMD_START && cells > 0 && battery_mv < limit_mv) {
+			/* below the battery limit: no flight (a new hold is needed) */
+			cmd_since = now;
+			m_cmd = CMD_NONE;
+			limit_start_refused++;
+		} else if (held && cmd == CMD_START) {
 			mode_enter(MODE_STARTING);
 			cmd_since = now;
 			m_cmd = CMD_NONE;
@@ -736,7 +745,7 @@ static void modes_step(uint8_t rc_ok, int16_t throttle, int16_t yaw)
 		air_since = now;
 		ground_since = now;
 	} else {
-		if (throttle <= IN_AIR_THROTTLE || !rc_ok)
+		if (throttle <= IN_AIR_THROTTLE || !rc_ok || limit_landed)
 			air_since = now;
 		if (throttle >= ON_GROUND_THROTTLE || !rc_ok)
 			ground_since = now;
@@ -772,6 +781,21 @@ static void modes_step(uint8_t rc_ok, int16_t throttle, int16_t yaw)
 		batt_low_pending = 0;
 		if (battery_mv >= threshold + cells * LOW_BATTERY_HYST_MV_PER_CELL)
 			low_battery = 0;
+	}
+	/* battery limit, latched until the motors stop */
+	if (mode != MODE_RUNNING) {
+		battery_limit = limit_landed = blim_pending = 0;
+	} else if (!battery_limit) {
+		if (in_air && cells > 0 && battery_mv < limit_mv) {
+			if (!blim_pending) {
+				blim_pending = 1;
+				blim_since = now;
+			}
+			if ((uint16_t)(now - blim_since) >= LOW_BATTERY_MS)
+				battery_limit = 1;
+		} else {
+			blim_pending = 0;
+		}
 	}
 }
 
@@ -1286,9 +1310,13 @@ hx_fn hx_prepare(uint8_t path, uint16_t arg)
 		air_since = ground_since = (uint16_t)(ms - 2500u);
 		failsafe = scene == 4u;
 		failsafe_since = (uint16_t)(ms - (scene == 4u ? 25000u : 0u));
-		battery_mv = scene == 2u || scene == 6u ? 12000u : 16000u; /* 2, 6: low battery */
-		batt_low_pending = scene == 6u;
+		/* 2, 6, 7: below the warning and the limit (3 x 4,000 mV) */
+		battery_mv = scene == 2u || scene >= 6u ? 12000u : 16000u;
+		batt_low_pending = scene >= 6u;
 		batt_since = (uint16_t)(ms - 1500u);
+		battery_limit = limit_landed = 0;
+		blim_pending = scene == 7u;
+		blim_since = (uint16_t)(ms - 1500u);
 		before = transitions;
 		return hx_step4;
 	}
@@ -1459,8 +1487,11 @@ uint8_t hx_check(uint8_t path, uint16_t arg)
 			return mode == MODE_STOPPING && !in_air;
 		case 5: /* stopping long enough: inhibited */
 			return mode == MODE_INHIBITED;
-		case 6: /* battery low for a second: warning */
-			return low_battery && ind_buzzer == PATTERN_TWO_BEEPS;
+		case 6: /* battery low for a second: warning (and the limit pending) */
+			return low_battery && ind_buzzer == PATTERN_TWO_BEEPS && blim_pending &&
+			       !battery_limit;
+		case 7: /* in the air below the limit for a second: the limit latched */
+			return low_battery && battery_limit && in_air;
 		default:
 			return 0;
 		}

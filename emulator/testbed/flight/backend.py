@@ -69,8 +69,11 @@ def plant_event(spec: PlantEventSpec, t_abs_s: float) -> pev.Event:
 
 def plant_params(scenario: Scenario, base: HexacopterParams = HEXA_XL) -> HexacopterParams:
     """The plant's parameters for ``scenario``'s plant configuration: ``base`` with its
-    reversible rotor (NOT THE HARDWARE) when the scenario names one. (An arm drop is an
+    reversible rotor (NOT THE HARDWARE) when the scenario names one, and its pack's
+    charge at power-on (``Scenario.battery_soc``). (An arm drop is an
     event, not a parameter: the plant derives the new body when it happens.)"""
+    if scenario.battery_soc != 1.0:
+        base = dataclasses.replace(base, battery_initial_soc=scenario.battery_soc)
     if scenario.reversible_rotor:
         return dataclasses.replace(base, reversible_rotor=scenario.reversible_rotor)
     return base

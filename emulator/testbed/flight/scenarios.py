@@ -145,6 +145,9 @@ class Scenario:
     """The trial holds an altitude (altitude hold on, throttle centred): the summary's
     altitude error means something. False for a scenario that climbs or lands in its
     trial (``takeoff-land``): ``max_altitude_error_m`` is then not reported."""
+    battery_soc: float = 1.0
+    """The pack's state of charge at power-on, 0..1 (plant ``battery_initial_soc``; 1.0 =
+    full). ``low-battery-air`` starts near empty to meet the battery limit in the air."""
     controller: Controller = "baseline"
     """The FlightCtrl's controller (:data:`CONTROLLERS`): "baseline" (the LQG law and its
     fixed mixer), "adaptive" (the chapter-3 law's mixer 3.42 with adaptation on) or
@@ -218,6 +221,16 @@ TRIAL_S = 10.0
 TRANSLATION_TRIAL_S = 20.0
 """Length of the 0.5 g trials (figures 6.10-6.12), s: the baseline needs about 10.5 s to
 settle within 0.1 m of the hold point (measured, docs/flight.md)."""
+LOW_BATTERY_SOC = 0.036
+"""``low-battery-air``: the pack's charge at power-on [P]. At 3.6 % the unloaded pack
+(open-circuit 3.444 V per cell, 13.78 V) is above the battery limit (4 x 3300 mV), so
+the start is accepted; the take-off and the settling hover (about 13 s at about 14 A,
+0.8 % of the 6.6 Ah) and the sag under load (20 mOhm ohmic, the polarisation building
+with its 30 s time constant) take it below the warning during the take-off and below
+the limit about 5 s into the trial (measured: docs/firmware.md "Battery limit")."""
+LOW_BATTERY_TRIAL_S = 30.0
+"""``low-battery-air``: trial length, s (the limit's descent from the hover height at
+0.25 m/s and the touchdown rule take well under 20 s)."""
 HORIZONTAL_BAND_M = 0.10
 ALTITUDE_BAND_M = 0.10
 ANGLE_BAND_DEG = 1.0
@@ -298,6 +311,31 @@ def _build() -> dict[str, Scenario]:
             trial_s=b.t_s - tl.label_times()["trial"],
             vision=None,
             holds_altitude=False,
+        )
+    )
+
+    # --- battery limit (thesis 5.2.2 "warnings and/or limits") -------------------
+    b = PilotBuilder()
+    _to_hover(b, PROFILE, pos_hold=True)
+    # the pilot holds the hover (altitude and position hold); the firmware's limit brings
+    # the vehicle down and idles the motors; the pilot stops them by stick at the end
+    b.hold(LOW_BATTERY_TRIAL_S - 4.0).set(label="stop", throttle=0).disarm().hold(1.0)
+    lb = b.build()
+    out.append(
+        Scenario(
+            name="low-battery-air",
+            description=(
+                "hover with altitude and position hold from a nearly empty pack: low-battery"
+                " warning, then"
+                " the battery limit's descent and touchdown, motors stopped by stick"
+            ),
+            figure="",
+            pilot=lb,
+            trial_s=b.t_s - lb.label_times()["trial"],
+            vision=VisionPlan(),
+            holds_altitude=False,
+            battery_soc=LOW_BATTERY_SOC,
+            notes="firmware.modes.BATTERY_LIMIT_MV_PER_CELL; docs/firmware.md 'Battery limit'",
         )
     )
 
