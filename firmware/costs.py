@@ -69,9 +69,12 @@ COST_ISR_TWI_MR_SLA_ACK = _measured.COST_ISR_TWI_MR_SLA_ACK
 COST_ISR_TWI_MR_DATA_ACK = _measured.COST_ISR_TWI_MR_DATA_ACK
 COST_ISR_TWI_MR_DATA_NACK_NEXT = _measured.COST_ISR_TWI_MR_DATA_NACK_NEXT
 COST_ISR_TWI_MR_DATA_NACK_STOP = max(
-    _measured.COST_ISR_TWI_MR_DATA_NACK_STOP, _measured.COST_ISR_TWI_MR_DATA_NACK_STOP_PARAMS
+    _measured.COST_ISR_TWI_MR_DATA_NACK_STOP,
+    _measured.COST_ISR_TWI_MR_DATA_NACK_STOP_PARAMS,
+    _measured.COST_ISR_TWI_MR_DATA_NACK_STOP_PARAM_READ,
 )
-"""Last telemetry byte ending a round: the worse of a setpoint and a parameter round."""
+"""Last byte read ending a round: the worst of a setpoint, a parameter write and a
+parameter read round."""
 COST_ISR_TWI_ARB_LOST = _measured.COST_ISR_TWI_ARB_LOST
 COST_ISR_TWI_BUS_ERROR = _measured.COST_ISR_TWI_BUS_ERROR
 COST_ISR_USART1_RX = _measured.COST_ISR_USART1_RX

@@ -86,36 +86,38 @@ COST_ISR_TWI_REP_START = 121
 """TWI 0x10 REPEATED START: SLA+R out. CPU cycles."""
 COST_ISR_TWI_MT_SLA_ACK = 125
 """TWI 0x18 SLA+W acknowledged: first data byte out. CPU cycles."""
-COST_ISR_TWI_MT_DATA_ACK = 132
+COST_ISR_TWI_MT_DATA_ACK = 131
 """TWI 0x28 data acknowledged: next data byte out. CPU cycles."""
-COST_ISR_TWI_MT_DATA_ACK_READ = 127
+COST_ISR_TWI_MT_DATA_ACK_READ = 126
 """TWI 0x28 data acknowledged, all sent: REPEATED START. CPU cycles."""
-COST_ISR_TWI_MT_SLA_NACK_NEXT = 171
+COST_ISR_TWI_MT_SLA_NACK_NEXT = 170
 """TWI 0x20 SLA+W not acknowledged: next motor. CPU cycles."""
-COST_ISR_TWI_MT_SLA_NACK_STOP = 161
+COST_ISR_TWI_MT_SLA_NACK_STOP = 160
 """TWI 0x20 SLA+W not acknowledged: STOP, round over. CPU cycles."""
 COST_ISR_TWI_MT_DATA_NACK_NEXT = 163
 """TWI 0x30 data not acknowledged: next motor. CPU cycles."""
 COST_ISR_TWI_MT_DATA_NACK_STOP = 153
 """TWI 0x30 data not acknowledged: STOP, round over. CPU cycles."""
-COST_ISR_TWI_MR_SLA_NACK_NEXT = 168
+COST_ISR_TWI_MR_SLA_NACK_NEXT = 167
 """TWI 0x48 SLA+R not acknowledged: next motor. CPU cycles."""
-COST_ISR_TWI_MR_SLA_NACK_STOP = 158
+COST_ISR_TWI_MR_SLA_NACK_STOP = 157
 """TWI 0x48 SLA+R not acknowledged: STOP, round over. CPU cycles."""
-COST_ISR_TWI_MR_SLA_ACK = 117
+COST_ISR_TWI_MR_SLA_ACK = 116
 """TWI 0x40 SLA+R acknowledged: receive with ACK. CPU cycles."""
-COST_ISR_TWI_MR_DATA_ACK = 130
-"""TWI 0x50 data received (worst of ACK / NACK next). CPU cycles."""
-COST_ISR_TWI_MR_DATA_NACK_NEXT = 197
+COST_ISR_TWI_MR_DATA_ACK = 131
+"""TWI 0x50 data received (worst of ACK / NACK next, telemetry or parameter read). CPU cycles."""
+COST_ISR_TWI_MR_DATA_NACK_NEXT = 199
 """TWI 0x58 last telemetry byte: stored, next motor. CPU cycles."""
-COST_ISR_TWI_MR_DATA_NACK_STOP = 202
+COST_ISR_TWI_MR_DATA_NACK_STOP = 204
 """TWI 0x58 last telemetry byte: stored, STOP, round over. CPU cycles."""
-COST_ISR_TWI_ARB_LOST = 155
+COST_ISR_TWI_ARB_LOST = 154
 """TWI 0x38 arbitration lost: restart the motor. CPU cycles."""
 COST_ISR_TWI_BUS_ERROR = 148
 """TWI 0x00 bus error or unexpected status: STOP. CPU cycles."""
-COST_ISR_TWI_MR_DATA_NACK_STOP_PARAMS = 197
-"""TWI 0x58 ending a parameter round. CPU cycles."""
+COST_ISR_TWI_MR_DATA_NACK_STOP_PARAMS = 199
+"""TWI 0x58 ending a parameter write round. CPU cycles."""
+COST_ISR_TWI_MR_DATA_NACK_STOP_PARAM_READ = 224
+"""TWI 0x58 ending a parameter read round (the four parameters and the checksum). CPU cycles."""
 COST_ISR_TIMER3_128HZ = 128
 """TIMER3_COMPA, no overrun. CPU cycles."""
 COST_ISR_TIMER3_OVERRUN = 137

@@ -47,7 +47,7 @@ from __future__ import annotations
 
 from collections.abc import Generator
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Final
 
 from firmware import adc as adc_unit
 from firmware import board, costs, debug, eeprom, indicators, mk_serial, modes
@@ -106,6 +106,11 @@ BATTERY_MV_NUM = board.ADC_VREF_MV * board.BATTERY_DIVIDER
 BATTERY_MV_DEN = (board.ADC_FULL_SCALE + 1) * adc_unit.SUM_SCALE
 """Battery mV = ring sum x 3000 x 11 / (1024 x 12)."""
 POS_HOLD_THRESHOLD = 500
+PARAM_IDLE: Final = 0
+PARAM_WRITING: Final = 1
+PARAM_READING: Final = 2
+"""A BL-Ctrl parameter request ('w' / 'u') in step 7: waiting for its round, its write
+round in flight, its read-back round in flight (``Firmware.param_phase``)."""
 _ZERO3: list[int] = [0, 0, 0]
 """Position and target law inputs without a valid vision estimate (read only)."""
 INIT_STEPS = (
@@ -225,8 +230,10 @@ class Firmware:
         self.motor_test_since: int = 0
         self.motor_test_active: bool = False
         self.param_pending: Request | None = None
-        """A 'w' waiting for its TWI round (``REQ_BLCTRL_PARAMS``)."""
-        self.param_in_flight: bool = False
+        """A 'w' or 'u' waiting for (or in) its TWI rounds (``REQ_BLCTRL_PARAMS`` /
+        ``REQ_BLCTRL_READ``)."""
+        self.param_phase: int = PARAM_IDLE
+        """``PARAM_IDLE`` (pending, no round yet), ``PARAM_WRITING`` or ``PARAM_READING``."""
         self.reset_requested: bool = False
         # CPU accounting
         self.frame_flag = False
@@ -305,13 +312,14 @@ class Firmware:
             self.apply_settings(req.settings)
             self.eeprom.store(self.settings)
             self.mcu.log("settings accepted, writing EEPROM")
-        elif kind == mk_serial.REQ_BLCTRL_PARAMS:
+        elif kind in (mk_serial.REQ_BLCTRL_PARAMS, mk_serial.REQ_BLCTRL_READ):
             if not self.motors.present & (1 << req.motor):
                 ser.answer_blctrl(mk_serial.BLCTRL_ABSENT, req.params)
-            elif self.param_pending is not None or self.param_in_flight:
+            elif self.param_pending is not None:
                 ser.refuse()
             else:
                 self.param_pending = req
+                self.param_phase = PARAM_IDLE
         elif kind == mk_serial.REQ_MOTOR_TEST:
             self.motor_test = list(req.setpoints)
             self.motor_test_since = self.timing.stopwatch_start()
@@ -942,24 +950,59 @@ class Firmware:
         if busy:
             mo.skipped = wrapu16(mo.skipped + 1)
             return
-        done = self.param_pending
-        if self.param_in_flight and done is not None:
-            self.param_pending = None
-            self.param_in_flight = False
-            result = mk_serial.BLCTRL_OK if mo.param_result == 0 else mk_serial.BLCTRL_NACK
-            self.serial.answer_blctrl(result, done.params)
+        self._param_round_done()
         new = mo.update_missing()
         if new:
             names = " ".join(str(i + 1) for i in range(6) if new & (1 << i))
             self.mcu.log(f"WARNING: BL-Ctrl stopped answering: {names}")
         req = self.param_pending
-        if req is not None and not self.param_in_flight and self.modes.motors_off:
-            p = req.params
-            blk = param_block(p[1], p[2], p[3], p[4])
-            if mo.start_params(req.motor, blk):
-                self.param_in_flight = True
+        if req is not None and self.param_phase == PARAM_READING:
+            # the read back after a write: this frame's round (the motors are off)
+            mo.start_param_read(req.motor)
+            return
+        if req is not None and self.modes.motors_off:
+            if req.kind == mk_serial.REQ_BLCTRL_READ:
+                mo.start_param_read(req.motor)
+                self.param_phase = PARAM_READING
+            else:
+                p = req.params
+                mo.start_params(req.motor, param_block(p[1], p[2], p[3], p[4]))
+                self.param_phase = PARAM_WRITING
             return
         mo.start_setpoints(self.setpoints, self.marker_motor, self.marker)
+
+    def _param_round_done(self) -> None:
+        """Step 7, after a parameter round: a finished write goes on to its read back
+        (``param_phase`` -> ``PARAM_READING``, the read starts below in this step); a
+        finished read (or a write the BL-Ctrl did not acknowledge) is answered with 'W'."""
+        req = self.param_pending
+        phase = self.param_phase
+        if req is None or phase == PARAM_IDLE:
+            return
+        mo = self.motors
+        if phase == PARAM_WRITING:
+            if mo.param_result == 0:
+                self.param_phase = PARAM_READING
+                return
+            result = mk_serial.BLCTRL_NACK
+            params = req.params
+        elif mo.param_result != 0:
+            result = mk_serial.BLCTRL_NACK
+            params = req.params
+        elif not mo.param_read_ok:
+            result = mk_serial.BLCTRL_CHECKSUM
+            params = req.params
+        else:
+            params = bytes([req.motor, *mo.params_read])
+            written = req.kind == mk_serial.REQ_BLCTRL_PARAMS
+            result = (
+                mk_serial.BLCTRL_MISMATCH
+                if written and params != req.params
+                else mk_serial.BLCTRL_OK
+            )
+        self.param_pending = None
+        self.param_phase = PARAM_IDLE
+        self.serial.answer_blctrl(result, params)
 
     def _update_indicators(self) -> None:
         ind = self.indicators

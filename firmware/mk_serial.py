@@ -35,8 +35,10 @@ Rules:
   and are written to EEPROM in the background; the ``S`` answer follows the
   write (accepted) or comes at once (refused, naming the field and the reason).
 * ``w``: forwarded to the BL-Ctrl over TWI while the motors are off
-  (``REQ_BLCTRL_PARAMS``); ``W`` carries the result (ok, absent, nack,
-  refused_running, invalid).
+  (``REQ_BLCTRL_PARAMS``), then read back; ``W`` carries the result (ok, absent,
+  nack, refused_running, invalid, mismatch, checksum) and the values read back.
+* ``u``: the parameters BL-Ctrl ``motor`` holds, read over TWI while the motors are
+  off (``REQ_BLCTRL_READ``), answered with ``W``.
 * ``t``: motor test setpoints (``REQ_MOTOR_TEST``), honoured only while the
   motors are inhibited and on the ground, for ``MOTOR_TEST_HOLD_MS`` after
   the last ``t``.
@@ -130,6 +132,8 @@ REQ_ADAPT: Final = 8
 REQ_NAV: Final = 9
 """'n' accepted: adopt ``Request.nav`` (transit speeds), then answer with
 :meth:`MkSerial.answer_nav`."""
+REQ_BLCTRL_READ: Final = 10
+"""'u' while the motors are off: the parameter read round for ``motor`` (answered with ``W``)."""
 ADAPT_UNCHANGED: Final = 255
 """'f' adapt value that leaves the switch as it is."""
 
@@ -138,6 +142,8 @@ BLCTRL_ABSENT: Final[int] = BlCtrlResult["absent"]
 BLCTRL_NACK: Final[int] = BlCtrlResult["nack"]
 BLCTRL_REFUSED_RUNNING: Final[int] = BlCtrlResult["refused_running"]
 BLCTRL_INVALID: Final[int] = BlCtrlResult["invalid"]
+BLCTRL_MISMATCH: Final[int] = BlCtrlResult["mismatch"]
+BLCTRL_CHECKSUM: Final[int] = BlCtrlResult["checksum"]
 """``W`` result codes."""
 
 
@@ -172,7 +178,7 @@ class Request:
         self.kind: int = kind
         """One of the ``REQ_*`` constants."""
         self.motor: int = 0
-        """``REQ_BLCTRL_PARAMS``: motor 0..5."""
+        """``REQ_BLCTRL_PARAMS`` / ``REQ_BLCTRL_READ``: motor 0..5."""
         self.params: bytes = b""
         """``REQ_BLCTRL_PARAMS``: the 5-byte 'w' payload (motor, current A, temperature
         deg C, max setpoint, bitconfig), echoed in the ``W`` answer."""
@@ -376,6 +382,8 @@ class MkSerial:
             return self._settings_write(f)
         if cmd == "w":
             return self._blctrl_params(f)
+        if cmd == "u":
+            return self._blctrl_read(f)
         if cmd == "t":
             if not m.motor_test_allowed:
                 self.refuse()
@@ -480,6 +488,20 @@ class MkSerial:
             return None
         req = Request(REQ_BLCTRL_PARAMS)
         req.motor = int(fields.motor)
+        req.params = payload
+        return req
+
+    def _blctrl_read(self, fields: Any) -> Request | None:
+        motor = int(fields.motor)
+        payload = bytes([motor & 0xFF, 0, 0, 0, 0])  # echoed when nothing is read back
+        if motor >= 6:
+            self.answer_blctrl(BLCTRL_INVALID, payload)
+            return None
+        if not self.modes.motors_off:
+            self.answer_blctrl(BLCTRL_REFUSED_RUNNING, payload)
+            return None
+        req = Request(REQ_BLCTRL_READ)
+        req.motor = motor
         req.params = payload
         return req
 

@@ -27,6 +27,13 @@ checksum`` (checksum = sum of the four parameters & 0xFF) and then reads the
 telemetry back. The leading 0 keeps the transfer harmless to a BL-Ctrl that
 takes only the first byte of a write (the setpoint) and ignores the rest.
 
+Parameter read-back (serial ``u``, and after every ``w``; thesis 5.2.3 "get and set
+each of the motor controller parameters"): a round of its own for one motor, which
+writes setpoint 0 followed by ``PARAM_READ_MARKER`` (0xC6) and then reads
+``PARAM_READ_BYTES`` bytes back instead of the telemetry: current limit A, temperature
+limit C, max setpoint, bitconfig and their checksum (``params_read``,
+``param_read_ok``). The BL-Ctrl side is ``emulator/devices/blctrl.py``.
+
 Direction marker (NOT THE HARDWARE; docs/plant.md "Reversible rotor"): a setpoint
 round may name one motor whose write carries a second byte, ``DIRECTION_FORWARD``
 (0xE0) or ``DIRECTION_REVERSE`` (0xE1), after its setpoint (the magnitude). Only a
@@ -70,6 +77,10 @@ TWBR_VALUE: Final = 17
 """SCL = 20 MHz / (16 + 2 * 17 * 1) = 400 kHz."""
 TELEMETRY_BYTES: Final = 3
 PARAM_MARKER: Final = 0xC5
+PARAM_READ_MARKER: Final = 0xC6
+"""Second byte of a write that asks the BL-Ctrl's next read for its parameters."""
+PARAM_READ_BYTES: Final = 5
+"""A parameter read: current limit, temperature limit, max setpoint, bitconfig, checksum."""
 N_MOTORS: Final[int] = board.N_MOTORS
 ALL_MOTORS_MASK: Final[int] = (1 << N_MOTORS) - 1
 
@@ -99,6 +110,7 @@ path costs too (one per status code; NEXT: on to the next motor, STOP: the round
 
 ROUND_SETPOINTS: Final = 0
 ROUND_PARAMS: Final = 1
+ROUND_PARAM_READ: Final = 2
 DIRECTION_FORWARD: Final = 0xE0
 """Second byte of a write to a reversible BL-Ctrl: run forward (NOT THE HARDWARE)."""
 DIRECTION_REVERSE: Final = 0xE1
@@ -161,12 +173,19 @@ class Motors:
         self._reading: bool = False
         self._tx: list[int] = []
         self._tx_pos: int = 0
-        self._rx: list[int] = [0] * TELEMETRY_BYTES
+        self._rx: list[int] = [0] * PARAM_READ_BYTES
         self._rx_pos: int = 0
+        self._rx_len: int = TELEMETRY_BYTES
         self._round_answered: int = 0
         self._param_block: list[int] = []
         self.param_result: int = -1
-        """Result of the last parameter round: -1 none yet, 0 ok, 2 not acknowledged."""
+        """Result of the last parameter round (write or read): -1 none yet, 0 ok, 2 not
+        acknowledged."""
+        self.params_read: list[int] = [0, 0, 0, 0]
+        """The last parameter read: current limit A, temperature limit C, max setpoint,
+        bitconfig, as the BL-Ctrl returned them."""
+        self.param_read_ok: bool = False
+        """The last parameter read's checksum matched."""
 
     def init(self) -> None:
         """Part of initialisation step 6: TWI bit rate and handler (the query is the main's)."""
@@ -202,8 +221,19 @@ class Motors:
         self._begin(ROUND_PARAMS, motor, motor)
         return True
 
+    def start_param_read(self, motor: int) -> bool:
+        """Start a parameter read round for one motor; False if a round is running."""
+        if self.busy:
+            return False
+        self.param_result = -1
+        self.param_read_ok = False
+        self._param_block = [0, PARAM_READ_MARKER]
+        self._begin(ROUND_PARAM_READ, motor, motor)
+        return True
+
     def _begin(self, kind: int, first: int, last: int) -> None:
         self._kind = kind
+        self._rx_len = PARAM_READ_BYTES if kind == ROUND_PARAM_READ else TELEMETRY_BYTES
         self._motor = first
         self._last_motor = last
         self._round_answered = 0
@@ -214,7 +244,7 @@ class Motors:
     def _load_motor(self) -> None:
         i = self._motor
         self._reading = False
-        if self._kind == ROUND_PARAMS:
+        if self._kind != ROUND_SETPOINTS:
             self._tx = self._param_block
         elif i == self.marker_motor:
             self._tx = [self.setpoints[i], self.marker]
@@ -282,13 +312,18 @@ class Motors:
         elif status == TW_MR_DATA_ACK:
             self._rx[self._rx_pos] = m.TWDR
             self._rx_pos += 1
-            m.TWCR = _GO_ACK if self._rx_pos < TELEMETRY_BYTES - 1 else _GO
+            m.TWCR = _GO_ACK if self._rx_pos < self._rx_len - 1 else _GO
             cost = _COST_MR_DATA_ACK
         elif status == TW_MR_DATA_NACK:
-            self._rx[self._rx_pos] = m.TWDR
-            self.current_da[i] = self._rx[0]
-            self.max_setpoint[i] = self._rx[1]
-            self.temperature_c[i] = self._rx[2]
+            rx = self._rx
+            rx[self._rx_pos] = m.TWDR
+            if self._kind == ROUND_PARAM_READ:
+                self.params_read = [rx[0], rx[1], rx[2], rx[3]]
+                self.param_read_ok = wrapu8(rx[0] + rx[1] + rx[2] + rx[3]) == rx[4]
+            else:
+                self.current_da[i] = rx[0]
+                self.max_setpoint[i] = rx[1]
+                self.temperature_c[i] = rx[2]
             self._round_answered |= 1 << i
             more = self._next_motor()
             cost = _COST_MR_DATA_NACK_NEXT + self.next_extra if more else _COST_MR_DATA_NACK_STOP

@@ -208,12 +208,26 @@ BlCtrlParams.__doc__ = """'w': BL-Ctrl parameters for motor ``motor`` (0..5), fo
 
 current_limit_a: A; temperature_limit_c: deg C; max_setpoint: 0..255; bitconfig: reserved, 0."""
 
-BlCtrlResult = {"ok": 0, "absent": 1, "nack": 2, "refused_running": 3, "invalid": 4}
+BlCtrlParamsRead = Struct("motor" / Int8ul)
+BlCtrlParamsRead.__doc__ = """'u': read back the parameters BL-Ctrl ``motor`` (0..5) holds, over TWI (answered with 'W')."""
+
+BlCtrlResult = {
+    "ok": 0,
+    "absent": 1,
+    "nack": 2,
+    "refused_running": 3,
+    "invalid": 4,
+    "mismatch": 5,
+    "checksum": 6,
+}
 
 BlCtrlParamsReply = Struct("result" / Int8ul, "params" / BlCtrlParams)
-BlCtrlParamsReply.__doc__ = (
-    f"""'W': result of a 'w' ({BlCtrlResult}) and the parameters now in effect."""
-)
+BlCtrlParamsReply.__doc__ = f"""'W': answer to a 'w' or 'u' ({BlCtrlResult}).
+
+params: the parameters read back from the BL-Ctrl after the write (or by the 'u'), so
+they are what the controller now holds; with a result other than ok or mismatch (the
+read back differs from what was written), the request's own values. checksum: the read
+back arrived with a wrong checksum."""
 
 SettingsRequest = Struct("index" / Int8ul)
 SettingsRequest.__doc__ = "'q': read settings block ``index`` (0: the active block)."
@@ -417,6 +431,7 @@ _SPECS = [
     MessageSpec("i", TO_FC, "ImuRequest", ImuRequest),
     MessageSpec("I", FROM_FC, "ImuData", ImuData),
     MessageSpec("w", TO_FC, "BlCtrlParams", BlCtrlParams),
+    MessageSpec("u", TO_FC, "BlCtrlParamsRead", BlCtrlParamsRead),
     MessageSpec("W", FROM_FC, "BlCtrlParamsReply", BlCtrlParamsReply),
     MessageSpec("q", TO_FC, "SettingsRequest", SettingsRequest),
     MessageSpec("Q", FROM_FC, "Settings", Settings),

@@ -88,7 +88,7 @@ def test_every_cost_the_firmware_charges_is_measured_or_a_named_estimate():
     # worse of two variants where the firmware does not tell them apart: beeps, round kinds)
     for name, value in vars(measured).items():
         if name.startswith("COST_ISR_") and not name.endswith(
-            ("_BEEP", "_BEEP_OVERRUN", "_PARAMS")
+            ("_BEEP", "_BEEP_OVERRUN", "_PARAMS", "_PARAM_READ")
         ):
             charged = getattr(fw_costs, name)
             assert charged == value or (isinstance(value, int) and charged >= value), name

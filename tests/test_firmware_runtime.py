@@ -277,6 +277,28 @@ def test_blctrl_parameters_are_forwarded_while_motors_off():
     assert c.wait("W").result == 4  # invalid
 
 
+def test_blctrl_parameters_are_read_back_from_the_controller_not_echoed():
+    rig, c = booted()
+    c.send("w", motor=1, current_limit_a=25, temperature_limit_c=70, max_setpoint=180, bitconfig=0)
+    ans = c.wait("W")
+    assert ans.result == 0  # written, then read back equal
+    assert rig.blctrl[1].param_reads == 1
+    assert (ans.params.current_limit_a, ans.params.max_setpoint) == (25, 180)
+    # what the 'u' answer carries comes over TWI from the BL-Ctrl: change it there
+    rig.blctrl[1].current_limit_a = 12
+    rig.blctrl[1].max_setpoint = 99
+    c.send("u", motor=1)
+    ans = c.wait("W")
+    assert ans.result == 0 and ans.params.motor == 1
+    assert (ans.params.current_limit_a, ans.params.temperature_limit_c) == (12, 70)
+    assert ans.params.max_setpoint == 99 and rig.blctrl[1].param_reads == 2
+    # the telemetry rounds go on afterwards (the limit reported is the new maximum)
+    rig.run_for(0.05)
+    assert rig.fw.motors.max_setpoint[1] == 99
+    c.send("u", motor=6)
+    assert c.wait("W").result == 4  # invalid
+
+
 # --- TWI ----------------------------------------------------------------------
 def test_blctrl_that_stops_answering_is_reported_within_two_frames():
     rig, c = booted()

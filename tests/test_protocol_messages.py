@@ -24,7 +24,7 @@ from protocol.messages import (
 
 EXPECTED_SIZES = {
     "v": 0, "V": 10, "a": 1, "A": 17, "d": 1, "D": 66, "b": 27, "E": 6, "H": 2,
-    "w": 5, "W": 6, "q": 1, "Q": 36, "s": 36, "S": 27, "t": 6, "R": 0, "f": 2, "F": 20,
+    "w": 5, "u": 1, "W": 6, "q": 1, "Q": 36, "s": 36, "S": 27, "t": 6, "R": 0, "f": 2, "F": 20,
     "i": 1, "I": 15, "n": 4, "N": 4,
 }  # fmt: skip
 
@@ -35,7 +35,7 @@ def test_every_command_of_protocol_md_is_declared_with_its_size():
 
 def test_directions_follow_the_command_table():
     to_fc = {c for (c, d) in MESSAGES if d == TO_FC}
-    assert to_fc == set("vadbwqstRfin")
+    assert to_fc == set("vadbwuqstRfin")
     assert {c for (c, d) in MESSAGES if d == FROM_FC} == set("VADEHWQSFIN")
 
 

@@ -14,6 +14,16 @@ controller currently allows (255 = no limit; lower when it limits for current or
 temperature) and the temperature in degrees C, each clipped to 0..255; further bytes
 read 0xFF.
 
+Parameter read-back (thesis 5.2.3: "get and set each of the motor controller
+parameters"): a write whose second byte is ``PARAM_READ_MARKER`` (0xC6) makes the next
+read transfer return the parameters the controller holds instead of its telemetry:
+current limit (A), temperature limit (deg C), maximum setpoint, bit configuration and
+their checksum (sum & 0xFF), ``PARAM_READ_BYTES`` bytes, then 0xFF. The request lasts
+for that one read. (The real BL-Ctrl V2 reads its configuration back through its own
+command set over TWI; this model keeps one marker byte beside the write block's
+``PARAM_MARKER`` and the same four parameters, so the layout is Hexamac's: docs/firmware.md
+"BL-Ctrl parameters".)
+
 What the motor sees (``command``; the ``on_setpoint`` wire, tracing through
 ``setpoint_observers``): the setpoint byte received (``setpoint``) clipped to the limit the
 controller reports (``limit()``: the fault ``max_command`` and the parameter block's maximum
@@ -71,6 +81,10 @@ PARAM_MARKER: Final = 0xC5
 """Second byte of a write transfer that starts a parameter block."""
 PARAM_BLOCK_BYTES: Final = 6
 """Marker, four parameters, checksum."""
+PARAM_READ_MARKER: Final = 0xC6
+"""Second byte of a write transfer that asks the next read for the parameters."""
+PARAM_READ_BYTES: Final = 5
+"""A parameter read: four parameters and their checksum."""
 DIRECTION_FORWARD: Final = 0xE0
 """Second byte of a write to a reversible controller: run forward (NOT THE HARDWARE)."""
 DIRECTION_REVERSE: Final = 0xE1
@@ -138,6 +152,8 @@ class BlCtrl:
         "max_setpoint",
         "bitconfig",
         "param_writes",
+        "param_reads",
+        "_param_read",
         "setpoint_observers",
         "reversible",
         "reverse",
@@ -172,7 +188,7 @@ class BlCtrl:
         self.writes = 0
         self.reads = 0
         self._rx_index = 0
-        self._tx: tuple[int, int, int] = (0, 255, 0)
+        self._tx: tuple[int, ...] = (0, 255, 0)
         self._tx_index = 0
         self._block: list[int] = []
         self.current_limit_a = 0
@@ -180,6 +196,9 @@ class BlCtrl:
         self.max_setpoint = 255
         self.bitconfig = 0
         self.param_writes = 0
+        self.param_reads = 0
+        """Read transfers that returned the parameters (``PARAM_READ_MARKER``)."""
+        self._param_read = False
         self.setpoint_observers: list[SetpointCallback] = []
         """Observers of setpoint writes (tracing), called after ``on_setpoint``."""
         self.reversible = False
@@ -277,8 +296,15 @@ class BlCtrl:
         if not self.answers_at(cycle):
             return False
         if read:
-            amps, celsius = self.telemetry(self.motor, cycle)
-            self._tx = (_clip_byte(amps * 10.0), self.limit(), _clip_byte(celsius))
+            if self._param_read:
+                self._param_read = False
+                p = (self.current_limit_a, self.temperature_limit_c, self.max_setpoint)
+                b = (*p, self.bitconfig)
+                self._tx = (*b, sum(b) & 0xFF)
+                self.param_reads += 1
+            else:
+                amps, celsius = self.telemetry(self.motor, cycle)
+                self._tx = (_clip_byte(amps * 10.0), self.limit(), _clip_byte(celsius))
             self._tx_index = 0
             self.reads += 1
         else:
@@ -308,6 +334,7 @@ class BlCtrl:
             return True
         if i == 1:
             self._block = [byte] if byte == PARAM_MARKER else []
+            self._param_read = byte == PARAM_READ_MARKER
             return True
         if not self._block or len(self._block) >= PARAM_BLOCK_BYTES:
             return True
@@ -327,7 +354,7 @@ class BlCtrl:
     def twi_read(self, master_ack: bool, cycle: int) -> int:
         i = self._tx_index
         self._tx_index = i + 1
-        return self._tx[i] if i < 3 else 0xFF
+        return self._tx[i] if i < len(self._tx) else 0xFF
 
     def twi_stop(self, cycle: int) -> None:
         self._rx_index = 0

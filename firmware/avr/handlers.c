@@ -293,8 +293,11 @@ void __vector_hx_timer1_capt(void)
 
 #define N_MOTORS 6u
 #define TELEMETRY_BYTES 3u
+#define PARAM_READ_BYTES 5u
+#define PARAM_READ_MARKER 0xC6u
 #define ROUND_SETPOINTS 0u
 #define ROUND_PARAMS 1u
+#define ROUND_PARAM_READ 2u
 #define TWCR_GO ((uint8_t)(_BV(TWINT) | _BV(TWEN) | _BV(TWIE)))
 #define TWCR_START ((uint8_t)(TWCR_GO | _BV(TWSTA)))
 #define TWCR_STOP ((uint8_t)(_BV(TWINT) | _BV(TWEN) | _BV(TWSTO)))
@@ -302,14 +305,16 @@ void __vector_hx_timer1_capt(void)
 
 static uint8_t setpoints[N_MOTORS];
 static volatile uint8_t setpoints_law[N_MOTORS];
-static uint8_t param_blk[7];
+static uint8_t param_blk[7], param_len = sizeof(param_blk);
 static uint8_t current_da[N_MOTORS], max_setpoint[N_MOTORS], temperature_c[N_MOTORS];
 static volatile uint8_t present, answered, missing, busy;
 static volatile uint16_t rounds, no_answer, bus_errors, skipped;
 static volatile int8_t param_result = -1;
 static uint8_t twi_kind, twi_motor, twi_last, twi_reading;
 static const uint8_t *twi_tx;
-static uint8_t twi_tx_len, twi_tx_pos, twi_rx[TELEMETRY_BYTES], twi_rx_pos, twi_round_answered;
+static uint8_t twi_tx_len, twi_tx_pos, twi_rx[PARAM_READ_BYTES], twi_rx_pos, twi_round_answered;
+static uint8_t twi_rx_len = TELEMETRY_BYTES; /* set per round: PARAM_READ_BYTES for a read */
+static uint8_t params_read[4], param_read_ok;
 
 #if HX_REVERSIBLE_ROTOR
 /*
@@ -326,9 +331,10 @@ static uint8_t marker_motor = 0xFFu, sp_marker[2];
 static void twi_load_motor(void)
 {
 	twi_reading = 0;
-	if (twi_kind == ROUND_PARAMS) {
+	if (twi_kind != ROUND_SETPOINTS) {
+		/* a parameter write (param_blk: 0, 0xC5, 4 values, checksum) or read (0, 0xC6) */
 		twi_tx = param_blk;
-		twi_tx_len = sizeof(param_blk);
+		twi_tx_len = param_len;
 	} else {
 #if HX_REVERSIBLE_ROTOR
 		if (twi_motor == marker_motor) {
@@ -403,13 +409,21 @@ void __vector_hx_twi(void)
 	case 0x50: /* data received, ACK sent */
 		twi_rx[twi_rx_pos] = HX_REG(TWDR);
 		twi_rx_pos++;
-		HX_REG(TWCR) = twi_rx_pos < TELEMETRY_BYTES - 1u ? TWCR_GO_ACK : TWCR_GO;
+		HX_REG(TWCR) = twi_rx_pos < (uint8_t)(twi_rx_len - 1u) ? TWCR_GO_ACK : TWCR_GO;
 		break;
 	case 0x58: /* data received, NACK sent: the last telemetry byte */
 		twi_rx[twi_rx_pos] = HX_REG(TWDR);
-		current_da[i] = twi_rx[0];
-		max_setpoint[i] = twi_rx[1];
-		temperature_c[i] = twi_rx[2];
+		if (twi_kind == ROUND_PARAM_READ) {
+			params_read[0] = twi_rx[0];
+			params_read[1] = twi_rx[1];
+			params_read[2] = twi_rx[2];
+			params_read[3] = twi_rx[3];
+			param_read_ok = (uint8_t)(twi_rx[0] + twi_rx[1] + twi_rx[2] + twi_rx[3]) == twi_rx[4];
+		} else {
+			current_da[i] = twi_rx[0];
+			max_setpoint[i] = twi_rx[1];
+			temperature_c[i] = twi_rx[2];
+		}
 		twi_round_answered |= (uint8_t)(1u << i);
 		twi_next_motor();
 		break;
@@ -987,6 +1001,7 @@ enum {
 	P_TWI_ARB_LOST = 75,
 	P_TWI_BUS_ERROR = 76,
 	P_TWI_MR_DATA_NACK_STOP_PARAMS = 77,
+	P_TWI_MR_DATA_NACK_STOP_PARAM_READ = 78,
 	P_T3 = 80,
 	P_T3_OVERRUN = 81,
 	P_T3_IND = 82,
@@ -1027,7 +1042,15 @@ static void twi_at(uint8_t status, uint8_t motor, uint8_t kind)
 	HX_REG(TWSR) = status;
 	twi_kind = kind;
 	twi_motor = motor;
-	twi_last = kind == ROUND_PARAMS ? motor : N_MOTORS - 1u;
+	twi_last = kind != ROUND_SETPOINTS ? motor : N_MOTORS - 1u;
+	twi_rx_len = kind == ROUND_PARAM_READ ? PARAM_READ_BYTES : TELEMETRY_BYTES;
+	if (kind == ROUND_PARAM_READ) {
+		param_blk[0] = 0;
+		param_blk[1] = PARAM_READ_MARKER;
+		param_len = 2;
+	} else {
+		param_len = sizeof(param_blk);
+	}
 	twi_load_motor();
 	busy = 1;
 	before = rounds;
@@ -1203,8 +1226,9 @@ hx_fn hx_prepare(uint8_t path, uint16_t arg)
 		twi_at(0x40, 2, ROUND_SETPOINTS);
 		return __vector_hx_twi;
 	case P_TWI_MR_DATA_ACK:
-		twi_at(0x50, 2, ROUND_SETPOINTS);
-		twi_rx_pos = (uint8_t)(arg & 1u); /* 0: ACK the next byte, 1: NACK it */
+		/* arg bit 0: the next byte is the last (NACK it); bit 1: a parameter read */
+		twi_at(0x50, 2, arg & 2u ? ROUND_PARAM_READ : ROUND_SETPOINTS);
+		twi_rx_pos = (uint8_t)((arg & 1u) * (arg & 2u ? PARAM_READ_BYTES - 2u : 1u));
 		hx_reg_TWDR = 77;
 		return __vector_hx_twi;
 	case P_TWI_MR_DATA_NACK_NEXT:
@@ -1217,6 +1241,12 @@ hx_fn hx_prepare(uint8_t path, uint16_t arg)
 		twi_at(0x58, 3, ROUND_PARAMS);
 		twi_rx_pos = 2;
 		hx_reg_TWDR = 77;
+		return __vector_hx_twi;
+	case P_TWI_MR_DATA_NACK_STOP_PARAM_READ:
+		twi_at(0x58, 3, ROUND_PARAM_READ);
+		twi_rx[0] = 30, twi_rx[1] = 80, twi_rx[2] = 200, twi_rx[3] = 0;
+		twi_rx_pos = PARAM_READ_BYTES - 1u;
+		hx_reg_TWDR = 54; /* (30 + 80 + 200 + 0) & 0xFF: the checksum */
 		return __vector_hx_twi;
 	case P_TWI_ARB_LOST:
 		twi_at(0x38, 2, ROUND_SETPOINTS);
@@ -1430,10 +1460,13 @@ uint8_t hx_check(uint8_t path, uint16_t arg)
 		return !busy && rounds == (uint16_t)(before + 1u) && hx_reg_TWCR == TWCR_STOP;
 	case P_TWI_MR_DATA_NACK_STOP_PARAMS:
 		return !busy && param_result == 0 && hx_reg_TWCR == TWCR_STOP;
+	case P_TWI_MR_DATA_NACK_STOP_PARAM_READ:
+		return !busy && param_result == 0 && param_read_ok && params_read[2] == 200 &&
+		       hx_reg_TWCR == TWCR_STOP;
 	case P_TWI_MR_SLA_ACK:
 		return hx_reg_TWCR == TWCR_GO_ACK;
 	case P_TWI_MR_DATA_ACK:
-		return twi_rx_pos == (arg & 1u) + 1u &&
+		return twi_rx_pos == (arg & 1u) * (arg & 2u ? PARAM_READ_BYTES - 2u : 1u) + 1u &&
 		       hx_reg_TWCR == ((arg & 1u) ? TWCR_GO : TWCR_GO_ACK);
 	case P_TWI_ARB_LOST:
 		return twi_tx_pos == 0 && hx_reg_TWCR == TWCR_START;
