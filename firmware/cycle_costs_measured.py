@@ -154,8 +154,8 @@ COST_STEP1_IDLE = 84
 """Step 1 with no frame: subscription lapse and motor-test checks (worst: both lapse). CPU cycles."""
 COST_STEP8_IDLE = 60
 """Step 8 sending nothing: DebugOut cadence, slot and queue checks (worst of two). CPU cycles."""
-COST_STEP4_MODES = 293
-"""Step 4: R/C check, sticks, mode machine, in-air, failsafe, battery warning, hold switch, indicator patterns, battery limit (worst of 8 situations). CPU cycles."""
+COST_STEP4_MODES = 606
+"""Step 4: R/C check, sticks, mode machine, in-air, failsafe, battery warning, hold switch, indicator patterns, battery limit, vision take-off / touchdown / fallback (worst of 16 situations). CPU cycles."""
 COST_LOAD_PERMILLE_CRITICAL = 18
 """The loop start's critical section (cli .. sei: a uint32_t). CPU cycles."""
 COST_ISR_ADC_SKIP = 18

@@ -346,7 +346,8 @@ class Modes:
         ``target_d_mm`` its position and target down, mm; ``vel_d_mm_s`` its velocity
         down, mm/s (0 without bit 1); ``pilot_throttle`` the pilot's stick 0..1000;
         ``alt_mm`` the law's altitude estimate of the last frame (up positive, mm).
-        Its cycles are not in the measured table yet (docs/vision.md).
+        Its C twin is ``vision_step`` in ``firmware/avr/handlers.c`` (step 4's measured
+        cost covers it).
         """
         t = self.timing
         if self.mode != MODE_RUNNING:

@@ -6,7 +6,7 @@ vision-commanded take-offs and two landings with the throttle stick closed all a
 On the way two kinds of vision loss: the tracker losing the map for 1 s during the
 first climb (the vision computer sends 'b' without a valid position), and the serial
 link to the FlightCtrl cut for 0.8 s in the first hover over the site (the
-FlightCtrl's stale timeout). About 28 s of emulated time.
+FlightCtrl's stale timeout). About 36 s of emulated time.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from emulator.testbed.flight import runner
-from emulator.testbed.flight.scenarios import mission_scenario
+from emulator.testbed.flight.scenarios import MISSION_LEG_S, mission_scenario
 from emulator.testbed.rig import F_CPU
 from firmware import mk_serial
 from firmware import modes as fw_modes
@@ -27,7 +27,12 @@ backend = pytest.importorskip("emulator.testbed.flight.backend")
 
 SITE = Site("A", 1.0, 0.5)
 MISSION = Mission(sites=(SITE,), repeats=2, name="two-landings", settle_s=2.0)
-SECONDS = 28.0
+TAKEOFF_S = 5.55
+"""The first vision-commanded take-off, s after reset (the motors have run for 1 s)."""
+SECONDS = TAKEOFF_S + 2 * MISSION_LEG_S
+"""Two legs at the time a mission allows per landing (the circuit's legs took 10.3-16.8 s;
+this flight's second leg took 7.1 s at main 0fc6a84 and 9.7 s after step 4's cost moved
+from 267 to 606 cycles: the budget is the scenario's, not the last run's)."""
 LINK_CUT_AFTER_S = 0.6
 LINK_CUT_FOR_S = 0.8
 """The serial link to the FlightCtrl is cut ``LINK_CUT_AFTER_S`` after the vehicle first

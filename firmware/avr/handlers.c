@@ -13,7 +13,7 @@
  *   TIMER3_COMPA  firmware/main.py     Firmware.isr_128hz (+ indicators.update)
  *   step 2        firmware/rc.py       Rc.process
  *   step 3        firmware/main.py     main_program step 3 (Adc.scaled_sums, neutrals, battery)
- *   step 4        firmware/modes.py    Modes.step (+ the rest of step 4 in main.py)
+ *   step 4        firmware/modes.py    Modes.step, Modes.vision_step (+ the rest of step 4 in main.py)
  *   step 7        firmware/main.py     Firmware._twi_step (+ Motors.start_setpoints)
  *   load permille firmware/main.py     main_program, start of the loop
  *   accounting    firmware/main.py     main_program, end of the loop
@@ -649,6 +649,16 @@ void hx_step7(void)
 #define LOW_BATTERY_MS 1000u
 #define LOW_BATTERY_HYST_MV_PER_CELL 100u
 #define BATTERY_LIMIT_MV_PER_CELL 3300u
+#define B_TAKEOFF 0x10u
+#define B_LAND 0x20u
+#define TOUCHDOWN_DEPTH_MM 150
+#define TOUCHDOWN_SPEED_MM_S 250
+#define TOUCHDOWN_MS 300u
+#define FALLBACK_LAND_MS 5000u
+#define FALLBACK_TOUCHDOWN_MS 1500u
+#define FALLBACK_STALL_MM 100
+#define LIMIT_SINK_MM_PER_MS_SHIFT 2u
+#define VISION_STALE_MS 500u
 #define CMD_NONE 0u
 #define CMD_START 1u
 #define CMD_STOP 2u
@@ -675,6 +685,20 @@ static uint16_t cmd_since, mode_since, air_since, ground_since, failsafe_since, 
 static uint8_t batt_low_pending;
 static uint8_t battery_limit, limit_landed, blim_pending;
 static uint16_t blim_since, limit_start_refused;
+/* vision flight (firmware/modes.py Modes.vision_step) and the battery limit's descent */
+static uint8_t vision_air, vision_landed, vision_fallback, fallback_sinking, pilot_low;
+static uint16_t td_since, lost_since, fb_since, touchdowns;
+static int16_t fb_alt;
+static uint8_t blim_tracking, blim_d_valid, blim_windows;
+static uint16_t blim_target_since, blim_win_since;
+static int16_t blim_win_alt;
+static int32_t blim_d_mm;
+/* the vision estimate step 4 reads (firmware/main.py Firmware.vision, vision_ms) and the
+ * law's altitude estimate of the last frame (law_out.alt_mm) */
+static uint8_t vis_have, vis_flags;
+static int32_t vis_pos_d, vis_target_d;
+static int16_t vis_vel_d, law_alt_mm;
+static uint16_t vis_ms;
 static uint16_t transitions;
 static uint8_t position_hold, position_hold_queued;
 static uint8_t eeprom_defaults, pressure_ok = 1, calibration_fault;
@@ -759,13 +783,13 @@ static void modes_step(uint8_t rc_ok, int16_t throttle, int16_t yaw)
 		air_since = now;
 		ground_since = now;
 	} else {
-		if (throttle <= IN_AIR_THROTTLE || !rc_ok || limit_landed)
+		if (throttle <= IN_AIR_THROTTLE || !rc_ok || vision_landed || limit_landed)
 			air_since = now;
 		if (throttle >= ON_GROUND_THROTTLE || !rc_ok)
 			ground_since = now;
 		if (!in_air && (uint16_t)(now - air_since) >= IN_AIR_MS)
 			in_air = 1;
-		else if (in_air && (uint16_t)(now - ground_since) >= ON_GROUND_MS)
+		else if (in_air && !vision_air && (uint16_t)(now - ground_since) >= ON_GROUND_MS)
 			in_air = 0;
 	}
 	mode_throttle = rc_ok ? throttle : 0;
@@ -813,6 +837,108 @@ static void modes_step(uint8_t rc_ok, int16_t throttle, int16_t yaw)
 	}
 }
 
+static void limit_descent(uint8_t valid, int32_t pos_d_mm, int16_t alt_mm)
+{
+	uint16_t now = ms;
+	if (!blim_tracking) {
+		blim_tracking = 1;
+		blim_d_valid = 0;
+		blim_win_since = now;
+		blim_win_alt = alt_mm;
+		blim_windows = 0;
+	}
+	if (valid && !blim_d_valid) {
+		blim_d_valid = 1;
+		blim_d_mm = pos_d_mm;
+		blim_target_since = now;
+	} else if (blim_d_valid) {
+		uint16_t steps = (uint16_t)(now - blim_target_since) >> LIMIT_SINK_MM_PER_MS_SHIFT;
+		blim_d_mm += steps;
+		blim_target_since += (uint16_t)(steps << LIMIT_SINK_MM_PER_MS_SHIFT);
+	}
+	if ((uint16_t)(now - blim_win_since) >= FALLBACK_TOUCHDOWN_MS) {
+		uint8_t stalled = (int32_t)blim_win_alt - alt_mm < FALLBACK_STALL_MM;
+		if (blim_windows < 2)
+			blim_windows++;
+		blim_win_since = now;
+		blim_win_alt = alt_mm;
+		if (stalled && blim_windows >= 2) {
+			limit_landed = 1;
+			in_air = 0;
+			vision_air = vision_fallback = fallback_sinking = 0;
+			air_since = now;
+			ground_since = now;
+		}
+	}
+}
+
+static void vision_step(uint8_t valid, uint8_t flags, int32_t pos_d_mm, int32_t target_d_mm,
+			int16_t vel_d_mm_s, int16_t pilot_throttle, int16_t alt_mm)
+{
+	uint16_t now = ms;
+	if (mode != MODE_RUNNING) {
+		vision_air = vision_landed = vision_fallback = 0;
+		fallback_sinking = pilot_low = 0;
+		blim_tracking = 0;
+		td_since = now;
+		lost_since = now;
+		return;
+	}
+	if (vision_air && !in_air) /* the failsafe ended the flight */
+		vision_air = 0;
+	if (battery_limit && !limit_landed)
+		limit_descent(valid, pos_d_mm, alt_mm);
+	if (valid && (flags & B_TAKEOFF) && !(flags & B_LAND) && !in_air && !battery_limit) {
+		in_air = 1; /* aggressive take-off: airborne from this frame */
+		vision_air = 1;
+		vision_landed = 0;
+		td_since = now;
+	}
+	if (vision_landed) { /* the pilot takes over: throttle down, then up */
+		if (pilot_throttle < ON_GROUND_THROTTLE)
+			pilot_low = 1;
+		else if (pilot_low && pilot_throttle > IN_AIR_THROTTLE && !battery_limit)
+			vision_landed = 0;
+	}
+	uint8_t fallback = vision_air && !valid;
+	if (!fallback) {
+		lost_since = now;
+		fallback_sinking = 0;
+	} else if (!fallback_sinking &&
+		   ((uint16_t)(now - lost_since) >= FALLBACK_LAND_MS || battery_limit)) {
+		fallback_sinking = 1;
+		fb_since = now;
+		fb_alt = alt_mm;
+	}
+	vision_fallback = fallback;
+	uint8_t touchdown = 0;
+	if (valid) {
+		uint8_t stalled = vision_air && (flags & B_LAND) &&
+				  target_d_mm - pos_d_mm >= TOUCHDOWN_DEPTH_MM &&
+				  vel_d_mm_s > -TOUCHDOWN_SPEED_MM_S && vel_d_mm_s < TOUCHDOWN_SPEED_MM_S;
+		if (!stalled)
+			td_since = now;
+		else if ((uint16_t)(now - td_since) >= TOUCHDOWN_MS)
+			touchdown = 1;
+	} else {
+		td_since = now;
+		if (fallback_sinking && (uint16_t)(now - fb_since) >= FALLBACK_TOUCHDOWN_MS) {
+			touchdown = (int32_t)fb_alt - alt_mm < FALLBACK_STALL_MM;
+			fb_since = now;
+			fb_alt = alt_mm;
+		}
+	}
+	if (touchdown) {
+		in_air = 0;
+		vision_air = vision_fallback = fallback_sinking = 0;
+		vision_landed = 1;
+		pilot_low = 0;
+		touchdowns++;
+		air_since = now;
+		ground_since = now;
+	}
+}
+
 static void update_indicators(void)
 {
 	if (mode == MODE_CALIBRATING)
@@ -840,6 +966,9 @@ void hx_step4(void)
 	int16_t throttle = rc_ok ? (int16_t)((rc_stick(st_ch_throttle) + STICK_MAX) >> 1) : 0;
 	int16_t yaw = rc_ok ? rc_stick(st_ch_yaw) : 0;
 	modes_step(rc_ok, throttle, yaw);
+	uint8_t valid = vis_have && (uint16_t)(ms - vis_ms) < VISION_STALE_MS && (vis_flags & 1u);
+	vision_step(valid, valid ? vis_flags : 0, valid ? vis_pos_d : 0, valid ? vis_target_d : 0,
+		    valid && (vis_flags & 2u) ? vis_vel_d : 0, throttle, law_alt_mm);
 	uint8_t hold = rc_ok && rc_stick(st_ch_pos_hold) > POS_HOLD_THRESHOLD;
 	if (hold != position_hold) {
 		position_hold = hold;
@@ -1322,31 +1451,62 @@ hx_fn hx_prepare(uint8_t path, uint16_t arg)
 		n_answers = 0;
 		return hx_step8_idle;
 	case P_STEP4: {
-		/* arg: bits 0-2 the scene (below), bits 3-15 a time offset */
-		uint8_t scene = (uint8_t)(arg & 7u);
-		uint16_t t = (uint16_t)(arg >> 3);
+		/* arg: bits 0-3 the scene (below), bits 4-15 a time offset */
+		uint8_t scene = (uint8_t)(arg & 15u);
+		uint16_t t = (uint16_t)(arg >> 4);
 		ms = (uint16_t)(30000u + t);
 		rc_have_frame = scene != 3u && scene != 4u; /* 3, 4: R/C lost */
 		rc_last_frame_ms = ms;
 		memset(rc_channels, 0, sizeof(rc_channels));
-		rc_channels[st_ch_throttle] = scene == 0 ? -1000 : 400; /* throttle 0 or 700 */
-		rc_channels[st_ch_yaw] = scene == 0 ? -1000 : 0;        /* start command */
+		/* throttle 0 (0: the start command, 8: on the ground for the take-off) or 700 */
+		rc_channels[st_ch_throttle] = scene == 0 || scene == 8u ? -1000 : 400;
+		rc_channels[st_ch_yaw] = scene == 0 ? -1000 : 0; /* start command */
 		rc_channels[st_ch_pos_hold] = (int16_t)(t & 1u ? 1000 : -1000);
 		m_cmd = scene == 0 ? CMD_START : CMD_NONE;
 		cmd_since = (uint16_t)(ms - 2000u); /* held long enough */
 		mode = scene == 0 ? MODE_INHIBITED : scene == 5 ? MODE_STOPPING : MODE_RUNNING;
 		mode_since = (uint16_t)(ms - 3000u);
-		in_air = scene != 0 && scene != 5;
+		in_air = scene != 0 && scene != 5 && scene != 8u && scene != 14u;
 		air_since = ground_since = (uint16_t)(ms - 2500u);
+		if (scene == 8u)
+			air_since = ms; /* the throttle has not lifted it */
 		failsafe = scene == 4u;
 		failsafe_since = (uint16_t)(ms - (scene == 4u ? 25000u : 0u));
 		/* 2, 6, 7: below the warning and the limit (3 x 4,000 mV) */
-		battery_mv = scene == 2u || scene >= 6u ? 12000u : 16000u;
-		batt_low_pending = scene >= 6u;
+		battery_mv = scene == 2u || scene == 6u || scene == 7u ? 12000u : 16000u;
+		batt_low_pending = scene == 6u || scene == 7u;
 		batt_since = (uint16_t)(ms - 1500u);
-		battery_limit = limit_landed = 0;
+		battery_limit = scene == 12u || scene == 13u;
+		limit_landed = 0;
 		blim_pending = scene == 7u;
 		blim_since = (uint16_t)(ms - 1500u);
+		/* vision flight: 8 take-off, 9 touchdown, 10 fallback starts sinking, 11 fallback
+		 * touchdown, 12 battery-limit descent under vision, 13 battery-limit touchdown
+		 * without vision, 14 pilot takes over after a touchdown, 15 vision hover */
+		vis_have = scene == 8u || scene == 9u || scene == 12u || scene == 15u;
+		vis_ms = (uint16_t)(ms - 10u);
+		vis_flags = scene == 8u ? (uint8_t)(1u | B_TAKEOFF) : scene == 9u ? (uint8_t)(3u | B_LAND) : 3u;
+		vis_pos_d = -1000;
+		vis_target_d = scene == 9u ? -700 : -1000;
+		vis_vel_d = 0;
+		law_alt_mm = 1000;
+		vision_air = scene >= 9u && scene != 13u && scene != 14u;
+		vision_landed = scene == 14u;
+		pilot_low = scene == 14u;
+		vision_fallback = 0;
+		fallback_sinking = scene == 11u;
+		td_since = (uint16_t)(ms - 400u);
+		lost_since = (uint16_t)(ms - 6000u);
+		fb_since = (uint16_t)(ms - 2000u);
+		fb_alt = 1050; /* fell 50 mm in the window: stalled */
+		touchdowns = 0;
+		blim_tracking = scene == 12u || scene == 13u;
+		blim_d_valid = scene == 12u;
+		blim_d_mm = -1000;
+		blim_target_since = (uint16_t)(ms - 100u);
+		blim_win_since = (uint16_t)(ms - 2000u);
+		blim_win_alt = 1050;
+		blim_windows = scene == 13u ? 1u : 0u;
 		before = transitions;
 		return hx_step4;
 	}
@@ -1507,7 +1667,7 @@ uint8_t hx_check(uint8_t path, uint16_t arg)
 		return arg ? !debug_pending && debug_deadline == 20005u
 			   : debug_pending && debug_deadline == 20005u;
 	case P_STEP4:
-		switch (arg & 7u) {
+		switch (arg & 15u) {
 		case 0: /* inhibited, start command held: starting */
 			return mode == MODE_STARTING && transitions == (uint16_t)(before + 1u);
 		case 1: /* running in the air, nothing to do */
@@ -1525,6 +1685,22 @@ uint8_t hx_check(uint8_t path, uint16_t arg)
 			       !battery_limit;
 		case 7: /* in the air below the limit for a second: the limit latched */
 			return low_battery && battery_limit && in_air;
+		case 8: /* a 'b' take-off on the ground: airborne by vision */
+			return in_air && vision_air;
+		case 9: /* a stalled descent under a land request for 300 ms: touchdown */
+			return vision_landed && !in_air && !vision_air && touchdowns == 1u;
+		case 10: /* vision lost for 5 s in vision flight: the fallback sinks */
+			return vision_fallback && fallback_sinking && in_air;
+		case 11: /* the fallback's altitude stalled: touchdown */
+			return vision_landed && !in_air && touchdowns == 1u;
+		case 12: /* battery limit under vision: the target sank 25 mm in 100 ms */
+			return battery_limit && blim_d_mm == -975 && blim_windows == 1u && !limit_landed;
+		case 13: /* battery limit without vision, a second stalled window: landed */
+			return limit_landed && !in_air;
+		case 14: /* landed by vision, the pilot's throttle up again: takes over */
+			return !vision_landed;
+		case 15: /* vision hover: nothing changes */
+			return vision_air && in_air && !vision_landed && !vision_fallback;
 		default:
 			return 0;
 		}

@@ -98,7 +98,7 @@ PATHS: tuple[tuple[str, int, Sequence[int]], ...] = (
     ("STEP3_CRITICAL", 130, _ONE),
     ("STEP1_IDLE", 150, (0, 1)),
     ("STEP8_IDLE", 160, (0, 1)),
-    ("STEP4_MODES", 140, tuple(scene | t << 3 for scene in range(8) for t in (0, 1, 777, 4095))),
+    ("STEP4_MODES", 140, tuple(scene | t << 4 for scene in range(16) for t in (0, 1, 777, 4095))),
     ("LOAD_PERMILLE_CRITICAL", 131, _ONE),
 )
 """Every measured path. TIMER3's argument is its handler-load input (``isr_cycles`` / 4,
@@ -216,7 +216,8 @@ DOCS: dict[str, str] = {
     "COST_STEP_ACCOUNTING": "End of the loop: loop time in us, its maximum, loop count.",
     "COST_STEP4_MODES": (
         "Step 4: R/C check, sticks, mode machine, in-air, failsafe, battery warning, hold switch, "
-        "indicator patterns, battery limit (worst of 8 situations)."
+        "indicator patterns, battery limit, vision take-off / touchdown / fallback (worst of 16 "
+        "situations)."
     ),
     "COST_STEP1_IDLE": (
         "Step 1 with no frame: subscription lapse and motor-test checks (worst: both lapse)."
