@@ -35,6 +35,10 @@ TG: Final = 8192
 """T gamma, Q14 -> Q16 (real factor 0.25)"""
 TG_SHIFT: Final = 15
 """shift of TG"""
+GAMMA_Q8_TG_SHIFT: Final = 11
+"""gamma (1/s Q8) / 2**this = 4 T gamma, the TG of the settings' gamma (shift before normalising)."""
+TABLE_MANT_MAX: Final = 16383
+"""Largest mantissa of the table's TG and INV_EPS (as the generated ones, 14 bits)."""
 PRED_W: Final = 1041
 """sum_i E2[0][i] r_i (RU) -> Q12 (real factor 0.508148676)"""
 PRED_W_SHIFT: Final = 11

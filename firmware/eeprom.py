@@ -25,11 +25,14 @@ kept, the adaptive fields and ``law`` take the build's factory values, a log lin
 (``settings v1 migrated to v2 ...``) and the version-2 image is written back.
 Any other version is refused with its number in the warning (factory defaults).
 
-The adaptive law's gains, eps, clamps and abandonment threshold are compiled into
-``firmware/law/adaptive.py`` (``firmware/adaptive_constants.py``), and the LQG law's
-stick scaling into ``firmware/law_constants.py``; a block is accepted only with exactly
-those values (:data:`ADAPTIVE_COMPILED`, :data:`LAW_COMPILED`), so no setting claims a
-behaviour the firmware does not have (docs/control.md, "Settings").
+The adaptive law's gamma, eps, clamps and abandonment threshold are live: the unit
+reads them from a RAM table converted from the block when settings are applied
+(``firmware.law.adaptive.adaptive_table``); their factory values are
+:data:`ADAPTIVE_FACTORY`, and :func:`validate` adds the cross-field rules that keep the
+law meaningful. The LQG law's stick scaling is compiled into
+``firmware/law_constants.py``; a block is accepted only with exactly those values
+(:data:`LAW_COMPILED`), so no setting claims a behaviour the firmware does not have
+(docs/control.md, "Settings").
 
 A byte write takes 3.4 ms of EEPROM time. Writing a whole block at once
 would stall the 128 Hz loop for ~90 ms, so writes are queued and the main
@@ -71,7 +74,7 @@ ADAPTIVE_FIELDS: tuple[str, ...] = tuple(
 )
 CH_NONE = 255
 """``ch_adaptive``: no adaptation switch on the receiver."""
-ADAPTIVE_COMPILED: dict[str, int] = {
+ADAPTIVE_FACTORY: dict[str, int] = {
     # gamma = TG / 2**TG_SHIFT / 4 (Q14 -> Q16) x FRAME_HZ / ADAPT_PERIOD (3.41 runs once
     # per ADAPT_PERIOD frames, so TG is T gamma of that period), in 1/s Q8
     "ada_gamma_q8": (A.TG * LC.FRAME_HZ * 256) // (A.ADAPT_PERIOD << (A.TG_SHIFT + 2)),
@@ -80,7 +83,10 @@ ADAPTIVE_COMPILED: dict[str, int] = {
     "ada_lambda_max_q14": A.LAMBDA_MAX_Q16 >> 2,
     "ada_abandon_q14": A.ABANDON_Q14,
 }
-"""The values the adaptive unit is compiled with; the only ones a block may carry today."""
+"""The factory adaptive settings: the design's constants (``AdaptiveParams``, generated into
+``firmware/adaptive_constants.py``) in the settings' units; ``SETTINGS_DEFAULTS`` carries
+them, and ``firmware.law.adaptive.adaptive_table`` turns them back into exactly those
+constants (tests/test_ftc_wiring.py)."""
 
 
 def _full_stick_cdeg(factor_q12: int, shift: int) -> int:
@@ -98,7 +104,7 @@ LAW_COMPILED: dict[str, int] = {
 }
 """The stick scaling the law is compiled with (``firmware/law_constants.py``: full stick
 commands ``ANGLE_CMD_MAX_RAD`` and ``YAW_RATE_CMD_MAX_RAD_S`` of ``firmware/design/gains.py``);
-the only values a block may carry, like :data:`ADAPTIVE_COMPILED`. (Before, the block
+the only values a block may carry. (Before, the block
 carried 25 deg and 90 deg/s that the law never read: it flew 22.91 deg and 85.94 deg/s.)"""
 CONTROLLER_BASELINE = 0
 CONTROLLER_ADAPTIVE = 1
@@ -172,10 +178,40 @@ def validate(values: dict[str, int]) -> tuple[int, str]:
         return SETTINGS_FIELDS.index("ch_adaptive"), "channel 0..15 or 255"
     if ch != CH_NONE and ch in used:
         return SETTINGS_FIELDS.index("ch_adaptive"), "channel used twice"
-    for name, v in (*LAW_COMPILED.items(), *ADAPTIVE_COMPILED.items()):
+    rule = _adaptive_rule(values)
+    if rule is not None:
+        return SETTINGS_FIELDS.index(rule[0]), rule[1]
+    for name, v in LAW_COMPILED.items():
         if values[name] != v:
             return SETTINGS_FIELDS.index(name), f"fixed by build: {v}"
     return FIELD_NONE, ""
+
+
+def _adaptive_rule(values: dict[str, int]) -> tuple[str, str] | None:
+    """The adaptive settings' cross-field rules (each field is within its limits already):
+    ``(field, reason)`` of the first one broken, else None.
+
+    * ``ada_lambda_min_q14 < ada_lambda_max_q14``: equal clamps (both 1, the only equal
+      pair the limits leave) would hold every estimate at 1, adaptation in name only;
+    * ``ada_abandon_q14 > ada_lambda_min_q14``: an estimate never goes below the lower
+      clamp, so with the threshold at or below it no rotor could ever be abandoned and a
+      lost rotor would keep its column of 3.42, scaled by 1 / lambda_min;
+    * ``ada_abandon_q14 < ada_lambda_max_q14``: at or above the upper clamp every rotor
+      would always be abandoned (singular mixer). (The limits already keep the reset
+      value 1 inside the clamps.)
+    """
+    lo, hi, ab = (
+        values["ada_lambda_min_q14"],
+        values["ada_lambda_max_q14"],
+        values["ada_abandon_q14"],
+    )
+    if lo >= hi:
+        return "ada_lambda_min_q14", "lambda min not below max"
+    if ab <= lo:
+        return "ada_abandon_q14", "abandon not above min"
+    if ab >= hi:
+        return "ada_abandon_q14", "abandon not below max"
+    return None
 
 
 def parse_block(data: bytes) -> dict[str, int]:

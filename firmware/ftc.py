@@ -43,11 +43,12 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-from firmware.law.adaptive import adaptive_reset, adaptive_step
+from firmware.law.adaptive import adaptive_reset, adaptive_step, adaptive_table, factory_table
 from firmware.law.adaptive_structs import (
     AdaptiveInputs,
     AdaptiveOutputs,
     AdaptiveState,
+    AdaptiveTable,
     FtcInputs,
     FtcState,
 )
@@ -81,6 +82,9 @@ class Ftc:
         """The build option ``BuildOptions.reversible_rotor`` (NOT THE HARDWARE): the rotor
         1..6 whose BL-Ctrl takes the direction marker, 0 none (``firmware.law.ftc``)."""
         self.state = adaptive_reset()
+        self.table: AdaptiveTable = factory_table()
+        """The unit's RAM parameter table (gamma, eps, clamps, abandonment), set from the
+        settings by :meth:`apply_settings`; the factory one until then."""
         self.out: AdaptiveOutputs | None = None
         """The last frame's outputs (None before the first frame)."""
         self.inputs: AdaptiveInputs | None = None
@@ -122,8 +126,18 @@ class Ftc:
         return [fs.rate_p_q12, fs.rate_q_q12, fs.rate_r_q12]
 
     def apply_settings(self, st: Any) -> None:
-        """Power-up and accepted 's': the serial switch takes the setting ``ada_enable``."""
+        """Power-up and accepted 's' (motors stopped): the serial switch takes the setting
+        ``ada_enable``, and the unit's parameter table is converted from the settings'
+        ``ada_gamma_q8``, ``ada_eps_ru``, ``ada_lambda_min_q14``, ``ada_lambda_max_q14``,
+        ``ada_abandon_q14`` (``firmware.law.adaptive.adaptive_table``; not in the frame)."""
         self.serial_on = st.ada_enable != 0
+        self.table = adaptive_table(
+            st.ada_gamma_q8,
+            st.ada_eps_ru,
+            st.ada_lambda_min_q14,
+            st.ada_lambda_max_q14,
+            st.ada_abandon_q14,
+        )
 
     def rc_switch(self, st: Any, rc_ok: bool, stick: int) -> None:
         """Follow the R/C switch (``stick`` of channel ``ch_adaptive``); held while R/C is lost.
@@ -186,7 +200,7 @@ class Ftc:
         fs = self.fs
         # this frame's signed command of the reversible rotor, decided by the last publish
         self.reverse = (fs.rev_rotor, fs.rev_sp, fs.rev_dir) if fs.rev_sp else None
-        out, self.state = adaptive_step(inp, self.state)
+        out, self.state = adaptive_step(inp, self.state, self.table)
         self.inputs = inp
         self.out = out
         new_ls, self.fs = ftc_publish(out, law_state, fs)

@@ -50,6 +50,50 @@ def ci_report(avr) -> ae.Report:
     return rep
 
 
+@pytest.fixture(scope="module")
+def other_settings_report(avr) -> ae.Report:
+    """Every named non-default settings set and two seeded ones, 1,000 random vectors
+    each plus the branch search and the scripted flights, the table set on the AVR."""
+    rep = ae.Report()
+    for settings in {**ae.NAMED_SETS, **ae.seeded_sets(2, seed=7)}.values():
+        ae.compare(avr, ae.cases_for(settings, 1_000, seed=3), rep)
+    return rep
+
+
+def test_non_default_adaptive_settings_match_bit_for_bit(other_settings_report):
+    """gamma at both limits, eps 1 and 32767 RU, narrow and wide clamps, high thresholds:
+    the AVR converts the settings into the same table and then computes the same bits."""
+    rep = other_settings_report
+    assert rep.tables == len(ae.NAMED_SETS) + 2
+    assert rep.vectors > 8 * (1_000 + 2_000)
+    assert rep.mismatches == [], "\n".join(rep.mismatches[:10])
+    every = law_adaptive.AFLAG_ADAPTED | law_adaptive.AFLAG_CLAMP | law_adaptive.AFLAG_PUBLISHED
+    assert rep.flags_seen & every == every
+
+
+def test_the_avr_adapts_with_the_table_it_was_sent(avr):
+    """'p' is live: one 3.41 frame (slot 1, gate open, a rotor's deficit) on the AVR gives
+    the Python's step for the table sent, and that step differs from the factory's."""
+    st = ae.adaptive_reset()
+    st.frame = 1
+    st.he_k, st.he_uk, st.he_un = 2, -900, 150
+    for i in range(6):
+        setattr(st, f"ulag_{i + 1}", ae.W2_HOVER_Q4 >> 9)  # the rotors at hover speed (RU)
+    inp = ae._hover()
+    steps = {}
+    gamma4 = (1024, 659, 0, 24576, 1638)
+    for name, settings in (("factory", ae.FACTORY_SETTINGS), ("gamma 4/s", gamma4)):
+        ae.set_table(avr, settings, ae.Report())
+        raw = avr.call("A", inp.to_bytes() + st.to_bytes())
+        out, new = ae.adaptive_step(inp, st, ae.adaptive_table(*settings))
+        assert raw[:-4] == out.to_bytes() + new.to_bytes(), name
+        assert out.flags & law_adaptive.AFLAG_ADAPTED
+        steps[name] = new.lam_q16_3 - st.lam_q16_3
+    assert steps["factory"] < 0
+    assert abs(steps["gamma 4/s"] - 2 * steps["factory"]) <= 1  # gamma doubled, step doubled
+    ae.set_table(avr, ae.FACTORY_SETTINGS, ae.Report())
+
+
 def test_random_branch_and_scripted_vectors_match_bit_for_bit(ci_report):
     assert ci_report.vectors > 20_000
     assert ci_report.mismatches == [], "\n".join(ci_report.mismatches[:10])

@@ -24,6 +24,7 @@ from firmware.law.adaptive import (
     AdaptiveState,
     adaptive_reset,
     adaptive_step,
+    factory_table,
     project_q10,
 )
 from plant.params import HEXA_XL, hover_rotor_speed_rad_s, static_rotor_coefficients
@@ -114,7 +115,7 @@ def _mixer_of(lam: np.ndarray, *, want_flags: bool = False):
     inp = AdaptiveInputs(armed=1, in_air=0, enabled=1)
     flags = 0
     for _ in range(A.MIXER_PERIOD):
-        out, st = adaptive_step(inp, st)
+        out, st = adaptive_step(inp, st, factory_table())
         flags |= out.flags
     assert flags & AFLAG_PUBLISHED
     mix = np.array([getattr(out, n) for n in MIX], dtype=float).reshape(6, 4)
@@ -217,7 +218,7 @@ def _fly(lam_true, frames: int, u_w2: np.ndarray, *, in_air: int = 1, enabled: i
             *[int(round(v * 16)) for v in u_w2],
             armed=1, in_air=in_air, enabled=enabled, saturated=saturated,
         )  # fmt: skip
-        out, st = adaptive_step(inp, st)
+        out, st = adaptive_step(inp, st, factory_table())
         lagged = lagged + a * (u_w2 - lagged)
         outs.append(out)
     return outs, st
@@ -319,7 +320,7 @@ def test_the_motor_lag_settles_within_3_ru_of_a_constant_command():
 def test_disarm_resets_every_estimate_and_the_nominal_mixer():
     _, st = _fly(lambda f: np.array([0.0, 1, 1, 1, 1, 1]), 1500, np.full(6, W2_HOVER))
     assert st.lam_q16_1 < 0.1 * 65536 and st.abandoned == 1
-    out, st2 = adaptive_step(AdaptiveInputs(armed=0), st)
+    out, st2 = adaptive_step(AdaptiveInputs(armed=0), st, factory_table())
     assert st2 == adaptive_reset()
     assert [getattr(out, n) for n in MIX] == list(LC.MIXERS[:24])
     assert out.lam_q14_1 == 16384 and out.abandoned == 0

@@ -51,7 +51,9 @@ def test_random_edge_publish_and_scripted_vectors_match_bit_for_bit(ci_report):
     assert v["frame"] > 7_000 and v["frame reversible"] > 200
     assert v["publish"] + v["publish reversible"] == 1 + 300 + 48
     assert v["publish reversible"] > 20
-    assert v["pipeline"] == 1_536  # three scripted flights, one with a reversible rotor
+    # four scripted flights: serial on, off, on with non-default adaptive settings, and
+    # one with a reversible rotor
+    assert v["pipeline"] == 2_048
     assert ci_report.mismatches == [], ci_report.first_detail
 
 

@@ -11,10 +11,18 @@ import pytest
 
 from emulator.testbed.cli import main as fcemu_main
 from emulator.testbed.rig import Rig
+from firmware import adaptive_constants as A
 from firmware import eeprom
 from firmware import law_constants as LC
 from firmware.ftc import STATE_ENABLED, STATE_RC_ON, STATE_SERIAL_ON, Ftc
-from firmware.law.adaptive import AFLAG_ADAPTED, adaptive_reset, adaptive_step
+from firmware.law.adaptive import (
+    AFLAG_ADAPTED,
+    AdaptiveTable,
+    adaptive_reset,
+    adaptive_step,
+    adaptive_table,
+    factory_table,
+)
 from firmware.law.ftc import ftc_frame, ftc_publish, ftc_reset
 from firmware.law.step import MIX_FIELDS, law_reset
 from firmware.law.structs import LawOutputs
@@ -120,7 +128,7 @@ def test_ftc_step_is_the_pure_glue_around_the_unit():
         assert (fs0, ada0, ls0) == (fs, ada_st, st)
         assert (inp.ch_adaptive, inp.rc_ok, inp.stick) == (5, int(n % 7 != 0), 480 + n)
         ada_in, fs = ftc_frame(inp, fs)
-        out, ada_st = adaptive_step(ada_in, ada_st)
+        out, ada_st = adaptive_step(ada_in, ada_st, ftc.table)
         want, fs = ftc_publish(out, st, fs)
         assert (ftc.inputs, ftc.out, ftc.fs, ftc.state) == (ada_in, out, fs, ada_st)
         assert new == want
@@ -131,19 +139,105 @@ def test_ftc_step_is_the_pure_glue_around_the_unit():
 # --- settings v2 -----------------------------------------------------------------------
 
 
-def test_compiled_adaptive_values_are_the_factory_settings():
-    for name, v in (*eeprom.ADAPTIVE_COMPILED.items(), *eeprom.LAW_COMPILED.items()):
+def test_the_design_adaptive_values_are_the_factory_settings():
+    for name, v in (*eeprom.ADAPTIVE_FACTORY.items(), *eeprom.LAW_COMPILED.items()):
         assert SETTINGS_DEFAULTS[name] == v, name
     assert eeprom.validate(eeprom.defaults().as_dict()) == (eeprom.FIELD_NONE, "")
-    assert eeprom.ADAPTIVE_COMPILED["ada_gamma_q8"] == 2 * 256  # thesis 7.2.1: gamma = 2
+    assert eeprom.ADAPTIVE_FACTORY["ada_gamma_q8"] == 2 * 256  # thesis 7.2.1: gamma = 2
+
+
+def _table_of(values: dict) -> AdaptiveTable:
+    return adaptive_table(*(values[n] for n in ADAPTIVE_TABLE_FIELDS))
+
+
+ADAPTIVE_TABLE_FIELDS = (
+    "ada_gamma_q8",
+    "ada_eps_ru",
+    "ada_lambda_min_q14",
+    "ada_lambda_max_q14",
+    "ada_abandon_q14",
+)
+
+
+def test_the_factory_settings_give_exactly_the_generated_constants():
+    """The live table of the factory settings is what the unit read as constants before."""
+    tab = _table_of(SETTINGS_DEFAULTS)
+    assert tab == factory_table()
+    assert (tab.tg, tab.tg_shift, tab.eps_ru, tab.inv_eps_q14, tab.inv_eps_shift) == (
+        A.TG,
+        A.TG_SHIFT,
+        A.EPS_RU,
+        A.INV_EPS_Q14,
+        A.INV_EPS_Q14_SHIFT,
+    )
+    assert (tab.lambda_min_q16, tab.lambda_max_q16, tab.abandon_q14) == (
+        A.LAMBDA_MIN_Q16,
+        A.LAMBDA_MAX_Q16,
+        A.ABANDON_Q14,
+    )
+
+
+@pytest.mark.parametrize("gamma_q8", [1, 3, 128, 256, 511, 512, 513, 1000, 2048, 4095, 4096])
+def test_the_table_gamma_is_the_generators_normal_form_exactly(gamma_q8):
+    """tg / 2**tg_shift = 4 T gamma exactly, with the mantissa the generator's qk_bounded picks."""
+    from firmware.design.adaptive_constants import qk_bounded
+
+    tab = adaptive_table(gamma_q8, 659, 0, 24576, 1638)
+    assert tab.tg * 2**A.GAMMA_Q8_TG_SHIFT == gamma_q8 * 2**tab.tg_shift
+    four_t_gamma = 4 * (A.ADAPT_PERIOD / LC.FRAME_HZ) * gamma_q8 / 256
+    assert (tab.tg, tab.tg_shift) == qk_bounded(four_t_gamma, 16383)
+
+
+@pytest.mark.parametrize("eps_ru", [1, 2, 3, 7, 100, 658, 659, 660, 1000, 4095, 16384, 32767])
+def test_the_table_reciprocal_of_eps_is_the_generators_rounding(eps_ru):
+    from firmware.design.adaptive_constants import qk_bounded
+
+    tab = adaptive_table(512, eps_ru, 0, 24576, 1638)
+    if eps_ru > 2:
+        assert (tab.inv_eps_q14, tab.inv_eps_shift) == qk_bounded(2.0**14 / eps_ru, 16383)
+    else:  # no 14-bit mantissa below 2**14 / eps: shift 0, the exact quotient
+        assert (tab.inv_eps_q14, tab.inv_eps_shift) == (2**14 // eps_ru, 0)
+    assert (tab.lambda_min_q16, tab.lambda_max_q16) == (0, 4 * 24576)
+
+
+def test_the_adaptive_settings_are_accepted_within_their_rules():
+    values = eeprom.defaults().as_dict()
+    values.update(ada_gamma_q8=128, ada_eps_ru=100, ada_lambda_min_q14=800)
+    values.update(ada_lambda_max_q14=32767, ada_abandon_q14=2000)
+    assert eeprom.validate(values) == (eeprom.FIELD_NONE, "")
+
+
+@pytest.mark.parametrize(
+    ("changes", "field", "reason"),
+    [
+        ({"ada_gamma_q8": 0}, "ada_gamma_q8", "out of range 1..4096"),
+        ({"ada_gamma_q8": 4097}, "ada_gamma_q8", "out of range 1..4096"),
+        ({"ada_eps_ru": 0}, "ada_eps_ru", "out of range 1..32767"),
+        ({"ada_lambda_max_q14": 16000}, "ada_lambda_max_q14", "out of range 16384..32767"),
+        (
+            {"ada_lambda_min_q14": 16384, "ada_lambda_max_q14": 16384, "ada_abandon_q14": 16384},
+            "ada_lambda_min_q14",
+            "lambda min not below max",
+        ),
+        ({"ada_lambda_min_q14": 1638}, "ada_abandon_q14", "abandon not above min"),
+        ({"ada_abandon_q14": 0}, "ada_abandon_q14", "abandon not above min"),
+        (
+            {"ada_lambda_max_q14": 16384, "ada_abandon_q14": 16384},
+            "ada_abandon_q14",
+            "abandon not below max",
+        ),
+    ],
+)
+def test_an_adaptive_setting_breaking_a_rule_is_refused_with_its_reason(changes, field, reason):
+    values = eeprom.defaults().as_dict()
+    values.update(changes)
+    got_field, got_reason = eeprom.validate(values)
+    assert (eeprom.SETTINGS_FIELDS[got_field], got_reason) == (field, reason)
+    if not reason.startswith("out of range"):  # (that one can be 25: cut to 24 on the wire)
+        assert len(got_reason) <= 24  # it travels in the 'S' answer's 24 characters
 
 
 def test_a_setting_the_build_does_not_honour_is_refused_with_a_reason():
-    values = eeprom.defaults().as_dict()
-    values["ada_gamma_q8"] = 1024
-    field, reason = eeprom.validate(values)
-    assert eeprom.SETTINGS_FIELDS[field] == "ada_gamma_q8"
-    assert reason == "fixed by build: 512"
     values = eeprom.defaults().as_dict()
     values["stick_angle_cdeg"] = 3000  # the law flies its compiled 22.91 deg whatever this says
     field, reason = eeprom.validate(values)

@@ -106,7 +106,7 @@ def test_fcemu_run_params_boots_from_the_file_and_programs_the_eeprom_file(boote
     [
         # the FlightCtrl's answers ('S' refused: field and reason)
         (["motor_max_setpoint=99"], "refused: motor_max_setpoint: out of range 100..255"),
-        (["ada_gamma_q8=1024"], "refused: ada_gamma_q8: fixed by build: 512"),
+        (["ada_abandon_q14=0"], "refused: ada_abandon_q14: abandon not above min"),
         (["failsafe_throttle=450", "ch_roll=1"], "refused: ch_roll: channel used twice"),
         (["motor_idle_setpoint=60", "motor_max_setpoint=100"], None),  # accepted: reverted below
         # cannot travel (the field is a byte): refused here, with the FlightCtrl's text
@@ -264,13 +264,13 @@ def test_every_field_has_a_meaning_and_a_file_round_trips(tmp_path):
 def test_fcemu_run_refuses_what_the_firmware_would_refuse_before_starting(tmp_path, capsys):
     from emulator.testbed.cli import main as fcemu_main
 
-    bad = _write(tmp_path / "gamma.toml", "ada_gamma_q8 = 1024\n")
+    bad = _write(tmp_path / "clamps.toml", "ada_lambda_min_q14 = 2000\n")
     assert fcemu_main(["run", "--pty", "--params", bad]) == 1
     out, err = capsys.readouterr()
     assert "serial:" not in out
     assert err.strip().splitlines() == [
-        f"fcemu run: error: --params {bad}: the firmware refuses ada_gamma_q8 = 1024:"
-        " fixed by build: 512"
+        f"fcemu run: error: --params {bad}: the firmware refuses ada_abandon_q14 = 1638:"
+        " abandon not above min"
     ]
     with pytest.raises(SettingsFileError, match="unknown setting"):
         read_settings_file(_write(tmp_path / "u.toml", "Failsafe_throttle = 1\n"))

@@ -42,6 +42,22 @@
 #define AFLAG_CLIP ((uint8_t)8)
 #define AFLAG_CLAMP ((uint8_t)16)
 
+/*
+ * The RAM parameter table (adaptive.py adaptive_table / factory_table): the factory
+ * settings' table, the generated constants, until adaptive_set_table converts the
+ * settings (boot, an accepted 's', motors stopped).
+ */
+adaptive_table_t ada_table = {TG,
+			      TG_SHIFT,
+			      EPS_RU,
+			      INV_EPS_Q14,
+			      INV_EPS_Q14_SHIFT,
+			      LAMBDA_MIN_Q16,
+			      LAMBDA_MAX_Q16,
+			      ABANDON_Q14,
+			      (int32_t)1 << (TG_SHIFT - 1),
+			      INV_EPS_Q14_SHIFT ? (int32_t)1 << (INV_EPS_Q14_SHIFT - 1) : 0};
+
 static const int16_t nominal[MIXERS_LEN] = MIXERS_INIT;
 static const int8_t e2[E2_LEN] = E2_INIT;
 static const int8_t he_coef[HE_COEF_LEN] = HE_COEF_INIT;
@@ -359,6 +375,37 @@ uint16_t adaptive_recip_norm(uint32_t v, uint8_t *e)
 	return adaptive_recip30(d);
 }
 
+void adaptive_set_table(uint16_t gamma_q8, uint16_t eps_ru, uint16_t lambda_min_q14,
+			uint16_t lambda_max_q14, uint16_t abandon_q14)
+{
+	/*
+	 * adaptive.py adaptive_table, the same integers: gamma normalised into a 14-bit
+	 * mantissa by left shifts (exact); 2**14 / eps rounded half up by two divisions
+	 * per try of the shift (libgcc's, once per settings change, never in the frame);
+	 * the clamps Q14 -> Q16.  Inputs within SETTINGS_LIMITS (eeprom.validate).
+	 */
+	uint16_t tg = gamma_q8;
+	uint8_t tg_shift = GAMMA_Q8_TG_SHIFT;
+	while (tg > 0u && (uint32_t)tg << 1 <= (uint32_t)TABLE_MANT_MAX) {
+		tg = (uint16_t)(tg << 1);
+		tg_shift++;
+	}
+	uint32_t half = eps_ru >> 1;
+	uint8_t s = 0;
+	while ((((uint32_t)1 << (15u + s)) + half) / eps_ru <= (uint32_t)TABLE_MANT_MAX)
+		s++;
+	ada_table.tg = (int16_t)tg;
+	ada_table.tg_shift = tg_shift;
+	ada_table.eps_ru = (int16_t)eps_ru;
+	ada_table.inv_eps_q14 = (int16_t)((((uint32_t)1 << (14u + s)) + half) / eps_ru);
+	ada_table.inv_eps_shift = s;
+	ada_table.lambda_min_q16 = (int32_t)lambda_min_q14 << 2;
+	ada_table.lambda_max_q16 = (int32_t)lambda_max_q14 << 2;
+	ada_table.abandon_q14 = (int16_t)abandon_q14;
+	ada_table.tg_round = (int32_t)1 << (tg_shift - 1u);
+	ada_table.inv_eps_round = s ? (int32_t)1 << (s - 1u) : 0;
+}
+
 void adaptive_reset(adaptive_state_t *st)
 {
 	uint8_t *p = (uint8_t *)st;
@@ -481,13 +528,23 @@ static __attribute__((noinline)) uint8_t project_q10(const int16_t eh[4], int16_
 	return best;
 }
 
-/* e_u g(r, eps) of 3.10, Q14 (adaptive.py _ratio_q14) for -EPS_RU <= r <= ADA_R_MAX */
+/*
+ * mulsr(x, k, s) for int16_t x, k, a shift from the table (0 <= s <= 15) and its
+ * rounding term rnd = 2**(s-1) (0 for s == 0: then the product itself): a 16x16
+ * multiply (|x k| < 2**30 at every call).
+ */
+static AI int32_t mulsr16v(int16_t x, int16_t k, uint8_t s, int32_t rnd)
+{
+	return asr32((int32_t)x * k + rnd, s);
+}
+
+/* e_u g(r, eps) of 3.10, Q14 (adaptive.py _ratio_q14) for -eps <= r <= ADA_R_MAX */
 static int16_t ratio_pos(int16_t eu, int16_t r)
 {
-	if (r > EPS_RU) {
+	if (r > ada_table.eps_ru) {
 		/*
-		 * recip_norm of EPS_RU < r < 2**15 normalised here in 16 bits: d = r 2**k,
-		 * k = 1..7, e = 30 - k; then (eu rec + 2**(e-15)) >> (e-14), e - 14 = 16 - k:
+		 * recip_norm of eps < r < 2**15 (r >= 2) normalised here in 16 bits: d = r 2**k,
+		 * k = 1..14, e = 30 - k; then (eu rec + 2**(e-15)) >> (e-14), e - 14 = 16 - k:
 		 * that is (p << k) >> 16 once |p| is below 2**(31-k), i.e. p >> 16 within
 		 * +-2**(15-k) (otherwise the result saturates).
 		 */
@@ -509,19 +566,34 @@ static int16_t ratio_pos(int16_t eu, int16_t r)
 			p <<= 1;
 		return sr16(p);
 	}
-	int16_t a = sat16(mulsr16(eu, INV_EPS_Q14, INV_EPS_Q14_SHIFT));
-	int32_t b = mulsr16(r, INV_EPS_Q14, INV_EPS_Q14_SHIFT); /* |r| <= EPS_RU */
-	return sat16(mulsr16(a, (int16_t)b, 14));               /* |b| <= 2**14 */
+	/*
+	 * inv_eps_q14 <= 16384: |eu inv| < 2**29; |r| <= eps: |b| <= 2**14 + 3.  The
+	 * factory's shift (INV_EPS_Q14_SHIFT, 9: every eps from 513 to 1024 RU) is a
+	 * constant, unrolled into byte moves; any other takes the shift loops.
+	 */
+	int16_t inv = ada_table.inv_eps_q14;
+	int16_t a;
+	int32_t b;
+	if (ada_table.inv_eps_shift == INV_EPS_Q14_SHIFT) {
+		a = sat16(mulsr16(eu, inv, INV_EPS_Q14_SHIFT));
+		b = mulsr16(r, inv, INV_EPS_Q14_SHIFT);
+	} else {
+		uint8_t sh = ada_table.inv_eps_shift;
+		int32_t rnd = ada_table.inv_eps_round;
+		a = sat16(mulsr16v(eu, inv, sh, rnd));
+		b = mulsr16v(r, inv, sh, rnd);
+	}
+	return sat16(mulsr16(a, (int16_t)b, 14));
 }
 
 /*
- * The same for |r| <= ADA_R_MAX: a reversing rotor (NOT THE HARDWARE) below -EPS_RU
+ * The same for |r| <= ADA_R_MAX: a reversing rotor (NOT THE HARDWARE) below -eps
  * gives sat16(-(e_u g(-r))), g being odd; -r fits int16_t (r >= -ADA_R_MAX), and the
  * negation of -32768 saturates to 32767 as the Python's sat16.
  */
 static int16_t ratio_q14(int16_t eu, int16_t r)
 {
-	if (r < -EPS_RU) {
+	if (r < -ada_table.eps_ru) {
 		int16_t t = ratio_pos(eu, (int16_t)-r);
 		return t == -32768 ? 32767 : (int16_t)-t;
 	}
@@ -529,32 +601,28 @@ static int16_t ratio_q14(int16_t eu, int16_t r)
 }
 
 /*
- * mulsr(x, TG, TG_SHIFT) for |x TG| < 2**30; when TG = 2**t (today 2**13, shift 15)
- * it is (x + 2**(TG_SHIFT-1-t)) >> (TG_SHIFT - t) exactly (x 2**t + 2**(S-1) is
- * 2**t (x + 2**(S-1-t))), which needs no multiply.  Constant-folded either way.
- */
-static AI int32_t mulsr_tg(int32_t x)
-{
-	if ((TG & (TG - 1)) == 0 && TG > 0 && __builtin_ctzl(TG) < TG_SHIFT) {
-		uint8_t sh = (uint8_t)(TG_SHIFT - __builtin_ctzl(TG));
-		return (x + ((int32_t)1 << (sh - 1u))) >> sh;
-	}
-	return mulsr(x, TG, TG_SHIFT);
-}
-
-/*
- * The step of 3.41, mulsr(mulsr(lam14, ratio, 14), TG, TG_SHIFT).  When TG = 2**t
- * the two roundings are one: with p = lam14 ratio + 2**13 and h = TG_SHIFT - t,
+ * The step of 3.41, mulsr(mulsr(lam14, ratio, 14), tg, tg_shift) with the table's
+ * tg (8192..16383) and tg_shift (12..24).  gamma = 2/s (the factory: tg = 2**13,
+ * shift 15) needs no second multiply: with p = lam14 ratio + 2**13 and h = 15 - 13,
  * floor((floor(p / 2**14) + 2**(h-1)) / 2**h) = floor((p + 2**(13+h)) / 2**(14+h))
- * (an integer added inside nested floors), which for h = 2 is the high word.
+ * (an integer added inside nested floors), for h = 2 the high word.  Any other
+ * table: |mulsr(lam14, ratio, 14)| <= 65534 < 2**17, times tg < 2**14: mulsr_small.
  */
 static AI int32_t step_341(int16_t lam14, int16_t ratio)
 {
-	if ((TG & (TG - 1)) == 0 && TG > 0 && TG_SHIFT - __builtin_ctzl(TG) == 2) {
+	if (ada_table.tg == 8192 && ada_table.tg_shift == 15) {
 		int32_t p = (int32_t)lam14 * ratio + 8192;
 		return sr16(p + 32768L);
 	}
-	return mulsr_tg(mulsr16(lam14, ratio, 14));
+	/* mulsr_small with the table's rounding term: |x| < 2**17, 0 < tg < 2**14 */
+	int32_t x = mulsr16(lam14, ratio, 14);
+	uint16_t k = (uint16_t)ada_table.tg;
+	uint32_t ux = x < 0 ? 0u - (uint32_t)x : (uint32_t)x;
+	uint32_t p = umul16((uint16_t)ux, k);
+	if ((uint16_t)(ux >> 16))
+		p += (uint32_t)k << 16;
+	int32_t sp = x < 0 ? (int32_t)(0u - p) : (int32_t)p;
+	return asr32(sp + ada_table.tg_round, ada_table.tg_shift);
 }
 
 /* 3.41 for every rotor (slot 1), gated by the caller; returns AFLAG_CLAMP or 0 */
@@ -564,15 +632,15 @@ static __attribute__((noinline)) uint8_t update_341(adaptive_state_t *s, const i
 	for (uint8_t i = 0; i < N_ROTORS; i++) {
 		int16_t eu = (i == s->he_k) ? s->he_uk : s->he_un;
 		int16_t ratio = ratio_q14(eu, r[i]);
-		/* |lam14 ratio| >> 14 < 2**16, times TG (<= 2**14) < 2**30 */
+		/* |lam14 ratio| >> 14 < 2**16, times tg (< 2**14) < 2**30 */
 		int32_t lam = s->lam_q16[i];
-		int16_t lam14 = asr32_16lo(lam, 2); /* 0 <= lam <= LAMBDA_MAX_Q16 < 2**17 */
+		int16_t lam14 = asr32_16lo(lam, 2); /* 0 <= lam <= lambda_max_q16 < 2**17 */
 		lam += step_341(lam14, ratio);
-		if (lam <= LAMBDA_MIN_Q16) {
-			lam = LAMBDA_MIN_Q16;
+		if (lam <= ada_table.lambda_min_q16) {
+			lam = ada_table.lambda_min_q16;
 			flags = AFLAG_CLAMP;
-		} else if (lam >= LAMBDA_MAX_Q16) {
-			lam = LAMBDA_MAX_Q16;
+		} else if (lam >= ada_table.lambda_max_q16) {
+			lam = ada_table.lambda_max_q16;
 			flags = AFLAG_CLAMP;
 		}
 		s->lam_q16[i] = lam;
@@ -598,7 +666,7 @@ static __attribute__((noinline)) void stage_snapshot(adaptive_state_t *s)
 	int32_t mu[N_ROTORS];
 	for (uint8_t i = 0; i < N_ROTORS; i++) {
 		int16_t l14 = (int16_t)(s->lam_q16[i] >> 2);
-		if (l14 < ABANDON_Q14)
+		if (l14 < ada_table.abandon_q14)
 			l14 = 0;
 		s->snap_q14[i] = l14;
 		mu[i] = ((int32_t)l14 * l14) >> 4; /* 16x16 */

@@ -18,7 +18,21 @@
 
 #include "adaptive_constants.h"
 
-/* One frame: reads *in and the carried *state, writes *out, updates *state in place. */
+/*
+ * The RAM parameter table adaptive_step reads (gamma, eps, clamps, abandonment in the
+ * unit's formats; adaptive_structs.py AdaptiveTable): the factory table at start-up.
+ */
+extern adaptive_table_t ada_table;
+
+/*
+ * Convert the settings' adaptive fields (protocol Settings: gamma 1/s Q8, eps in RU,
+ * clamps and threshold Q14; validated) into ada_table, as adaptive.py adaptive_table.
+ * Called when settings are applied (boot, an accepted 's'), never in the frame.
+ */
+void adaptive_set_table(uint16_t gamma_q8, uint16_t eps_ru, uint16_t lambda_min_q14,
+			uint16_t lambda_max_q14, uint16_t abandon_q14);
+
+/* One frame: reads *in, ada_table and the carried *state, writes *out, updates *state. */
 void adaptive_step(const adaptive_inputs_t *in, adaptive_state_t *state, adaptive_outputs_t *out);
 
 /* The power-up (disarmed) state: every estimate 1, filters 0, nominal mixer. */

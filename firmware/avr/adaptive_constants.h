@@ -17,6 +17,8 @@
 #define ADAPT_PERIOD (4) /* uint8_t: Frames per update of 3.41. */
 #define TG (8192L) /* int32_t: T gamma, Q14 -> Q16 (real factor 0.25) */
 #define TG_SHIFT (15) /* uint8_t: shift of TG */
+#define GAMMA_Q8_TG_SHIFT (11) /* uint8_t: gamma (1/s Q8) / 2**this = 4 T gamma, the TG of the settings' gamma (shift before normalising). */
+#define TABLE_MANT_MAX (16383L) /* int32_t: Largest mantissa of the table's TG and INV_EPS (as the generated ones, 14 bits). */
 #define PRED_W (1041L) /* int32_t: sum_i E2[0][i] r_i (RU) -> Q12 (real factor 0.508148676) */
 #define PRED_W_SHIFT (11) /* uint8_t: shift of PRED_W */
 #define PRED_P (1758L) /* int32_t: sum_i E2[1][i] r_i (RU) -> Q12 (real factor 6.8672161) */
@@ -111,6 +113,19 @@ typedef struct {
     uint8_t clip;
     int32_t react;
 } __attribute__((packed)) adaptive_state_t;
+
+typedef struct {
+    int16_t tg;
+    uint8_t tg_shift;
+    int16_t eps_ru;
+    int16_t inv_eps_q14;
+    uint8_t inv_eps_shift;
+    int32_t lambda_min_q16;
+    int32_t lambda_max_q16;
+    int16_t abandon_q14;
+    int32_t tg_round;
+    int32_t inv_eps_round;
+} __attribute__((packed)) adaptive_table_t;
 
 /* The FlightCtrl glue (firmware/law/ftc.py, C twin ftc.c): FTC_<NAME> is its <NAME>. */
 #define FTC_SWITCH_THRESHOLD (500)

@@ -332,6 +332,10 @@ static void put_counters(const mk_counters_t *c)
  * 'A'  inputs, state   -> adaptive outputs, new state, u32 cycles (kept)
  * 'B'  inputs          -> adaptive outputs, new state, u32 cycles (kept state)
  * 'Q'  u32 v           -> u16 r, u8 e, u32 cycles of adaptive_recip_norm(v)
+ * 'p'  u16 gamma_q8, eps_ru, lambda_min_q14, lambda_max_q14, abandon_q14 (the
+ *                         settings' adaptive fields) -> the table adaptive_set_table
+ *                         made of them (adaptive_table_t, kept for every later
+ *                         adaptive_step), u32 cycles
  * 'g'  glue info       -> u16 sizeof ftc_inputs_t, ftc_state_t, adaptive_inputs_t,
  *                         adaptive_outputs_t, adaptive_state_t, law_state_t
  * 'G'  ftc inputs, ftc state -> adaptive inputs, new ftc state, u32 cycles of
@@ -442,6 +446,18 @@ static uint8_t handle_request(uint8_t kind, uint16_t len)
 		put_u32(cycles);
 		return HS_OK;
 	}
+	case 'p': {
+		if (len != 10)
+			return HS_BAD_LENGTH;
+		uint16_t v[5];
+		memcpy(v, req, 10);
+		timer_start();
+		adaptive_set_table(v[0], v[1], v[2], v[3], v[4]);
+		uint32_t cycles = timer_stop();
+		put_bytes(&ada_table, (uint16_t)sizeof(ada_table));
+		put_u32(cycles);
+		return HS_OK;
+	}
 	case 'g':
 		put_u16((uint16_t)sizeof(ftc_inputs_t));
 		put_u16((uint16_t)sizeof(ftc_state_t));
@@ -488,6 +504,7 @@ static uint8_t handle_request(uint8_t kind, uint16_t len)
 	case 'A':
 	case 'B':
 	case 'Q':
+	case 'p':
 	case 'g':
 	case 'G':
 	case 'K':

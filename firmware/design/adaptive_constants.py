@@ -46,6 +46,7 @@ from firmware.law.adaptive_structs import (
     AdaptiveInputs,
     AdaptiveOutputs,
     AdaptiveState,
+    AdaptiveTable,
     FtcInputs,
     FtcState,
 )
@@ -167,6 +168,23 @@ def constants(params: AdaptiveParams = DEFAULT, phys: Physical | None = None) ->
     c("ADAPT_PERIOD", params.adapt_period_frames, "Frames per update of 3.41.", "uint8_t")
     t_upd = t_s * params.adapt_period_frames
     k("TG", t_upd * params.gamma_per_s * 2 ** (Q_LAM - Q_LAM_MUL), 16383, "T gamma, Q14 -> Q16")
+    # the live setting (firmware.law.adaptive.adaptive_table): 4 T gamma = gamma_q8 / 2**n
+    # with 2**n = 256 FRAME_HZ / (ADAPT_PERIOD 2**(Q_LAM - Q_LAM_MUL)), a power of two
+    g_div = 256 * FRAME_HZ // (params.adapt_period_frames << (Q_LAM - Q_LAM_MUL))
+    if g_div & (g_div - 1) or g_div * params.adapt_period_frames << 2 != 256 * FRAME_HZ:
+        raise ValueError("256 FRAME_HZ / (4 ADAPT_PERIOD) is no longer a power of two")
+    c(
+        "GAMMA_Q8_TG_SHIFT",
+        g_div.bit_length() - 1,
+        "gamma (1/s Q8) / 2**this = 4 T gamma, the TG of the settings' gamma (shift before"
+        " normalising).",
+        "uint8_t",
+    )
+    c(
+        "TABLE_MANT_MAX",
+        16383,
+        "Largest mantissa of the table's TG and INV_EPS (as the generated ones, 14 bits).",
+    )
     # model prediction E r (Q12) from sum2_a = sum_i E2_ai r_i (RU): E r = D_a (sum2/2) RU
     for a, row in enumerate("WPQR"):
         k(
@@ -373,6 +391,7 @@ def c_header(consts: Sequence[Constant]) -> str:
     out += _struct_c("adaptive_inputs", AdaptiveInputs.FIELDS)
     out += _struct_c("adaptive_outputs", AdaptiveOutputs.FIELDS)
     out += _struct_c("adaptive_state", AdaptiveState.FIELDS)
+    out += _struct_c("adaptive_table", AdaptiveTable.FIELDS)
     out.append(
         "/* The FlightCtrl glue (firmware/law/ftc.py, C twin ftc.c): FTC_<NAME> is its <NAME>. */"
     )

@@ -8,7 +8,14 @@ port line by line to C (``firmware/avr/adaptive.c``). Its float reference is
 ``firmware/adaptive_constants.py`` by ``firmware/design/adaptive_constants.py`` from
 ``AdaptiveParams``. Entry point::
 
-    out, st = adaptive_step(inp, st)      # once per 128 Hz frame, after law_step
+    tab = adaptive_table(gamma_q8, eps_ru, lambda_min_q14, lambda_max_q14, abandon_q14)
+    out, st = adaptive_step(inp, st, tab)      # once per 128 Hz frame, after law_step
+
+``tab`` is the RAM parameter table (:class:`AdaptiveTable`): gamma, eps, the clamps and
+the abandonment threshold are live settings (``protocol.messages.Settings``), converted
+by :func:`adaptive_table` once when settings are applied (boot, an accepted 's'), never
+in the 128 Hz path. :func:`factory_table` is the table of the factory settings, equal
+field by field to the generated constants of the design (``AdaptiveParams``).
 
 The main loop (not wired yet; docs/control.md "The adaptive law: integer port")
 fills ``AdaptiveInputs`` from the law's commanded rotor speeds squared and the
@@ -64,8 +71,13 @@ from __future__ import annotations
 
 from firmware import adaptive_constants as A
 from firmware import law_constants as LC
-from firmware.cint import clamp, mulsr, mulsr64, recip_norm, sat16, wrap32
-from firmware.law.adaptive_structs import AdaptiveInputs, AdaptiveOutputs, AdaptiveState
+from firmware.cint import clamp, div, mulsr, mulsr64, recip_norm, sat16, wrap32
+from firmware.law.adaptive_structs import (
+    AdaptiveInputs,
+    AdaptiveOutputs,
+    AdaptiveState,
+    AdaptiveTable,
+)
 
 N_ROTORS = 6
 MIX_COLS = 4
@@ -161,25 +173,102 @@ def project_q10(eh: list[int]) -> tuple[int, int, int]:
     return best, uk[best], un[best]
 
 
-def _ratio_q14(eu: int, r: int) -> int:
-    """``e_u g(r, eps)`` of 3.10 in Q14 (``e_u``, ``r`` in RU, ``|r| <= ADA_R_MAX``).
+def adaptive_table(
+    gamma_q8: int, eps_ru: int, lambda_min_q14: int, lambda_max_q14: int, abandon_q14: int
+) -> AdaptiveTable:
+    """The RAM parameter table of the settings' adaptive fields (C twin ``adaptive_set_table``).
+
+    Inputs in the settings' units, within ``protocol.messages.SETTINGS_LIMITS`` (the
+    caller validated them, ``firmware.eeprom.validate``): ``gamma_q8`` gamma of 3.41 in
+    1/s, Q8 (1..4096); ``eps_ru`` eps of 3.10 in RU = 32 (rad/s)^2 (1..32767);
+    ``lambda_min_q14`` / ``lambda_max_q14`` the clamps of lambda_hat, Q14 (0..16384,
+    16384..32767); ``abandon_q14`` the abandonment threshold, Q14 (0..16384).
+
+    * gamma: 3.41 runs every ``ADAPT_PERIOD`` frames and multiplies a Q14 product into
+      the Q16 estimate, so the multiplier is ``4 T gamma = gamma_q8 / 2**GAMMA_Q8_TG_SHIFT``
+      (``T`` = 4/128 s: 2**11). ``tg = gamma_q8 << n``, ``tg_shift = 11 + n`` with the
+      largest ``n`` that keeps ``tg <= TABLE_MANT_MAX`` (16383): exact, no rounding (the
+      generator's ``qk_bounded`` normal form, so gamma = 2/s, 512, gives 8192, 15).
+      ``tg < 2**14`` keeps the 3.41 product ``|lam14 ratio / 2**14| tg`` below 2**30.
+    * eps: ``eps_ru`` as is; its reciprocal ``2**14 / eps_ru`` as ``inv_eps_q14 /
+      2**inv_eps_shift``, ``inv_eps_shift`` the largest ``s`` with
+      ``round(2**(15 + s) / eps_ru) <= 16383`` (0 if none: eps_ru 1 and 2),
+      ``inv_eps_q14 = round(2**(14 + s) / eps_ru)``, rounded half up with one integer
+      division each (``(2**k + eps_ru // 2) // eps_ru``; no exact half occurs, so this is
+      the generator's ``round``: 659 gives 12729, 9). At most 16384 (eps_ru 1), so
+      ``|e_u inv_eps_q14| < 2**29``. The divisions run here only, never in the frame.
+    * clamps: Q14 -> Q16, ``<< 2`` (exact).
+    * abandonment: Q14 as is.
+    * the rounding terms of the two shifts (``2**(shift - 1)``, 0 for shift 0), for the
+      C twin (``adaptive_step`` here uses ``mulsr``, which forms the same term).
+    """
+    tg = gamma_q8
+    tg_shift = A.GAMMA_Q8_TG_SHIFT
+    while tg > 0 and tg << 1 <= A.TABLE_MANT_MAX:
+        tg <<= 1
+        tg_shift += 1
+    half = eps_ru >> 1
+    s = 0
+    while div((1 << (15 + s)) + half, eps_ru) <= A.TABLE_MANT_MAX:
+        s += 1
+    inv = div((1 << (14 + s)) + half, eps_ru)
+    return AdaptiveTable(
+        tg,
+        tg_shift,
+        eps_ru,
+        inv,
+        s,
+        lambda_min_q14 << 2,
+        lambda_max_q14 << 2,
+        abandon_q14,
+        1 << (tg_shift - 1),
+        (1 << (s - 1)) if s > 0 else 0,
+    )
+
+
+def factory_table() -> AdaptiveTable:
+    """The table of the factory settings: the generated constants of ``AdaptiveParams``
+    (what the unit read before the settings were live)."""
+    return AdaptiveTable(
+        A.TG,
+        A.TG_SHIFT,
+        A.EPS_RU,
+        A.INV_EPS_Q14,
+        A.INV_EPS_Q14_SHIFT,
+        A.LAMBDA_MIN_Q16,
+        A.LAMBDA_MAX_Q16,
+        A.ABANDON_Q14,
+        1 << (A.TG_SHIFT - 1),
+        (1 << (A.INV_EPS_Q14_SHIFT - 1)) if A.INV_EPS_Q14_SHIFT > 0 else 0,
+    )
+
+
+def _ratio_q14(eu: int, r: int, tab: AdaptiveTable) -> int:
+    """``e_u g(r, eps)`` of 3.10 in Q14 (``e_u``, ``r`` in RU, ``|r| <= ADA_R_MAX``; eps
+    and its reciprocal from ``tab``).
 
     A negative ``r`` (a reversing rotor, NOT THE HARDWARE) outside the dead zone is
     ``-(e_u g(-r))``, saturated: g is odd, ``g(-r) = -g(r)``; inside it ``r / eps^2``
     takes the sign itself.
     """
-    if r < -A.EPS_RU:
-        return sat16(-_ratio_q14(eu, -r))
-    if r > A.EPS_RU:
-        rec, e = recip_norm(r)  # r < 2**15: e = 30 - m, m = 1..6, e - 14 in 10..15
-        return sat16((eu * rec + (1 << (e - 15))) >> (e - 14))  # |eu rec| < 2**29
-    a = sat16(mulsr(eu, A.INV_EPS_Q14, A.INV_EPS_Q14_SHIFT))  # e_u / eps, Q14
-    b = mulsr(r, A.INV_EPS_Q14, A.INV_EPS_Q14_SHIFT)  # r / eps <= 1, Q14
+    eps = tab.eps_ru
+    if r < -eps:
+        return sat16(-_ratio_q14(eu, -r, tab))
+    if r > eps:
+        # 2 <= r < 2**15: e = 30 - m, m = 1..14, e - 14 in 2..15; |eu rec| < 2**30
+        rec, e = recip_norm(r)
+        return sat16((eu * rec + (1 << (e - 15))) >> (e - 14))
+    a = sat16(mulsr(eu, tab.inv_eps_q14, tab.inv_eps_shift))  # e_u / eps, Q14
+    b = mulsr(r, tab.inv_eps_q14, tab.inv_eps_shift)  # r / eps <= 1, Q14 (<= 2**14)
     return sat16(mulsr(a, b, 14))
 
 
-def adaptive_step(inp: AdaptiveInputs, st: AdaptiveState) -> tuple[AdaptiveOutputs, AdaptiveState]:
-    """One 128 Hz frame of the adaptive law; returns the outputs and the new state."""
+def adaptive_step(
+    inp: AdaptiveInputs, st: AdaptiveState, tab: AdaptiveTable
+) -> tuple[AdaptiveOutputs, AdaptiveState]:
+    """One 128 Hz frame of the adaptive law; returns the outputs and the new state.
+
+    ``tab``: the RAM parameter table (:func:`adaptive_table`), read, never changed."""
     out = AdaptiveOutputs()
     if not inp.armed:
         s = adaptive_reset()
@@ -244,14 +333,15 @@ def adaptive_step(inp: AdaptiveInputs, st: AdaptiveState) -> tuple[AdaptiveOutpu
         flags |= AFLAG_ADAPTED
         for i in range(N_ROTORS):
             eu = e_uk if i == k else e_un
-            ratio = _ratio_q14(eu, r[i])
-            step = mulsr(mulsr(lam14[i], ratio, 14), A.TG, A.TG_SHIFT)  # < 2**30 each
+            ratio = _ratio_q14(eu, r[i], tab)
+            # |lam14 ratio| >> 14 <= 65534 (lam14 <= 32767), times tg < 2**14: < 2**30
+            step = mulsr(mulsr(lam14[i], ratio, 14), tab.tg, tab.tg_shift)
             lam = getattr(s, LAM[i]) + step
-            if lam <= A.LAMBDA_MIN_Q16:
-                lam = A.LAMBDA_MIN_Q16
+            if lam <= tab.lambda_min_q16:
+                lam = tab.lambda_min_q16
                 flags |= AFLAG_CLAMP
-            elif lam >= A.LAMBDA_MAX_Q16:
-                lam = A.LAMBDA_MAX_Q16
+            elif lam >= tab.lambda_max_q16:
+                lam = tab.lambda_max_q16
                 flags |= AFLAG_CLAMP
             setattr(s, LAM[i], lam)
 
@@ -261,15 +351,15 @@ def adaptive_step(inp: AdaptiveInputs, st: AdaptiveState) -> tuple[AdaptiveOutpu
         mu = [0] * N_ROTORS
         for i in range(N_ROTORS):
             l14 = getattr(s, LAM[i]) >> 2
-            if l14 < A.ABANDON_Q14:
+            if l14 < tab.abandon_q14:
                 l14 = 0
             setattr(s, SNAP[i], l14)
-            mu[i] = (l14 * l14) >> 4  # Q24, <= 2.25 * 2**24
+            mu[i] = (l14 * l14) >> 4  # Q24, < 2**26 (l14 <= 32767: lambda_max below 2)
         for a in range(4):
             for b in range(a, 4):
                 acc = 0
                 for i in range(N_ROTORS):
-                    acc += (A.E2[6 * a + i] * A.E2[6 * b + i]) * mu[i]  # < 24 * 2**25.2
+                    acc += (A.E2[6 * a + i] * A.E2[6 * b + i]) * mu[i]  # < 24 * 2**26 < 2**31
                 setattr(s, _n_name(a, b), acc)
         s.solve_ok = 1
         s.clip = 0
@@ -355,7 +445,10 @@ __all__ = [
     "AdaptiveInputs",
     "AdaptiveOutputs",
     "AdaptiveState",
+    "AdaptiveTable",
     "adaptive_reset",
     "adaptive_step",
+    "adaptive_table",
+    "factory_table",
     "project_q10",
 ]

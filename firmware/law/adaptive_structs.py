@@ -359,4 +359,50 @@ class FtcState(_Codec):
     rev_sat: U8 = 0
 
 
-__all__ = ["AdaptiveInputs", "AdaptiveOutputs", "AdaptiveState", "FtcInputs", "FtcState"]
+@law_struct
+class AdaptiveTable(_Codec):
+    """The adaptive law's RAM parameter table: the five live settings in the unit's formats.
+
+    Set by ``firmware.law.adaptive.adaptive_table`` (C twin ``adaptive_set_table`` in
+    ``firmware/avr/adaptive.c``) from the settings block when settings are applied (boot
+    and an accepted 's', motors stopped), never in the 128 Hz path; ``adaptive_step``
+    reads it. With the factory settings every field equals the generated constant named
+    beside it (``firmware/adaptive_constants.py``), so the unit computes what it did when
+    these were compile-time constants. Derivation and rounding: ``adaptive_table``.
+
+    * ``tg``, ``tg_shift``: T gamma of one 3.41 update (``ADAPT_PERIOD`` = 4 frames),
+      from Q14 products to the Q16 estimates: ``tg / 2**tg_shift = 4 T gamma``;
+      ``tg`` in 8192..16383, ``tg_shift`` 12..24 (``TG``, ``TG_SHIFT``: 8192, 15 for
+      gamma = 2/s).
+    * ``eps_ru``: eps of 3.10 in RU = 32 (rad/s)^2, 1..32767 (``EPS_RU``).
+    * ``inv_eps_q14``, ``inv_eps_shift``: ``2**14 / eps_ru`` as ``inv_eps_q14 /
+      2**inv_eps_shift`` (``INV_EPS_Q14``, ``INV_EPS_Q14_SHIFT``: 12729, 9).
+    * ``lambda_min_q16``, ``lambda_max_q16``: the clamps of lambda_hat, Q16
+      (``LAMBDA_MIN_Q16``, ``LAMBDA_MAX_Q16``: 0, 98304).
+    * ``abandon_q14``: lambda_hat (Q14) below this: the rotor is abandoned in 3.42
+      (``ABANDON_Q14``: 1638).
+    * ``tg_round``, ``inv_eps_round``: the rounding terms ``2**(shift - 1)`` of the two
+      products (0 for a shift of 0), so the C twin adds them instead of forming a
+      variable 32-bit shift in the frame (the Python's ``mulsr`` forms its own).
+    """
+
+    tg: I16 = 0
+    tg_shift: U8 = 0
+    eps_ru: I16 = 0
+    inv_eps_q14: I16 = 0
+    inv_eps_shift: U8 = 0
+    lambda_min_q16: I32 = 0
+    lambda_max_q16: I32 = 0
+    abandon_q14: I16 = 0
+    tg_round: I32 = 0
+    inv_eps_round: I32 = 0
+
+
+__all__ = [
+    "AdaptiveInputs",
+    "AdaptiveOutputs",
+    "AdaptiveState",
+    "AdaptiveTable",
+    "FtcInputs",
+    "FtcState",
+]

@@ -10,7 +10,7 @@ integers with C semantics (``firmware.cint``), so that it has a C twin
 ``law_step``::
 
     ada_in, fs = ftc_frame(FtcInputs(...), fs)      # switches, rates, command, gates
-    ada_out, ada_state = adaptive_step(ada_in, ada_state)
+    ada_out, ada_state = adaptive_step(ada_in, ada_state, tab)  # tab: Ftc.table
     law_state, fs = ftc_publish(ada_out, law_state, fs)   # the mixer 3.42 for the next frame
 
 :func:`ftc_frame`:

@@ -17,8 +17,19 @@ Vector sources:
 * :func:`scripted_cases`: flights through time on a noise-free model plant (a step of
   one rotor's effectiveness to 0.5, a total loss), where the AVR carries its own state.
 
-``python3 -m emulator.testbed.avr.adaptive_equiv [-n N]`` runs N random vectors plus the
-other two sets and prints mismatches and the cycle table (docs/control.md). This
+Every case names the adaptive settings it runs with (gamma, eps, clamps, abandonment:
+``Case.settings``, the five ``ada_*`` fields of ``protocol.messages.Settings``). Before
+the first case of other settings the harness gets them with request 'p' and converts
+them itself (``adaptive_set_table``); the table it answers must equal
+``firmware.law.adaptive.adaptive_table``'s. :data:`FACTORY_SETTINGS` is the default,
+:data:`NAMED_SETS` and :func:`seeded_sets` are non-default sets (gamma low and high,
+eps small and large, narrow and wide clamps, a high abandonment threshold), each run
+over all three sources (:func:`cases_for`).
+
+``python3 -m emulator.testbed.avr.adaptive_equiv [-n N] [--sets K]`` runs N random
+vectors plus the other two sources with the factory settings, then K seeded non-default
+settings sets besides the named ones (``-n`` / 10 random vectors each), and prints
+mismatches and the cycle tables (docs/control.md). This
 module imports ``firmware`` (unlike ``equiv``): the adaptive unit has one home.
 """
 
@@ -38,24 +49,76 @@ from firmware.law.adaptive import (
     AdaptiveInputs,
     AdaptiveOutputs,
     AdaptiveState,
+    AdaptiveTable,
     adaptive_reset,
     adaptive_step,
+    adaptive_table,
 )
+from protocol.messages import SETTINGS_DEFAULTS, SETTINGS_LIMITS
 
 STAGES = A.MIXER_PERIOD
 """Frames of the schedule (docs/control.md): slot ``frame & 3`` is h(e), 3.41 or a mixer stage."""
 CHAIN = 2 * STAGES
 BATCH = 2000
 
+TABLE_FIELDS = (
+    "ada_gamma_q8",
+    "ada_eps_ru",
+    "ada_lambda_min_q14",
+    "ada_lambda_max_q14",
+    "ada_abandon_q14",
+)
+"""The settings the unit's parameter table is made of, in ``adaptive_table``'s order."""
+Settings5 = tuple[int, int, int, int, int]
+FACTORY_SETTINGS: Settings5 = (
+    SETTINGS_DEFAULTS["ada_gamma_q8"],
+    SETTINGS_DEFAULTS["ada_eps_ru"],
+    SETTINGS_DEFAULTS["ada_lambda_min_q14"],
+    SETTINGS_DEFAULTS["ada_lambda_max_q14"],
+    SETTINGS_DEFAULTS["ada_abandon_q14"],
+)
+NAMED_SETS: dict[str, Settings5] = {
+    "gamma 0.125/s": (32, 659, 0, 24576, 1638),
+    "gamma 16/s (the limit)": (4096, 659, 0, 24576, 1638),
+    "gamma 1/256 s^-1, eps 1 RU (both at their lower limits)": (1, 1, 0, 24576, 1),
+    "gamma 3.9/s, eps 3 RU, clamps 0..2": (1000, 3, 0, 32767, 1638),
+    "gamma 0.5/s, eps 20000 RU, clamps 0.25..1.25, abandon 0.5": (128, 20000, 4096, 20480, 8192),
+    "gamma 1/s, eps 32767 RU, clamps 0.9..1.1, abandon 0.95": (256, 32767, 14746, 18022, 15565),
+}
+"""Non-default settings sets (``TABLE_FIELDS`` order), every one valid (``eeprom.validate``)."""
+
+
+def seeded_sets(n: int, seed: int = 0) -> dict[str, Settings5]:
+    """``n`` random valid settings sets: each field uniform within its protocol limits
+    (gamma and eps log-uniform), redrawn until the cross-field rules hold."""
+    rng = random.Random(seed)
+    out: dict[str, Settings5] = {}
+
+    def logu(name: str) -> int:
+        lo, hi = SETTINGS_LIMITS[name]
+        return min(hi, max(lo, round(math.exp(rng.uniform(math.log(lo), math.log(hi))))))
+
+    while len(out) < n:
+        lo = rng.randint(*SETTINGS_LIMITS["ada_lambda_min_q14"])
+        hi = rng.randint(*SETTINGS_LIMITS["ada_lambda_max_q14"])
+        ab = rng.randint(*SETTINGS_LIMITS["ada_abandon_q14"])
+        if not lo < ab < hi:
+            continue
+        sets = (logu("ada_gamma_q8"), logu("ada_eps_ru"), lo, hi, ab)
+        out[f"seeded {seed}/{len(out)} {sets}"] = sets
+    return out
+
 
 @dataclass
 class Case:
-    """One step: the state it starts from, its inputs, whether the AVR carries the state."""
+    """One step: the state it starts from, its inputs, whether the AVR carries the state,
+    and the adaptive settings (``TABLE_FIELDS``) whose table it runs with."""
 
     source: str
     inp: AdaptiveInputs
     state: AdaptiveState
     carried: bool = False
+    settings: Settings5 = FACTORY_SETTINGS
 
 
 @dataclass
@@ -69,6 +132,10 @@ class Report:
     count: dict[int, int] = field(default_factory=dict)
     worst_case: dict[int, str] = field(default_factory=dict)
     flags_seen: int = 0
+    tables: int = 0
+    """Settings sets converted on both sides ('p'), each table compared."""
+    table_cycles: int = 0
+    """The worst cycles of adaptive_set_table."""
 
     def add_cycles(self, stage: int, cycles: int, source: str) -> None:
         if cycles > self.cycles_max.get(stage, -1):
@@ -114,31 +181,32 @@ def _rand_inputs(rng: random.Random) -> AdaptiveInputs:
     return inp
 
 
-def _rand_state(rng: random.Random) -> AdaptiveState:
+def _rand_state(rng: random.Random, tab: AdaptiveTable) -> AdaptiveState:
     st = adaptive_reset()
     kind = rng.random()
     for i in range(6):
         if kind < 0.1:
-            lam = rng.randint(0, 2 * 4 * A.ABANDON_Q14)  # near or below abandonment
+            lam = rng.randint(0, 2 * 4 * tab.abandon_q14)  # near or below abandonment
         elif kind < 0.3 and i == rng.randrange(6):
-            lam = rng.choice((0, rng.randint(0, 4 * A.ABANDON_Q14)))
+            lam = rng.choice((0, rng.randint(0, 4 * tab.abandon_q14)))
         else:
-            lam = rng.randint(0, A.LAMBDA_MAX_Q16)
+            lam = rng.randint(0, tab.lambda_max_q16)
         setattr(st, f"lam_q16_{i + 1}", lam)
     return st
 
 
-def random_cases(n: int, seed: int = 0) -> list[Case]:
+def random_cases(n: int, seed: int = 0, settings: Settings5 = FACTORY_SETTINGS) -> list[Case]:
     """``n`` steps in chains of ``CHAIN`` from random reset-like states (see module doc)."""
     rng = random.Random(seed)
+    tab = adaptive_table(*settings)
     cases: list[Case] = []
-    st = _rand_state(rng)
+    st = _rand_state(rng, tab)
     for idx in range(n):
         if idx % CHAIN == 0:
-            st = _rand_state(rng)
+            st = _rand_state(rng, tab)
         inp = _rand_inputs(rng)
-        cases.append(Case(f"random #{idx}", inp, st))
-        _, st = adaptive_step(inp, st)
+        cases.append(Case(f"random #{idx}", inp, st, settings=settings))
+        _, st = adaptive_step(inp, st, tab)
     return cases
 
 
@@ -151,8 +219,9 @@ def _hover(**kw: int) -> AdaptiveInputs:
     return inp
 
 
-def branch_cases() -> list[Case]:
+def branch_cases(settings: Settings5 = FACTORY_SETTINGS) -> list[Case]:
     """Every branch of adaptive_step, each at every mixer stage (see module doc)."""
+    tab = adaptive_table(*settings)
     variants: list[tuple[str, list[float], AdaptiveInputs]] = []
     ones = [1.0] * 6
     variants.append(("hover", ones, _hover()))
@@ -194,13 +263,14 @@ def branch_cases() -> list[Case]:
         for i, v in enumerate(lam):
             setattr(st, f"lam_q16_{i + 1}", round(v * 65536))
         for step in range(2 * STAGES):  # every frame of the schedule, twice (the filters move)
-            cases.append(Case(f"branch {name} step {step}", inp, st))
-            _, st = adaptive_step(inp, st)
+            cases.append(Case(f"branch {name} step {step}", inp, st, settings=settings))
+            _, st = adaptive_step(inp, st, tab)
     return cases
 
 
-def scripted_cases(frames: int = 1024) -> list[Case]:
+def scripted_cases(frames: int = 1024, settings: Settings5 = FACTORY_SETTINGS) -> list[Case]:
     """Flights through time on a noise-free model plant; the AVR carries its state."""
+    tab = adaptive_table(*settings)
     import numpy as np
 
     from firmware.design.adaptive import hexa_e
@@ -226,15 +296,46 @@ def scripted_cases(frames: int = 1024) -> list[Case]:
                 enabled=1,
                 saturated=0,
             )
-            cases.append(Case(f"scripted {name} frame {f}", inp, st, carried=f > 0))
-            _, st = adaptive_step(inp, st)
+            cases.append(
+                Case(f"scripted {name} frame {f}", inp, st, carried=f > 0, settings=settings)
+            )
+            _, st = adaptive_step(inp, st, tab)
             lagged = lagged + a * (u - lagged)
     return cases
 
 
+def cases_for(settings: Settings5, n_random: int, seed: int = 0) -> list[Case]:
+    """All three sources (random, branch, scripted) with the table of ``settings``."""
+    return [
+        *random_cases(n_random, seed, settings),
+        *branch_cases(settings),
+        *scripted_cases(settings=settings),
+    ]
+
+
 # ------------------------------------------------------------------ comparison
+def set_table(harness: AvrHarness, settings: Settings5, rep: Report) -> None:
+    """Convert ``settings`` on the AVR ('p'); its table must be the Python's."""
+    import struct
+
+    raw = harness.call("p", struct.pack("<5H", *settings))
+    want = adaptive_table(*settings)
+    got, cycles = raw[:-4], int.from_bytes(raw[-4:], "little")
+    rep.tables += 1
+    rep.table_cycles = max(rep.table_cycles, cycles)
+    if got != want.to_bytes():
+        avr = AdaptiveTable.from_bytes(got)
+        diffs = [
+            f"table.{n}: py {getattr(want, n)} avr {getattr(avr, n)}"
+            for n, _ in AdaptiveTable.FIELDS
+            if getattr(want, n) != getattr(avr, n)
+        ]
+        rep.mismatches.append(f"settings {settings}: " + "; ".join(diffs))
+
+
 def compare(harness: AvrHarness, cases: Iterable[Case], report: Report | None = None) -> Report:
-    """Run ``cases`` on both sides; mismatches and cycles into ``report``."""
+    """Run ``cases`` on both sides; mismatches and cycles into ``report``. The AVR's table
+    is set ('p') before the first case and whenever the settings change (and left so)."""
     rep = report or Report()
     sizes = harness.call("a")
     import struct
@@ -243,6 +344,7 @@ def compare(harness: AvrHarness, cases: Iterable[Case], report: Report | None = 
     if (n_in, n_st, n_out) != (AdaptiveInputs.SIZE, AdaptiveState.SIZE, AdaptiveOutputs.SIZE):
         raise HarnessError(f"record sizes differ: AVR {(n_in, n_st, n_out)}")
     batch: list[Case] = []
+    current: list[Settings5] = []
 
     def flush() -> None:
         reqs = [
@@ -250,8 +352,9 @@ def compare(harness: AvrHarness, cases: Iterable[Case], report: Report | None = 
             for c in batch
         ]
         replies = harness.call_many(reqs)
+        tab = adaptive_table(*batch[0].settings)
         for c, raw in zip(batch, replies, strict=True):
-            out, st = adaptive_step(c.inp, c.state)
+            out, st = adaptive_step(c.inp, c.state, tab)
             want = out.to_bytes() + st.to_bytes()
             got, cycles = raw[:-4], int.from_bytes(raw[-4:], "little")
             rep.vectors += 1
@@ -273,6 +376,11 @@ def compare(harness: AvrHarness, cases: Iterable[Case], report: Report | None = 
         batch.clear()
 
     for c in cases:
+        if not current or c.settings != current[0]:
+            if batch:
+                flush()
+            set_table(harness, c.settings, rep)
+            current[:] = [c.settings]
         batch.append(c)
         if len(batch) >= BATCH:
             flush()
@@ -302,7 +410,10 @@ def recip_check(harness: AvrHarness, values: Iterable[int]) -> tuple[int, int]:
 
 
 def format_report(rep: Report) -> str:
-    lines = [f"vectors: {rep.vectors}, mismatches: {len(rep.mismatches)}"]
+    lines = [
+        f"vectors: {rep.vectors}, settings tables: {rep.tables} (adaptive_set_table worst "
+        f"{rep.table_cycles:,} cycles), mismatches: {len(rep.mismatches)}"
+    ]
     lines += [f"  {m}" for m in rep.mismatches[:10]]
     lines.append(
         f"| frame (mod {STAGES}) | work besides the lag, model and filters | steps "
@@ -342,16 +453,26 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python3 -m emulator.testbed.avr.adaptive_equiv")
     ap.add_argument("-n", type=int, default=100_000, help="random vectors (default 100000)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument(
+        "--sets", type=int, default=4, help="seeded non-default settings sets (default 4)"
+    )
     args = ap.parse_args(argv)
     elf = build_harness(with_law=True)
+    others = {**NAMED_SETS, **seeded_sets(args.sets, args.seed)}
     with AvrHarness(elf) as h:
         rep = compare(h, random_cases(args.n, args.seed))
         compare(h, branch_cases(), rep)
         compare(h, scripted_cases(), rep)
+        rep_other = Report()
+        for settings in others.values():
+            compare(h, cases_for(settings, max(args.n // 10, CHAIN), args.seed), rep_other)
         bad, worst = recip_check(h, range(0x8000, 0x10000))
+    print("factory settings", FACTORY_SETTINGS)
     print(format_report(rep))
+    print(f"\n{len(others)} non-default settings sets ({', '.join(others)})")
+    print(format_report(rep_other))
     print(f"recip_norm: 32768 normalised divisors, {bad} mismatches, worst {worst} cycles")
-    return 1 if rep.mismatches or bad else 0
+    return 1 if rep.mismatches or rep_other.mismatches or bad else 0
 
 
 if __name__ == "__main__":

@@ -47,7 +47,7 @@ from emulator.testbed.avr.build import build_harness
 from emulator.testbed.avr.runner import AvrHarness, HarnessError
 from firmware import adaptive_constants as A
 from firmware import law_constants as LC
-from firmware.law.adaptive import adaptive_reset, adaptive_step
+from firmware.law.adaptive import adaptive_reset, adaptive_step, adaptive_table
 from firmware.law.adaptive_structs import (
     AdaptiveInputs,
     AdaptiveOutputs,
@@ -66,6 +66,7 @@ from firmware.law.ftc import (
 )
 from firmware.law.step import law_reset
 from firmware.law.structs import C_TYPES, LawState
+from protocol.messages import SETTINGS_DEFAULTS
 
 CHAIN = 8
 BATCH = 2000
@@ -92,14 +93,26 @@ class PublishCase:
     fs: FtcState = field(default_factory=FtcState)
 
 
+FACTORY_ADAPTIVE: tuple[int, int, int, int, int] = (
+    SETTINGS_DEFAULTS["ada_gamma_q8"],
+    SETTINGS_DEFAULTS["ada_eps_ru"],
+    SETTINGS_DEFAULTS["ada_lambda_min_q14"],
+    SETTINGS_DEFAULTS["ada_lambda_max_q14"],
+    SETTINGS_DEFAULTS["ada_abandon_q14"],
+)
+"""The factory adaptive settings (gamma, eps, clamps, abandonment), ``adaptive_table``'s order."""
+
+
 @dataclass
 class PipelineRun:
-    """Frames through time from given glue and unit states, carried on both sides."""
+    """Frames through time from given glue and unit states, carried on both sides, with
+    the unit's table of ``settings`` (set on the AVR with 'p' before the run)."""
 
     name: str
     fs: FtcState
     ada: AdaptiveState
     frames: list[tuple[FtcInputs, LawState]]
+    settings: tuple[int, int, int, int, int] = FACTORY_ADAPTIVE
 
 
 @dataclass
@@ -346,14 +359,30 @@ def _script(frames: int, seed: int) -> list[tuple[FtcInputs, LawState]]:
     return out
 
 
+SCRIPTED_SETTINGS: tuple[int, int, int, int, int] = (96, 250, 1000, 28000, 2500)
+"""A non-default adaptive settings set the scripted flight "serial on" is also flown with:
+gamma 0.375/s, eps 250 RU, clamps 0.061..1.71, abandonment 0.153."""
+
+
 def scripted_runs(frames: int = 512) -> list[PipelineRun]:
-    """Synthetic flights (module docstring), serial switch on and off, and one with a
-    reversible rotor 4 (NOT THE HARDWARE) whose opposite, rotor 1, starts abandoned."""
+    """Synthetic flights (module docstring), serial switch on and off, the first again with
+    the non-default :data:`SCRIPTED_SETTINGS`, and one with a reversible rotor 4 (NOT THE
+    HARDWARE) whose opposite, rotor 1, starts abandoned."""
     runs = []
     for name, serial in (("serial on", 1), ("serial off", 0)):
         fs = ftc_reset()
         fs.serial_on = serial
         runs.append(PipelineRun(f"scripted {name}", fs, adaptive_reset(), _script(frames, serial)))
+    fs = ftc_reset()
+    runs.append(
+        PipelineRun(
+            f"scripted serial on, settings {SCRIPTED_SETTINGS}",
+            fs,
+            adaptive_reset(),
+            _script(frames, 1),
+            SCRIPTED_SETTINGS,
+        )
+    )
     ada = adaptive_reset()
     ada.lam_q16_1 = 3000  # 0.046: abandoned, and below REVERSE_BELOW: rotor 4 goes signed
     script = _script(frames, 2)
@@ -401,7 +430,15 @@ def flight_run(scenario: str, seconds: float, seed: int = 0) -> PipelineRun:
         be.close()
     if not start:
         raise HarnessError(f"{scenario}: the adaptive glue never ran")
-    return PipelineRun(f"flight {scenario} seed {seed}", start[0][0], start[0][1], frames)
+    st = be.rig.fw.settings
+    settings = (
+        st.ada_gamma_q8,
+        st.ada_eps_ru,
+        st.ada_lambda_min_q14,
+        st.ada_lambda_max_q14,
+        st.ada_abandon_q14,
+    )
+    return PipelineRun(f"flight {scenario} seed {seed}", start[0][0], start[0][1], frames, settings)
 
 
 # ------------------------------------------------------------------ comparison
@@ -493,6 +530,11 @@ def compare_publish(harness: AvrHarness, cases: Sequence[PublishCase], rep: Repo
 def compare_pipeline(harness: AvrHarness, run: PipelineRun, rep: Report) -> Report:
     """``run``'s frames through glue, unit and publish, states carried on both sides ('w', 'W')."""
     harness.call("w", run.fs.to_bytes() + run.ada.to_bytes())
+    tab = adaptive_table(*run.settings)
+    got_tab = harness.call("p", struct.pack("<5H", *run.settings))[:-4]
+    if got_tab != tab.to_bytes():
+        rep.mismatch(f"{run.name}: the AVR's table of {run.settings} differs", got_tab.hex())
+        return rep
     fs, ada_st = run.fs, run.ada
     sizes = [AdaptiveInputs, AdaptiveOutputs, LawState, FtcState, AdaptiveState]
     for start in range(0, len(run.frames), BATCH):
@@ -502,7 +544,7 @@ def compare_pipeline(harness: AvrHarness, run: PipelineRun, rep: Report) -> Repo
             source = f"{run.name} frame {start + k}"
             rev = " reversible" if _signed(fs) or inp.rev_rotor else ""
             ada_in, fs = ftc_frame(inp, fs)
-            out, ada_st = adaptive_step(ada_in, ada_st)
+            out, ada_st = adaptive_step(ada_in, ada_st, tab)
             new_ls, fs = ftc_publish(out, ls, fs)
             recs = [ada_in, out, new_ls, fs, ada_st]
             rep.count("pipeline")
