@@ -80,3 +80,23 @@ def test_the_figure_title_lists_the_params_file_as_an_override_not_as_gains():
     )
     assert "gains hexamac" in title  # the law's gains are generated constants, not settings
     assert "overrides: --params fs.toml (failsafe_throttle 400)" in title
+
+
+def test_a_higher_gamma_in_the_params_file_identifies_the_lost_rotor_faster(tmp_path, capsys):
+    """The adaptive settings fly (no longer 'fixed by build'): the same 1.3 s trial of the
+    reversible-rotor loss with gamma 0.5/s and 8/s in the EEPROM; the higher gamma pulls
+    lambda_hat_1 further down in the 0.3 s after the loss, and the summary names the file's
+    settings."""
+    finals = {}
+    for gamma_q8 in (128, 2048):
+        p = tmp_path / f"g{gamma_q8}.toml"
+        p.write_text(f"ada_gamma_q8 = {gamma_q8}\n")
+        out = tmp_path / f"run{gamma_q8}"
+        argv = ["fly", "--scenario", "fail-prop1-reversible-adaptive", "--seconds", "1.3",
+                "--params", str(p), "--out", str(out), "--quiet"]  # fmt: skip
+        assert fcemu_main(argv) == 0
+        capsys.readouterr()
+        s = json.loads((out / "summary.json").read_text())
+        assert s["params"] == {"ada_gamma_q8": gamma_q8} and s["controller"] == "adaptive"
+        finals[gamma_q8] = s["lambda_hat_final"]
+    assert finals[2048][0] < finals[128][0] - 0.1, finals

@@ -398,3 +398,60 @@ def test_the_stick_scaling_settings_are_what_the_law_flies():
     assert eeprom.LAW_COMPILED["stick_angle_cdeg"] == round(math.degrees(full_q12 / 4096) * 100)
     yaw_q12 = (LC.STICK_FULL * LC.STICK_TO_YAW_RATE_Q12) >> LC.STICK_TO_YAW_RATE_Q12_SHIFT
     assert eeprom.LAW_COMPILED["stick_yaw_rate_cdeg_s"] == round(math.degrees(yaw_q12 / 4096) * 100)
+
+
+# --- the live adaptive settings -----------------------------------------------------------
+
+
+def _hover_frame(ftc: Ftc) -> int:
+    """One adapted frame of ``ftc`` from a state with a rotor's deficit held in h(e): the
+    change of rotor 3's estimate, Q16 (the unit's step 3.41 for the same inputs)."""
+    from firmware.law.adaptive_structs import AdaptiveInputs
+
+    st = adaptive_reset()
+    st.frame = 1
+    st.he_k, st.he_uk, st.he_un = 2, -900, 150
+    for i in range(6):
+        setattr(st, f"ulag_{i + 1}", HOVER_W2_Q4 * 10 >> 9)
+    inp = AdaptiveInputs(wdot_q8=-2511, armed=1, in_air=1, enabled=1)
+    for i in range(6):
+        setattr(inp, f"u_q4_{i + 1}", HOVER_W2_Q4 * 10)
+    _, new = adaptive_step(inp, st, ftc.table)
+    return new.lam_q16_3 - st.lam_q16_3
+
+
+def test_an_s_write_makes_the_adaptive_settings_live_and_a_refused_one_keeps_them(tmp_path):
+    """Over the wire ('s', motors stopped): gamma 4/s, eps 300 RU, clamps 0.1..1.8 and
+    abandonment 0.2 become the unit's table at once; the same frame then steps twice as far
+    as with the factory gamma 2/s. A write breaking a rule is refused with its reason ('S')
+    and the table stays."""
+    rig = _rig()
+    tx = bytearray()
+    rig.on_usart0_tx(tx.append)
+    rig.run_for(BOOT_S)
+    ftc = rig.fw.ftc
+    assert ftc.table == factory_table()
+    factory_step = _hover_frame(ftc)
+    values = rig.fw.settings.as_dict()
+    values.update(
+        ada_gamma_q8=1024,
+        ada_eps_ru=300,
+        ada_lambda_min_q14=1638,
+        ada_lambda_max_q14=29491,
+        ada_abandon_q14=3277,
+    )
+    rig.usart0_write(build_frame("s", values))
+    rig.run_for(0.5)
+    assert rig.fw.settings.ada_gamma_q8 == 1024
+    assert ftc.table == adaptive_table(1024, 300, 1638, 29491, 3277)
+    assert (ftc.table.tg, ftc.table.tg_shift, ftc.table.lambda_min_q16) == (8192, 14, 4 * 1638)
+    step = _hover_frame(ftc)
+    assert factory_step < 0 and abs(step - 2 * factory_step) <= 1
+    start = len(tx)
+    bad = dict(values, ada_abandon_q14=1000)  # below the lower clamp 1638: never abandoned
+    rig.usart0_write(build_frame("s", bad))
+    rig.run_for(0.3)
+    answers = [m for m in _frames(bytes(tx[start:])) if m.command == "S"]
+    assert answers and answers[-1].reason.strip() == "abandon not above min"
+    assert eeprom.SETTINGS_FIELDS[answers[-1].field] == "ada_abandon_q14"
+    assert ftc.table == adaptive_table(1024, 300, 1638, 29491, 3277)  # unchanged

@@ -61,6 +61,27 @@ def test_a_run_depends_only_on_the_sweep_seed_and_its_index(tmp_path):
     assert all(0.8 <= r.params["plant.mass"] <= 1.2 for r in small.runs())
 
 
+def test_adaptive_axes_become_the_settings_fields_in_their_units(tmp_path):
+    from emulator.testbed.sweep.spec import adaptive_settings
+
+    s = _spec(
+        tmp_path,
+        '[sweep]\nscenario = "fail-prop1-reversible-adaptive"\n[axes]\n"adaptive.gamma" = [0.5, 4]\n'
+        '"adaptive.eps" = [21079.4]\n"adaptive.lambda_max" = [1.25]\n'
+        '"adaptive.abandon" = [0.2]\n',
+    )
+    got = [adaptive_settings(r.params) for r in s.runs()]
+    assert got == [
+        {
+            "ada_gamma_q8": g,
+            "ada_eps_ru": 659,
+            "ada_lambda_max_q14": 20480,
+            "ada_abandon_q14": 3277,
+        }
+        for g in (128, 1024)
+    ]
+
+
 def test_explicit_seed_axis_gives_the_noise_seed(tmp_path):
     s = _spec(tmp_path, '[sweep]\nscenario = "hover"\n[axes]\nseed = [3, 4]\n')
     assert [r.seed for r in s.runs()] == [3, 4]
@@ -82,7 +103,28 @@ def test_explicit_seed_axis_gives_the_noise_seed(tmp_path):
             '[sweep]\nscenario = "hover"\n[axes]\ncontroller = ["fuzzy"]\n',
             ["not one of", "adaptive"],
         ),
-        ('[sweep]\nscenario = "hover"\n[axes]\n"adaptive.gamma" = [0.5, 2]\n', ["build constants"]),
+        (
+            '[sweep]\nscenario = "hover"\n[axes]\n"adaptive.gamma" = [0.5, 2]\n',
+            ["axes.adaptive.gamma", "the baseline law", "controller adaptive"],
+        ),
+        (
+            '[sweep]\nscenario = "fail-prop1-reversible-adaptive"\n[axes]\n"adaptive.gamma" = [2, 20]\n',
+            ["axes.adaptive.gamma", "20 1/s is ada_gamma_q8 5120", "1..4096", "0.00390625..16"],
+        ),
+        (
+            '[sweep]\nscenario = "fail-prop1-reversible-adaptive"\n[axes]\n"adaptive.eps" = [1]\n',
+            ["axes.adaptive.eps", "ada_eps_ru 0", "1..32767"],
+        ),
+        (
+            '[sweep]\nscenario = "fail-prop1-reversible-adaptive"\n[axes]\n'
+            '"adaptive.lambda_min" = [0, 0.2]\n',
+            ["lambda_min = 0.2", "refuses ada_abandon_q14: abandon not above min"],
+        ),
+        (
+            '[sweep]\nscenario = "hover"\n[axes]\ncontroller = ["baseline", "adaptive"]\n'
+            '"adaptive.abandon" = [0.1]\n',
+            ["axes.adaptive.abandon", "the baseline law"],
+        ),
         ('[sweep]\nscenario = "hover"\n[axes]\nlaw = ["lqr"]\n', ["not one of", "thesis"]),
         (
             '[sweep]\nscenario = "hover"\n[axes]\nlaw = ["hexamac", "thesis"]\n'

@@ -21,7 +21,13 @@ uses. The child exits when its parent dies (a killed worker leaves no orphan).
   ``fault.t_s``, default 1 s after the trial start, and ``fault.total_after_s``:
   partial first, total loss that much later): an added propeller event;
 * ``plant.<group>``: the nominal fields of the group times the value;
-* ``baseline.gain_scale``: the law variant ``gain-scale=S``.
+* ``baseline.gain_scale``: the law variant ``gain-scale=S``;
+* ``adaptive.gamma`` (1/s), ``adaptive.eps`` ((rad/s)^2), ``adaptive.lambda_min``,
+  ``adaptive.lambda_max``, ``adaptive.abandon``: the adaptive law's live settings
+  (``spec.ADAPTIVE_SETTINGS``), put into the controller's factory settings and
+  programmed into the emulated EEPROM before power-on (:func:`settings_image`, as
+  ``fcemu fly --params`` does), so the compiled firmware flies them; the summary's
+  ``params`` names the fields changed.
 """
 
 from __future__ import annotations
@@ -41,7 +47,7 @@ from pathlib import Path
 from typing import Any
 
 from emulator.testbed.flight.scenarios import G_M_S2, SCENARIOS, PlantEventSpec, Scenario
-from emulator.testbed.sweep.spec import AXES, Run
+from emulator.testbed.sweep.spec import AXES, Run, adaptive_settings
 from emulator.testbed.sweep.variation import GROUPS, draw_params
 from plant.params import HEXA_XL, HexacopterParams
 
@@ -145,6 +151,27 @@ def law_overrides(run: Run) -> dict[str, Any]:
     return scaled_gains(float(s)) if s is not None and float(s) != 1.0 else {}
 
 
+def settings_image(run: Run, controller: str, law: str) -> tuple[bytes, dict[str, int]] | None:
+    """The EEPROM image of the run's adaptive settings and the fields it changes, or None
+    without adaptive axes (``ValueError`` with the firmware's reason if it would refuse)."""
+    changes = adaptive_settings(run.params)
+    if not changes:
+        return None
+    from emulator.testbed.flight.backend import CONTROLLER_FACTORY
+    from firmware import eeprom
+    from firmware.law.laws import LAW_NAMES
+
+    values = eeprom.defaults(CONTROLLER_FACTORY[controller], LAW_NAMES.index(law)).as_dict()
+    factory = dict(values)
+    values.update(changes)
+    field, reason = eeprom.validate(values)
+    if field != eeprom.FIELD_NONE:
+        name = eeprom.SETTINGS_FIELDS[field]
+        raise ValueError(f"the firmware refuses {name} = {values[name]}: {reason}")
+    changed = {n: v for n, v in values.items() if v != factory[n]}
+    return eeprom.make_image(eeprom.Settings(values)), changed
+
+
 def base_row(run: Run, sweep_id: str = "") -> dict[str, Any]:
     """The run's parameters as a row (every axis column, the plant flown, the seeds)."""
     row: dict[str, Any] = {
@@ -218,18 +245,25 @@ def fly_run(run: Run, out_dir: Path | None = None) -> dict[str, Any]:
         step, reset = load_variant_law(overrides)
         install_in_firmware(step, reset)
     scenario = apply_axes(SCENARIOS[run.scenario], run.params)
+    controller = str(run.params.get("controller", scenario.controller))
+    law = str(run.params.get("law", "hexamac"))
+    image = settings_image(run, controller, law)
+    kw: dict[str, Any] = {} if image is None else {"eeprom_image": image[0]}
     backend = RigBackend(
         seed=run.seed,
         sensor_noise=scenario.sensor_noise,
         params=configured(scenario, plant_params(run)),  # + the scenario's reversible rotor
-        controller=str(run.params.get("controller", scenario.controller)),
-        law=str(run.params.get("law", "hexamac")),
+        controller=controller,
+        law=law,
+        **kw,
     )
     try:
         result = runner.fly(backend, scenario, seconds=run.seconds, seed=run.seed)
     finally:
         backend.close()
     result.summary["law_overrides"] = sorted(overrides)
+    if image is not None:  # the EEPROM held these settings (as fcemu fly --params records)
+        result.summary["params"] = dict(image[1])
     if overrides:  # the firmware flew its law with these constants replaced
         scale = run.params.get("baseline.gain_scale")
         result.summary["gain_set"] = f"{result.summary.get('gain_set')} x {scale} (law variant)"

@@ -19,8 +19,11 @@ same SQL works on ``read_parquet('DIR/rows/*.parquet', union_by_name = true)``,
   (baseline beside adaptive; adaptive rows appear when the sweep has
   ``axes.controller``; with more than one law swept, per controller / law), with ``--plot`` a PNG per map axis (and a heat map when a second
   axis was swept);
-* for the adaptive law, survival and identification time against gamma (empty
-  while gamma is a build constant: the sweep refuses the adaptive.* axes).
+* for the adaptive law, against gamma (``axes.adaptive.gamma``, 1/s), per scenario:
+  runs, survival rate, the runs whose fault was identified (``identified_rotor`` not
+  null) and the median / maximum of ``identified_at_s`` (summary.json: seconds from the
+  fault to the identification), with ``--plot`` a figure of both against gamma
+  (``gamma.png``).
 
 Everything is also written to ``DIR/report/``: ``report.md``, ``survival.csv``,
 ``by_axis.csv`` and the PNGs.
@@ -217,30 +220,84 @@ def build_report(root: Path, plot: bool = False) -> Report:
     else:
         lines += ["No disturbance-magnitude or transit-speed axis was swept.", ""]
     lines += ["## Adaptive law: survival and identification time against gamma", ""]
-    if "adaptive_gamma" in df.columns and df["adaptive_gamma"].notna().any():
-        g = con.execute(
-            "SELECT adaptive_gamma AS gamma, count(*) AS runs, "
-            "avg(CASE WHEN status = 'ok' AND NOT crashed THEN 1.0 ELSE 0.0 END) AS survival_rate "
-            + (
-                ", median(identification_time_s) AS identification_time_s_median "
-                if "identification_time_s" in df.columns
-                else ""
-            )
-            + "FROM runs WHERE adaptive_gamma IS NOT NULL GROUP BY 1 ORDER BY 1"
-        ).df()
-        lines += [_fmt_table(g), ""]
-    else:
+    gamma = gamma_table(con, df)
+    if gamma is not None:
+        files.append(out / "gamma.csv")
+        gamma.to_csv(files[-1], index=False)
         lines += [
-            "No gamma axis: gamma is a build constant of the adaptive unit, so sweeps refuse "
-            "the adaptive.* axes; sweep axes.controller to compare the laws (docs/sweeps.md).",
+            "identified_at_s: seconds from the fault to the identification (summary.json);"
+            " identified: runs whose identified_rotor is not null.",
+            "",
+            _fmt_table(gamma),
             "",
         ]
+    else:
+        lines += ["No gamma axis (axes.adaptive.gamma) was swept.", ""]
     if plot:
         files += _plots(df, by_axis, maps, axes, out)
+        if gamma is not None:
+            files.append(_gamma_plot(gamma, out))
     text = "\n".join(lines)
     (out / "report.md").write_text(text + "\n")
     files.insert(0, out / "report.md")
     return Report(text, survival, by_axis, maps, files)
+
+
+def gamma_table(con: Any, df: Any) -> Any:
+    """Per scenario and gamma (1/s): runs, survival rate, identified runs and the median and
+    maximum ``identified_at_s`` of the flown runs; None without a gamma axis."""
+    if "adaptive_gamma" not in df.columns or not df["adaptive_gamma"].notna().any():
+        return None
+    ident = "identified_at_s" in df.columns
+    rotor = "identified_rotor" in df.columns
+    return con.execute(
+        "SELECT scenario, adaptive_gamma AS gamma_per_s, count(*) AS runs, "
+        "sum(CASE WHEN status = 'ok' AND NOT crashed THEN 1 ELSE 0 END) AS survived, "
+        "avg(CASE WHEN status = 'ok' AND NOT crashed THEN 1.0 ELSE 0.0 END) AS survival_rate, "
+        + (
+            "sum(CASE WHEN status = 'ok' AND identified_rotor IS NOT NULL THEN 1 ELSE 0 END) "
+            "AS identified, "
+            if rotor
+            else "0 AS identified, "
+        )
+        + (
+            "median(identified_at_s) AS identified_at_s_median, "
+            "max(identified_at_s) AS identified_at_s_max "
+            if ident
+            else "NULL AS identified_at_s_median, NULL AS identified_at_s_max "
+        )
+        + "FROM runs WHERE adaptive_gamma IS NOT NULL GROUP BY 1, 2 ORDER BY 1, 2"
+    ).df()
+
+
+def _gamma_plot(gamma: Any, out: Path) -> Path:
+    """Survival and identification time against gamma, one line per scenario."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.2))
+    for sc, g in gamma.groupby("scenario"):
+        g = g.sort_values("gamma_per_s")
+        ax1.plot(g["gamma_per_s"], g["survival_rate"], "o-", label=str(sc))
+        ax2.plot(g["gamma_per_s"], g["identified_at_s_median"], "o-", label=f"{sc} median")
+        ax2.plot(g["gamma_per_s"], g["identified_at_s_max"], "x--", label=f"{sc} max")
+    for ax in (ax1, ax2):
+        ax.set_xscale("log", base=2)
+        ax.set_xlabel("gamma, 1/s")
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8)
+    ax1.set_ylabel("survival rate")
+    ax1.set_ylim(-0.05, 1.05)
+    ax1.set_title("adaptive law: survival against gamma", fontsize=9)
+    ax2.set_ylabel("identified_at_s (after the fault), s")
+    ax2.set_title("identification time against gamma", fontsize=9)
+    fig.tight_layout()
+    p = out / "gamma.png"
+    fig.savefig(p, dpi=110)
+    plt.close(fig)
+    return p
 
 
 def _plots(df: Any, by_axis: Any, maps: dict[str, Any], axes: list[str], out: Path) -> list[Path]:

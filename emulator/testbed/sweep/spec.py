@@ -53,11 +53,42 @@ from emulator.testbed.sweep.variation import (
 )
 from firmware.law.laws import LAW_NAMES
 
-ADAPTIVE_FIXED = (
-    "the adaptive law's gamma, eps and abandonment threshold are build constants of its "
-    "integer unit (firmware/adaptive_constants.py; the version-2 settings refuse other "
-    "values), so a sweep cannot vary them yet; sweep axes.controller instead"
-)
+ADAPTIVE_SETTINGS: dict[str, tuple[str, float, str]] = {
+    "adaptive.gamma": ("ada_gamma_q8", 256.0, "1/s"),
+    "adaptive.eps": ("ada_eps_ru", 1.0 / 32.0, "(rad/s)^2"),
+    "adaptive.lambda_min": ("ada_lambda_min_q14", 16384.0, ""),
+    "adaptive.lambda_max": ("ada_lambda_max_q14", 16384.0, ""),
+    "adaptive.abandon": ("ada_abandon_q14", 16384.0, ""),
+}
+"""Adaptive axis -> (settings field, factor from the natural unit to the field's integer,
+unit): the value flown is ``round(value x factor)``, which must lie within the field's
+``SETTINGS_LIMITS`` (gamma Q8, eps in RU = 32 (rad/s)^2, the rest Q14)."""
+
+
+def adaptive_field_value(axis: str, value: float) -> int:
+    """The settings integer of an adaptive axis value (``ValueError``, one line, outside
+    the firmware's limits)."""
+    from protocol.messages import SETTINGS_LIMITS
+
+    name, factor, unit = ADAPTIVE_SETTINGS[axis]
+    v = round(float(value) * factor)
+    lo, hi = SETTINGS_LIMITS[name]
+    if not lo <= v <= hi:
+        u = f" {unit}" if unit else ""
+        raise ValueError(
+            f"{value:g}{u} is {name} {v}, outside the firmware's {lo}..{hi}"
+            f" ({lo / factor:.6g}..{hi / factor:.6g}{u})"
+        )
+    return v
+
+
+def adaptive_settings(params: dict[str, Any]) -> dict[str, int]:
+    """The settings fields a run's adaptive axes set (empty without adaptive axes)."""
+    return {
+        ADAPTIVE_SETTINGS[a][0]: adaptive_field_value(a, v)
+        for a, v in params.items()
+        if a in ADAPTIVE_SETTINGS
+    }
 
 
 @dataclass(frozen=True)
@@ -88,9 +119,15 @@ AXES: dict[str, Axis] = {
     "baseline.gain_scale": Axis(
         "float", 0.05, 4.0, doc="every LQR gain of the hexamac law times this"
     ),
-    "adaptive.gamma": Axis("float", 0.0, 100.0, doc="adaptive gain (needs the adaptive law)"),
-    "adaptive.eps": Axis("float", 0.0, 100.0, doc="dead zone eps (needs the adaptive law)"),
-    "adaptive.threshold": Axis("float", 0.0, 1.0, doc="abandonment threshold (adaptive law)"),
+    "adaptive.gamma": Axis(
+        "float", 0.0, 1e9, doc="gamma of 3.41, 1/s (ada_gamma_q8: 1/256..16; factory 2)"
+    ),
+    "adaptive.eps": Axis(
+        "float", 0.0, 1e9, doc="eps of 3.10, (rad/s)^2 (ada_eps_ru x 32: 32..1,048,544)"
+    ),
+    "adaptive.lambda_min": Axis("float", 0.0, 1e9, doc="lower clamp of lambda_hat (0..1)"),
+    "adaptive.lambda_max": Axis("float", 0.0, 1e9, doc="upper clamp of lambda_hat (1..2)"),
+    "adaptive.abandon": Axis("float", 0.0, 1e9, doc="abandonment threshold of 3.42 (0..1)"),
     "disturbance.g": Axis("float", 0.0, 10.0, doc="magnitude of body-acceleration events, g"),
     "disturbance.deg_s2": Axis("float", 0.0, 1000.0, doc="magnitude of angular events, deg/s^2"),
     "disturbance.scale": Axis("float", 0.0, 100.0, doc="every disturbance event times this"),
@@ -304,7 +341,13 @@ def _check_applicable(path: Path, name: str, values: Any, scenarios: list[Scenar
     """Refuse axes that mean nothing for one of the scenarios (or that the firmware fixes)."""
     key = f"axes.{name}"
     if name in ADAPTIVE_AXES:
-        raise _err(path, key, ADAPTIVE_FIXED)
+        bounds = (values[1], values[2]) if isinstance(values, tuple) else values
+        for v in bounds:
+            try:
+                adaptive_field_value(name, v)
+            except ValueError as exc:
+                raise _err(path, key, str(exc)) from None
+        return
 
     def having(pred: Any) -> list[str]:
         return [s.name for s in SCENARIOS.values() if pred(s)]
@@ -326,6 +369,39 @@ def _check_applicable(path: Path, name: str, values: Any, scenarios: list[Scenar
                 key,
                 f"scenario {sc.name!r} has nothing it applies to; it applies to "
                 + ", ".join(having(pred)),
+            )
+
+
+def _check_adaptive(path: Path, axes: dict[str, Any], scenarios: list[Scenario]) -> None:
+    """Adaptive axes need runs that fly the adaptive law, and (grid) every combination of
+    them must be settings the firmware accepts (``firmware.eeprom.validate``)."""
+    names = [a for a in axes if a in ADAPTIVE_AXES]
+    if not names:
+        return
+    ctrls = axes.get("controller") or sorted({sc.controller for sc in scenarios})
+    if "baseline" in ctrls:
+        raise _err(
+            path,
+            f"axes.{names[0]}",
+            "a setting of the adaptive law, but runs fly the baseline law (axes.controller"
+            " or a scenario's controller); sweep it with controller adaptive",
+        )
+    if any(isinstance(axes[a], tuple) for a in names):
+        return  # random draws: each run is checked when it is flown
+    import itertools
+
+    from firmware import eeprom
+
+    for combo in itertools.product(*(axes[a] for a in names)):
+        values = eeprom.defaults(eeprom.CONTROLLER_ADAPTIVE).as_dict()
+        values.update(adaptive_settings(dict(zip(names, combo, strict=True))))
+        field, reason = eeprom.validate(values)
+        if field != eeprom.FIELD_NONE:
+            shown = ", ".join(f"{a} = {v:g}" for a, v in zip(names, combo, strict=True))
+            raise _err(
+                path,
+                "axes",
+                f"{shown}: the firmware refuses {eeprom.SETTINGS_FIELDS[field]}: {reason}",
             )
 
 
@@ -429,6 +505,7 @@ def from_dict(doc: dict[str, Any], path: Path, text: str | None = None) -> Sweep
         vals = _axis_values(path, a, raw, sampling)
         _check_applicable(path, a, vals, scenarios)
         axes[a] = vals
+    _check_adaptive(path, axes, scenarios)
     fault_axes = [a for a in axes if a.startswith("fault.")]
     if fault_axes and "fault.rotor" not in axes:
         raise _err(path, f"axes.{fault_axes[0]}", "a fault needs axes.fault.rotor (1..6)")
