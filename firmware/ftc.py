@@ -43,6 +43,8 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
+from firmware import adaptive_constants as A
+from firmware import costs
 from firmware.law.adaptive import adaptive_reset, adaptive_step, adaptive_table, factory_table
 from firmware.law.adaptive_structs import (
     AdaptiveInputs,
@@ -138,6 +140,15 @@ class Ftc:
             st.ada_lambda_max_q14,
             st.ada_abandon_q14,
         )
+
+    @property
+    def extra_cycles(self) -> int:
+        """Cycles the unit's frame costs beyond ``costs.ADAPTIVE_UNIT_CYCLES`` with this
+        table: 0 when the C twin's constant-shift paths apply (gamma 2/s exactly and the
+        factory's eps shift), else ``costs.ADAPTIVE_OTHER_TABLE_EXTRA_CYCLES`` (measured)."""
+        t = self.table
+        fast = t.tg == A.TG and t.tg_shift == A.TG_SHIFT and t.inv_eps_shift == A.INV_EPS_Q14_SHIFT
+        return 0 if fast else costs.ADAPTIVE_OTHER_TABLE_EXTRA_CYCLES
 
     def rc_switch(self, st: Any, rc_ok: bool, stick: int) -> None:
         """Follow the R/C switch (``stick`` of channel ``ch_adaptive``); held while R/C is lost.

@@ -855,6 +855,8 @@ class Firmware:
                 ada_cost = costs.COST_STEP6_ADAPTIVE_REVERSIBLE
             else:
                 ada_cost = costs.COST_STEP6_ADAPTIVE
+            if running:  # a non-factory parameter table takes the C's variable shifts
+                ada_cost += ftc.extra_cycles
         else:
             self.adaptive_out = None
         if running:

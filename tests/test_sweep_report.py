@@ -76,3 +76,35 @@ def test_report_with_two_laws_gives_each_its_own_survival_row_and_map_curve(tmp_
     assert thesis.to_dict() == {0.5: 1.0, 1.0: 0.0}
     assert "baseline / hexamac" in rep.text and "distribution_law.png" not in rep.text
     assert "stability_disturbance_g_vs_law.png" in {p.name for p in rep.files}
+
+
+def test_report_gives_survival_and_identification_time_against_gamma(tmp_path):
+    """One part file per run, as a sweep writes them: a survivor's null ``crash`` and a
+    crashed run's text still make one dataset; the gamma table counts per gamma."""
+    st = Store(tmp_path, "d", 6, "")
+    i = 0
+    for gamma, crashed, ident, low in ((0.5, True, 0.4, None), (2.0, False, 0.2, 3.0),
+                                       (4.0, False, None, 1.5)):  # fmt: skip
+        for seed in (1, 2):
+            st.add(
+                {
+                    "run_index": i, "scenario": "fail-prop1-reversible-adaptive",
+                    "controller": "adaptive", "seed": seed, "adaptive_gamma": gamma,
+                    "status": "ok", "error": None, "crashed": crashed, "survived": not crashed,
+                    "crash": {"cause": "flip"} if crashed else None,
+                    "crash_cause": "flip" if crashed else None,
+                    "identified_rotor": None if ident is None else 1,
+                    "identified_at_s": None if ident is None else ident + 0.01 * seed,
+                    "lambda_below_0_2_at_s": low, "max_tilt_deg": 30.0,
+                    "max_position_error_m": 2.0,
+                },
+                max_age_s=0.0,
+            )  # fmt: skip
+            i += 1
+    rep = build_report(tmp_path, plot=True)
+    assert "## Adaptive law: survival and identification time against gamma" in rep.text
+    assert "| fail-prop1-reversible-adaptive | 0.5 | 2 | 0 | 0 | 2 | 0.415 | 0.42 |  |" in rep.text
+    assert "| fail-prop1-reversible-adaptive | 2 | 2 | 2 | 1 | 2 | 0.215 | 0.22 | 3 |" in rep.text
+    assert "| fail-prop1-reversible-adaptive | 4 | 2 | 2 | 1 | 0 |  |  | 1.5 |" in rep.text
+    names = {p.name for p in rep.files}
+    assert {"gamma.csv", "gamma.png"} <= names

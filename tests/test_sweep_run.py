@@ -106,7 +106,37 @@ def test_unknown_spec_is_a_one_line_cli_error(tmp_path, capsys):
     f.write_text('[sweep]\nscenario = "hover"\n[axes]\n"adaptive.eps" = [0.1, 0.2]\n')
     assert fcemu(["sweep", str(f), "--out", str(tmp_path / "o")]) != 0
     err = capsys.readouterr().err
-    assert "build constants" in err and len(err.strip().splitlines()) == 1
+    assert "the baseline law" in err and len(err.strip().splitlines()) == 1
+
+
+def test_an_adaptive_axis_flies_through_the_eeprom_settings_image():
+    """gamma and the clamps reach the firmware as settings (the rig's EEPROM image): the
+    summary names the fields changed and the firmware's unit runs with their table."""
+    from emulator.testbed.sweep.execute import settings_image
+    from firmware import eeprom
+
+    run = sp.Run(
+        0,
+        "fail-prop1-reversible-adaptive",
+        1,
+        19.0,
+        None,
+        {},
+        {"adaptive.gamma": 0.5, "adaptive.lambda_max": 1.25},
+    )
+    image, changed = settings_image(run, "adaptive", "hexamac")
+    assert changed == {"ada_gamma_q8": 128, "ada_lambda_max_q14": 20480}
+    values = eeprom.parse_block(image[1:-2])
+    assert (values["ada_gamma_q8"], values["ada_lambda_max_q14"]) == (128, 20480)
+    assert values["ada_controller"] == 1 and eeprom.validate(values) == (eeprom.FIELD_NONE, "")
+    row = run_task(run.to_dict(), 300.0)
+    assert row["status"] == "ok", row["error"]
+    assert json.loads(row["params"]) == changed
+    assert row["adaptive_gamma"] == 0.5 and row["controller"] == "adaptive"
+    bad = sp.Run(1, "fail-prop1-reversible-adaptive", 1, 19.0, None, {}, {"adaptive.abandon": 0})
+    row = run_task(bad.to_dict(), 300.0)
+    assert row["status"] == "error"
+    assert "refuses ada_abandon_q14 = 0: abandon not above min" in row["error"]
 
 
 def test_the_controller_axis_flies_the_law_it_names():

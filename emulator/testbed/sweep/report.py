@@ -225,8 +225,10 @@ def build_report(root: Path, plot: bool = False) -> Report:
         files.append(out / "gamma.csv")
         gamma.to_csv(files[-1], index=False)
         lines += [
-            "identified_at_s: seconds from the fault to the identification (summary.json);"
-            " identified: runs whose identified_rotor is not null.",
+            "identified_at_s: seconds from the fault to the identification (summary.json:"
+            " h(e) holds the rotor for 0.25 s with its lambda_hat below 0.9); identified: runs"
+            " whose identified_rotor is not null; lambda_below_0_2_at_s: seconds from the fault"
+            " until the lost rotor's lambda_hat stays below 0.2.",
             "",
             _fmt_table(gamma),
             "",
@@ -244,8 +246,10 @@ def build_report(root: Path, plot: bool = False) -> Report:
 
 
 def gamma_table(con: Any, df: Any) -> Any:
-    """Per scenario and gamma (1/s): runs, survival rate, identified runs and the median and
-    maximum ``identified_at_s`` of the flown runs; None without a gamma axis."""
+    """Per scenario and gamma (1/s): runs, survival rate, identified runs, the median and
+    maximum ``identified_at_s`` and the median ``lambda_below_0_2_at_s`` (s from the fault
+    until lambda_hat of the lost rotor stays below 0.2) of the flown runs; None without a
+    gamma axis."""
     if "adaptive_gamma" not in df.columns or not df["adaptive_gamma"].notna().any():
         return None
     ident = "identified_at_s" in df.columns
@@ -262,9 +266,14 @@ def gamma_table(con: Any, df: Any) -> Any:
         )
         + (
             "median(identified_at_s) AS identified_at_s_median, "
-            "max(identified_at_s) AS identified_at_s_max "
+            "max(identified_at_s) AS identified_at_s_max, "
             if ident
-            else "NULL AS identified_at_s_median, NULL AS identified_at_s_max "
+            else "NULL AS identified_at_s_median, NULL AS identified_at_s_max, "
+        )
+        + (
+            "median(lambda_below_0_2_at_s) AS lambda_below_0_2_at_s_median "
+            if "lambda_below_0_2_at_s" in df.columns
+            else "NULL AS lambda_below_0_2_at_s_median "
         )
         + "FROM runs WHERE adaptive_gamma IS NOT NULL GROUP BY 1, 2 ORDER BY 1, 2"
     ).df()
@@ -281,8 +290,21 @@ def _gamma_plot(gamma: Any, out: Path) -> Path:
     for sc, g in gamma.groupby("scenario"):
         g = g.sort_values("gamma_per_s")
         ax1.plot(g["gamma_per_s"], g["survival_rate"], "o-", label=str(sc))
-        ax2.plot(g["gamma_per_s"], g["identified_at_s_median"], "o-", label=f"{sc} median")
-        ax2.plot(g["gamma_per_s"], g["identified_at_s_max"], "x--", label=f"{sc} max")
+        ax2.plot(
+            g["gamma_per_s"],
+            g["identified_at_s_median"],
+            "o-",
+            label=f"{sc} identified_at_s median",
+        )
+        ax2.plot(
+            g["gamma_per_s"], g["identified_at_s_max"], "x--", label=f"{sc} identified_at_s max"
+        )
+        ax2.plot(
+            g["gamma_per_s"],
+            g["lambda_below_0_2_at_s_median"],
+            "s:",
+            label=f"{sc} lambda_hat < 0.2 (median)",
+        )
     for ax in (ax1, ax2):
         ax.set_xscale("log", base=2)
         ax.set_xlabel("gamma, 1/s")
@@ -291,8 +313,8 @@ def _gamma_plot(gamma: Any, out: Path) -> Path:
     ax1.set_ylabel("survival rate")
     ax1.set_ylim(-0.05, 1.05)
     ax1.set_title("adaptive law: survival against gamma", fontsize=9)
-    ax2.set_ylabel("identified_at_s (after the fault), s")
-    ax2.set_title("identification time against gamma", fontsize=9)
+    ax2.set_ylabel("s after the fault")
+    ax2.set_title("identified_at_s and lambda_below_0_2_at_s against gamma", fontsize=9)
     fig.tight_layout()
     p = out / "gamma.png"
     fig.savefig(p, dpi=110)

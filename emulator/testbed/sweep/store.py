@@ -44,6 +44,11 @@ FIXED_TYPES: dict[str, pa.DataType] = {
     "crashed": pa.bool_(),
     "took_off": pa.bool_(),
     "plant_crashed_at_s": pa.float64(),
+    # a dict (JSON text) in some rows, null in others: a part file of survivors only
+    # would otherwise type it float64 and the parts no longer concatenate
+    "crash": pa.string(),
+    "params": pa.string(),
+    "law_overrides": pa.string(),
     # failure-tolerant control (summary.json, docs/flight.md): null with the baseline law
     "plant_config": pa.string(),
     "lost_rotor": pa.int64(),
@@ -174,12 +179,31 @@ def part_files(root: Path) -> list[Path]:
     return sorted(d.glob("*.parquet"))
 
 
+def _unify_null_columns(tables: list[pa.Table]) -> list[pa.Table]:
+    """A column that is all null in one part file was typed float64 there (no value to
+    tell); where another part gives it another type (text, e.g. ``crash_cause`` of a
+    part with crashed runs), the null column takes that type, so the parts concatenate."""
+    kinds: dict[str, set[pa.DataType]] = {}
+    for t in tables:
+        for f in t.schema:
+            kinds.setdefault(f.name, set()).add(f.type)
+    out = []
+    for t in tables:
+        for i, f in enumerate(t.schema):
+            others = kinds[f.name] - {f.type}
+            if others and t.column(i).null_count == t.num_rows:
+                target = pa.string() if pa.string() in others else sorted(others, key=str)[0]
+                t = t.set_column(i, pa.field(f.name, target), pa.nulls(t.num_rows, type=target))
+        out.append(t)
+    return out
+
+
 def read_table(root: Path) -> pa.Table:
     """Every row of the dataset, one row per run (the first row of a run wins), by index."""
     files = part_files(root)
     if not files:
         raise StoreError(f"{root}: no results (expected {ROWS}/*.parquet from fcemu sweep)")
-    tables = [pq.read_table(f) for f in files]
+    tables = _unify_null_columns([pq.read_table(f) for f in files])
     table = pa.concat_tables(tables, promote_options="permissive")
     idx = table["run_index"].to_pylist()
     first: dict[int, int] = {}
