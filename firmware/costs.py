@@ -158,14 +158,16 @@ signed commands, the default build: ``REACT`` 0, the spin-up reaction's sum stil
 formed; ``python3 -m emulator.testbed.avr.adaptive_equiv``, 102,656 vectors, 2026-12-18,
 branch ``reverse16``; mixer stage 3). 8,401 with ``AdaptiveParams.spin_up_reaction``
 on; 7,845 before signed commands."""
-ADAPTIVE_OTHER_TABLE_EXTRA_CYCLES = 1004
-"""What a non-factory parameter table (the live settings gamma, eps, clamps, abandonment;
-``firmware.law.adaptive.adaptive_table``) adds to the unit's worst frame: its 3.41 slot
-takes the C's variable shifts instead of the factory's constant ones (gamma 2/s exactly,
-eps 513..1024 RU). Measured on simavr over the named and seeded non-default settings
-sets of ``emulator.testbed.avr.adaptive_equiv`` (worst 9,383 cycles, gamma 3.9/s with eps
-3 RU; 2026-12-18, branch ``ada16``) minus ``ADAPTIVE_UNIT_CYCLES``; ``Ftc.extra_cycles``
-adds it to step 6 while such a table flies (the factory table costs what it did)."""
+ADAPTIVE_OTHER_TABLE_EXTRA_CYCLES = 1057
+"""What a parameter table other than the factory one (the live settings gamma, eps and
+clamps; ``firmware.law.adaptive.adaptive_table``) adds to the unit's worst frame: the C
+twin's 3.41 then reads the table (variable shifts, RAM clamps) instead of its build with
+the generated constants (``ada_factory``, adaptive.c). Measured on simavr over the ten
+non-default settings sets of ``python3 -m emulator.testbed.avr.adaptive_equiv -n 100000
+--sets 4`` (126,560 vectors, 0 mismatches; worst frame 9,436 cycles, 3.41, gamma 3.9/s with
+eps 3 RU; 2026-12-18, branch ``ada16``) minus ``ADAPTIVE_UNIT_CYCLES``, which the same run
+measured unchanged for the factory table (8,379; its 3.41 slot 8,102 as before).
+``Ftc.extra_cycles`` adds it to step 6 while such a table flies."""
 COST_STEP6_ADAPTIVE = ADAPTIVE_UNIT_CYCLES + FTC_GLUE_CYCLES
 """Step 6, the adaptive law when it flies (``ada_controller`` 1): the unit's worst frame
 plus the glue's ``FTC_GLUE_CYCLES``; both measured, copied here by hand (they are not in

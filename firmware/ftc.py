@@ -43,7 +43,6 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-from firmware import adaptive_constants as A
 from firmware import costs
 from firmware.law.adaptive import adaptive_reset, adaptive_step, adaptive_table, factory_table
 from firmware.law.adaptive_structs import (
@@ -72,6 +71,8 @@ from firmware.law.ftc import (
     rc_switch_on,
 )
 
+_FACTORY = factory_table()
+"""The factory parameter table (``Ftc.extra_cycles`` compares with it)."""
 _RC_HOLD = (0, False, 0)
 """``Ftc.step``'s R/C inputs when the caller gives none: signal lost, the switch holds."""
 
@@ -144,11 +145,21 @@ class Ftc:
     @property
     def extra_cycles(self) -> int:
         """Cycles the unit's frame costs beyond ``costs.ADAPTIVE_UNIT_CYCLES`` with this
-        table: 0 when the C twin's constant-shift paths apply (gamma 2/s exactly and the
-        factory's eps shift), else ``costs.ADAPTIVE_OTHER_TABLE_EXTRA_CYCLES`` (measured)."""
-        t = self.table
-        fast = t.tg == A.TG and t.tg_shift == A.TG_SHIFT and t.inv_eps_shift == A.INV_EPS_Q14_SHIFT
-        return 0 if fast else costs.ADAPTIVE_OTHER_TABLE_EXTRA_CYCLES
+        table: 0 when it is the factory table in every field 3.41 reads (the C twin then
+        runs its compiled-constant build of 3.41, ``ada_factory`` in adaptive.c; the
+        abandonment threshold does not matter), else
+        ``costs.ADAPTIVE_OTHER_TABLE_EXTRA_CYCLES`` (measured)."""
+        t, f = self.table, _FACTORY
+        factory = (
+            t.tg == f.tg
+            and t.tg_shift == f.tg_shift
+            and t.eps_ru == f.eps_ru
+            and t.inv_eps_q14 == f.inv_eps_q14
+            and t.inv_eps_shift == f.inv_eps_shift
+            and t.lambda_min_q16 == f.lambda_min_q16
+            and t.lambda_max_q16 == f.lambda_max_q16
+        )
+        return 0 if factory else costs.ADAPTIVE_OTHER_TABLE_EXTRA_CYCLES
 
     def rc_switch(self, st: Any, rc_ok: bool, stick: int) -> None:
         """Follow the R/C switch (``stick`` of channel ``ch_adaptive``); held while R/C is lost.

@@ -71,6 +71,15 @@ def test_non_default_adaptive_settings_match_bit_for_bit(other_settings_report):
     assert rep.flags_seen & every == every
 
 
+def test_a_non_default_table_is_charged_at_least_what_it_costs_on_simavr(other_settings_report):
+    """``Ftc.extra_cycles`` charges a non-factory table ``ADAPTIVE_OTHER_TABLE_EXTRA_CYCLES``
+    on top of the factory worst (its 3.41 takes the variable shifts)."""
+    from firmware import costs as fw_costs
+
+    charged = fw_costs.ADAPTIVE_UNIT_CYCLES + fw_costs.ADAPTIVE_OTHER_TABLE_EXTRA_CYCLES
+    assert other_settings_report.worst <= charged, ae.format_report(other_settings_report)
+
+
 def test_the_avr_adapts_with_the_table_it_was_sent(avr):
     """'p' is live: one 3.41 frame (slot 1, gate open, a rotor's deficit) on the AVR gives
     the Python's step for the table sent, and that step differs from the factory's."""

@@ -455,3 +455,21 @@ def test_an_s_write_makes_the_adaptive_settings_live_and_a_refused_one_keeps_the
     assert answers and answers[-1].reason.strip() == "abandon not above min"
     assert eeprom.SETTINGS_FIELDS[answers[-1].field] == "ada_abandon_q14"
     assert ftc.table == adaptive_table(1024, 300, 1638, 29491, 3277)  # unchanged
+
+
+def test_a_table_other_than_the_factory_one_is_charged_the_c_twins_extra_cycles():
+    """The factory table (also with another abandonment threshold, which 3.41 does not
+    read) costs what the compiled unit did; any other pays ADAPTIVE_OTHER_TABLE_EXTRA_CYCLES."""
+    from firmware import costs
+
+    ftc = Ftc()
+    assert ftc.extra_cycles == 0
+    for changes, extra in (
+        ({}, 0),
+        ({"ada_abandon_q14": 3000}, 0),
+        ({"ada_gamma_q8": 256}, costs.ADAPTIVE_OTHER_TABLE_EXTRA_CYCLES),
+        ({"ada_eps_ru": 700}, costs.ADAPTIVE_OTHER_TABLE_EXTRA_CYCLES),
+        ({"ada_lambda_max_q14": 20000}, costs.ADAPTIVE_OTHER_TABLE_EXTRA_CYCLES),
+    ):
+        ftc.apply_settings(eeprom.Settings({**SETTINGS_DEFAULTS, **changes}))
+        assert ftc.extra_cycles == extra, changes

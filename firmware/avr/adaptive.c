@@ -57,6 +57,8 @@ adaptive_table_t ada_table = {TG,
 			      ABANDON_Q14,
 			      (int32_t)1 << (TG_SHIFT - 1),
 			      INV_EPS_Q14_SHIFT ? (int32_t)1 << (INV_EPS_Q14_SHIFT - 1) : 0};
+/* 1 while ada_table is the factory table in every field 3.41 reads (update_341) */
+static uint8_t ada_factory = 1;
 
 static const int16_t nominal[MIXERS_LEN] = MIXERS_INIT;
 static const int8_t e2[E2_LEN] = E2_INIT;
@@ -404,6 +406,12 @@ void adaptive_set_table(uint16_t gamma_q8, uint16_t eps_ru, uint16_t lambda_min_
 	ada_table.abandon_q14 = (int16_t)abandon_q14;
 	ada_table.tg_round = (int32_t)1 << (tg_shift - 1u);
 	ada_table.inv_eps_round = s ? (int32_t)1 << (s - 1u) : 0;
+	/* 3.41's compiled path (update_341) when the table is the factory one */
+	ada_factory = (uint8_t)(ada_table.tg == TG && ada_table.tg_shift == TG_SHIFT &&
+				ada_table.eps_ru == EPS_RU && ada_table.inv_eps_q14 == INV_EPS_Q14 &&
+				ada_table.inv_eps_shift == INV_EPS_Q14_SHIFT &&
+				ada_table.lambda_min_q16 == LAMBDA_MIN_Q16 &&
+				ada_table.lambda_max_q16 == LAMBDA_MAX_Q16);
 }
 
 void adaptive_reset(adaptive_state_t *st)
@@ -538,10 +546,20 @@ static AI int32_t mulsr16v(int16_t x, int16_t k, uint8_t s, int32_t rnd)
 	return asr32((int32_t)x * k + rnd, s);
 }
 
+/*
+ * 3.41 comes in two builds of the same source (the always_inline helpers below take a
+ * constant fac): fac = 1 reads the generated constants, the factory table, exactly the
+ * code of the compile-time build (its shifts unrolled into byte moves, its clamps
+ * folded); fac = 0 reads ada_table (variable shifts, the table's rounding terms).
+ * update_341 picks one by ada_factory, which adaptive_set_table sets when the table
+ * it made equals the factory one in every field 3.41 reads.  Same bits either way.
+ */
+#define T_EPS(fac) ((fac) ? (int16_t)EPS_RU : ada_table.eps_ru)
+
 /* e_u g(r, eps) of 3.10, Q14 (adaptive.py _ratio_q14) for -eps <= r <= ADA_R_MAX */
-static int16_t ratio_pos(int16_t eu, int16_t r)
+static AI int16_t ratio_pos_g(int16_t eu, int16_t r, uint8_t fac)
 {
-	if (r > ada_table.eps_ru) {
+	if (r > T_EPS(fac)) {
 		/*
 		 * recip_norm of eps < r < 2**15 (r >= 2) normalised here in 16 bits: d = r 2**k,
 		 * k = 1..14, e = 30 - k; then (eu rec + 2**(e-15)) >> (e-14), e - 14 = 16 - k:
@@ -566,18 +584,14 @@ static int16_t ratio_pos(int16_t eu, int16_t r)
 			p <<= 1;
 		return sr16(p);
 	}
-	/*
-	 * inv_eps_q14 <= 16384: |eu inv| < 2**29; |r| <= eps: |b| <= 2**14 + 3.  The
-	 * factory's shift (INV_EPS_Q14_SHIFT, 9: every eps from 513 to 1024 RU) is a
-	 * constant, unrolled into byte moves; any other takes the shift loops.
-	 */
-	int16_t inv = ada_table.inv_eps_q14;
+	/* inv_eps_q14 <= 16384: |eu inv| < 2**29; |r| <= eps: |b| <= 2**14 + 3 */
 	int16_t a;
 	int32_t b;
-	if (ada_table.inv_eps_shift == INV_EPS_Q14_SHIFT) {
-		a = sat16(mulsr16(eu, inv, INV_EPS_Q14_SHIFT));
-		b = mulsr16(r, inv, INV_EPS_Q14_SHIFT);
+	if (fac) {
+		a = sat16(mulsr16(eu, INV_EPS_Q14, INV_EPS_Q14_SHIFT));
+		b = mulsr16(r, INV_EPS_Q14, INV_EPS_Q14_SHIFT);
 	} else {
+		int16_t inv = ada_table.inv_eps_q14;
 		uint8_t sh = ada_table.inv_eps_shift;
 		int32_t rnd = ada_table.inv_eps_round;
 		a = sat16(mulsr16v(eu, inv, sh, rnd));
@@ -586,35 +600,61 @@ static int16_t ratio_pos(int16_t eu, int16_t r)
 	return sat16(mulsr16(a, (int16_t)b, 14));
 }
 
+static int16_t ratio_pos_fac(int16_t eu, int16_t r)
+{
+	return ratio_pos_g(eu, r, 1);
+}
+
+static int16_t ratio_pos_tab(int16_t eu, int16_t r)
+{
+	return ratio_pos_g(eu, r, 0);
+}
+
 /*
  * The same for |r| <= ADA_R_MAX: a reversing rotor (NOT THE HARDWARE) below -eps
  * gives sat16(-(e_u g(-r))), g being odd; -r fits int16_t (r >= -ADA_R_MAX), and the
  * negation of -32768 saturates to 32767 as the Python's sat16.
  */
-static int16_t ratio_q14(int16_t eu, int16_t r)
+static AI int16_t ratio_q14(int16_t eu, int16_t r, uint8_t fac)
 {
-	if (r < -ada_table.eps_ru) {
-		int16_t t = ratio_pos(eu, (int16_t)-r);
+	if (r < -T_EPS(fac)) {
+		int16_t t = fac ? ratio_pos_fac(eu, (int16_t)-r) : ratio_pos_tab(eu, (int16_t)-r);
 		return t == -32768 ? 32767 : (int16_t)-t;
 	}
-	return ratio_pos(eu, r);
+	return fac ? ratio_pos_fac(eu, r) : ratio_pos_tab(eu, r);
 }
 
 /*
- * The step of 3.41, mulsr(mulsr(lam14, ratio, 14), tg, tg_shift) with the table's
- * tg (8192..16383) and tg_shift (12..24).  gamma = 2/s (the factory: tg = 2**13,
- * shift 15) needs no second multiply: with p = lam14 ratio + 2**13 and h = 15 - 13,
- * floor((floor(p / 2**14) + 2**(h-1)) / 2**h) = floor((p + 2**(13+h)) / 2**(14+h))
- * (an integer added inside nested floors), for h = 2 the high word.  Any other
- * table: |mulsr(lam14, ratio, 14)| <= 65534 < 2**17, times tg < 2**14: mulsr_small.
+ * mulsr(x, TG, TG_SHIFT) for |x TG| < 2**30; when TG = 2**t (the factory: 2**13, shift
+ * 15) it is (x + 2**(TG_SHIFT-1-t)) >> (TG_SHIFT - t) exactly (x 2**t + 2**(S-1) is
+ * 2**t (x + 2**(S-1-t))), which needs no multiply.  Constant-folded either way.
  */
-static AI int32_t step_341(int16_t lam14, int16_t ratio)
+static AI int32_t mulsr_tg(int32_t x)
 {
-	if (ada_table.tg == 8192 && ada_table.tg_shift == 15) {
-		int32_t p = (int32_t)lam14 * ratio + 8192;
-		return sr16(p + 32768L);
+	if ((TG & (TG - 1)) == 0 && TG > 0 && __builtin_ctzl(TG) < TG_SHIFT) {
+		uint8_t sh = (uint8_t)(TG_SHIFT - __builtin_ctzl(TG));
+		return (x + ((int32_t)1 << (sh - 1u))) >> sh;
 	}
-	/* mulsr_small with the table's rounding term: |x| < 2**17, 0 < tg < 2**14 */
+	return mulsr(x, TG, TG_SHIFT);
+}
+
+/*
+ * The step of 3.41, mulsr(mulsr(lam14, ratio, 14), tg, tg_shift).  Factory (fac): when
+ * TG = 2**t the two roundings are one: with p = lam14 ratio + 2**13 and h = TG_SHIFT - t,
+ * floor((floor(p / 2**14) + 2**(h-1)) / 2**h) = floor((p + 2**(13+h)) / 2**(14+h))
+ * (an integer added inside nested floors), which for h = 2 is the high word.  A table:
+ * |mulsr(lam14, ratio, 14)| <= 65534 < 2**17, times tg (8192..16383) below 2**30, the
+ * table's shift (12..24) and rounding term.
+ */
+static AI int32_t step_341(int16_t lam14, int16_t ratio, uint8_t fac)
+{
+	if (fac) {
+		if ((TG & (TG - 1)) == 0 && TG > 0 && TG_SHIFT - __builtin_ctzl(TG) == 2) {
+			int32_t p = (int32_t)lam14 * ratio + 8192;
+			return sr16(p + 32768L);
+		}
+		return mulsr_tg(mulsr16(lam14, ratio, 14));
+	}
 	int32_t x = mulsr16(lam14, ratio, 14);
 	uint16_t k = (uint16_t)ada_table.tg;
 	uint32_t ux = x < 0 ? 0u - (uint32_t)x : (uint32_t)x;
@@ -626,26 +666,43 @@ static AI int32_t step_341(int16_t lam14, int16_t ratio)
 }
 
 /* 3.41 for every rotor (slot 1), gated by the caller; returns AFLAG_CLAMP or 0 */
-static __attribute__((noinline)) uint8_t update_341(adaptive_state_t *s, const int16_t r[N_ROTORS])
+static AI uint8_t update_341_g(adaptive_state_t *s, const int16_t r[N_ROTORS], uint8_t fac)
 {
 	uint8_t flags = 0;
+	int32_t lo = fac ? LAMBDA_MIN_Q16 : ada_table.lambda_min_q16;
+	int32_t hi = fac ? LAMBDA_MAX_Q16 : ada_table.lambda_max_q16;
 	for (uint8_t i = 0; i < N_ROTORS; i++) {
 		int16_t eu = (i == s->he_k) ? s->he_uk : s->he_un;
-		int16_t ratio = ratio_q14(eu, r[i]);
+		int16_t ratio = ratio_q14(eu, r[i], fac);
 		/* |lam14 ratio| >> 14 < 2**16, times tg (< 2**14) < 2**30 */
 		int32_t lam = s->lam_q16[i];
 		int16_t lam14 = asr32_16lo(lam, 2); /* 0 <= lam <= lambda_max_q16 < 2**17 */
-		lam += step_341(lam14, ratio);
-		if (lam <= ada_table.lambda_min_q16) {
-			lam = ada_table.lambda_min_q16;
+		lam += step_341(lam14, ratio, fac);
+		if (lam <= lo) {
+			lam = lo;
 			flags = AFLAG_CLAMP;
-		} else if (lam >= ada_table.lambda_max_q16) {
-			lam = ada_table.lambda_max_q16;
+		} else if (lam >= hi) {
+			lam = hi;
 			flags = AFLAG_CLAMP;
 		}
 		s->lam_q16[i] = lam;
 	}
 	return flags;
+}
+
+static __attribute__((noinline)) uint8_t update_341_fac(adaptive_state_t *s, const int16_t r[N_ROTORS])
+{
+	return update_341_g(s, r, 1);
+}
+
+static __attribute__((noinline)) uint8_t update_341_tab(adaptive_state_t *s, const int16_t r[N_ROTORS])
+{
+	return update_341_g(s, r, 0);
+}
+
+static AI uint8_t update_341(adaptive_state_t *s, const int16_t r[N_ROTORS])
+{
+	return ada_factory ? update_341_fac(s, r) : update_341_tab(s, r);
 }
 
 /* entry (a, b) of N2, inlined with constant a, b: the E2 products fold to shifts and adds */
