@@ -103,7 +103,7 @@ def test_a_run_that_raises_or_hangs_becomes_a_row_with_its_error():
 
 def test_unknown_spec_is_a_one_line_cli_error(tmp_path, capsys):
     f = tmp_path / "s.toml"
-    f.write_text('[sweep]\nscenario = "hover"\n[axes]\n"adaptive.eps" = [0.1, 0.2]\n')
+    f.write_text('[sweep]\nscenario = "hover"\n[axes]\n"adaptive.eps" = [20000, 30000]\n')
     assert fcemu(["sweep", str(f), "--out", str(tmp_path / "o")]) != 0
     err = capsys.readouterr().err
     assert "the baseline law" in err and len(err.strip().splitlines()) == 1

@@ -77,7 +77,7 @@ def adaptive_field_value(axis: str, value: float) -> int:
         u = f" {unit}" if unit else ""
         raise ValueError(
             f"{value:g}{u} is {name} {v}, outside the firmware's {lo}..{hi}"
-            f" ({lo / factor:.6g}..{hi / factor:.6g}{u})"
+            f" ({lo / factor:.10g}..{hi / factor:.10g}{u})"
         )
     return v
 
