@@ -125,3 +125,12 @@ def test_a_flown_adaptive_trial_replays_bit_for_bit(avr):
     rep = fe.compare_pipeline(avr, run, fe.Report())
     assert rep.vectors["pipeline"] > 500
     assert rep.mismatches == [], rep.first_detail
+    # the same trial with non-default adaptive settings in the EEPROM (gamma 4/s, eps,
+    # clamps, threshold): the AVR gets the settings ('p') and replays the flight
+    odd = {"ada_gamma_q8": 1024, "ada_eps_ru": 400, "ada_lambda_max_q14": 28000,
+           "ada_abandon_q14": 2500}  # fmt: skip
+    run = fe.flight_run("fail-prop1-adaptive", 2.0, settings=odd)
+    assert run.settings == (1024, 400, 0, 28000, 2500)
+    rep = fe.compare_pipeline(avr, run, fe.Report())
+    assert rep.vectors["pipeline"] > 500
+    assert rep.mismatches == [], rep.first_detail

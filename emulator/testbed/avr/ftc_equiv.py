@@ -400,10 +400,13 @@ def scripted_runs(frames: int = 512) -> list[PipelineRun]:
     return runs
 
 
-def flight_run(scenario: str, seconds: float, seed: int = 0) -> PipelineRun:
+def flight_run(
+    scenario: str, seconds: float, seed: int = 0, settings: dict[str, int] | None = None
+) -> PipelineRun:
     """The glue's every frame of ``scenario`` flown to ``seconds`` after its trial start (as
     ``fcemu fly --seconds``; the adaptive controller if the scenario names the baseline),
-    captured by ``Ftc.hook``."""
+    captured by ``Ftc.hook``; ``settings``: fields put into the controller's factory
+    settings and programmed into the EEPROM (as ``fcemu fly --params``), e.g. a gamma."""
     from emulator.testbed.flight import backend, runner
     from emulator.testbed.flight.scenarios import get
 
@@ -412,6 +415,12 @@ def flight_run(scenario: str, seconds: float, seed: int = 0) -> PipelineRun:
     kw: dict[str, Any] = {}
     if sc.reversible_rotor:  # NOT THE HARDWARE: the plant and the board's build option
         kw["params"] = backend.plant_params(sc)
+    if settings:
+        from firmware import eeprom
+
+        values = eeprom.defaults(backend.CONTROLLER_FACTORY[controller]).as_dict()
+        values.update(settings)
+        kw["eeprom_image"] = eeprom.make_image(eeprom.Settings(values))
     be = backend.RigBackend(seed=seed, controller=controller, **kw)
     frames: list[tuple[FtcInputs, LawState]] = []
     start: list[tuple[FtcState, AdaptiveState]] = []
