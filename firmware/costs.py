@@ -161,6 +161,16 @@ signed commands, the default build: ``REACT`` 0, the spin-up reaction's sum stil
 formed; ``python3 -m emulator.testbed.avr.adaptive_equiv``, 102,656 vectors, 2026-12-18,
 branch ``reverse16``; mixer stage 3). 8,401 with ``AdaptiveParams.spin_up_reaction``
 on; 7,845 before signed commands."""
+ADAPTIVE_OTHER_TABLE_EXTRA_CYCLES = 1057
+"""What a parameter table other than the factory one (the live settings gamma, eps and
+clamps; ``firmware.law.adaptive.adaptive_table``) adds to the unit's worst frame: the C
+twin's 3.41 then reads the table (variable shifts, RAM clamps) instead of its build with
+the generated constants (``ada_factory``, adaptive.c). Measured on simavr over the ten
+non-default settings sets of ``python3 -m emulator.testbed.avr.adaptive_equiv -n 100000
+--sets 4`` (126,560 vectors, 0 mismatches; worst frame 9,436 cycles, 3.41, gamma 3.9/s with
+eps 3 RU; 2026-12-18, branch ``ada16``) minus ``ADAPTIVE_UNIT_CYCLES``, which the same run
+measured unchanged for the factory table (8,379; its 3.41 slot 8,102 as before).
+``Ftc.extra_cycles`` adds it to step 6 while such a table flies."""
 COST_STEP6_ADAPTIVE = ADAPTIVE_UNIT_CYCLES + FTC_GLUE_CYCLES
 """Step 6, the adaptive law when it flies (``ada_controller`` 1): the unit's worst frame
 plus the glue's ``FTC_GLUE_CYCLES``; both measured, copied here by hand (they are not in
@@ -216,6 +226,7 @@ ESTIMATED_COSTS: tuple[str, ...] = (
     "COST_STEP6_ADAPTIVE",
     "COST_STEP6_ADAPTIVE_DISARMED",
     "COST_STEP6_ADAPTIVE_REVERSIBLE",
+    "ADAPTIVE_OTHER_TABLE_EXTRA_CYCLES",
     "REVERSIBLE_STEP7_EXTRA",
     "REVERSIBLE_TWI_NEXT_EXTRA",
 )

@@ -43,11 +43,13 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-from firmware.law.adaptive import adaptive_reset, adaptive_step
+from firmware import costs
+from firmware.law.adaptive import adaptive_reset, adaptive_step, adaptive_table, factory_table
 from firmware.law.adaptive_structs import (
     AdaptiveInputs,
     AdaptiveOutputs,
     AdaptiveState,
+    AdaptiveTable,
     FtcInputs,
     FtcState,
 )
@@ -69,6 +71,8 @@ from firmware.law.ftc import (
     rc_switch_on,
 )
 
+_FACTORY = factory_table()
+"""The factory parameter table (``Ftc.extra_cycles`` compares with it)."""
 _RC_HOLD = (0, False, 0)
 """``Ftc.step``'s R/C inputs when the caller gives none: signal lost, the switch holds."""
 
@@ -81,6 +85,9 @@ class Ftc:
         """The build option ``BuildOptions.reversible_rotor`` (NOT THE HARDWARE): the rotor
         1..6 whose BL-Ctrl takes the direction marker, 0 none (``firmware.law.ftc``)."""
         self.state = adaptive_reset()
+        self.table: AdaptiveTable = factory_table()
+        """The unit's RAM parameter table (gamma, eps, clamps, abandonment), set from the
+        settings by :meth:`apply_settings`; the factory one until then."""
         self.out: AdaptiveOutputs | None = None
         """The last frame's outputs (None before the first frame)."""
         self.inputs: AdaptiveInputs | None = None
@@ -122,8 +129,37 @@ class Ftc:
         return [fs.rate_p_q12, fs.rate_q_q12, fs.rate_r_q12]
 
     def apply_settings(self, st: Any) -> None:
-        """Power-up and accepted 's': the serial switch takes the setting ``ada_enable``."""
+        """Power-up and accepted 's' (motors stopped): the serial switch takes the setting
+        ``ada_enable``, and the unit's parameter table is converted from the settings'
+        ``ada_gamma_q8``, ``ada_eps_ru``, ``ada_lambda_min_q14``, ``ada_lambda_max_q14``,
+        ``ada_abandon_q14`` (``firmware.law.adaptive.adaptive_table``; not in the frame)."""
         self.serial_on = st.ada_enable != 0
+        self.table = adaptive_table(
+            st.ada_gamma_q8,
+            st.ada_eps_ru,
+            st.ada_lambda_min_q14,
+            st.ada_lambda_max_q14,
+            st.ada_abandon_q14,
+        )
+
+    @property
+    def extra_cycles(self) -> int:
+        """Cycles the unit's frame costs beyond ``costs.ADAPTIVE_UNIT_CYCLES`` with this
+        table: 0 when it is the factory table in every field 3.41 reads (the C twin then
+        runs its compiled-constant build of 3.41, ``ada_factory`` in adaptive.c; the
+        abandonment threshold does not matter), else
+        ``costs.ADAPTIVE_OTHER_TABLE_EXTRA_CYCLES`` (measured)."""
+        t, f = self.table, _FACTORY
+        factory = (
+            t.tg == f.tg
+            and t.tg_shift == f.tg_shift
+            and t.eps_ru == f.eps_ru
+            and t.inv_eps_q14 == f.inv_eps_q14
+            and t.inv_eps_shift == f.inv_eps_shift
+            and t.lambda_min_q16 == f.lambda_min_q16
+            and t.lambda_max_q16 == f.lambda_max_q16
+        )
+        return 0 if factory else costs.ADAPTIVE_OTHER_TABLE_EXTRA_CYCLES
 
     def rc_switch(self, st: Any, rc_ok: bool, stick: int) -> None:
         """Follow the R/C switch (``stick`` of channel ``ch_adaptive``); held while R/C is lost.
@@ -186,7 +222,7 @@ class Ftc:
         fs = self.fs
         # this frame's signed command of the reversible rotor, decided by the last publish
         self.reverse = (fs.rev_rotor, fs.rev_sp, fs.rev_dir) if fs.rev_sp else None
-        out, self.state = adaptive_step(inp, self.state)
+        out, self.state = adaptive_step(inp, self.state, self.table)
         self.inputs = inp
         self.out = out
         new_ls, self.fs = ftc_publish(out, law_state, fs)

@@ -51,7 +51,9 @@ def test_random_edge_publish_and_scripted_vectors_match_bit_for_bit(ci_report):
     assert v["frame"] > 7_000 and v["frame reversible"] > 200
     assert v["publish"] + v["publish reversible"] == 1 + 300 + 48
     assert v["publish reversible"] > 20
-    assert v["pipeline"] == 1_536  # three scripted flights, one with a reversible rotor
+    # four scripted flights: serial on, off, on with non-default adaptive settings, and
+    # one with a reversible rotor
+    assert v["pipeline"] == 2_048
     assert ci_report.mismatches == [], ci_report.first_detail
 
 
@@ -120,6 +122,15 @@ def test_an_altered_gyro_scale_in_the_c_glue_is_caught():
 )
 def test_a_flown_adaptive_trial_replays_bit_for_bit(avr):
     run = fe.flight_run("fail-prop1-adaptive", 2.0)
+    rep = fe.compare_pipeline(avr, run, fe.Report())
+    assert rep.vectors["pipeline"] > 500
+    assert rep.mismatches == [], rep.first_detail
+    # the same trial with non-default adaptive settings in the EEPROM (gamma 4/s, eps,
+    # clamps, threshold): the AVR gets the settings ('p') and replays the flight
+    odd = {"ada_gamma_q8": 1024, "ada_eps_ru": 400, "ada_lambda_max_q14": 28000,
+           "ada_abandon_q14": 2500}  # fmt: skip
+    run = fe.flight_run("fail-prop1-adaptive", 2.0, settings=odd)
+    assert run.settings == (1024, 400, 0, 28000, 2500)
     rep = fe.compare_pipeline(avr, run, fe.Report())
     assert rep.vectors["pipeline"] > 500
     assert rep.mismatches == [], rep.first_detail

@@ -11,10 +11,18 @@ import pytest
 
 from emulator.testbed.cli import main as fcemu_main
 from emulator.testbed.rig import Rig
+from firmware import adaptive_constants as A
 from firmware import eeprom
 from firmware import law_constants as LC
 from firmware.ftc import STATE_ENABLED, STATE_RC_ON, STATE_SERIAL_ON, Ftc
-from firmware.law.adaptive import AFLAG_ADAPTED, adaptive_reset, adaptive_step
+from firmware.law.adaptive import (
+    AFLAG_ADAPTED,
+    AdaptiveTable,
+    adaptive_reset,
+    adaptive_step,
+    adaptive_table,
+    factory_table,
+)
 from firmware.law.ftc import ftc_frame, ftc_publish, ftc_reset
 from firmware.law.step import MIX_FIELDS, law_reset
 from firmware.law.structs import LawOutputs
@@ -120,7 +128,7 @@ def test_ftc_step_is_the_pure_glue_around_the_unit():
         assert (fs0, ada0, ls0) == (fs, ada_st, st)
         assert (inp.ch_adaptive, inp.rc_ok, inp.stick) == (5, int(n % 7 != 0), 480 + n)
         ada_in, fs = ftc_frame(inp, fs)
-        out, ada_st = adaptive_step(ada_in, ada_st)
+        out, ada_st = adaptive_step(ada_in, ada_st, ftc.table)
         want, fs = ftc_publish(out, st, fs)
         assert (ftc.inputs, ftc.out, ftc.fs, ftc.state) == (ada_in, out, fs, ada_st)
         assert new == want
@@ -131,19 +139,105 @@ def test_ftc_step_is_the_pure_glue_around_the_unit():
 # --- settings v2 -----------------------------------------------------------------------
 
 
-def test_compiled_adaptive_values_are_the_factory_settings():
-    for name, v in (*eeprom.ADAPTIVE_COMPILED.items(), *eeprom.LAW_COMPILED.items()):
+def test_the_design_adaptive_values_are_the_factory_settings():
+    for name, v in (*eeprom.ADAPTIVE_FACTORY.items(), *eeprom.LAW_COMPILED.items()):
         assert SETTINGS_DEFAULTS[name] == v, name
     assert eeprom.validate(eeprom.defaults().as_dict()) == (eeprom.FIELD_NONE, "")
-    assert eeprom.ADAPTIVE_COMPILED["ada_gamma_q8"] == 2 * 256  # thesis 7.2.1: gamma = 2
+    assert eeprom.ADAPTIVE_FACTORY["ada_gamma_q8"] == 2 * 256  # thesis 7.2.1: gamma = 2
+
+
+def _table_of(values: dict) -> AdaptiveTable:
+    return adaptive_table(*(values[n] for n in ADAPTIVE_TABLE_FIELDS))
+
+
+ADAPTIVE_TABLE_FIELDS = (
+    "ada_gamma_q8",
+    "ada_eps_ru",
+    "ada_lambda_min_q14",
+    "ada_lambda_max_q14",
+    "ada_abandon_q14",
+)
+
+
+def test_the_factory_settings_give_exactly_the_generated_constants():
+    """The live table of the factory settings is what the unit read as constants before."""
+    tab = _table_of(SETTINGS_DEFAULTS)
+    assert tab == factory_table()
+    assert (tab.tg, tab.tg_shift, tab.eps_ru, tab.inv_eps_q14, tab.inv_eps_shift) == (
+        A.TG,
+        A.TG_SHIFT,
+        A.EPS_RU,
+        A.INV_EPS_Q14,
+        A.INV_EPS_Q14_SHIFT,
+    )
+    assert (tab.lambda_min_q16, tab.lambda_max_q16, tab.abandon_q14) == (
+        A.LAMBDA_MIN_Q16,
+        A.LAMBDA_MAX_Q16,
+        A.ABANDON_Q14,
+    )
+
+
+@pytest.mark.parametrize("gamma_q8", [1, 3, 128, 256, 511, 512, 513, 1000, 2048, 4095, 4096])
+def test_the_table_gamma_is_the_generators_normal_form_exactly(gamma_q8):
+    """tg / 2**tg_shift = 4 T gamma exactly, with the mantissa the generator's qk_bounded picks."""
+    from firmware.design.adaptive_constants import qk_bounded
+
+    tab = adaptive_table(gamma_q8, 659, 0, 24576, 1638)
+    assert tab.tg * 2**A.GAMMA_Q8_TG_SHIFT == gamma_q8 * 2**tab.tg_shift
+    four_t_gamma = 4 * (A.ADAPT_PERIOD / LC.FRAME_HZ) * gamma_q8 / 256
+    assert (tab.tg, tab.tg_shift) == qk_bounded(four_t_gamma, 16383)
+
+
+@pytest.mark.parametrize("eps_ru", [1, 2, 3, 7, 100, 658, 659, 660, 1000, 4095, 16384, 32767])
+def test_the_table_reciprocal_of_eps_is_the_generators_rounding(eps_ru):
+    from firmware.design.adaptive_constants import qk_bounded
+
+    tab = adaptive_table(512, eps_ru, 0, 24576, 1638)
+    if eps_ru > 2:
+        assert (tab.inv_eps_q14, tab.inv_eps_shift) == qk_bounded(2.0**14 / eps_ru, 16383)
+    else:  # no 14-bit mantissa below 2**14 / eps: shift 0, the exact quotient
+        assert (tab.inv_eps_q14, tab.inv_eps_shift) == (2**14 // eps_ru, 0)
+    assert (tab.lambda_min_q16, tab.lambda_max_q16) == (0, 4 * 24576)
+
+
+def test_the_adaptive_settings_are_accepted_within_their_rules():
+    values = eeprom.defaults().as_dict()
+    values.update(ada_gamma_q8=128, ada_eps_ru=100, ada_lambda_min_q14=800)
+    values.update(ada_lambda_max_q14=32767, ada_abandon_q14=2000)
+    assert eeprom.validate(values) == (eeprom.FIELD_NONE, "")
+
+
+@pytest.mark.parametrize(
+    ("changes", "field", "reason"),
+    [
+        ({"ada_gamma_q8": 0}, "ada_gamma_q8", "out of range 1..4096"),
+        ({"ada_gamma_q8": 4097}, "ada_gamma_q8", "out of range 1..4096"),
+        ({"ada_eps_ru": 0}, "ada_eps_ru", "out of range 1..32767"),
+        ({"ada_lambda_max_q14": 16000}, "ada_lambda_max_q14", "out of range 16384..32767"),
+        (
+            {"ada_lambda_min_q14": 16384, "ada_lambda_max_q14": 16384, "ada_abandon_q14": 16384},
+            "ada_lambda_min_q14",
+            "lambda min not below max",
+        ),
+        ({"ada_lambda_min_q14": 1638}, "ada_abandon_q14", "abandon not above min"),
+        ({"ada_abandon_q14": 0}, "ada_abandon_q14", "abandon not above min"),
+        (
+            {"ada_lambda_max_q14": 16384, "ada_abandon_q14": 16384},
+            "ada_abandon_q14",
+            "abandon not below max",
+        ),
+    ],
+)
+def test_an_adaptive_setting_breaking_a_rule_is_refused_with_its_reason(changes, field, reason):
+    values = eeprom.defaults().as_dict()
+    values.update(changes)
+    got_field, got_reason = eeprom.validate(values)
+    assert (eeprom.SETTINGS_FIELDS[got_field], got_reason) == (field, reason)
+    if not reason.startswith("out of range"):  # (that one can be 25: cut to 24 on the wire)
+        assert len(got_reason) <= 24  # it travels in the 'S' answer's 24 characters
 
 
 def test_a_setting_the_build_does_not_honour_is_refused_with_a_reason():
-    values = eeprom.defaults().as_dict()
-    values["ada_gamma_q8"] = 1024
-    field, reason = eeprom.validate(values)
-    assert eeprom.SETTINGS_FIELDS[field] == "ada_gamma_q8"
-    assert reason == "fixed by build: 512"
     values = eeprom.defaults().as_dict()
     values["stick_angle_cdeg"] = 3000  # the law flies its compiled 22.91 deg whatever this says
     field, reason = eeprom.validate(values)
@@ -304,3 +398,78 @@ def test_the_stick_scaling_settings_are_what_the_law_flies():
     assert eeprom.LAW_COMPILED["stick_angle_cdeg"] == round(math.degrees(full_q12 / 4096) * 100)
     yaw_q12 = (LC.STICK_FULL * LC.STICK_TO_YAW_RATE_Q12) >> LC.STICK_TO_YAW_RATE_Q12_SHIFT
     assert eeprom.LAW_COMPILED["stick_yaw_rate_cdeg_s"] == round(math.degrees(yaw_q12 / 4096) * 100)
+
+
+# --- the live adaptive settings -----------------------------------------------------------
+
+
+def _hover_frame(ftc: Ftc) -> int:
+    """One adapted frame of ``ftc`` from a state with a rotor's deficit held in h(e): the
+    change of rotor 3's estimate, Q16 (the unit's step 3.41 for the same inputs)."""
+    from firmware.law.adaptive_structs import AdaptiveInputs
+
+    st = adaptive_reset()
+    st.frame = 1
+    st.he_k, st.he_uk, st.he_un = 2, -900, 150
+    for i in range(6):
+        setattr(st, f"ulag_{i + 1}", HOVER_W2_Q4 * 10 >> 9)
+    inp = AdaptiveInputs(wdot_q8=-2511, armed=1, in_air=1, enabled=1)
+    for i in range(6):
+        setattr(inp, f"u_q4_{i + 1}", HOVER_W2_Q4 * 10)
+    _, new = adaptive_step(inp, st, ftc.table)
+    return new.lam_q16_3 - st.lam_q16_3
+
+
+def test_an_s_write_makes_the_adaptive_settings_live_and_a_refused_one_keeps_them(tmp_path):
+    """Over the wire ('s', motors stopped): gamma 4/s, eps 300 RU, clamps 0.1..1.8 and
+    abandonment 0.2 become the unit's table at once; the same frame then steps twice as far
+    as with the factory gamma 2/s. A write breaking a rule is refused with its reason ('S')
+    and the table stays."""
+    rig = _rig()
+    tx = bytearray()
+    rig.on_usart0_tx(tx.append)
+    rig.run_for(BOOT_S)
+    ftc = rig.fw.ftc
+    assert ftc.table == factory_table()
+    factory_step = _hover_frame(ftc)
+    values = rig.fw.settings.as_dict()
+    values.update(
+        ada_gamma_q8=1024,
+        ada_eps_ru=300,
+        ada_lambda_min_q14=1638,
+        ada_lambda_max_q14=29491,
+        ada_abandon_q14=3277,
+    )
+    rig.usart0_write(build_frame("s", values))
+    rig.run_for(0.5)
+    assert rig.fw.settings.ada_gamma_q8 == 1024
+    assert ftc.table == adaptive_table(1024, 300, 1638, 29491, 3277)
+    assert (ftc.table.tg, ftc.table.tg_shift, ftc.table.lambda_min_q16) == (8192, 14, 4 * 1638)
+    step = _hover_frame(ftc)
+    assert factory_step < 0 and abs(step - 2 * factory_step) <= 1
+    start = len(tx)
+    bad = dict(values, ada_abandon_q14=1000)  # below the lower clamp 1638: never abandoned
+    rig.usart0_write(build_frame("s", bad))
+    rig.run_for(0.3)
+    answers = [m for m in _frames(bytes(tx[start:])) if m.command == "S"]
+    assert answers and answers[-1].reason.strip() == "abandon not above min"
+    assert eeprom.SETTINGS_FIELDS[answers[-1].field] == "ada_abandon_q14"
+    assert ftc.table == adaptive_table(1024, 300, 1638, 29491, 3277)  # unchanged
+
+
+def test_a_table_other_than_the_factory_one_is_charged_the_c_twins_extra_cycles():
+    """The factory table (also with another abandonment threshold, which 3.41 does not
+    read) costs what the compiled unit did; any other pays ADAPTIVE_OTHER_TABLE_EXTRA_CYCLES."""
+    from firmware import costs
+
+    ftc = Ftc()
+    assert ftc.extra_cycles == 0
+    for changes, extra in (
+        ({}, 0),
+        ({"ada_abandon_q14": 3000}, 0),
+        ({"ada_gamma_q8": 256}, costs.ADAPTIVE_OTHER_TABLE_EXTRA_CYCLES),
+        ({"ada_eps_ru": 700}, costs.ADAPTIVE_OTHER_TABLE_EXTRA_CYCLES),
+        ({"ada_lambda_max_q14": 20000}, costs.ADAPTIVE_OTHER_TABLE_EXTRA_CYCLES),
+    ):
+        ftc.apply_settings(eeprom.Settings({**SETTINGS_DEFAULTS, **changes}))
+        assert ftc.extra_cycles == extra, changes
