@@ -64,7 +64,7 @@ def _construct_message(command: str, values: dict[str, Any]) -> str:
 
 
 def test_fast_build_covers_exactly_the_integer_only_layouts():
-    assert sorted(FAST_BUILD_COMMANDS) == sorted("vVadDbEHwqQstRfFiInN")
+    assert sorted(FAST_BUILD_COMMANDS) == sorted("vVadDbEHwuqQstRfFiInN")
     # text labels (A, S) and the nested BlCtrlParams (W) stay with construct
     assert sorted(ALL_COMMANDS - FAST_BUILD_COMMANDS) == sorted("ASW")
 
