@@ -169,6 +169,15 @@ COST_STEP6_ADAPTIVE_DISARMED = 2663 + FTC_GLUE_CYCLES
 """Step 6, the adaptive law while disarmed (it resets): the unit's simavr cost of that
 path (2,663 cycles, the same run; 2,623 before) plus the glue's ``FTC_GLUE_CYCLES`` (it runs the same;
 disarmed, no rotor is signed)."""
+COST_LAW_SET_GAINS = max(
+    _measured.LAW_SET_GAINS_CYCLES_MAX,
+    _measured.THESIS_LAW_SET_GAINS_CYCLES_MAX,
+    _measured.THESIS_PRINTED_LAW_SET_GAINS_CYCLES_MAX,
+)
+"""Applying settings (boot, an accepted 's'): the law's gain table from the 27 gain
+percentages, ``law_set_gains`` (27 products and C divisions by 100), the worst over the
+fixed gain sets of every law (measured; charged on top of the EEPROM read at boot and of
+step 1's command charge for an 's')."""
 COST_STEP56_INHIBITED = 150
 """Steps 5 and 6 while no control law is linked in (setpoints held at 0)."""
 COST_STEP7_TWI_START = _measured.COST_STEP7_TWI_START

@@ -10,13 +10,13 @@ fails when this table and a fresh measurement disagree. Read by
 ``firmware/costs.py``.
 """
 
-LAW_STEP_CYCLES_MAX = 33039
+LAW_STEP_CYCLES_MAX = 33217
 """Worst law_step (estimation + control, steps 5 and 6) over the fixed set. CPU cycles."""
-LAW_STEP_CYCLES_MEAN = 28299
+LAW_STEP_CYCLES_MEAN = 28464
 """Mean law_step over the fixed set. CPU cycles."""
 COST_STEP5_ESTIMATE = 0
 """Step 5 alone: 0, because law_step does estimation and control in one call, measured together and charged to step 6 (firmware/main.py adds the two). CPU cycles."""
-COST_STEP6_LAW = 33039
+COST_STEP6_LAW = 33217
 """Steps 5 and 6 together: LAW_STEP_CYCLES_MAX (the worst case is charged). CPU cycles."""
 MK_ENCODE_EMPTY_CYCLES = 669
 """mk_encode of a frame without payload (checksum mk). CPU cycles."""
@@ -26,6 +26,8 @@ MK_ENCODE_DEBUG_OUT_CRC16_CYCLES = 12324
 """mk_encode of a 66-byte DebugOut frame (checksum crc16). CPU cycles."""
 MK_DECODE_DEBUG_OUT_CYCLES = 16433
 """mk_decoder_feed over every byte of one 66-byte DebugOut frame (mk). CPU cycles."""
+LAW_SET_GAINS_CYCLES_MAX = 18122
+"""Worst law_set_gains (the gain table from the settings' 27 percentages) over the designed, 64 seeded random (seed 19) and two 0/200 edge gain sets. CPU cycles."""
 COST_ISR_TIMER2_TICK = 59
 """TIMER2_COMPA, a tick inside a millisecond. CPU cycles."""
 COST_ISR_TIMER2_MS = 70
@@ -176,15 +178,19 @@ COST_ISR_TIMER1_CAPT_SYNC_FRAME = (
 """TIMER1_CAPT, a sync gap completing a frame, indexed by channel count - 4 (4..16). CPU cycles."""
 HANDLER_CALL_RETURN_CYCLES = 8
 """icall + reti of the empty handler, removed from each figure. CPU cycles."""
-THESIS_LAW_STEP_CYCLES_MAX = 31219
+THESIS_LAW_STEP_CYCLES_MAX = 31493
 """Worst law_step of the thesis law (law.c with its header) over the fixed set. CPU cycles."""
-THESIS_LAW_STEP_CYCLES_MEAN = 27023
+THESIS_LAW_STEP_CYCLES_MEAN = 27284
 """Mean law_step of the thesis law. CPU cycles."""
-COST_STEP6_LAW_THESIS = 31219
+COST_STEP6_LAW_THESIS = 31493
 """Steps 5 and 6 together when the thesis law flies: THESIS_LAW_STEP_CYCLES_MAX. CPU cycles."""
-THESIS_PRINTED_LAW_STEP_CYCLES_MAX = 31422
+THESIS_LAW_SET_GAINS_CYCLES_MAX = 14205
+"""Worst law_set_gains of the thesis law over the fixed gain sets. CPU cycles."""
+THESIS_PRINTED_LAW_STEP_CYCLES_MAX = 31601
 """Worst law_step of the thesis-printed law (law.c with its header) over the fixed set. CPU cycles."""
-THESIS_PRINTED_LAW_STEP_CYCLES_MEAN = 27220
+THESIS_PRINTED_LAW_STEP_CYCLES_MEAN = 27388
 """Mean law_step of the thesis-printed law. CPU cycles."""
-COST_STEP6_LAW_THESIS_PRINTED = 31422
+COST_STEP6_LAW_THESIS_PRINTED = 31601
 """Steps 5 and 6 together when the thesis-printed law flies: THESIS_PRINTED_LAW_STEP_CYCLES_MAX. CPU cycles."""
+THESIS_PRINTED_LAW_SET_GAINS_CYCLES_MAX = 14856
+"""Worst law_set_gains of the thesis-printed law over the fixed gain sets. CPU cycles."""

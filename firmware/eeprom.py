@@ -1,6 +1,6 @@
 """EEPROM unit: the settings block, CRC-protected, with validation and a non-blocking writer.
 
-Information: the settings (layout ``protocol.messages.Settings``, version 2, the
+Information: the settings (layout ``protocol.messages.Settings``, version 3, the
 same block the serial ``q`` / ``s`` commands carry) live at EEPROM address 0 as
 
 ====== ======================================================
@@ -18,12 +18,20 @@ parse or a field outside ``SETTINGS_LIMITS`` all mean the image is not
 trusted: the factory defaults are used (and written back) and a warning is
 raised (log line, red LED, a hardware-error bit, three beeps).
 
-Versions: byte 2 of the image is the block's ``version``. A version-1 block
-(``protocol.messages.SettingsV1``, 23 bytes, written before the adaptive-law
-settings existed) with a good CRC and valid fields is migrated: its fields are
-kept, the adaptive fields and ``law`` take the build's factory values, a log line says so
-(``settings v1 migrated to v2 ...``) and the version-2 image is written back.
-Any other version is refused with its number in the warning (factory defaults).
+Versions: byte 2 of the image is the block's ``version``. A version-2 block
+(``protocol.messages.SettingsV2``, 36 bytes, written before the gains were settings)
+with a good CRC and valid fields is migrated: its fields are kept, every gain
+percentage takes 100 (the law's designed gains, what a version-2 firmware flew), a log
+line says so (``settings v2 migrated to v3 ...``) and the version-3 image is written
+back. A version-1 block (``protocol.messages.SettingsV1``, 23 bytes, written before
+the adaptive-law settings existed) is migrated the same way: its fields are kept, the
+adaptive fields and ``law`` take the build's factory values, the gains 100
+(``settings v1 migrated to v3 ...``). Any other version is refused with its number in
+the warning (factory defaults).
+
+Gains: the 27 ``gain_<axis>_<term>_pct`` fields are percentages of the designed gains
+of the law flying; ``firmware.main`` turns them into the law's gain table
+(``firmware.law.step.gains_for``) whenever settings are applied.
 
 The adaptive law's gains, eps, clamps and abandonment threshold are compiled into
 ``firmware/law/adaptive.py`` (``firmware/adaptive_constants.py``), and the LQG law's
@@ -48,15 +56,18 @@ from firmware import costs
 from firmware import law_constants as LC
 from firmware.iom1284p import EEMPE, EEPE, EERE, bv
 from protocol.messages import (
+    GAIN_FIELDS,
+    GAIN_PCT_DEFAULT,
     SETTINGS_DEFAULTS,
     SETTINGS_LIMITS,
     MessageError,
     SettingsV1,
+    SettingsV2,
     spec_for,
 )
 
 EEPROM_MAGIC = 0x48
-SETTINGS_VERSION = 2
+SETTINGS_VERSION = 3
 SETTINGS_LAYOUT = spec_for("s").layout
 SETTINGS_SIZE = SETTINGS_LAYOUT.sizeof()
 IMAGE_SIZE = 1 + SETTINGS_SIZE + 2
@@ -66,9 +77,10 @@ SETTINGS_FIELDS: tuple[str, ...] = tuple(
 V1_SIZE = SettingsV1.sizeof()
 V1_IMAGE_SIZE = 1 + V1_SIZE + 2
 V1_FIELDS: tuple[str, ...] = tuple(sc.name for sc in SettingsV1.subcons if sc.name is not None)
-ADAPTIVE_FIELDS: tuple[str, ...] = tuple(
-    n for n in SETTINGS_FIELDS if n not in V1_FIELDS and n != "law"
-)
+V2_SIZE = SettingsV2.sizeof()
+V2_IMAGE_SIZE = 1 + V2_SIZE + 2
+V2_FIELDS: tuple[str, ...] = tuple(sc.name for sc in SettingsV2.subcons if sc.name is not None)
+ADAPTIVE_FIELDS: tuple[str, ...] = tuple(n for n in V2_FIELDS if n not in V1_FIELDS and n != "law")
 CH_NONE = 255
 """``ch_adaptive``: no adaptation switch on the receiver."""
 ADAPTIVE_COMPILED: dict[str, int] = {
@@ -223,8 +235,9 @@ class Eeprom:
         """Initialisation step 4: ``(settings, problem, migrated, cycles)``.
 
         ``problem`` is "" when the image is good (factory defaults of ``factory`` and
-        ``law`` and the reason otherwise); ``migrated`` is "" or the log line of a version-1 block
-        migrated to version 2 (the caller logs it and writes the new image back).
+        ``law`` and the reason otherwise); ``migrated`` is "" or the log line of a version-1
+        or version-2 block
+        migrated to version 3 (the caller logs it and writes the new image back).
         """
         raw = bytes(self.read_byte(a) for a in range(IMAGE_SIZE))
         cycles = IMAGE_SIZE * (costs.COST_EEPROM_READ_BYTE + costs.COST_CRC_BYTE)
@@ -233,6 +246,8 @@ class Eeprom:
         version = raw[2]
         if version == 1:
             return self._migrate_v1(raw[:V1_IMAGE_SIZE], factory, law, cycles)
+        if version == 2:
+            return self._migrate_v2(raw[:V2_IMAGE_SIZE], factory, law, cycles)
         if version != SETTINGS_VERSION:
             return defaults(factory, law), f"settings version {version} unknown", "", cycles
         stored = (raw[-2] << 8) | raw[-1]
@@ -271,10 +286,32 @@ class Eeprom:
             return defaults(factory, law), f"settings (version 1) invalid: {reason}", "", cycles
         s = Settings(values)
         line = (
-            "settings v1 migrated to v2 (adaptive fields and stick scaling: the build's values, "
-            f"controller {s.ada_controller} enable {s.ada_enable}); writing EEPROM"
+            "settings v1 migrated to v3 (adaptive fields and stick scaling: the build's values, "
+            f"controller {s.ada_controller} enable {s.ada_enable}; gains 100 %); writing EEPROM"
         )
         return s, "", line, cycles
+
+    def _migrate_v2(
+        self, raw: bytes, factory: int, law: int, cycles: int
+    ) -> tuple[Settings, str, str, int]:
+        """A version-2 image: its fields, every gain percentage 100 (the designed gains a
+        version-2 firmware flew), or refused."""
+        stored = (raw[-2] << 8) | raw[-1]
+        if crc16(raw[:-2]) != stored:
+            return defaults(factory, law), "settings (version 2) CRC mismatch", "", cycles
+        try:
+            c = SettingsV2.parse(bytes(raw[1:-2]))
+        except Exception:  # construct raises several kinds
+            return defaults(factory, law), "settings (version 2) do not parse", "", cycles
+        values = {name: int(c[name]) for name in V2_FIELDS}
+        values["version"] = SETTINGS_VERSION
+        for name in GAIN_FIELDS:
+            values[name] = GAIN_PCT_DEFAULT
+        field, reason = validate(values)
+        if field != FIELD_NONE:
+            return defaults(factory, law), f"settings (version 2) invalid: {reason}", "", cycles
+        line = "settings v2 migrated to v3 (every gain 100 % of the law's design); writing EEPROM"
+        return Settings(values), "", line, cycles
 
     def store(self, settings: Settings) -> None:
         """Queue the image of ``settings`` (replacing any queued image).

@@ -74,15 +74,16 @@ from firmware.iom1284p import (
     bv,
 )
 from firmware.law import law_reset, law_step
-from firmware.law.laws import LAW_HEXAMAC, law_functions, law_name
-from firmware.law.structs import LawInputs
+from firmware.law.laws import LAW_HEXAMAC, law_functions, law_name, step_module
+from firmware.law.step import gains_for, set_gains
+from firmware.law.structs import LawGains, LawInputs
 from firmware.mk_serial import MkSerial, Request, VisionPose
 from firmware.modes import Modes
 from firmware.motors import DIRECTION_FORWARD, DIRECTION_REVERSE, NO_MARKER, Motors, param_block
 from firmware.rc import Rc
 from firmware.timing import Timing
 from firmware.uart import Uart
-from protocol.messages import build_payload
+from protocol.messages import GAIN_FIELDS, build_payload
 
 TIMER3_OCR = 19530
 """TIMER3 CTC, prescaler 8: (19530 + 1) * 8 = 156,248 cycles = 128.0016 Hz."""
@@ -189,6 +190,11 @@ class Firmware:
         """The law flying (settings field ``law``, ``firmware.law.laws``)."""
         self.other_law_step: Any = None
         """``law_step`` of the law ``law_id`` selects when it is not hexamac (else None)."""
+        self.other_law_module: Any = None
+        """The private module of ``other_law_step`` (its gain table), else None."""
+        self.law_gains: LawGains = gains_for([100] * len(GAIN_FIELDS))
+        """The law's gain table (RAM): the settings' gain percentages of the designed gains
+        of the law flying, computed when settings are applied (``apply_settings``)."""
         self.law_out: Any = None
         self.law_hook: Any = None
         """Debugger hook (not firmware): ``fn(inputs, state, outputs, state_next)`` per law step."""
@@ -278,7 +284,7 @@ class Firmware:
             frame_cost, req = ser.receive(raw)
             cost += frame_cost
             if req is not None:
-                self._serve(req)
+                cost += self._serve(req)
             raw = self.uart.take_frame()
         ser.lapse()
         if self.motor_test_active and (
@@ -289,17 +295,19 @@ class Firmware:
             self.motor_test = [0] * 6
         return cost
 
-    def _serve(self, req: Request) -> None:
-        """Act on one request of the serial unit (in the order the frames arrived)."""
+    def _serve(self, req: Request) -> int:
+        """Act on one request of the serial unit (in the order the frames arrived); the
+        cycles beyond step 1's per-command charge (applying settings: their gain table)."""
         ser = self.serial
         kind = req.kind
+        cycles = 0
         if kind == mk_serial.REQ_VERSION:
             ser.answer_version(self.hardware_error())
         elif kind == mk_serial.REQ_SETTINGS_READ:
             ser.answer_settings(self.settings.to_bytes())
         elif kind == mk_serial.REQ_SETTINGS_WRITE:
             assert req.settings is not None
-            self.apply_settings(req.settings)
+            cycles = self.apply_settings(req.settings)
             self.eeprom.store(self.settings)
             self.mcu.log("settings accepted, writing EEPROM")
         elif kind == mk_serial.REQ_BLCTRL_PARAMS:
@@ -329,6 +337,7 @@ class Firmware:
             self.vision = req.vision
             self.vision_ms = self.timing.stopwatch_start()
             ser.answer_status(self.position_hold, self.vision_stale(), self.altitude_setpoint_mm)
+        return cycles
 
     def _imu_sample(self) -> int:
         """Step 3, 'I' subscribed: this frame's rates (rad/s Q12) and specific forces (g Q12)
@@ -385,17 +394,29 @@ class Firmware:
             or self.timing.stopwatch_ms(self.vision_ms) >= mk_serial.VISION_STALE_MS
         )
 
-    def apply_settings(self, s: Settings) -> None:
+    def apply_settings(self, s: Settings) -> int:
+        """Adopt ``s`` (boot, an accepted 's': the motors are stopped) and compute the
+        law's gain table from its gain percentages (never in the 128 Hz frame); the
+        cycles of that table (``costs.COST_LAW_SET_GAINS``, 0 without a law linked)."""
         self.settings = s
         self.ftc.apply_settings(s)
         if s.law != self.law_id:
             self.select_law(s.law)
+        if not self.law_linked:
+            return 0
+        pcts = [getattr(s, name) for name in GAIN_FIELDS]
+        if self.law_id == LAW_HEXAMAC:
+            self.law_gains = gains_for(pcts)
+        else:
+            self.law_gains = self.other_law_module.gains_for(pcts)
+        return costs.COST_LAW_SET_GAINS
 
     def select_law(self, law_id: int) -> None:
         """Fly law ``law_id`` from the next frame (both laws share the state's layout and
         meaning, so the state carries over; only reached with the motors off)."""
         self.law_id = law_id
         self.other_law_step = None if law_id == LAW_HEXAMAC else law_functions(law_id)[0]
+        self.other_law_module = None if law_id == LAW_HEXAMAC else step_module(law_id)
         self.mcu.log(f"control law: {law_name(law_id)}")
 
     def ftc_payload(self) -> bytes:
@@ -540,8 +561,7 @@ class Firmware:
         settings, problem, migrated, cycles = self.eeprom.load(
             self.options.adaptive_factory, self.options.law_factory
         )
-        yield cycles
-        self.apply_settings(settings)
+        yield cycles + self.apply_settings(settings)
         if problem:
             self.eeprom_defaults = True
             m.log(f"WARNING: {problem}; factory defaults loaded")
@@ -824,9 +844,14 @@ class Firmware:
             transit_z_mm_s=self.transit_z_mm_s,
         )
         state = self.law_state
+        # the gain table is a global of the law's module, shared by every Firmware in this
+        # process (the AVR has one): installing ours before the step keeps two emulators in
+        # one process from flying each other's gains; no cycles, on the AVR it stays in RAM
         if self.law_id == LAW_HEXAMAC:
+            set_gains(self.law_gains)
             out, self.law_state = law_step(inputs, state)
         else:
+            self.other_law_module.set_gains(self.law_gains)
             out, self.law_state = self.other_law_step(inputs, state)
         self.law_out = out
         if self.law_hook is not None:

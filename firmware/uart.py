@@ -44,9 +44,10 @@ if TYPE_CHECKING:
 UBRR0_VALUE: Final = 42
 """With U2X0: 20 MHz / (8 * (42 + 1)) = 58,140 baud."""
 RX_RING_SIZE: Final = 256
-RX_FRAME_MAX: Final = 80
-"""Longest frame accepted, bytes on the wire: the largest request (the 26-byte vision
-estimate, 42 bytes on the wire) with room to spare."""
+RX_FRAME_MAX: Final = 96
+"""Longest frame accepted, bytes on the wire: the largest request (the 63-byte settings
+block 's', version 3, 90 bytes on the wire) with room to spare. (80 before version 3,
+whose 27 gain bytes made the block 27 bytes longer.)"""
 START: Final = 0x23
 END: Final = 0x0D
 _UDRIE0_MASK: Final[int] = bv(UDRIE0)

@@ -41,6 +41,10 @@ from protocol.framing import ADDR_FC, Frame, encode_frame
 __all__ = [
     "FROM_FC",
     "TO_FC",
+    "GAIN_FIELDS",
+    "GAIN_PCT_DEFAULT",
+    "GAIN_PCT_MAX",
+    "LAW_GAINS",
     "DEBUG_CHANNELS",
     "FAST_BUILD_COMMANDS",
     "LABEL_CHARS",
@@ -238,10 +242,10 @@ _SETTINGS_V1_FIELDS = (
 )
 SettingsV1 = Struct(*_SETTINGS_V1_FIELDS)
 SettingsV1.__doc__ = """The version-1 settings block (23 bytes; no longer a message): what an
-EEPROM written before the adaptive settings holds. The FlightCtrl migrates it to version 2
+EEPROM written before the adaptive settings holds. The FlightCtrl migrates it to version 3
 at boot (``firmware.eeprom``)."""
 
-Settings = Struct(
+_SETTINGS_V2_FIELDS = (
     *_SETTINGS_V1_FIELDS[:-1],
     "law" / Int8ul,  # version 1's "reserved" byte (always 0 there: hexamac)
     "ada_controller" / Int8ul,
@@ -253,7 +257,42 @@ Settings = Struct(
     "ada_lambda_max_q14" / Int16ul,
     "ada_abandon_q14" / Int16ul,
 )
-Settings.__doc__ = """'Q' (from the FlightCtrl) and 's' (to it): one settings block (version 2), kept in EEPROM with a CRC.
+SettingsV2 = Struct(*_SETTINGS_V2_FIELDS)
+SettingsV2.__doc__ = """The version-2 settings block (36 bytes; no longer a message): version 3
+without the gain percentages. The FlightCtrl migrates it to version 3 at boot
+(``firmware.eeprom``: every gain at 100 %)."""
+
+LAW_GAINS: tuple[tuple[str, str], ...] = (
+    *(
+        (axis, term)
+        for axis in ("roll", "pitch", "yaw")
+        for term in ("acc", "rate", "angle", "int")
+    ),
+    *(
+        (axis, term)
+        for axis in ("east", "north")
+        for term in ("acc", "rate", "angle", "vel", "pos", "int")
+    ),
+    ("alt", "vel"),
+    ("alt", "pos"),
+    ("alt", "int"),
+)
+"""The control law's 27 state-feedback gains as (axis, term), in the settings' order: the
+law's constants ``K_<AXIS>_<TERM>`` (``firmware/law_constants*.py``). Axis roll / pitch / yaw
+(attitude, table 6.1), east / north (position hold, table 6.2: the roll / pitch loops with
+position), alt (altitude); term acc (angular acceleration), rate, angle, int (integral),
+vel (speed), pos (position)."""
+GAIN_FIELDS: tuple[str, ...] = tuple(f"gain_{axis}_{term}_pct" for axis, term in LAW_GAINS)
+"""Settings field of each gain of :data:`LAW_GAINS`: ``gain_<axis>_<term>_pct``."""
+GAIN_PCT_DEFAULT = 100
+GAIN_PCT_MAX = 200
+"""A gain setting is the percentage of the law's designed gain, 0..200 (100 = as designed)."""
+
+Settings = Struct(
+    *_SETTINGS_V2_FIELDS,
+    *(name / Int8ul for name in GAIN_FIELDS),
+)
+Settings.__doc__ = """'Q' (from the FlightCtrl) and 's' (to it): one settings block (version 3), kept in EEPROM with a CRC.
 
 rc_receiver 0 PPM, 1 S.Bus; ch_*: receiver channel (0-based) of each function;
 motor_idle_setpoint / motor_max_setpoint: BL-Ctrl setpoint while running (0..255; checked
@@ -273,12 +312,16 @@ ch_adaptive: receiver channel of the adaptation switch (255 none); ada_gamma_q8:
 1/s Q8; ada_eps_ru: eps of 3.10 in units of 32 (rad/s)^2; ada_lambda_min_q14 /
 ada_lambda_max_q14: clamps of lambda_hat, Q14; ada_abandon_q14: abandonment threshold, Q14.
 The gains, eps, clamps and threshold are compiled into the adaptive unit today: the
-FlightCtrl accepts only its compiled values (docs/control.md)."""
+FlightCtrl accepts only its compiled values (docs/control.md).
+Gains (version 3): gain_<axis>_<term>_pct, one byte per gain of LAW_GAINS, 0..200: the
+percentage of the designed gain K_<AXIS>_<TERM> of the law flying (firmware/law_constants*.py);
+the FlightCtrl flies (K * pct) / 100 (C division), computed when the settings are applied.
+A percentage, not a mantissa: the three laws' gains have different mantissas and shifts."""
 
 #: Inclusive range of every settings field the FlightCtrl accepts ('s' outside -> refused).
 SETTINGS_LIMITS: dict[str, tuple[int, int]] = {
     "index": (0, 0),
-    "version": (2, 2),
+    "version": (3, 3),
     "rc_receiver": (0, 1),
     "ch_roll": (0, 15),
     "ch_pitch": (0, 15),
@@ -303,12 +346,13 @@ SETTINGS_LIMITS: dict[str, tuple[int, int]] = {
     "ada_lambda_min_q14": (0, 16384),
     "ada_lambda_max_q14": (16384, 32767),
     "ada_abandon_q14": (0, 16384),
+    **{name: (0, GAIN_PCT_MAX) for name in GAIN_FIELDS},
 }
 
 #: Factory settings (what a blank or corrupt EEPROM falls back to).
 SETTINGS_DEFAULTS: dict[str, int] = {
     "index": 0,
-    "version": 2,
+    "version": 3,
     "rc_receiver": 1,
     "ch_roll": 0,
     "ch_pitch": 1,
@@ -333,6 +377,7 @@ SETTINGS_DEFAULTS: dict[str, int] = {
     "ada_lambda_min_q14": 0,
     "ada_lambda_max_q14": 24576,
     "ada_abandon_q14": 1638,
+    **{name: GAIN_PCT_DEFAULT for name in GAIN_FIELDS},
 }
 
 SettingsResult = {"accepted": 0, "refused": 1}

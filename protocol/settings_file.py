@@ -1,13 +1,13 @@
 """The settings block as a text file (TOML), shared by ``fcgs params`` and ``fcemu --params``.
 
-Information: the FlightCtrl's settings (``protocol.messages.Settings``, version 2, the
+Information: the FlightCtrl's settings (``protocol.messages.Settings``, version 3, the
 block the serial ``q`` / ``s`` commands carry and the EEPROM holds) written one field
 per line, ``name = value``, integers only, in the layout's order, each with a comment
 saying what it means (:data:`FIELD_MEANINGS`, from the layout's docstring)::
 
-    # Hexamac FlightCtrl settings block, version 2 ...
+    # Hexamac FlightCtrl settings block, version 3 ...
     index = 0  # settings block (0: the active block)
-    version = 2  # layout version of the block
+    version = 3  # layout version of the block
     rc_receiver = 1  # R/C receiver: 0 PPM, 1 S.Bus
     ...
 
@@ -29,7 +29,7 @@ import tomllib
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 
-from protocol.messages import SETTINGS_LIMITS, spec_for
+from protocol.messages import GAIN_FIELDS, LAW_GAINS, SETTINGS_LIMITS, spec_for
 
 __all__ = [
     "FIELDS",
@@ -54,6 +54,22 @@ for _sc in _LAYOUT.subcons:
     _WIRE[_sc.name] = (f"u{8 * _size}", 0, (1 << (8 * _size)) - 1)  # every field is unsigned
 
 _COMPILED = "fixed by the build: only its value is accepted"
+_GAIN_AXES = {
+    "roll": "roll",
+    "pitch": "pitch",
+    "yaw": "yaw",
+    "east": "position-hold east (roll)",
+    "north": "position-hold north (pitch)",
+    "alt": "altitude",
+}
+_GAIN_TERMS = {
+    "acc": "angular-acceleration",
+    "rate": "rate",
+    "angle": "angle",
+    "int": "integral",
+    "vel": "speed",
+    "pos": "position",
+}
 FIELD_MEANINGS: dict[str, str] = {
     "index": "settings block (0: the active block)",
     "version": "layout version of the block",
@@ -81,6 +97,11 @@ FIELD_MEANINGS: dict[str, str] = {
     "ada_lambda_min_q14": f"lower clamp of lambda_hat, Q14 ({_COMPILED})",
     "ada_lambda_max_q14": f"upper clamp of lambda_hat, Q14 ({_COMPILED})",
     "ada_abandon_q14": f"abandonment threshold, Q14 ({_COMPILED})",
+    **{
+        name: f"{_GAIN_AXES[axis]} {_GAIN_TERMS[term]} gain, % of the law's designed K_{axis.upper()}_"
+        f"{term.upper()} (0..200)"
+        for name, (axis, term) in zip(GAIN_FIELDS, LAW_GAINS, strict=True)
+    },
 }
 """What each field means, with its unit (from ``protocol.messages.Settings``' docstring)."""
 

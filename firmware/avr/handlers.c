@@ -116,7 +116,7 @@ void __vector_hx_adc(void)
 
 /* ---- USART0 receive ----------------------------------------------------- */
 
-#define RX_FRAME_MAX 80u
+#define RX_FRAME_MAX 96u
 #define MK_START 0x23u
 #define MK_END 0x0Du
 

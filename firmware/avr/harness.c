@@ -327,6 +327,8 @@ static void put_counters(const mk_counters_t *c)
  *                         N = 1000, 100000, 300000 (which = 0, 1, 2)
  * 'L'  inputs, state   -> outputs, new state, u32 cycles (state is kept)
  * 'C'  inputs          -> outputs, new state, u32 cycles (kept state)
+ * 'k'  u8 pct[LAW_GAINS_N] -> law_gains_t (the table now), u32 cycles of
+ *                         law_set_gains (HS_BAD_ARGUMENT: a pct over 200, table kept)
  * 'a'  adaptive info    -> u16 sizeof adaptive_inputs_t, u16 sizeof
  *                         adaptive_state_t, u16 sizeof adaptive_outputs_t
  * 'A'  inputs, state   -> adaptive outputs, new state, u32 cycles (kept)
@@ -410,6 +412,18 @@ static uint8_t handle_request(uint8_t kind, uint16_t len)
 			return HS_BAD_LENGTH;
 		memcpy(&law_in, req, sizeof(law_inputs_t));
 		return law_run();
+	case 'k': {
+		if (len != LAW_GAINS_N)
+			return HS_BAD_LENGTH;
+		timer_start();
+		int8_t rc = law_set_gains(req);
+		uint32_t cycles = timer_stop();
+		if (rc != 0)
+			return HS_BAD_ARGUMENT;
+		put_bytes(&law_gains, (uint16_t)sizeof(law_gains));
+		put_u32(cycles);
+		return HS_OK;
+	}
 	case 'a':
 		put_u16((uint16_t)sizeof(adaptive_inputs_t));
 		put_u16((uint16_t)sizeof(adaptive_state_t));
@@ -484,6 +498,7 @@ static uint8_t handle_request(uint8_t kind, uint16_t len)
 #else
 	case 'L':
 	case 'C':
+	case 'k':
 	case 'a':
 	case 'A':
 	case 'B':

@@ -16,6 +16,8 @@
  *     wrap-around is defined, and converted back to int32_t (gcc: modulo
  *     2**32), so even an overflowing product gives the Python's bits;
  *   * >> of a negative value is arithmetic in gcc, as firmware.cint.asr;
+ *   * the Python's gain table (step.py _gains, set by set_gains) is law_gains here,
+ *     set by law_set_gains with the same integer arithmetic;
  *   * the Python reads the previous frame's values from `st` while it writes
  *     the copy `s`; here the state is updated in place, and every field read
  *     as "previous" is read before the line of the Python that replaces it.
@@ -38,6 +40,31 @@
 
 static const int16_t sin_table_q14[SIN_TABLE_Q14_LEN] = SIN_TABLE_Q14_INIT;
 static const int16_t mixers[MIXERS_LEN] = MIXERS_INIT;
+
+/* The gain table law_step reads (RAM): the designed gains until law_set_gains. */
+law_gains_t law_gains = {
+#define X(field, designed) designed,
+	LAW_GAINS_DESIGNED(X)
+#undef X
+};
+
+/*
+ * k = (K * pct) / 100 for every gain, C's truncating division (step.py gains_for):
+ * |K| < 16384 and pct <= 200, so k fits int16_t.  Run when settings are applied (boot,
+ * an accepted 's'), never in the 128 Hz frame.  Returns -1 (table unchanged) if a pct
+ * is over 200.
+ */
+int8_t law_set_gains(const uint8_t pct[LAW_GAINS_N])
+{
+	for (uint8_t i = 0; i < LAW_GAINS_N; i++)
+		if (pct[i] > 200u)
+			return -1;
+	const uint8_t *p = pct;
+#define X(field, designed) law_gains.field = (int16_t)(((int32_t)(designed) * *p++) / 100);
+	LAW_GAINS_DESIGNED(X)
+#undef X
+	return 0;
+}
 
 /*
  * v >> s (arithmetic), done as whole-byte moves plus at most 7 single-bit
@@ -422,10 +449,10 @@ void law_step(const law_inputs_t *in, law_state_t *s, law_outputs_t *out)
 		s->int_yaw_q19 = 0;
 	else if (-INT_REGION_YAW_Q12 < e_psi && e_psi < INT_REGION_YAW_Q12)
 		s->int_yaw_q19 = clamp32(s->int_yaw_q19 + e_psi, -INT_MAX_YAW_Q19, INT_MAX_YAW_Q19);
-	int32_t u = mulsr(s->rdot_q8, K_YAW_ACC, K_YAW_ACC_SHIFT) +
-		    mulsr(sat16((int32_t)s->r_q12 - r_cmd), K_YAW_RATE, K_YAW_RATE_SHIFT) +
-		    mulsr(e_psi, K_YAW_ANGLE, K_YAW_ANGLE_SHIFT) +
-		    mulsr(s->int_yaw_q19 >> 7, K_YAW_INT, K_YAW_INT_SHIFT);
+	int32_t u = mulsr(s->rdot_q8, law_gains.k_yaw_acc, K_YAW_ACC_SHIFT) +
+		    mulsr(sat16((int32_t)s->r_q12 - r_cmd), law_gains.k_yaw_rate, K_YAW_RATE_SHIFT) +
+		    mulsr(e_psi, law_gains.k_yaw_angle, K_YAW_ANGLE_SHIFT) +
+		    mulsr(s->int_yaw_q19 >> 7, law_gains.k_yaw_int, K_YAW_INT_SHIFT);
 	int32_t cmd_r = clamp32(-u, -CMD_MAX_YAW_Q8, CMD_MAX_YAW_Q8);
 
 	int32_t u_p, u_q;
@@ -468,18 +495,18 @@ void law_step(const law_inputs_t *in, law_state_t *s, law_outputs_t *out)
 			theta_ff = mulsr(b_f, ACC_TO_TILT_Q12, ACC_TO_TILT_Q12_SHIFT);
 			phi_ff = -mulsr(b_r, ACC_TO_TILT_Q12, ACC_TO_TILT_Q12_SHIFT);
 		}
-		u_q = mulsr(s->qdot_q8, K_NORTH_ACC, K_NORTH_ACC_SHIFT) +
-		      mulsr(s->q_q12, K_NORTH_RATE, K_NORTH_RATE_SHIFT) +
-		      mulsr(theta12 - theta_ff, K_NORTH_ANGLE, K_NORTH_ANGLE_SHIFT) +
-		      mulsr(v_f, K_NORTH_VEL, K_NORTH_VEL_SHIFT) +
-		      mulsr(e_f, K_NORTH_POS, K_NORTH_POS_SHIFT) +
-		      mulsr(i_f, K_NORTH_INT, K_NORTH_INT_SHIFT);
-		u_p = mulsr(s->pdot_q8, K_EAST_ACC, K_EAST_ACC_SHIFT) +
-		      mulsr(s->p_q12, K_EAST_RATE, K_EAST_RATE_SHIFT) +
-		      mulsr(phi12 - phi_ff, K_EAST_ANGLE, K_EAST_ANGLE_SHIFT) +
-		      mulsr(v_r, K_EAST_VEL, K_EAST_VEL_SHIFT) +
-		      mulsr(e_r, K_EAST_POS, K_EAST_POS_SHIFT) +
-		      mulsr(i_r, K_EAST_INT, K_EAST_INT_SHIFT);
+		u_q = mulsr(s->qdot_q8, law_gains.k_north_acc, K_NORTH_ACC_SHIFT) +
+		      mulsr(s->q_q12, law_gains.k_north_rate, K_NORTH_RATE_SHIFT) +
+		      mulsr(theta12 - theta_ff, law_gains.k_north_angle, K_NORTH_ANGLE_SHIFT) +
+		      mulsr(v_f, law_gains.k_north_vel, K_NORTH_VEL_SHIFT) +
+		      mulsr(e_f, law_gains.k_north_pos, K_NORTH_POS_SHIFT) +
+		      mulsr(i_f, law_gains.k_north_int, K_NORTH_INT_SHIFT);
+		u_p = mulsr(s->pdot_q8, law_gains.k_east_acc, K_EAST_ACC_SHIFT) +
+		      mulsr(s->p_q12, law_gains.k_east_rate, K_EAST_RATE_SHIFT) +
+		      mulsr(phi12 - phi_ff, law_gains.k_east_angle, K_EAST_ANGLE_SHIFT) +
+		      mulsr(v_r, law_gains.k_east_vel, K_EAST_VEL_SHIFT) +
+		      mulsr(e_r, law_gains.k_east_pos, K_EAST_POS_SHIFT) +
+		      mulsr(i_r, law_gains.k_east_int, K_EAST_INT_SHIFT);
 	} else {
 		s->int_n_q7 = 0;
 		s->int_e_q7 = 0;
@@ -500,14 +527,14 @@ void law_step(const law_inputs_t *in, law_state_t *s, law_outputs_t *out)
 				s->int_pitch_q19 = clamp32(s->int_pitch_q19 + e_theta,
 							   -INT_MAX_PITCH_Q19, INT_MAX_PITCH_Q19);
 		}
-		u_p = mulsr(s->pdot_q8, K_ROLL_ACC, K_ROLL_ACC_SHIFT) +
-		      mulsr(s->p_q12, K_ROLL_RATE, K_ROLL_RATE_SHIFT) +
-		      mulsr(e_phi, K_ROLL_ANGLE, K_ROLL_ANGLE_SHIFT) +
-		      mulsr(s->int_roll_q19 >> 7, K_ROLL_INT, K_ROLL_INT_SHIFT);
-		u_q = mulsr(s->qdot_q8, K_PITCH_ACC, K_PITCH_ACC_SHIFT) +
-		      mulsr(s->q_q12, K_PITCH_RATE, K_PITCH_RATE_SHIFT) +
-		      mulsr(e_theta, K_PITCH_ANGLE, K_PITCH_ANGLE_SHIFT) +
-		      mulsr(s->int_pitch_q19 >> 7, K_PITCH_INT, K_PITCH_INT_SHIFT);
+		u_p = mulsr(s->pdot_q8, law_gains.k_roll_acc, K_ROLL_ACC_SHIFT) +
+		      mulsr(s->p_q12, law_gains.k_roll_rate, K_ROLL_RATE_SHIFT) +
+		      mulsr(e_phi, law_gains.k_roll_angle, K_ROLL_ANGLE_SHIFT) +
+		      mulsr(s->int_roll_q19 >> 7, law_gains.k_roll_int, K_ROLL_INT_SHIFT);
+		u_q = mulsr(s->qdot_q8, law_gains.k_pitch_acc, K_PITCH_ACC_SHIFT) +
+		      mulsr(s->q_q12, law_gains.k_pitch_rate, K_PITCH_RATE_SHIFT) +
+		      mulsr(e_theta, law_gains.k_pitch_angle, K_PITCH_ANGLE_SHIFT) +
+		      mulsr(s->int_pitch_q19 >> 7, law_gains.k_pitch_int, K_PITCH_INT_SHIFT);
 	}
 	int32_t cmd_p = clamp32(-u_p, -CMD_MAX_RP_Q8, CMD_MAX_RP_Q8);
 	int32_t cmd_q = clamp32(-u_q, -CMD_MAX_RP_Q8, CMD_MAX_RP_Q8);
@@ -539,9 +566,9 @@ void law_step(const law_inputs_t *in, law_state_t *s, law_outputs_t *out)
 			flags |= FLAG_ERR_SAT;
 		if (may_integrate(e_z, w_mm_s, INT_REGION_Z_MM, zspeed))
 			s->int_z_q7 = clamp32(s->int_z_q7 + e_z, -INT_MAX_Z_Q7, INT_MAX_Z_Q7);
-		int32_t u_z = mulsr(w_mm_s, K_ALT_VEL, K_ALT_VEL_SHIFT) +
-			      mulsr(e_z, K_ALT_POS, K_ALT_POS_SHIFT) +
-			      mulsr(s->int_z_q7 >> 7, K_ALT_INT, K_ALT_INT_SHIFT);
+		int32_t u_z = mulsr(w_mm_s, law_gains.k_alt_vel, K_ALT_VEL_SHIFT) +
+			      mulsr(e_z, law_gains.k_alt_pos, K_ALT_POS_SHIFT) +
+			      mulsr(s->int_z_q7 >> 7, law_gains.k_alt_int, K_ALT_INT_SHIFT);
 		az = -(int32_t)G_Q8 - u_z;
 		if (BIAS_FEEDFORWARD)
 			az -= (s->abias_q16 + 128) >> 8; /* bias feedforward */

@@ -483,4 +483,94 @@ typedef struct {
     int16_t mix_6_3;
 } __attribute__((packed)) law_state_t;
 
+#define LAW_GAINS_FIELDS(X) \
+    X(int16_t, k_roll_acc) \
+    X(int16_t, k_roll_rate) \
+    X(int16_t, k_roll_angle) \
+    X(int16_t, k_roll_int) \
+    X(int16_t, k_pitch_acc) \
+    X(int16_t, k_pitch_rate) \
+    X(int16_t, k_pitch_angle) \
+    X(int16_t, k_pitch_int) \
+    X(int16_t, k_yaw_acc) \
+    X(int16_t, k_yaw_rate) \
+    X(int16_t, k_yaw_angle) \
+    X(int16_t, k_yaw_int) \
+    X(int16_t, k_east_acc) \
+    X(int16_t, k_east_rate) \
+    X(int16_t, k_east_angle) \
+    X(int16_t, k_east_vel) \
+    X(int16_t, k_east_pos) \
+    X(int16_t, k_east_int) \
+    X(int16_t, k_north_acc) \
+    X(int16_t, k_north_rate) \
+    X(int16_t, k_north_angle) \
+    X(int16_t, k_north_vel) \
+    X(int16_t, k_north_pos) \
+    X(int16_t, k_north_int) \
+    X(int16_t, k_alt_vel) \
+    X(int16_t, k_alt_pos) \
+    X(int16_t, k_alt_int) \
+
+typedef struct {
+    int16_t k_roll_acc;
+    int16_t k_roll_rate;
+    int16_t k_roll_angle;
+    int16_t k_roll_int;
+    int16_t k_pitch_acc;
+    int16_t k_pitch_rate;
+    int16_t k_pitch_angle;
+    int16_t k_pitch_int;
+    int16_t k_yaw_acc;
+    int16_t k_yaw_rate;
+    int16_t k_yaw_angle;
+    int16_t k_yaw_int;
+    int16_t k_east_acc;
+    int16_t k_east_rate;
+    int16_t k_east_angle;
+    int16_t k_east_vel;
+    int16_t k_east_pos;
+    int16_t k_east_int;
+    int16_t k_north_acc;
+    int16_t k_north_rate;
+    int16_t k_north_angle;
+    int16_t k_north_vel;
+    int16_t k_north_pos;
+    int16_t k_north_int;
+    int16_t k_alt_vel;
+    int16_t k_alt_pos;
+    int16_t k_alt_int;
+} __attribute__((packed)) law_gains_t;
+
+#define LAW_GAINS_N 27
+/* the designed gain of each law_gains_t field (its K_<AXIS>_<TERM>), in order */
+#define LAW_GAINS_DESIGNED(X) \
+    X(k_roll_acc, K_ROLL_ACC) \
+    X(k_roll_rate, K_ROLL_RATE) \
+    X(k_roll_angle, K_ROLL_ANGLE) \
+    X(k_roll_int, K_ROLL_INT) \
+    X(k_pitch_acc, K_PITCH_ACC) \
+    X(k_pitch_rate, K_PITCH_RATE) \
+    X(k_pitch_angle, K_PITCH_ANGLE) \
+    X(k_pitch_int, K_PITCH_INT) \
+    X(k_yaw_acc, K_YAW_ACC) \
+    X(k_yaw_rate, K_YAW_RATE) \
+    X(k_yaw_angle, K_YAW_ANGLE) \
+    X(k_yaw_int, K_YAW_INT) \
+    X(k_east_acc, K_EAST_ACC) \
+    X(k_east_rate, K_EAST_RATE) \
+    X(k_east_angle, K_EAST_ANGLE) \
+    X(k_east_vel, K_EAST_VEL) \
+    X(k_east_pos, K_EAST_POS) \
+    X(k_east_int, K_EAST_INT) \
+    X(k_north_acc, K_NORTH_ACC) \
+    X(k_north_rate, K_NORTH_RATE) \
+    X(k_north_angle, K_NORTH_ANGLE) \
+    X(k_north_vel, K_NORTH_VEL) \
+    X(k_north_pos, K_NORTH_POS) \
+    X(k_north_int, K_NORTH_INT) \
+    X(k_alt_vel, K_ALT_VEL) \
+    X(k_alt_pos, K_ALT_POS) \
+    X(k_alt_int, K_ALT_INT) \
+
 #endif /* LAW_CONSTANTS_H */

@@ -62,6 +62,8 @@ LawReset = Callable[..., Any]
 
 _counter = itertools.count()
 _loaded: dict[int, tuple[LawStep, LawReset]] = {}
+_modules: dict[int, ModuleType] = {}
+"""The private module of each :func:`load_law` result, by ``id`` of its ``law_step``."""
 
 
 def law_name(law_id: int) -> str:
@@ -85,6 +87,10 @@ def load_law(constants: ModuleType) -> tuple[LawStep, LawReset]:
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     mod.C = constants  # type: ignore[attr-defined]
+    # its gain table was built from the hexamac constants when the source ran: rebuild it
+    # from this law's (every gain as designed)
+    mod.set_gains(mod.gains_for([100] * mod.N_GAINS))
+    _modules[id(mod.law_step)] = mod
     return mod.law_step, mod.law_reset
 
 
@@ -100,6 +106,28 @@ def law_functions(law_id: int) -> tuple[LawStep, LawReset]:
     if law_id not in _loaded:
         _loaded[law_id] = load_law(importlib.import_module(CONSTANTS_MODULES[law_id]))
     return _loaded[law_id]
+
+
+def step_module(law_id: int) -> Any:
+    """The module whose ``law_step`` law ``law_id`` flies: ``firmware.law.step`` for
+    hexamac, the private module of :func:`law_functions` otherwise. Its ``gains_for``,
+    ``set_gains`` and ``gains`` are that law's gain table (``firmware.law.step``)."""
+    step, _ = law_functions(law_id)
+    if law_id == LAW_HEXAMAC:
+        import firmware.law.step as hexamac
+
+        return hexamac
+    return _modules[id(step)]
+
+
+def step_module_of(law_step: LawStep) -> Any:
+    """The module of a ``law_step`` :func:`load_law` made (or ``firmware.law.step``'s);
+    ``KeyError`` for any other callable."""
+    import firmware.law.step as hexamac
+
+    if law_step is hexamac.law_step:
+        return hexamac
+    return _modules[id(law_step)]
 
 
 def law_module_for(law_id: int) -> ModuleType:
@@ -118,4 +146,9 @@ def law_module_for(law_id: int) -> ModuleType:
             setattr(mod, k, v)
     mod.law_step = step  # type: ignore[attr-defined]
     mod.law_reset = reset  # type: ignore[attr-defined]
+    sm = step_module(law_id)
+    mod.gains_for = sm.gains_for  # type: ignore[attr-defined]
+    mod.set_gains = sm.set_gains  # type: ignore[attr-defined]
+    mod.gains = sm.gains  # type: ignore[attr-defined]
+    mod.designed_gains = sm.designed_gains  # type: ignore[attr-defined]
     return mod

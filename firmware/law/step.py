@@ -2,7 +2,9 @@
 
 Information: written to port line by line to C (``firmware/avr/``). Every
 product is ``mulsr(x, K, S)`` with an int16-range ``x`` and a generated
-constant (``firmware/law_constants.py``); sums are int32; every value that is
+constant (``firmware/law_constants.py``), or for the 27 state-feedback gains an
+int16 of the gain table ``LawGains`` (``set_gains``: the settings' percentages of
+the designed ``K``, with its shift ``S``); sums are int32; every value that is
 stored in an int16 field is saturated first (``sat16``), so the only wraps are
 the ones C would also do (none at the input extremes, see tests/test_law.py).
 No division anywhere; the battery compensation uses a second-order series of
@@ -28,9 +30,11 @@ Order of the frame:
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 from firmware import law_constants as C
-from firmware.cint import clamp, isqrt32, mulsr, sat16, wrap32
-from firmware.law.structs import LawInputs, LawOutputs, LawState
+from firmware.cint import clamp, div, isqrt32, mulsr, sat16, wrap32
+from firmware.law.structs import LawGains, LawInputs, LawOutputs, LawState
 
 MODE_OFF = 0
 MODE_GROUND = 1
@@ -51,6 +55,81 @@ N_ROTORS = 6
 MIX_COLS = 4
 MIX_FIELDS = tuple(f"mix_{i + 1}_{j}" for i in range(N_ROTORS) for j in range(MIX_COLS))
 """LawState field names of the mixing matrix, row-major (rotor, column)."""
+
+
+N_GAINS = 27
+"""Gains in ``LawGains`` (``protocol.messages.LAW_GAINS``, the settings' gain fields)."""
+
+
+def designed_gains() -> tuple[int, ...]:
+    """The law's designed gain mantissas ``K_<AXIS>_<TERM>`` (its constants ``C``), in
+    ``LawGains`` order."""
+    return (
+        C.K_ROLL_ACC,
+        C.K_ROLL_RATE,
+        C.K_ROLL_ANGLE,
+        C.K_ROLL_INT,
+        C.K_PITCH_ACC,
+        C.K_PITCH_RATE,
+        C.K_PITCH_ANGLE,
+        C.K_PITCH_INT,
+        C.K_YAW_ACC,
+        C.K_YAW_RATE,
+        C.K_YAW_ANGLE,
+        C.K_YAW_INT,
+        C.K_EAST_ACC,
+        C.K_EAST_RATE,
+        C.K_EAST_ANGLE,
+        C.K_EAST_VEL,
+        C.K_EAST_POS,
+        C.K_EAST_INT,
+        C.K_NORTH_ACC,
+        C.K_NORTH_RATE,
+        C.K_NORTH_ANGLE,
+        C.K_NORTH_VEL,
+        C.K_NORTH_POS,
+        C.K_NORTH_INT,
+        C.K_ALT_VEL,
+        C.K_ALT_POS,
+        C.K_ALT_INT,
+    )
+
+
+def gains_for(pcts: Sequence[int]) -> LawGains:
+    """The gain table for the percentages ``pcts`` (``LawGains`` order, each 0..200):
+    ``k = (K * pct) / 100`` with C's truncating division (``firmware.cint.div``), the
+    designed shift kept (``k`` has the Q-format of ``K``). ``|K| < 16384``, so
+    ``|k| < 32768`` (int16) for every pct up to 200. ``ValueError`` for a wrong count or a
+    pct outside 0..200. Run when settings are applied, never in the frame."""
+    k = designed_gains()
+    if len(pcts) != N_GAINS:
+        raise ValueError(f"{N_GAINS} gain percentages needed, got {len(pcts)}")
+    vals: list[int] = []
+    for i in range(N_GAINS):
+        p = pcts[i]
+        if not 0 <= p <= 200:
+            raise ValueError(f"gain percentage {i} is {p}, not 0..200")
+        vals.append(div(k[i] * p, 100))
+    g = LawGains(*vals)
+    g.check()
+    return g
+
+
+_gains: LawGains = gains_for([100] * N_GAINS)
+"""The table ``law_step`` reads (the firmware's RAM table, the C twin's ``law_gains``)."""
+
+
+def set_gains(g: LawGains) -> None:
+    """Make ``g`` the table ``law_step`` reads from the next call on (the firmware does
+    it when settings are applied; ``firmware.law.laws.load_law`` for a private law
+    module, with that law's designed gains)."""
+    global _gains
+    _gains = g
+
+
+def gains() -> LawGains:
+    """The table ``law_step`` reads now."""
+    return _gains
 
 
 def law_reset(mixer: int = 0) -> LawState:
@@ -146,6 +225,7 @@ def law_step(inp: LawInputs, st: LawState) -> tuple[LawOutputs, LawState]:
     """One 128 Hz frame of estimation and control. Pure: ``st`` is not modified."""
     s = st.copy()
     out = LawOutputs()
+    g = _gains
     flags = 0
 
     # ------------------------------------------------------------ 1. mode, mixer hook
@@ -298,10 +378,10 @@ def law_step(inp: LawInputs, st: LawState) -> tuple[LawOutputs, LawState]:
     elif -C.INT_REGION_YAW_Q12 < e_psi < C.INT_REGION_YAW_Q12:
         s.int_yaw_q19 = clamp(s.int_yaw_q19 + e_psi, -C.INT_MAX_YAW_Q19, C.INT_MAX_YAW_Q19)
     u = (
-        mulsr(s.rdot_q8, C.K_YAW_ACC, C.K_YAW_ACC_SHIFT)
-        + mulsr(sat16(s.r_q12 - r_cmd), C.K_YAW_RATE, C.K_YAW_RATE_SHIFT)
-        + mulsr(e_psi, C.K_YAW_ANGLE, C.K_YAW_ANGLE_SHIFT)
-        + mulsr(s.int_yaw_q19 >> 7, C.K_YAW_INT, C.K_YAW_INT_SHIFT)
+        mulsr(s.rdot_q8, g.k_yaw_acc, C.K_YAW_ACC_SHIFT)
+        + mulsr(sat16(s.r_q12 - r_cmd), g.k_yaw_rate, C.K_YAW_RATE_SHIFT)
+        + mulsr(e_psi, g.k_yaw_angle, C.K_YAW_ANGLE_SHIFT)
+        + mulsr(s.int_yaw_q19 >> 7, g.k_yaw_int, C.K_YAW_INT_SHIFT)
     )
     cmd_r = clamp(-u, -C.CMD_MAX_YAW_Q8, C.CMD_MAX_YAW_Q8)
 
@@ -344,20 +424,20 @@ def law_step(inp: LawInputs, st: LawState) -> tuple[LawOutputs, LawState]:
             theta_ff = mulsr(b_f, C.ACC_TO_TILT_Q12, C.ACC_TO_TILT_Q12_SHIFT)
             phi_ff = -mulsr(b_r, C.ACC_TO_TILT_Q12, C.ACC_TO_TILT_Q12_SHIFT)
         u_q = (
-            mulsr(s.qdot_q8, C.K_NORTH_ACC, C.K_NORTH_ACC_SHIFT)
-            + mulsr(s.q_q12, C.K_NORTH_RATE, C.K_NORTH_RATE_SHIFT)
-            + mulsr(theta12 - theta_ff, C.K_NORTH_ANGLE, C.K_NORTH_ANGLE_SHIFT)
-            + mulsr(v_f, C.K_NORTH_VEL, C.K_NORTH_VEL_SHIFT)
-            + mulsr(e_f, C.K_NORTH_POS, C.K_NORTH_POS_SHIFT)
-            + mulsr(i_f, C.K_NORTH_INT, C.K_NORTH_INT_SHIFT)
+            mulsr(s.qdot_q8, g.k_north_acc, C.K_NORTH_ACC_SHIFT)
+            + mulsr(s.q_q12, g.k_north_rate, C.K_NORTH_RATE_SHIFT)
+            + mulsr(theta12 - theta_ff, g.k_north_angle, C.K_NORTH_ANGLE_SHIFT)
+            + mulsr(v_f, g.k_north_vel, C.K_NORTH_VEL_SHIFT)
+            + mulsr(e_f, g.k_north_pos, C.K_NORTH_POS_SHIFT)
+            + mulsr(i_f, g.k_north_int, C.K_NORTH_INT_SHIFT)
         )
         u_p = (
-            mulsr(s.pdot_q8, C.K_EAST_ACC, C.K_EAST_ACC_SHIFT)
-            + mulsr(s.p_q12, C.K_EAST_RATE, C.K_EAST_RATE_SHIFT)
-            + mulsr(phi12 - phi_ff, C.K_EAST_ANGLE, C.K_EAST_ANGLE_SHIFT)
-            + mulsr(v_r, C.K_EAST_VEL, C.K_EAST_VEL_SHIFT)
-            + mulsr(e_r, C.K_EAST_POS, C.K_EAST_POS_SHIFT)
-            + mulsr(i_r, C.K_EAST_INT, C.K_EAST_INT_SHIFT)
+            mulsr(s.pdot_q8, g.k_east_acc, C.K_EAST_ACC_SHIFT)
+            + mulsr(s.p_q12, g.k_east_rate, C.K_EAST_RATE_SHIFT)
+            + mulsr(phi12 - phi_ff, g.k_east_angle, C.K_EAST_ANGLE_SHIFT)
+            + mulsr(v_r, g.k_east_vel, C.K_EAST_VEL_SHIFT)
+            + mulsr(e_r, g.k_east_pos, C.K_EAST_POS_SHIFT)
+            + mulsr(i_r, g.k_east_int, C.K_EAST_INT_SHIFT)
         )
     else:
         s.int_n_q7 = s.int_e_q7 = 0
@@ -379,16 +459,16 @@ def law_step(inp: LawInputs, st: LawState) -> tuple[LawOutputs, LawState]:
                     s.int_pitch_q19 + e_theta, -C.INT_MAX_PITCH_Q19, C.INT_MAX_PITCH_Q19
                 )
         u_p = (
-            mulsr(s.pdot_q8, C.K_ROLL_ACC, C.K_ROLL_ACC_SHIFT)
-            + mulsr(s.p_q12, C.K_ROLL_RATE, C.K_ROLL_RATE_SHIFT)
-            + mulsr(e_phi, C.K_ROLL_ANGLE, C.K_ROLL_ANGLE_SHIFT)
-            + mulsr(s.int_roll_q19 >> 7, C.K_ROLL_INT, C.K_ROLL_INT_SHIFT)
+            mulsr(s.pdot_q8, g.k_roll_acc, C.K_ROLL_ACC_SHIFT)
+            + mulsr(s.p_q12, g.k_roll_rate, C.K_ROLL_RATE_SHIFT)
+            + mulsr(e_phi, g.k_roll_angle, C.K_ROLL_ANGLE_SHIFT)
+            + mulsr(s.int_roll_q19 >> 7, g.k_roll_int, C.K_ROLL_INT_SHIFT)
         )
         u_q = (
-            mulsr(s.qdot_q8, C.K_PITCH_ACC, C.K_PITCH_ACC_SHIFT)
-            + mulsr(s.q_q12, C.K_PITCH_RATE, C.K_PITCH_RATE_SHIFT)
-            + mulsr(e_theta, C.K_PITCH_ANGLE, C.K_PITCH_ANGLE_SHIFT)
-            + mulsr(s.int_pitch_q19 >> 7, C.K_PITCH_INT, C.K_PITCH_INT_SHIFT)
+            mulsr(s.qdot_q8, g.k_pitch_acc, C.K_PITCH_ACC_SHIFT)
+            + mulsr(s.q_q12, g.k_pitch_rate, C.K_PITCH_RATE_SHIFT)
+            + mulsr(e_theta, g.k_pitch_angle, C.K_PITCH_ANGLE_SHIFT)
+            + mulsr(s.int_pitch_q19 >> 7, g.k_pitch_int, C.K_PITCH_INT_SHIFT)
         )
     cmd_p = clamp(-u_p, -C.CMD_MAX_RP_Q8, C.CMD_MAX_RP_Q8)
     cmd_q = clamp(-u_q, -C.CMD_MAX_RP_Q8, C.CMD_MAX_RP_Q8)
@@ -426,9 +506,9 @@ def law_step(inp: LawInputs, st: LawState) -> tuple[LawOutputs, LawState]:
         if _may_integrate(e_z, w_mm_s, C.INT_REGION_Z_MM, zspeed):
             s.int_z_q7 = clamp(s.int_z_q7 + e_z, -C.INT_MAX_Z_Q7, C.INT_MAX_Z_Q7)
         u_z = (
-            mulsr(w_mm_s, C.K_ALT_VEL, C.K_ALT_VEL_SHIFT)
-            + mulsr(e_z, C.K_ALT_POS, C.K_ALT_POS_SHIFT)
-            + mulsr(s.int_z_q7 >> 7, C.K_ALT_INT, C.K_ALT_INT_SHIFT)
+            mulsr(w_mm_s, g.k_alt_vel, C.K_ALT_VEL_SHIFT)
+            + mulsr(e_z, g.k_alt_pos, C.K_ALT_POS_SHIFT)
+            + mulsr(s.int_z_q7 >> 7, g.k_alt_int, C.K_ALT_INT_SHIFT)
         )
         az = -C.G_Q8 - u_z
         if C.BIAS_FEEDFORWARD:

@@ -12,7 +12,8 @@ their C type. From that one declaration follow
   the struct since the AVR has no alignment padding);
 * the per-frame trace columns (``FIELDS`` names).
 
-Every field is a plain ``int`` and must lie in the range of its C type;
+``LawGains`` is not exchanged per frame: it is the gain table the law reads (set when
+settings are applied). Every field is a plain ``int`` and must lie in the range of its C type;
 ``to_bytes`` refuses anything else with a ``ValueError`` naming the field.
 Units and Q-formats of every field are given in the class docstrings and in
 ``docs/control.md``.
@@ -342,4 +343,48 @@ class LawState(_Codec):
     mix_6_3: I16 = 0
 
 
-__all__ = ["C_TYPES", "LawInputs", "LawOutputs", "LawState", "law_struct"]
+@law_struct
+class LawGains(_Codec):
+    """The law's state-feedback gains as it flies them: the RAM table the firmware owns.
+
+    One int16 mantissa per gain ``K_<AXIS>_<TERM>`` of the law's generated constants
+    (``firmware/law_constants*.py``; ``protocol.messages.LAW_GAINS`` lists them in this
+    order), used as ``mulsr(x, k, K_<AXIS>_<TERM>_SHIFT)``: the shift stays the designed
+    one, so a field has the Q-format of its constant (docs/control.md). The firmware
+    fills it when settings are applied (boot, an accepted 's'), never in the 128 Hz
+    frame: ``k = (K * pct) / 100`` with C's truncating division
+    (``firmware.law.step.gains_for``; the C twin's ``law_set_gains``). Every designed
+    ``|K| < 16384`` (tests/test_law_gains.py), so ``|k| <= 2 |K| < 32768`` fits int16 for
+    every pct 0..200.
+    """
+
+    k_roll_acc: I16 = 0
+    k_roll_rate: I16 = 0
+    k_roll_angle: I16 = 0
+    k_roll_int: I16 = 0
+    k_pitch_acc: I16 = 0
+    k_pitch_rate: I16 = 0
+    k_pitch_angle: I16 = 0
+    k_pitch_int: I16 = 0
+    k_yaw_acc: I16 = 0
+    k_yaw_rate: I16 = 0
+    k_yaw_angle: I16 = 0
+    k_yaw_int: I16 = 0
+    k_east_acc: I16 = 0
+    k_east_rate: I16 = 0
+    k_east_angle: I16 = 0
+    k_east_vel: I16 = 0
+    k_east_pos: I16 = 0
+    k_east_int: I16 = 0
+    k_north_acc: I16 = 0
+    k_north_rate: I16 = 0
+    k_north_angle: I16 = 0
+    k_north_vel: I16 = 0
+    k_north_pos: I16 = 0
+    k_north_int: I16 = 0
+    k_alt_vel: I16 = 0
+    k_alt_pos: I16 = 0
+    k_alt_int: I16 = 0
+
+
+__all__ = ["C_TYPES", "LawGains", "LawInputs", "LawOutputs", "LawState", "law_struct"]

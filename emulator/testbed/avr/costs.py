@@ -31,6 +31,9 @@ from emulator.testbed.avr.runner import AvrHarness
 COST_RANDOM_VECTORS = 2000
 COST_SEED = 20_000_000
 
+#: random gain sets (besides the designed and the 0/200 edge sets) law_set_gains is timed on
+COST_GAIN_SETS = 64
+
 #: payload of the DebugOut frame whose codec cost is measured, bytes (PROTOCOL.md)
 DEBUG_OUT_PAYLOAD_BYTES = 66
 
@@ -42,8 +45,25 @@ def table_path() -> Path:
     return avr_source_dir().parent / TABLE_NAME
 
 
+def set_gains_max(law: equiv.Law, harness: AvrHarness) -> int:
+    """The worst ``law_set_gains`` over the designed, ``COST_GAIN_SETS`` seeded random and
+    the two edge gain sets (each table checked against the Python's); the designed gains
+    are installed again afterwards."""
+    worst = 0
+    try:
+        for name, pcts in equiv.gain_sets(law.n_gains, COST_GAIN_SETS, equiv.GAIN_SEED):
+            res = equiv.set_gain_set(law, harness, name, pcts, None)
+            if not res.equal:
+                raise equiv.HarnessError(f"gain set {name}: the AVR's gain table differs")
+            worst = max(worst, res.cycles)
+    finally:
+        equiv.designed_gains(law, harness)
+    return worst
+
+
 def measure(law: equiv.Law, harness: AvrHarness) -> dict[str, int | tuple[int, ...]]:
     """Every table entry, measured now on ``harness`` (CPU cycles)."""
+    equiv.designed_gains(law, harness)
     cases = equiv.random_cases(law, COST_RANDOM_VECTORS, seed=COST_SEED) + equiv.edge_cases(law)
     report = equiv.EquivReport()
     equiv.compare(law, harness, cases, report)
@@ -72,6 +92,7 @@ def measure(law: equiv.Law, harness: AvrHarness) -> dict[str, int | tuple[int, .
         "MK_ENCODE_DEBUG_OUT_CYCLES": enc_debug,
         "MK_ENCODE_DEBUG_OUT_CRC16_CYCLES": enc_debug_crc,
         "MK_DECODE_DEBUG_OUT_CYCLES": dec.cycles,
+        "LAW_SET_GAINS_CYCLES_MAX": set_gains_max(law, harness),
     }
     out.update(handler_costs.measure(harness))
     return out
@@ -86,6 +107,7 @@ def measure_law(law: equiv.Law, harness: AvrHarness, name: str) -> dict[str, int
     """The entries of law ``name`` (not hexamac, whose entries :func:`measure` gives),
     measured on ``harness`` (built with ``law=name``) over the same fixed vector set as the
     hexamac law's (CPU cycles)."""
+    equiv.designed_gains(law, harness)
     cases = equiv.random_cases(law, COST_RANDOM_VECTORS, seed=COST_SEED) + equiv.edge_cases(law)
     report = equiv.EquivReport()
     equiv.compare(law, harness, cases, report)
@@ -98,6 +120,7 @@ def measure_law(law: equiv.Law, harness: AvrHarness, name: str) -> dict[str, int
         f"{p}_LAW_STEP_CYCLES_MAX": report.cycles_max,
         f"{p}_LAW_STEP_CYCLES_MEAN": round(report.cycles_mean),
         f"COST_STEP6_LAW_{p}": report.cycles_max,
+        f"{p}_LAW_SET_GAINS_CYCLES_MAX": set_gains_max(law, harness),
     }
 
 
@@ -122,6 +145,9 @@ _DOCS: dict[str, str] = {
                 f"Worst law_step of the {law} law (law.c with its header) over the fixed set."
             ),
             f"{law_prefix(law)}_LAW_STEP_CYCLES_MEAN": f"Mean law_step of the {law} law.",
+            f"{law_prefix(law)}_LAW_SET_GAINS_CYCLES_MAX": (
+                f"Worst law_set_gains of the {law} law over the fixed gain sets."
+            ),
             f"COST_STEP6_LAW_{law_prefix(law)}": (
                 f"Steps 5 and 6 together when the {law} law flies: "
                 f"{law_prefix(law)}_LAW_STEP_CYCLES_MAX."
@@ -132,6 +158,11 @@ _DOCS: dict[str, str] = {
     "MK_ENCODE_DEBUG_OUT_CYCLES": "mk_encode of a 66-byte DebugOut frame (checksum mk).",
     "MK_ENCODE_DEBUG_OUT_CRC16_CYCLES": "mk_encode of a 66-byte DebugOut frame (checksum crc16).",
     "MK_DECODE_DEBUG_OUT_CYCLES": "mk_decoder_feed over every byte of one 66-byte DebugOut frame (mk).",
+    "LAW_SET_GAINS_CYCLES_MAX": (
+        f"Worst law_set_gains (the gain table from the settings' 27 percentages) over the "
+        f"designed, {COST_GAIN_SETS} seeded random (seed {equiv.GAIN_SEED}) and two 0/200 "
+        "edge gain sets."
+    ),
     **handler_costs.DOCS,
 }
 

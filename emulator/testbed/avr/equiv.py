@@ -19,6 +19,14 @@ Vector sources (each a list of :class:`Case`):
   ``fcemu fly``, or a CSV with the same column names), replayed from its
   first state with the state carried by each side itself.
 
+Gain sets: the law reads its 27 state-feedback gains from a RAM table set from the
+settings' percentages (``law_gains_t`` / ``LawGains``). :func:`gain_sets` names the
+percentage sets a run covers (every gain as designed, seeded random sets with each
+percentage drawn in 0..200, and the edge sets of 0 and 200); :func:`set_gain_set`
+installs one on both sides (``law_set_gains`` through the harness's ``'k'``, the
+Python law's ``set_gains``) and checks that both compute the same table. Cases are
+computed on the Python side when they are made, so install the set first.
+
 This module never imports ``firmware``: the law module is passed in.
 """
 
@@ -121,12 +129,26 @@ class SourceResult:
 
 
 @dataclass
+class GainSetResult:
+    """One gain set installed on both sides: are the two gain tables equal, and what did
+    ``law_set_gains`` cost on the AVR."""
+
+    name: str
+    pcts: tuple[int, ...]
+    equal: bool
+    cycles: int
+    python_table: dict[str, int]
+    avr_table: dict[str, int]
+
+
+@dataclass
 class EquivReport:
     """What one equivalence run found."""
 
     sources: list[SourceResult] = field(default_factory=list)
     first_mismatch: Mismatch | None = None
     frame_cycles: int = 0  # CPU cycles per law frame (F_CPU / frame rate)
+    gain_sets: list[GainSetResult] = field(default_factory=list)
 
     @property
     def vectors(self) -> int:
@@ -134,7 +156,10 @@ class EquivReport:
 
     @property
     def mismatches(self) -> int:
-        return sum(s.mismatches for s in self.sources)
+        """Steps that differ, plus gain tables that differ."""
+        return sum(s.mismatches for s in self.sources) + sum(
+            1 for g in self.gain_sets if not g.equal
+        )
 
     @property
     def cycles_max(self) -> int:
@@ -164,6 +189,16 @@ class EquivReport:
                 }
                 for s in self.sources
             ],
+            "gain_sets": [
+                {
+                    "name": g.name,
+                    "pcts": list(g.pcts),
+                    "tables_equal": g.equal,
+                    "set_gains_cycles": g.cycles,
+                    **({} if g.equal else {"python": g.python_table, "avr": g.avr_table}),
+                }
+                for g in self.gain_sets
+            ],
             "first_mismatch": self.first_mismatch.as_dict() if self.first_mismatch else None,
         }
 
@@ -181,6 +216,14 @@ class Law:
         self.input_fields: tuple[FieldRange, ...] = field_ranges(self.Inputs)
         self.state_fields: tuple[FieldRange, ...] = field_ranges(self.State)
         self.n_mixers = int(getattr(module, "N_MIXERS", 0)) or _count_mixers(self.reset)
+        self.n_gains = int(module.N_GAINS)
+
+    def set_gains(self, pcts: Sequence[int]) -> Any:
+        """Install the gain percentages ``pcts`` in the Python law (its ``set_gains``);
+        the table (``LawGains``)."""
+        table = self.module.gains_for(list(pcts))
+        self.module.set_gains(table)
+        return table
 
     def run(self, case: Case) -> None:
         """Fill ``case``'s Python results (or its error)."""
@@ -205,6 +248,54 @@ def _count_mixers(reset: Callable[..., Any]) -> int:
     return max(n, 1)
 
 
+# ---------------------------------------------------------------- gain sets
+
+GAIN_SEED = 19
+"""Default seed of the random gain sets (issue 19)."""
+PCT_MAX = 200
+
+
+def gain_sets(
+    n_gains: int, n_random: int = 1, seed: int = GAIN_SEED
+) -> list[tuple[str, tuple[int, ...]]]:
+    """(name, percentages) of the gain sets a run covers: ``designed`` (every 100), then
+    ``n_random`` sets drawn from ``random.Random([seed, k])`` (each percentage uniform in
+    0..200), then the two edge sets ``0/200`` and ``200/0`` (alternating 0 and 200)."""
+    sets: list[tuple[str, tuple[int, ...]]] = [("designed", (100,) * n_gains)]
+    for k in range(n_random):
+        rng = random.Random(f"{seed}/{k}")
+        sets.append((f"seed {seed}#{k}", tuple(rng.randint(0, PCT_MAX) for _ in range(n_gains))))
+    sets.append(("0/200", tuple(0 if i % 2 == 0 else PCT_MAX for i in range(n_gains))))
+    sets.append(("200/0", tuple(PCT_MAX if i % 2 == 0 else 0 for i in range(n_gains))))
+    return sets
+
+
+def set_gain_set(
+    law: Law, harness: AvrHarness, name: str, pcts: Sequence[int], report: EquivReport | None
+) -> GainSetResult:
+    """Install ``pcts`` on both sides; the result (the two tables compared, the AVR's
+    ``law_set_gains`` cycles), added to ``report`` when given."""
+    py = law.set_gains(pcts)
+    avr_img, cycles = harness.set_gains(pcts)
+    avr = type(py).from_bytes(avr_img) if len(avr_img) == type(py).SIZE else None
+    res = GainSetResult(
+        name,
+        tuple(pcts),
+        avr is not None and avr_img == py.to_bytes(),
+        cycles,
+        _as_dict(py),
+        _as_dict(avr) if avr is not None else {},
+    )
+    if report is not None:
+        report.gain_sets.append(res)
+    return res
+
+
+def designed_gains(law: Law, harness: AvrHarness) -> None:
+    """Both sides back to the designed gains (every percentage 100)."""
+    set_gain_set(law, harness, "designed", (100,) * law.n_gains, None)
+
+
 # ---------------------------------------------------------------- sources
 
 
@@ -221,8 +312,11 @@ def _random_value(rng: random.Random, f: FieldRange) -> int:
     return rng.randint(f.lo, f.hi)
 
 
-def random_cases(law: Law, n: int, seed: int = 0, chain: int = 16) -> list[Case]:
-    """``n`` steps with random inputs, in chains of ``chain`` steps from ``law_reset``."""
+def random_cases(
+    law: Law, n: int, seed: int = 0, chain: int = 16, source: str = "random"
+) -> list[Case]:
+    """``n`` steps with random inputs, in chains of ``chain`` steps from ``law_reset``
+    (Python results with the gain table installed now), named ``source``."""
     rng = random.Random(seed)
     cases: list[Case] = []
     state = None
@@ -230,7 +324,7 @@ def random_cases(law: Law, n: int, seed: int = 0, chain: int = 16) -> list[Case]
         if i % chain == 0 or state is None:
             state = law.reset(rng.randrange(law.n_mixers))
         inputs = law.Inputs(*[_random_value(rng, f) for f in law.input_fields])
-        case = Case("random", i, inputs, state, carried=False)
+        case = Case(source, i, inputs, state, carried=False)
         law.run(case)
         cases.append(case)
         state = case.py_state  # None after a Python error: the next chain restarts
@@ -249,8 +343,9 @@ def _nominal_inputs(law: Law) -> dict[str, dict[str, int]]:
     }
 
 
-def edge_cases(law: Law) -> list[Case]:
-    """Each input field at each edge value, on three base input sets and two states."""
+def edge_cases(law: Law, source: str = "edge") -> list[Case]:
+    """Each input field at each edge value, on three base input sets and two states
+    (Python results with the gain table installed now), named ``source``."""
     cases: list[Case] = []
     bases = _nominal_inputs(law)
     reset = law.reset(0)
@@ -266,12 +361,12 @@ def edge_cases(law: Law) -> list[Case]:
                 for v in _edge_values(f):
                     kw = dict(base)
                     kw[f.name] = v
-                    cases.append(Case("edge", idx, law.Inputs(**kw), st, carried=False))
+                    cases.append(Case(source, idx, law.Inputs(**kw), st, carried=False))
                     idx += 1
     for st in states:
         for pick in ("lo", "hi"):
             kw = {f.name: getattr(f, pick) for f in law.input_fields}
-            cases.append(Case("edge", idx, law.Inputs(**kw), st, carried=False))
+            cases.append(Case(source, idx, law.Inputs(**kw), st, carried=False))
             idx += 1
     for c in cases:
         law.run(c)
@@ -458,6 +553,12 @@ def format_report(report: EquivReport) -> str:
         f"{'total':40s} {report.vectors:8d} {report.mismatches:8d} "
         f"{report.cycles_mean:9.0f} {report.cycles_max:8d}"
     )
+    if report.gain_sets:
+        sets = ", ".join(
+            f"{g.name} ({'equal' if g.equal else 'TABLES DIFFER'}, {g.cycles} cyc)"
+            for g in report.gain_sets
+        )
+        lines.append(f"gain sets (table on both sides, law_set_gains cycles): {sets}")
     if report.frame_cycles:
         pct = 100.0 * report.cycles_max / report.frame_cycles
         lines.append(
@@ -465,8 +566,13 @@ def format_report(report: EquivReport) -> str:
             f"{report.frame_cycles}-cycle frame"
         )
     m = report.first_mismatch
+    for g in report.gain_sets:
+        if not g.equal:
+            lines.append(f"gain set {g.name}: python table {_fmt(g.python_table)}")
+            lines.append(f"gain set {g.name}: avr table    {_fmt(g.avr_table)}")
     if m is None:
-        lines.append("equivalent: every output and every carried state field equal")
+        if report.mismatches == 0:
+            lines.append("equivalent: every output and every carried state field equal")
         return "\n".join(lines)
     lines.append("")
     state_kind = "carried by each side" if m.carried else "sent to both"

@@ -238,6 +238,15 @@ class AvrHarness:
         """Measured cycles of the harness's fixed delays (1000, 100000, 300000 cycles)."""
         return struct.unpack("<I", self.call("T", bytes((which,))))[0]
 
+    # -- law gains ---------------------------------------------------------
+
+    def set_gains(self, pcts: Iterable[int]) -> tuple[bytes, int]:
+        """``law_set_gains`` on the AVR with the gain percentages ``pcts`` (each 0..255 on
+        the wire; the law refuses over 200: :class:`HarnessRefused`): the ``law_gains_t``
+        image it holds now and the call's cycles. The table stays for the next law steps."""
+        raw = self.call("k", bytes(pcts))
+        return raw[:-4], struct.unpack_from("<I", raw, len(raw) - 4)[0]
+
     # -- MK codec -----------------------------------------------------------
 
     def encode_request(

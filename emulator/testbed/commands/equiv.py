@@ -13,6 +13,12 @@ Every law (``--law``, default ``all``): the hexamac law (``law.c`` with
 ``law_constants.h``), the thesis law (``law.c`` with ``law_constants_thesis.h``, against
 ``firmware.law.laws``' thesis ``law_step``) and the thesis law as printed
 (``law_constants_thesis_printed.h``), each over the same vectors.
+Gain sets: the law's 27 gains are settings (percentages of the designed gains, a RAM
+table on both sides). The random and edge vectors run with the designed gains, then
+again with each non-default set: ``--gain-sets N`` seeded random sets (each percentage
+drawn in 0..200, ``--gain-seed``; default 1) and the two edge sets alternating 0 and
+200. Each set's table is compared too (``law_set_gains`` on the AVR against
+``firmware.law.step.gains_for``); traces run with the designed gains only.
 Exit status 0 when every law checked is equivalent, 1 otherwise. See
 docs/flash_equivalence.md.
 """
@@ -54,6 +60,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, metavar="N", help="random seed (default 0)")
     parser.add_argument("--no-edge", action="store_true", help="skip the edge-value vectors")
     parser.add_argument(
+        "--gain-sets",
+        type=int,
+        default=1,
+        metavar="N",
+        help="seeded random gain sets besides the designed and the two 0/200 edge sets "
+        "(default 1; -1 = the designed gains only)",
+    )
+    parser.add_argument(
+        "--gain-seed", type=int, default=None, metavar="N", help="seed of the random gain sets"
+    )
+    parser.add_argument(
         "--law",
         choices=("hexamac", "thesis", "thesis-printed", "all"),
         default="all",
@@ -66,6 +83,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     if args.vectors < 0:
         raise CliError("--vectors must be 0 or more")
+    if args.gain_sets < -1:
+        raise CliError("--gain-sets must be -1, 0 or more")
     from emulator.testbed.avr import equiv
     from firmware.law.laws import LAW_NAMES, law_module_for
 
@@ -104,19 +123,20 @@ def _check(equiv: Any, law: Any, name: str, traces: list[Path], args: argparse.N
     from emulator.testbed.avr.toolchain import ToolchainError
     from firmware import law_constants
 
+    if args.gain_sets < 0:
+        sets = [("designed", (100,) * law.n_gains)]
+    else:
+        seed = equiv.GAIN_SEED if args.gain_seed is None else args.gain_seed
+        sets = equiv.gain_sets(law.n_gains, args.gain_sets, seed)
+    law.set_gains((100,) * law.n_gains)  # traces: flown with the designed gains
     try:
-        batches: list[list[Any]] = []
-        if args.vectors:
-            batches.append(equiv.random_cases(law, args.vectors, seed=args.seed))
-        if not args.no_edge:
-            batches.append(equiv.edge_cases(law))
-        for t in traces:
-            batches.append(equiv.trace_cases(law, t))
+        traces_cases = [equiv.trace_cases(law, t) for t in traces] if traces else []
     except equiv.TraceError as exc:
         raise CliError(str(exc)) from None
+    per_set = (args.vectors + (0 if args.no_edge else len(equiv.edge_cases(law)))) * len(sets)
+    total = per_set + sum(len(b) for b in traces_cases)
 
     report = equiv.EquivReport(frame_cycles=F_CPU_HZ // law_constants.FRAME_HZ)
-    total = sum(len(b) for b in batches)
     bar = None
     if not args.quiet and not args.json and sys.stderr.isatty():
         from tqdm import tqdm
@@ -125,8 +145,26 @@ def _check(equiv: Any, law: Any, name: str, traces: list[Path], args: argparse.N
     try:
         elf = build_harness(with_law=True, law=name)
         with AvrHarness(elf) as harness:
-            for b in batches:
-                equiv.compare(law, harness, b, report, progress=bar.update if bar else None)
+            try:
+                for set_name, pcts in sets:
+                    equiv.set_gain_set(law, harness, set_name, pcts, report)
+                    tag = "" if set_name == "designed" else f", gains {set_name}"
+                    batches: list[list[Any]] = []
+                    if args.vectors:
+                        batches.append(
+                            equiv.random_cases(
+                                law, args.vectors, seed=args.seed, source="random" + tag
+                            )
+                        )
+                    if not args.no_edge:
+                        batches.append(equiv.edge_cases(law, source="edge" + tag))
+                    for b in batches:
+                        equiv.compare(law, harness, b, report, progress=bar.update if bar else None)
+                equiv.designed_gains(law, harness)
+                for b in traces_cases:
+                    equiv.compare(law, harness, b, report, progress=bar.update if bar else None)
+            finally:
+                law.set_gains((100,) * law.n_gains)
     except (ToolchainError, HarnessError) as exc:
         raise CliError(str(exc)) from None
     finally:
