@@ -36,6 +36,15 @@ cancels the debug subscription and asks for the 32 debug labels, so the capture 
 the firmware's 'A' answers (and one DebugOut already on its way) after the flight's
 last byte. The capture up to the old end is byte and cycle identical (checked), and
 the trajectory and law-trace digests are unchanged.
+
+Re-pinned (issue 19, branch gains19): the law's 27 gains became settings (block version
+3, 27 more bytes: the EEPROM image read at boot and written back to a blank EEPROM grows
+from 39 to 66 bytes) and applying settings at boot now charges the gain table
+(``costs.COST_LAW_SET_GAINS``, 18,122 cycles). Both shift the main loop's timing in the
+first frames, so the sensor sampling and with it all three digests. The law itself
+computes the same integers with every gain at 100 %: main at 0fc6a84 with only this
+branch's law files (step.py reading its gain table, structs.py, laws.py,
+firmware/law/__init__.py) gives all three old digests unchanged (checked).
 """
 
 from __future__ import annotations
@@ -64,9 +73,9 @@ FLIGHT_SEED = 3
 PINNED_COST_STEP5_ESTIMATE = 0
 PINNED_COST_STEP6_LAW = 34_943
 """``firmware/cycle_costs_measured.py`` at d015e71 (CPU cycles), when the digests were taken."""
-PINNED_SERIAL_SHA256 = "97643d68e25ac3f84e0f1bf3b37ba07c5d48f8c7d58070acacf243e48173f0c0"
-PINNED_TRAJECTORY_SHA256 = "7cf6c7f6cc96e74abe667f9df8ebe384f3f3be452f1002df17f5f3d5a2e2ab68"
-PINNED_LAW_TRACE_SHA256 = "c7988f0224def5c50067991e6b53da487b11d71e50a2df70afbf4ae3bc7a2b56"
+PINNED_SERIAL_SHA256 = "6ea0cad09a30d5c9dbc7b3f7bbaa16df775db38b21074a9b3aebe4f92dbe68be"
+PINNED_TRAJECTORY_SHA256 = "387c28d6c8022befb0b488fe450c9f37a0f50a3dcd2cab8c63e9bb31de341933"
+PINNED_LAW_TRACE_SHA256 = "db003eb2bfed6799625d23d5123047495a2bfabf207e9fef5ecf8cf1d5cce494"
 PINNED_CORE_SHA256 = "5e412a156e224a94f2e846325ccf858bb69596689969b6c2d0efe54f7275f154"
 
 

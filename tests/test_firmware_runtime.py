@@ -255,7 +255,9 @@ def test_motor_test_only_while_disarmed_and_reset_only_while_motors_off():
 def test_reset_command_reboots_through_the_watchdog_while_motors_off():
     rig, c = booted()
     c.send("R")
-    rig.run_for(0.3)  # (after the defaults are written back to the blank EEPROM)
+    # (after the defaults are written back to the blank EEPROM: 66 bytes, one a frame,
+    # about 0.52 s from step 4 of the boot)
+    rig.run_for(0.5)
     assert rig.mcu.stats.resets == 1
     assert log_after(rig, "reset cause: watchdog")
     rig.run_for(1.0)

@@ -20,7 +20,14 @@ from firmware.law.step import MIX_FIELDS, law_reset
 from firmware.law.structs import LawOutputs
 from firmware.main import BuildOptions
 from protocol.framing import BAUD_NOMINAL, FrameDecoder, frame_length
-from protocol.messages import SETTINGS_DEFAULTS, SettingsV1, build_frame, parse_frame, spec_for
+from protocol.messages import (
+    GAIN_FIELDS,
+    SETTINGS_DEFAULTS,
+    SettingsV1,
+    build_frame,
+    parse_frame,
+    spec_for,
+)
 
 BOOT_S = 2.5
 """Emulated seconds until initialisation is done (boot, calibration, pressure range)."""
@@ -166,11 +173,12 @@ def test_a_version_1_eeprom_block_is_migrated_and_written_back(tmp_path):
     rig = _rig(tmp_path, _v1_image(stick_angle_cdeg=2500, ch_pos_hold=7), factory=0)
     rig.run_for(BOOT_S)
     log = [s for _, s in rig.log_lines()]
-    assert any(s.startswith("settings v1 migrated to v2") for s in log), log
+    assert any(s.startswith("settings v1 migrated to v3") for s in log), log
     assert not rig.fw.eeprom_defaults
     st = rig.fw.settings
     # the v1 block's unread stick scaling (the old default 25 deg) becomes the law's own
-    assert (st.version, st.stick_angle_cdeg, st.ch_pos_hold, st.ada_controller) == (2, 2291, 7, 0)
+    assert (st.version, st.stick_angle_cdeg, st.ch_pos_hold, st.ada_controller) == (3, 2291, 7, 0)
+    assert all(getattr(st, name) == 100 for name in GAIN_FIELDS)  # v1 -> v3: designed gains
     image = (tmp_path / "eeprom.bin").read_bytes()[: eeprom.IMAGE_SIZE]
     assert image == eeprom.make_image(st)
 

@@ -142,7 +142,7 @@ def test_save_then_load_round_trips(booted, capsys, tmp_path):
     status, out, err = params(capsys, fc.port, "save", str(saved))
     assert status == 0, err
     text = saved.read_text()
-    assert text.startswith("# Hexamac FlightCtrl settings block, version 2")
+    assert text.startswith("# Hexamac FlightCtrl settings block, version 3")
     assert "FlightCtrl software 0.1." in text.splitlines()[1]
     original = read_settings_file(saved)
     assert original == get_all(capsys, fc.port)
