@@ -80,6 +80,51 @@ def test_100000_random_vectors_are_equivalent(avr, law):
         check(law, avr, equiv.random_cases(law, 10_000, seed=1000 + part))
 
 
+@pytest.fixture
+def gains_restored(avr, law) -> Iterator[None]:
+    """The shared harness and the Python law back to the designed gains afterwards."""
+    yield
+    equiv.designed_gains(law, avr)
+
+
+def test_random_and_edge_vectors_are_equivalent_with_non_default_gain_sets(
+    avr, law, gains_restored
+):
+    sets = equiv.gain_sets(law.n_gains, n_random=2, seed=11)
+    assert [n for n, _ in sets] == ["designed", "seed 11#0", "seed 11#1", "0/200", "200/0"]
+    for name, pcts in sets[1:]:
+        res = equiv.set_gain_set(law, avr, name, pcts, None)
+        assert res.equal, (res.python_table, res.avr_table)
+        designed = law_module.gains_for([100] * law.n_gains)
+        assert list(res.python_table.values()) != list(designed.values())  # not the design
+        cases = equiv.random_cases(law, 600, seed=5, source=f"random {name}")
+        cases += equiv.edge_cases(law, source=f"edge {name}")
+        assert all(c.py_error is None for c in cases)
+        check(law, avr, cases)
+
+
+def test_the_check_sees_the_gain_table(avr, law, gains_restored):
+    # the AVR flies the 0/200 edge set, the Python law the designed gains: caught
+    _, edge = equiv.gain_sets(law.n_gains, 0)[1]
+    avr.set_gains(edge)
+    law.set_gains([100] * law.n_gains)
+    report = equiv.EquivReport(frame_cycles=FRAME_CYCLES)
+    equiv.compare(law, avr, equiv.random_cases(law, 300, seed=3), report)
+    assert report.mismatches > 0
+    diffs = {d.field for d in report.first_mismatch.diffs}
+    assert diffs & {"cmd_pdot_q8", "cmd_qdot_q8", "cmd_rdot_q8", "cmd_az_q8", "motor1"}
+
+
+def test_a_gain_over_200_is_refused_by_the_avr_and_changes_nothing(avr, law, gains_restored):
+    from emulator.testbed.avr.runner import HarnessRefused
+
+    half = [50] * law.n_gains
+    img, _ = avr.set_gains(half)
+    with pytest.raises(HarnessRefused, match="bad argument"):
+        avr.set_gains([100] * (law.n_gains - 1) + [201])
+    assert avr.set_gains(half)[0] == img == law_module.gains_for(half).to_bytes()
+
+
 def test_random_vectors_reach_every_mode(law):
     modes = {c.py_out.mode for c in equiv.random_cases(law, 3000, seed=1) if c.py_out}
     modes |= {c.py_out.mode for c in equiv.edge_cases(law) if c.py_out}
@@ -267,7 +312,15 @@ def test_fcemu_equiv_json_reports_vectors_mismatches_and_cycles(capsys):
     assert fcemu_main(["equiv", "--vectors", "200", "--no-edge", "--json", "--law", "hexamac"]) == 0
     rep = json.loads(capsys.readouterr().out)
     assert rep["law"] == "hexamac"
-    assert rep["vectors"] == 200 and rep["mismatches"] == 0
+    # the designed gains, one seeded random gain set and the two 0/200 edge sets
+    assert rep["vectors"] == 4 * 200 and rep["mismatches"] == 0
+    sets = rep["gain_sets"]
+    assert [g["name"] for g in sets] == ["designed", "seed 19#0", "0/200", "200/0"]
+    assert all(g["tables_equal"] and g["set_gains_cycles"] > 0 for g in sets)
+    assert set(sets[2]["pcts"]) == {0, 200} and len(set(sets[1]["pcts"])) > 2
+    assert [s["name"] for s in rep["sources"]] == [
+        "random", "random, gains seed 19#0", "random, gains 0/200", "random, gains 200/0"
+    ]  # fmt: skip
     assert 0 < rep["cycles_per_step"]["mean"] <= rep["cycles_per_step"]["max"]
     assert rep["frame_cycles"] == FRAME_CYCLES
     assert rep["first_mismatch"] is None
@@ -332,6 +385,13 @@ def test_thesis_law_random_and_edge_vectors_are_equivalent_on_its_own_build(thes
     assert all(c.py_error is None for c in cases)
     report = check(law, avr, cases)
     assert report.cycles_max * BUDGET_FRACTION_DEN <= FRAME_CYCLES * BUDGET_FRACTION_NUM
+    # and with a seeded random gain set and an edge set: percentages of its own design
+    try:
+        for name, pcts in equiv.gain_sets(law.n_gains, 1, seed=13)[1:3]:
+            assert equiv.set_gain_set(law, avr, name, pcts, None).equal
+            check(law, avr, equiv.random_cases(law, 500, seed=2, source=name))
+    finally:
+        equiv.designed_gains(law, avr)
 
 
 def test_thesis_law_scripted_flight_through_every_mode_is_equivalent(thesis_avr, thesis_law):
@@ -358,8 +418,19 @@ def test_fcemu_equiv_checks_every_law_by_default(capsys):
     assert fcemu_main(["equiv", "--vectors", "100", "--no-edge", "--json"]) == 0
     rep = json.loads(capsys.readouterr().out)
     assert set(rep["laws"]) == {"hexamac", "thesis", "thesis-printed"}
-    assert rep["vectors"] == 300 and rep["mismatches"] == 0
-    assert all(r["vectors"] == 100 and r["mismatches"] == 0 for r in rep["laws"].values())
+    assert rep["vectors"] == 3 * 4 * 100 and rep["mismatches"] == 0  # 4 gain sets per law
+    assert all(r["vectors"] == 400 and r["mismatches"] == 0 for r in rep["laws"].values())
+    assert all(len(r["gain_sets"]) == 4 for r in rep["laws"].values())
+
+
+def test_fcemu_equiv_text_report_names_the_gain_sets(capsys):
+    argv = ["equiv", "--vectors", "50", "--no-edge", "--law", "thesis", "--gain-sets", "2",
+            "--gain-seed", "5", "--quiet"]  # fmt: skip
+    assert fcemu_main(argv) == 0
+    out = capsys.readouterr().out
+    assert "random, gains seed 5#1" in out and "random, gains 200/0" in out
+    assert "gain sets (table on both sides, law_set_gains cycles): designed (equal," in out
+    assert "equivalent: every output and every carried state field equal" in out
 
 
 @pytest.mark.parametrize("law", ["thesis", "thesis-printed"])

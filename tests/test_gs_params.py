@@ -274,3 +274,59 @@ def test_fcemu_run_refuses_what_the_firmware_would_refuse_before_starting(tmp_pa
     ]
     with pytest.raises(SettingsFileError, match="unknown setting"):
         read_settings_file(_write(tmp_path / "u.toml", "Failsafe_throttle = 1\n"))
+
+
+def _roll_response(eeprom_image: bytes) -> list[int]:
+    """The next flight, in process: a FlightCtrl booted from an EEPROM holding
+    ``eeprom_image``, armed, taken off, a roll-stick step; the law's roll-rate estimate
+    (rad/s Q12) over the quarter second after the step."""
+    from emulator.testbed.rig import Rig
+
+    rig = Rig(seed=1, eeprom_image=eeprom_image)
+    rig.run_until(0.8)
+    rig.set_rc_channels([0, 0, -1000, -1000])  # arm: throttle closed, yaw full left
+    rig.run_for(1.7)
+    rig.set_rc_channels([0, 0, 300, 0])  # climb
+    rig.run_for(1.0)
+    assert rig.fw.modes.in_air
+    rig.set_rc_channels([400, 0, 300, 0])  # roll right
+    rates = []
+    for _ in range(32):
+        rig.run_for(1 / 128)
+        rates.append(rig.fw.law_out.p_q12)
+    return rates
+
+
+def test_a_gain_set_over_the_link_changes_the_next_flight_persists_and_survives_a_restart(
+    tmp_path, capsys
+):
+    image = tmp_path / "fc.eep"
+    fc = Emulator("--eeprom", str(image))
+    try:
+        # refused by the FlightCtrl with its reason; nothing changes
+        status, out, err = params(capsys, fc.port, "set", "gain_roll_rate_pct=201")
+        assert status == 1 and out.splitlines() == [
+            "refused: gain_roll_rate_pct: out of range 0..200"
+        ], (out, err)
+        assert get_all(capsys, fc.port) == SETTINGS_DEFAULTS
+        status, out, err = params(capsys, fc.port, "set", "gain_roll_rate_pct=40")
+        assert status == 0 and out.splitlines() == ["gain_roll_rate_pct: 100 -> 40", "accepted"]
+        status, out, _ = params(capsys, fc.port, "get", "gain_roll_rate_pct")
+        assert out.startswith(
+            "gain_roll_rate_pct = 40  # roll rate gain, % of the law's designed K_ROLL_RATE"
+        )
+    finally:
+        fc.stop()
+    tuned = dict(SETTINGS_DEFAULTS, gain_roll_rate_pct=40)
+    assert image_settings(image) == tuned  # persisted: the 'S' came after the write
+    fc = Emulator("--eeprom", str(image))  # a restart boots from the file
+    try:
+        assert get_all(capsys, fc.port) == tuned
+        assert hardware_error_byte1(capsys, fc.port) & 1 == 0
+    finally:
+        fc.stop()
+    # the next flight flies it: same seed, same sticks, another roll response
+    factory = fw_eeprom.make_image(fw_eeprom.Settings(SETTINGS_DEFAULTS))
+    slow, designed = _roll_response(image.read_bytes()), _roll_response(factory)
+    assert slow != designed
+    assert max(slow) != max(designed)

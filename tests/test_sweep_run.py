@@ -129,3 +129,20 @@ def test_the_law_axis_flies_the_law_it_names():
     flown = json.loads(row["summary_json"])
     assert flown["law"] == "thesis"  # the firmware's settings field, read back after the flight
     assert "6.1/6.2" in flown["gain_set"]
+
+
+def test_the_gain_axes_fly_through_the_firmwares_settings():
+    import json
+
+    params = {"baseline.gain_scale": 0.8, "settings.gain_roll_rate_pct": 90}
+    run = sp.Run(5, "hover", 1, 1.0, None, {}, params)
+    row = run_task(run.to_dict(), 300.0)
+    assert row["status"] == "ok", row.get("error")
+    assert row["baseline_gain_scale"] == 0.8 and row["settings_gain_roll_rate_pct"] == 90
+    flown = json.loads(row["summary_json"])
+    # read back from the firmware after the flight: every gain 80 % but roll rate 90 %
+    gains = flown["gain_settings"]
+    assert len(gains) == 27 and gains["gain_roll_rate_pct"] == 90
+    assert {v for k, v in gains.items() if k != "gain_roll_rate_pct"} == {80}
+    assert flown["params"] == gains  # the EEPROM's fields that differ from the factory's
+    assert "gain_roll_rate_pct 90 %" in flown["gain_set"]

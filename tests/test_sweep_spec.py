@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import os
 from pathlib import Path
 
 import pytest
@@ -85,9 +86,16 @@ def test_explicit_seed_axis_gives_the_noise_seed(tmp_path):
         ('[sweep]\nscenario = "hover"\n[axes]\n"adaptive.gamma" = [0.5, 2]\n', ["build constants"]),
         ('[sweep]\nscenario = "hover"\n[axes]\nlaw = ["lqr"]\n', ["not one of", "thesis"]),
         (
-            '[sweep]\nscenario = "hover"\n[axes]\nlaw = ["hexamac", "thesis"]\n'
-            '"baseline.gain_scale" = [1.2]\n',
-            ["axes.baseline.gain_scale", "hexamac law's gains only"],
+            '[sweep]\nscenario = "hover"\n[axes]\n"baseline.gain_scale" = [2.5]\n',
+            ["axes.baseline.gain_scale", "outside 0..2"],
+        ),
+        (
+            '[sweep]\nscenario = "hover"\n[axes]\nsettings.gain_roll_rate_pct = [80, 201]\n',
+            ["axes.settings.gain_roll_rate_pct", "outside 0..200"],
+        ),
+        (
+            '[sweep]\nscenario = "hover"\n[axes]\nsettings.gain_roll_rate = [80]\n',
+            ["axes.settings.gain_roll_rate", "unknown axis"],
         ),
         ('[sweep]\nscenario = "hover"\n[axes]\n"fault.t_s" = [1]\n', ["needs axes.fault.rotor"]),
         ('[sweep]\nscenario = "hover"\n[uncertainty]\nmass = 2\n', ["uncertainty", "[0, 1)"]),
@@ -171,3 +179,36 @@ def test_trial_seconds_count_from_each_scenarios_trial_start_like_fly_seconds(tm
     ]
     both = '[sweep]\nscenario = "hover"\nseconds = 20.0\ntrial_seconds = 4.0\n'
     assert "not both" in _error(tmp_path, both)
+
+
+def test_gain_axes_become_the_eeprom_gain_settings_the_firmware_boots_from(tmp_path):
+    from emulator.testbed.sweep.execute import child_env, gain_pct, settings_image
+    from firmware import eeprom
+    from protocol.messages import GAIN_FIELDS
+
+    s = _spec(
+        tmp_path,
+        '[sweep]\nscenario = "hover"\n[axes]\n"baseline.gain_scale" = [0.5, 1.26]\n'
+        "settings.gain_roll_rate_pct = [80]\n",
+    )
+    half, more = s.runs()
+    assert [gain_pct(x) for x in (0.0, 0.5, 1.26, 1.995, 2.0)] == [0, 50, 126, 200, 200]
+    image, changed = settings_image(half)
+    block = eeprom.parse_block(image[1:-2])
+    # every gain 50 % but the one the settings axis names (applied after the scale)
+    assert {n: block[n] for n in GAIN_FIELDS} == {
+        n: 80 if n == "gain_roll_rate_pct" else 50 for n in GAIN_FIELDS
+    }
+    assert changed == {n: block[n] for n in GAIN_FIELDS}
+    assert settings_image(more)[1]["gain_alt_pos_pct"] == 126
+    # a gain axis flies the firmware's own law: nothing forces the interpreted build
+    assert child_env(half).get("HEXAMAC_INTERPRETED") == os.environ.get("HEXAMAC_INTERPRETED")
+    row = base_row(half)
+    assert row["baseline_gain_scale"] == 0.5 and row["settings_gain_roll_rate_pct"] == 80
+    assert "settings_gain_alt_pos_pct" not in row  # a column only for the gains swept
+    # with a thesis law in the sweep the percentages are of that law's design
+    t = _spec(
+        tmp_path,
+        '[sweep]\nscenario = "hover"\n[axes]\nlaw = ["thesis"]\n"baseline.gain_scale" = [0.9]\n',
+    )
+    assert eeprom.parse_block(settings_image(t.run(0))[0][1:-2])["law"] == 1

@@ -24,7 +24,9 @@ law's source text once more as a private module whose ``C`` is the other constan
 module. With the hexamac constants that is the same source and so the same integers as
 ``firmware.law.step`` (tests/test_thesis_law.py). The private module always runs
 interpreted (the compiled build, docs/accel.md, holds the hexamac law only), so a
-thesis flight is slower, never different.
+thesis flight is slower, never different. Each private module has its own gain table
+(``set_gains``), built from its own constants at 100 % when it is loaded; the firmware
+installs the table of its settings on the module it flies (:func:`step_module`).
 """
 
 from __future__ import annotations
@@ -118,16 +120,6 @@ def step_module(law_id: int) -> Any:
 
         return hexamac
     return _modules[id(step)]
-
-
-def step_module_of(law_step: LawStep) -> Any:
-    """The module of a ``law_step`` :func:`load_law` made (or ``firmware.law.step``'s);
-    ``KeyError`` for any other callable."""
-    import firmware.law.step as hexamac
-
-    if law_step is hexamac.law_step:
-        return hexamac
-    return _modules[id(law_step)]
 
 
 def law_module_for(law_id: int) -> ModuleType:

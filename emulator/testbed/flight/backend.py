@@ -33,6 +33,7 @@ from firmware import main as fw_main
 from firmware.law.laws import LAW_NAMES
 from plant import events as pev
 from plant.params import HEXA_XL, HexacopterParams
+from protocol.messages import GAIN_FIELDS, GAIN_PCT_DEFAULT
 
 _AXES = {"x": 0, "y": 1, "z": 2}
 RC_UPDATE_S = 0.002
@@ -153,6 +154,18 @@ class RigBackend:
     def law(self) -> str:
         """The control law the firmware flies now (its settings field ``law``)."""
         return LAW_NAMES[self.rig.fw.law_id]
+
+    @property
+    def gain_settings(self) -> dict[str, int]:
+        """The firmware's gain settings (``gain_*_pct``) that are not 100 %: the law flies
+        those percentages of its designed gains (docs/control.md "Gains as settings")."""
+        st = self.rig.fw.settings
+        out: dict[str, int] = {}
+        for name in GAIN_FIELDS:
+            v = int(getattr(st, name))
+            if v != GAIN_PCT_DEFAULT:
+                out[name] = v
+        return out
 
     @property
     def pty_path(self) -> str:

@@ -51,7 +51,7 @@ from emulator.testbed.flight.summary import RunCounters, summarize
 from emulator.testbed.flight.vision import VisionComputer
 from firmware.law.laws import GAIN_SETS, LAW_NAMES
 from protocol.framing import ADDR_FC
-from protocol.messages import DEBUG_CHANNELS, build_frame
+from protocol.messages import DEBUG_CHANNELS, GAIN_FIELDS, build_frame
 from vision import computer as vcomp
 from vision.camera import CameraFrame, camera_pose
 from vision.mission import MissionTargets
@@ -453,6 +453,15 @@ def fly(
     if isinstance(law, str):
         summary["law"] = law
         summary["gain_set"] = GAIN_SETS[LAW_NAMES.index(law)]
+        gains = getattr(backend, "gain_settings", None)  # the firmware's, read back
+        if isinstance(gains, dict) and gains:
+            summary["gain_settings"] = dict(gains)
+            pcts = sorted(set(gains.values()))
+            if len(gains) == len(GAIN_FIELDS) and len(pcts) == 1:
+                what = f"every gain at {pcts[0]} %"
+            else:
+                what = ", ".join(f"{k} {v} %" for k, v in gains.items())
+            summary["gain_set"] = f"{summary['gain_set']}, {what}"
     return FlightResult(
         scenario,
         seed,

@@ -6,10 +6,8 @@ row with ``status = "error"`` and the exception's text, one that outlives the
 sweep's ``timeout_s`` becomes ``status = "timeout"``. The flight itself runs in
 a child process (``python -m emulator.testbed.sweep.execute``, the request as
 JSON on stdin, the summary as JSON on stdout) so that a hung run can be killed
-without killing the Dask worker, a crash of the emulator cannot take the worker
-down, and a law variant can run the interpreted firmware
-(``HEXAMAC_INTERPRETED=1``, see :mod:`.law_variant`) whatever build the worker
-uses. The child exits when its parent dies (a killed worker leaves no orphan).
+without killing the Dask worker and a crash of the emulator cannot take the worker
+down. The child exits when its parent dies (a killed worker leaves no orphan).
 
 :func:`apply_axes` is what every axis means (``docs/sweeps.md`` repeats it):
 
@@ -21,7 +19,14 @@ uses. The child exits when its parent dies (a killed worker leaves no orphan).
   ``fault.t_s``, default 1 s after the trial start, and ``fault.total_after_s``:
   partial first, total loss that much later): an added propeller event;
 * ``plant.<group>``: the nominal fields of the group times the value;
-* ``baseline.gain_scale``: the law variant ``gain-scale=S``.
+* ``baseline.gain_scale``: every gain setting ``gain_<axis>_<term>_pct`` of the EEPROM
+  the firmware boots from is ``round(100 S)`` (0..200: the law's designed gains times S;
+  the law flown is the firmware's own, compiled when the build is);
+* ``settings.<gain field>``: that one gain setting (after ``baseline.gain_scale``).
+
+Settings axes change the EEPROM image the firmware boots from (as ``fcemu fly --params``),
+checked with the firmware's ``validate`` first; the summary's ``params`` names the fields
+that differ from the factory settings.
 """
 
 from __future__ import annotations
@@ -44,6 +49,7 @@ from emulator.testbed.flight.scenarios import G_M_S2, SCENARIOS, PlantEventSpec,
 from emulator.testbed.sweep.spec import AXES, Run
 from emulator.testbed.sweep.variation import GROUPS, draw_params
 from plant.params import HEXA_XL, HexacopterParams
+from protocol.messages import GAIN_FIELDS
 
 SETTLE_NAMES: tuple[str, ...] = tuple(
     sorted({s.name for sc in SCENARIOS.values() for s in sc.settle})
@@ -137,12 +143,46 @@ def plant_params(run: Run) -> HexacopterParams:
     return dataclasses.replace(params, **fixed) if fixed else params
 
 
-def law_overrides(run: Run) -> dict[str, Any]:
-    """Constants overrides of the run's law (empty: the nominal law)."""
-    from emulator.testbed.sweep.law_variant import scaled_gains
+def gain_pct(scale: float) -> int:
+    """The gain setting of ``baseline.gain_scale`` ``scale``: 100 x scale to the nearest
+    integer, halves up (0..200 for scale 0..2)."""
+    return int(math.floor(100.0 * scale + 0.5))
 
+
+def settings_overrides(run: Run) -> dict[str, int]:
+    """The settings fields the run's axes set: every gain from ``baseline.gain_scale``,
+    then each ``settings.<field>`` axis (empty: the factory settings)."""
+    out: dict[str, int] = {}
     s = run.params.get("baseline.gain_scale")
-    return scaled_gains(float(s)) if s is not None and float(s) != 1.0 else {}
+    if s is not None:
+        out.update({name: gain_pct(float(s)) for name in GAIN_FIELDS})
+    for a, v in run.params.items():
+        if a.startswith("settings."):
+            out[a.split(".", 1)[1]] = int(v)
+    return out
+
+
+def settings_image(run: Run) -> tuple[bytes | None, dict[str, int]]:
+    """The EEPROM image of the run's settings (None: no settings axis) and the fields that
+    differ from the factory settings of its controller and law; ``ValueError`` with the
+    firmware's reason for a block it would refuse."""
+    from emulator.testbed.flight.backend import CONTROLLER_FACTORY
+    from firmware import eeprom as fw_eeprom
+    from firmware.law.laws import LAW_NAMES
+
+    given = settings_overrides(run)
+    if not given:
+        return None, {}
+    controller = str(run.params.get("controller", SCENARIOS[run.scenario].controller))
+    law = str(run.params.get("law", "hexamac"))
+    base = fw_eeprom.defaults(CONTROLLER_FACTORY[controller], LAW_NAMES.index(law)).as_dict()
+    values = {**base, **given}
+    field, reason = fw_eeprom.validate(values)
+    if field != fw_eeprom.FIELD_NONE:
+        name = fw_eeprom.SETTINGS_FIELDS[field]
+        raise ValueError(f"the firmware refuses {name} = {values[name]}: {reason}")
+    changed = {n: values[n] for n in fw_eeprom.SETTINGS_FIELDS if values[n] != base[n]}
+    return fw_eeprom.make_image(fw_eeprom.Settings(values)), changed
 
 
 def base_row(run: Run, sweep_id: str = "") -> dict[str, Any]:
@@ -161,6 +201,8 @@ def base_row(run: Run, sweep_id: str = "") -> dict[str, Any]:
     for a in AXES:
         if a in ("seed", "controller", "law"):
             continue
+        if a.startswith("settings.") and a not in run.params:
+            continue  # 27 gain settings: a column only for those the sweep sets
         row[axis_column(a)] = run.params.get(a)
     p = plant_params(run)
     for f in PLANT_FIELDS:
@@ -211,12 +253,7 @@ def fly_run(run: Run, out_dir: Path | None = None) -> dict[str, Any]:
     from emulator.testbed.flight.backend import RigBackend
     from emulator.testbed.flight.backend import plant_params as configured
 
-    overrides = law_overrides(run)
-    if overrides:
-        from emulator.testbed.sweep.law_variant import install_in_firmware, load_variant_law
-
-        step, reset = load_variant_law(overrides)
-        install_in_firmware(step, reset)
+    image, changed = settings_image(run)
     scenario = apply_axes(SCENARIOS[run.scenario], run.params)
     backend = RigBackend(
         seed=run.seed,
@@ -224,15 +261,13 @@ def fly_run(run: Run, out_dir: Path | None = None) -> dict[str, Any]:
         params=configured(scenario, plant_params(run)),  # + the scenario's reversible rotor
         controller=str(run.params.get("controller", scenario.controller)),
         law=str(run.params.get("law", "hexamac")),
+        **({"eeprom_image": image} if image is not None else {}),
     )
     try:
         result = runner.fly(backend, scenario, seconds=run.seconds, seed=run.seed)
     finally:
         backend.close()
-    result.summary["law_overrides"] = sorted(overrides)
-    if overrides:  # the firmware flew its law with these constants replaced
-        scale = run.params.get("baseline.gain_scale")
-        result.summary["gain_set"] = f"{result.summary.get('gain_set')} x {scale} (law variant)"
+    result.summary["params"] = changed
     result.summary["trial_height_m"] = trial_height_m(result.trajectory, scenario.trial_start_s)
     result.summary["took_off"] = bool(result.summary["trial_height_m"] > TOOK_OFF_M)
     if out_dir is not None:
@@ -269,13 +304,12 @@ def child_command() -> list[str]:
 
 
 def child_env(run: Run) -> dict[str, str]:
-    """The child's environment: one BLAS thread; interpreted when the law is a variant."""
+    """The child's environment: one BLAS thread, this tree first on the path (a gain axis
+    flies through the settings, so the compiled build stays usable)."""
     env = dict(os.environ)
     env.setdefault("OPENBLAS_NUM_THREADS", "1")
     root = str(Path(__file__).resolve().parents[3])
     env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-    if "baseline.gain_scale" in run.params and float(run.params["baseline.gain_scale"]) != 1.0:
-        env["HEXAMAC_INTERPRETED"] = "1"
     return env
 
 

@@ -52,6 +52,7 @@ from emulator.testbed.sweep.variation import (
     check_uncertainty,
 )
 from firmware.law.laws import LAW_NAMES
+from protocol.messages import GAIN_FIELDS, GAIN_PCT_MAX
 
 ADAPTIVE_FIXED = (
     "the adaptive law's gamma, eps and abandonment threshold are build constants of its "
@@ -72,6 +73,9 @@ class Axis:
     doc: str = ""
 
 
+GAIN_PCT_MIN = 0
+"""Lowest gain setting (``protocol.messages.SETTINGS_LIMITS``: 0..GAIN_PCT_MAX)."""
+
 AXES: dict[str, Axis] = {
     "seed": Axis("int", 0, 2**32 - 1, doc="noise seed of the plant's sensors (default: derived)"),
     "controller": Axis(
@@ -86,8 +90,21 @@ AXES: dict[str, Axis] = {
         "baseline) or 'thesis-printed' (fcemu fly --law)",
     ),
     "baseline.gain_scale": Axis(
-        "float", 0.05, 4.0, doc="every LQR gain of the hexamac law times this"
+        "float",
+        0.0,
+        2.0,
+        doc="every LQR gain of the law flown times this: each gain setting "
+        "gain_<axis>_<term>_pct = round(100 x value) (flown through the EEPROM settings)",
     ),
+    **{
+        f"settings.{name}": Axis(
+            "int",
+            GAIN_PCT_MIN,
+            GAIN_PCT_MAX,
+            doc=f"the gain setting {name}: % of the law's designed gain (after gain_scale)",
+        )
+        for name in GAIN_FIELDS
+    },
     "adaptive.gamma": Axis("float", 0.0, 100.0, doc="adaptive gain (needs the adaptive law)"),
     "adaptive.eps": Axis("float", 0.0, 100.0, doc="dead zone eps (needs the adaptive law)"),
     "adaptive.threshold": Axis("float", 0.0, 1.0, doc="abandonment threshold (adaptive law)"),
@@ -432,12 +449,6 @@ def from_dict(doc: dict[str, Any], path: Path, text: str | None = None) -> Sweep
     fault_axes = [a for a in axes if a.startswith("fault.")]
     if fault_axes and "fault.rotor" not in axes:
         raise _err(path, f"axes.{fault_axes[0]}", "a fault needs axes.fault.rotor (1..6)")
-    if "baseline.gain_scale" in axes and any(v != "hexamac" for v in axes.get("law", ())):
-        raise _err(
-            path,
-            "axes.baseline.gain_scale",
-            "scales the hexamac law's gains only; sweep it without a thesis law in axes.law",
-        )
     for a in axes:  # a plant axis fixes its group: do not also draw it
         if a.startswith("plant."):
             uncertainty[a.split(".", 1)[1]] = 0.0
