@@ -80,3 +80,22 @@ def test_the_figure_title_lists_the_params_file_as_an_override_not_as_gains():
     )
     assert "gains hexamac" in title  # the law's gains are generated constants, not settings
     assert "overrides: --params fs.toml (failsafe_throttle 400)" in title
+
+
+def test_gain_settings_from_the_file_are_flown_and_named_in_the_summary(tmp_path, capsys):
+    p = tmp_path / "gains.toml"
+    p.write_text("gain_roll_rate_pct = 80\ngain_alt_int_pct = 0\n")
+    out = tmp_path / "run"
+    argv = ["fly", "--scenario", "hover", "--seconds", "0.2", "--params", str(p),
+            "--out", str(out), "--quiet"]  # fmt: skip
+    assert fcemu_main(argv) == 0
+    capsys.readouterr()
+    s = json.loads((out / "summary.json").read_text())
+    assert s["params"] == {"gain_roll_rate_pct": 80, "gain_alt_int_pct": 0}
+    # read back from the firmware after the flight: what its law flew
+    assert s["gain_settings"] == {"gain_roll_rate_pct": 80, "gain_alt_int_pct": 0}
+    assert s["gain_set"].endswith("gain_roll_rate_pct 80 %, gain_alt_int_pct 0 %")
+    p.write_text("gain_roll_rate_pct = 201\n")
+    assert fcemu_main([*argv[:-3], "--out", str(tmp_path / "bad")]) == 1
+    err = capsys.readouterr().err
+    assert "the firmware refuses gain_roll_rate_pct = 201: out of range 0..200" in err

@@ -20,9 +20,12 @@ Where the overrides come from:
   shaped like ``law_constants.py`` (its upper-case names are taken). Every name
   must exist in ``firmware.law_constants`` and keep its kind (int or tuple).
 
-In a closed-loop flight (a sweep's ``baseline.gain_scale`` axis) the variant must
+A sweep's gain axes (``baseline.gain_scale``, ``settings.gain_*_pct``) no longer use a
+variant: the gains are EEPROM settings the firmware's own law flies (docs/control.md
+"Gains as settings"). To fly a constants variant in a closed loop the variant must
 replace the firmware's call of ``law_step``: :func:`install_in_firmware` rebinds
-``firmware.main.law_step``. That is only possible when ``firmware.main`` runs
+``firmware.main.law_step`` (the variant's private module flies its own gain table, its
+constants at 100 %; the firmware's gain settings do not reach it). That is only possible when ``firmware.main`` runs
 interpreted (the compiled build calls the law directly, bypassing module
 globals), so sweep runs with a variant run with ``HEXAMAC_INTERPRETED=1`` in
 their own process (:mod:`.execute`); :func:`install_in_firmware` refuses a
