@@ -28,7 +28,9 @@ load (handler cycles in the last frame). Steps 5 and 6 call the control law
 stay 0 (motors inhibited). Three laws are linked (``firmware.law.laws``): the
 settings field ``law`` picks the hexamac law (0), the thesis's (1) or the thesis's
 exactly as printed (2), at initialisation step 4 and on an accepted 's' (refused
-while the motors run). When the settings say so (``ada_controller``),
+while the motors run); at the same two moments the settings' 27 gain percentages
+become the law's gain table (``Firmware.law_gains``, ``firmware.law.step.gains_for``,
+charged ``costs.COST_LAW_SET_GAINS``). When the settings say so (``ada_controller``),
 step 6 then runs the chapter-3 adaptive law (``firmware.ftc``), whose mixer
 3.42 the next ``law_step`` flies; ``Firmware.adaptive_out`` holds its outputs.
 
