@@ -100,3 +100,22 @@ def test_a_higher_gamma_in_the_params_file_identifies_the_lost_rotor_faster(tmp_
         assert s["params"] == {"ada_gamma_q8": gamma_q8} and s["controller"] == "adaptive"
         finals[gamma_q8] = s["lambda_hat_final"]
     assert finals[2048][0] < finals[128][0] - 0.1, finals
+
+
+def test_gain_settings_from_the_file_are_flown_and_named_in_the_summary(tmp_path, capsys):
+    p = tmp_path / "gains.toml"
+    p.write_text("gain_roll_rate_pct = 80\ngain_alt_int_pct = 0\n")
+    out = tmp_path / "run"
+    argv = ["fly", "--scenario", "hover", "--seconds", "0.2", "--params", str(p),
+            "--out", str(out), "--quiet"]  # fmt: skip
+    assert fcemu_main(argv) == 0
+    capsys.readouterr()
+    s = json.loads((out / "summary.json").read_text())
+    assert s["params"] == {"gain_roll_rate_pct": 80, "gain_alt_int_pct": 0}
+    # read back from the firmware after the flight: what its law flew
+    assert s["gain_settings"] == {"gain_roll_rate_pct": 80, "gain_alt_int_pct": 0}
+    assert s["gain_set"].endswith("gain_roll_rate_pct 80 %, gain_alt_int_pct 0 %")
+    p.write_text("gain_roll_rate_pct = 201\n")
+    assert fcemu_main([*argv[:-3], "--out", str(tmp_path / "bad")]) == 1
+    err = capsys.readouterr().err
+    assert "the firmware refuses gain_roll_rate_pct = 201: out of range 0..200" in err

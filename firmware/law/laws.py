@@ -24,7 +24,9 @@ law's source text once more as a private module whose ``C`` is the other constan
 module. With the hexamac constants that is the same source and so the same integers as
 ``firmware.law.step`` (tests/test_thesis_law.py). The private module always runs
 interpreted (the compiled build, docs/accel.md, holds the hexamac law only), so a
-thesis flight is slower, never different.
+thesis flight is slower, never different. Each private module has its own gain table
+(``set_gains``), built from its own constants at 100 % when it is loaded; the firmware
+installs the table of its settings on the module it flies (:func:`step_module`).
 """
 
 from __future__ import annotations
@@ -62,6 +64,8 @@ LawReset = Callable[..., Any]
 
 _counter = itertools.count()
 _loaded: dict[int, tuple[LawStep, LawReset]] = {}
+_modules: dict[int, ModuleType] = {}
+"""The private module of each :func:`load_law` result, by ``id`` of its ``law_step``."""
 
 
 def law_name(law_id: int) -> str:
@@ -85,6 +89,10 @@ def load_law(constants: ModuleType) -> tuple[LawStep, LawReset]:
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     mod.C = constants  # type: ignore[attr-defined]
+    # its gain table was built from the hexamac constants when the source ran: rebuild it
+    # from this law's (every gain as designed)
+    mod.set_gains(mod.gains_for([100] * mod.N_GAINS))
+    _modules[id(mod.law_step)] = mod
     return mod.law_step, mod.law_reset
 
 
@@ -100,6 +108,18 @@ def law_functions(law_id: int) -> tuple[LawStep, LawReset]:
     if law_id not in _loaded:
         _loaded[law_id] = load_law(importlib.import_module(CONSTANTS_MODULES[law_id]))
     return _loaded[law_id]
+
+
+def step_module(law_id: int) -> Any:
+    """The module whose ``law_step`` law ``law_id`` flies: ``firmware.law.step`` for
+    hexamac, the private module of :func:`law_functions` otherwise. Its ``gains_for``,
+    ``set_gains`` and ``gains`` are that law's gain table (``firmware.law.step``)."""
+    step, _ = law_functions(law_id)
+    if law_id == LAW_HEXAMAC:
+        import firmware.law.step as hexamac
+
+        return hexamac
+    return _modules[id(step)]
 
 
 def law_module_for(law_id: int) -> ModuleType:
@@ -118,4 +138,9 @@ def law_module_for(law_id: int) -> ModuleType:
             setattr(mod, k, v)
     mod.law_step = step  # type: ignore[attr-defined]
     mod.law_reset = reset  # type: ignore[attr-defined]
+    sm = step_module(law_id)
+    mod.gains_for = sm.gains_for  # type: ignore[attr-defined]
+    mod.set_gains = sm.set_gains  # type: ignore[attr-defined]
+    mod.gains = sm.gains  # type: ignore[attr-defined]
+    mod.designed_gains = sm.designed_gains  # type: ignore[attr-defined]
     return mod
