@@ -124,7 +124,7 @@ def test_an_adaptive_axis_flies_through_the_eeprom_settings_image():
         {},
         {"adaptive.gamma": 0.5, "adaptive.lambda_max": 1.25},
     )
-    image, changed = settings_image(run, "adaptive", "hexamac")
+    image, changed = settings_image(run)  # the scenario names the adaptive controller
     assert changed == {"ada_gamma_q8": 128, "ada_lambda_max_q14": 20480}
     values = eeprom.parse_block(image[1:-2])
     assert (values["ada_gamma_q8"], values["ada_lambda_max_q14"]) == (128, 20480)
