@@ -45,6 +45,13 @@ first frames, so the sensor sampling and with it all three digests. The law itse
 computes the same integers with every gain at 100 %: main at 0fc6a84 with only this
 branch's law files (step.py reading its gain table, structs.py, laws.py,
 firmware/law/__init__.py) gives all three old digests unchanged (checked).
+
+Re-pinned once more (18 December 2026, the merge of the battery limit, the BL-Ctrl
+parameter read-back and step 4's vision logic in its C twin with the gain settings):
+step 4's measured cost moved from 267 to 606 cycles and the TWI handler paths by 1-2
+cycles, which shift every frame's timing (sensor sampling, the debug stream) by LSBs;
+the hover's firmware logic is unchanged (no battery limit, no vision flight in it). The
+core digest is unchanged.
 """
 
 from __future__ import annotations
@@ -73,9 +80,9 @@ FLIGHT_SEED = 3
 PINNED_COST_STEP5_ESTIMATE = 0
 PINNED_COST_STEP6_LAW = 34_943
 """``firmware/cycle_costs_measured.py`` at d015e71 (CPU cycles), when the digests were taken."""
-PINNED_SERIAL_SHA256 = "6ea0cad09a30d5c9dbc7b3f7bbaa16df775db38b21074a9b3aebe4f92dbe68be"
-PINNED_TRAJECTORY_SHA256 = "387c28d6c8022befb0b488fe450c9f37a0f50a3dcd2cab8c63e9bb31de341933"
-PINNED_LAW_TRACE_SHA256 = "db003eb2bfed6799625d23d5123047495a2bfabf207e9fef5ecf8cf1d5cce494"
+PINNED_SERIAL_SHA256 = "64bc46c6f180cbb585792bf04f185b0036ea6b0410c433bb34762414313b1082"
+PINNED_TRAJECTORY_SHA256 = "1529beb48f10656693bb460406d781a3a8f88b133b70f91dd6064361663b54b7"
+PINNED_LAW_TRACE_SHA256 = "5c8ece3682f65c3310858c2f3ebf81a6604d73b0802d54a7dc98bad59864c9fa"
 PINNED_CORE_SHA256 = "5e412a156e224a94f2e846325ccf858bb69596689969b6c2d0efe54f7275f154"
 
 
